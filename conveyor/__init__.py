@@ -1,0 +1,1 @@
+"""The sensor-triggered tray conveyor and the bench world it carries."""

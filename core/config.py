@@ -1,0 +1,386 @@
+"""The one machine configuration shared by host, PLC emulator, conveyor, classifier and dashboard.
+
+Built-in defaults describe the IEEE Access 2023 machine (strokes, the paper's optimum
+working speeds, its tray sizes); a TOML file overrides any part of it. Everything is in
+metric/SI units named in the key (`_mm`, `_mm_s`, `_s`, `_pct`), validated on load by
+`core.typedconfig`, so a wrong value is refused before any axis moves.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from core.teach import TeachError, TrayFrame
+from core.tray import TraySpec, TraySpecError, parse_tray_spec
+from core.typedconfig import ConfigError, build, describe, opt, section, to_dict
+
+CLASSES = ("empty", "weak", "healthy")
+MICROSTEP_CHOICES = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+
+
+def _tray_text(value: str) -> str | None:
+    try:
+        parse_tray_spec(value)
+    except TraySpecError as exc:
+        return str(exc)
+    return None
+
+
+def _host_port(value: str) -> str | None:
+    if value == "":
+        return None
+    host, sep, port = value.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return "expected HOST:PORT with a port 1..65535 (or \"\" for off)"
+    return None
+
+
+def _teach_points(value: tuple) -> str | None:
+    if len(value) not in (0, 3):
+        return "give no points (use the nominal origin) or exactly three [x, y] points: cells (1,1), (1,N), (M,1)"
+    return None
+
+
+def _cull_classes(value: tuple) -> str | None:
+    unknown = [c for c in value if c not in CLASSES]
+    if unknown:
+        return f"unknown class {unknown[0]!r}; classes are {', '.join(CLASSES)}"
+    if "healthy" in value:
+        return "culling 'healthy' would discard the seedlings the machine is meant to keep"
+    return None
+
+
+@dataclass(frozen=True)
+class AxisConfig:
+    """One synchronous-belt module driven by a closed-loop stepper."""
+
+    stroke_mm: float = opt(1700.0, min=10, max=5000, unit="mm", doc="usable travel from the home switch")
+    max_speed_mm_s: float = opt(3000.0, min=1, max=3000, unit="mm/s", doc="hard limit of the module")
+    accel_mm_s2: float = opt(3000.0, min=10, max=50000, unit="mm/s^2", doc="acceleration and deceleration of every move")
+    working_speed_mm_s: float = opt(230.0, min=1, max=3000, unit="mm/s", doc="cruise speed while the jaw carries a seedling")
+    travel_speed_mm_s: float = opt(600.0, min=1, max=3000, unit="mm/s", doc="cruise speed with an empty jaw")
+    step_angle_deg: float = opt(1.8, choices=(0.9, 1.8), unit="deg", doc="full-step angle of the motor")
+    microsteps: int = opt(16, choices=MICROSTEP_CHOICES, doc="driver microstepping")
+    mm_per_rev: float = opt(60.0, min=1, max=500, unit="mm", doc="belt travel per motor revolution (pulley teeth x belt pitch)")
+    home_speed_mm_s: float = opt(50.0, min=1, max=500, unit="mm/s", doc="fast search towards the home switch")
+    home_slow_speed_mm_s: float = opt(5.0, min=0.1, max=100, unit="mm/s", doc="slow re-approach of the home switch")
+    home_backoff_mm: float = opt(5.0, min=0.5, max=50, unit="mm", doc="back-off after the fast search")
+    move_timeout_s: float = opt(15.0, min=0.5, max=120, unit="s", doc="a move not done in this time raises an alarm")
+
+    def validate(self) -> str | None:
+        for key in ("working_speed_mm_s", "travel_speed_mm_s", "home_speed_mm_s"):
+            if getattr(self, key) > self.max_speed_mm_s:
+                return f"{key} {getattr(self, key):g} exceeds max_speed_mm_s {self.max_speed_mm_s:g}"
+        if self.home_slow_speed_mm_s > self.home_speed_mm_s:
+            return "home_slow_speed_mm_s must not exceed home_speed_mm_s"
+        if self.home_backoff_mm >= self.stroke_mm:
+            return "home_backoff_mm must be shorter than stroke_mm"
+        return None
+
+    @property
+    def steps_per_mm(self) -> float:
+        return (360.0 / self.step_angle_deg) * self.microsteps / self.mm_per_rev
+
+
+@dataclass(frozen=True)
+class AxesConfig:
+    """The X, Y and Z belt modules: one axis class configured three times."""
+
+    x: AxisConfig = section(AxisConfig, stroke_mm=1700.0, working_speed_mm_s=230.0)
+    y: AxisConfig = section(AxisConfig, stroke_mm=500.0, working_speed_mm_s=230.0)
+    z: AxisConfig = section(
+        AxisConfig, stroke_mm=450.0, working_speed_mm_s=130.0, travel_speed_mm_s=300.0, mm_per_rev=40.0, home_speed_mm_s=30.0
+    )
+
+
+@dataclass(frozen=True)
+class JawConfig:
+    """The picking jaw (a 1.8 deg stepper in the paper)."""
+
+    open_time_s: float = opt(0.15, min=0.01, max=5, unit="s")
+    close_time_s: float = opt(0.15, min=0.01, max=5, unit="s")
+
+
+@dataclass(frozen=True)
+class PickConfig:
+    """How deep the jaw goes into a cell and how high it travels between stations."""
+
+    picking_depth_mm: float = opt(40.0, min=5, max=100, unit="mm", doc="insertion below the cell top (paper optimum 40)")
+    safe_height_mm: float = opt(15.0, min=0, max=300, unit="mm", doc="jaw tip clearance above the tray tops for XY travel")
+    substrate_moisture_pct: float = opt(61.0, min=0, max=100, unit="%", doc="substrate water content for the pick model")
+
+
+@dataclass(frozen=True)
+class TrayConfig:
+    """The tray the line works by default; the host may send another spec per job."""
+
+    spec: str = opt("50", check=_tray_text, doc="preset hole count (21 32 50 72 105 128 200 288) or ROWSxCOLS")
+    outer_x_mm: float = opt(540.0, min=50, max=1500, unit="mm")
+    outer_y_mm: float = opt(280.0, min=50, max=1000, unit="mm")
+    rim_mm: float = opt(10.0, min=0, max=100, unit="mm", doc="border between the outer edge and the first cell wall")
+
+    def tray_spec(self, text: str | None = None) -> TraySpec:
+        base = parse_tray_spec(text or self.spec)
+        return TraySpec.grid(
+            base.rows, base.cols, outer_x_mm=self.outer_x_mm, outer_y_mm=self.outer_y_mm, rim_mm=self.rim_mm, name=base.name
+        )
+
+    def validate(self) -> str | None:
+        try:
+            self.tray_spec()
+        except TraySpecError as exc:
+            return str(exc)
+        return None
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """Where a tray sits in machine coordinates: nominal outer corner, or three taught cells."""
+
+    origin_x_mm: float = opt(700.0, min=-100, max=5000, unit="mm", doc="machine X of the tray's outer top-left corner")
+    origin_y_mm: float = opt(110.0, min=-100, max=5000, unit="mm", doc="machine Y of the tray's outer top-left corner")
+    rotation_deg: float = opt(0.0, min=-45, max=45, unit="deg")
+    z_top_mm: float = opt(300.0, min=0, max=5000, unit="mm", doc="Z (down from home) where the jaw tip meets the cell tops")
+    teach: tuple[tuple[float, float], ...] = opt(
+        (), unit="mm", check=_teach_points, doc="taught machine X,Y of cells (1,1), (1,N), (M,1); empty = nominal"
+    )
+    teach_tray: str = opt("", doc="tray spec the points were taught on (default: the line's tray)")
+
+    def frame(self, spec: TraySpec, tray: TrayConfig) -> TrayFrame:
+        """Machine X/Y of `spec`'s cells at this station (taught pose carried over to other specs)."""
+        if not self.teach:
+            return TrayFrame.nominal(spec, (self.origin_x_mm, self.origin_y_mm), self.rotation_deg)
+        taught_spec = tray.tray_spec(self.teach_tray or None)
+        taught = TrayFrame.taught(taught_spec, *self.teach)
+        return taught.for_spec(spec)
+
+
+@dataclass(frozen=True)
+class DiscardConfig:
+    """The discard box the culled plugs drop into."""
+
+    x_mm: float = opt(650.0, min=-100, max=5000, unit="mm")
+    y_mm: float = opt(250.0, min=-100, max=5000, unit="mm")
+    z_open_mm: float = opt(250.0, min=0, max=5000, unit="mm", doc="Z at which the jaw opens over the box")
+    size_x_mm: float = opt(80.0, min=10, max=2000, unit="mm")
+    size_y_mm: float = opt(260.0, min=10, max=2000, unit="mm")
+
+
+@dataclass(frozen=True)
+class ConveyorConfig:
+    """The belt that carries trays past the camera to the work station (along machine Y)."""
+
+    length_mm: float = opt(2500.0, min=500, max=20000, unit="mm")
+    speed_mm_s: float = opt(150.0, min=1, max=1000, unit="mm/s")
+    accel_mm_s2: float = opt(300.0, min=10, max=10000, unit="mm/s^2", doc="start and stop ramps")
+    min_gap_mm: float = opt(100.0, min=0, max=2000, unit="mm", doc="least gap between trays fed at the infeed")
+    sensor1_mm: float = opt(700.0, min=0, max=20000, unit="mm", doc="camera-station beam, from the infeed end")
+    sensor2_mm: float = opt(1700.0, min=0, max=20000, unit="mm", doc="work-station beam, from the infeed end")
+    camera_mm: float = opt(700.0, min=0, max=20000, unit="mm", doc="centre of the camera's view along the belt")
+    work_stop_mm: float = opt(1700.0, min=0, max=20000, unit="mm", doc="belt position the tray's leading grid edge stops at")
+    debounce_s: float = opt(0.02, min=0, max=1, unit="s")
+    jam_timeout_s: float = opt(30.0, min=1, max=600, unit="s", doc="a sensor not reached or cleared in this time is a jam")
+    startup_run_s: float = opt(2.0, min=0, max=60, unit="s", doc="belt run at power-up (the paper's 2 s)")
+
+    def validate(self) -> str | None:
+        for key in ("sensor1_mm", "sensor2_mm", "camera_mm", "work_stop_mm"):
+            if getattr(self, key) >= self.length_mm:
+                return f"{key} {getattr(self, key):g} must lie on the belt (< length_mm {self.length_mm:g})"
+        if self.sensor1_mm >= self.sensor2_mm:
+            return "sensor1_mm (camera station) must come before sensor2_mm (work station)"
+        return None
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How host and PLC talk: Modbus TCP, Modbus RTU, CANopen."""
+
+    unit_id: int = opt(1, min=1, max=247, doc="Modbus unit (slave) id")
+    word_order: str = opt("big", choices=("big", "little"), doc="32-bit values: high word first (big) or low word first")
+    modbus_tcp: str = opt("127.0.0.1:5020", check=_host_port, doc="HOST:PORT of the Modbus TCP server, \"\" for off")
+    rtu_device: str = opt("", doc="serial device of the Modbus RTU server, \"\" for off")
+    rtu_baudrate: int = opt(19200, choices=(1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200))
+    rtu_parity: str = opt("E", choices=("N", "E", "O"))
+    canopen_interface: str = opt("", doc="python-can interface (socketcan, remote, serial, virtual), \"\" for off")
+    canopen_channel: str = opt("", doc="python-can channel for the interface")
+    canopen_node: int = opt(5, min=1, max=127)
+    timeout_s: float = opt(0.5, min=0.01, max=30, unit="s", doc="client request timeout")
+    retries: int = opt(2, min=0, max=10, doc="client retries for reads (writes are never repeated)")
+    host_heartbeat_timeout_s: float = opt(2.0, min=0.1, max=60, unit="s", doc="PLC watchdog on the host's heartbeat")
+    status_rate_hz: float = opt(20.0, min=1, max=200, unit="Hz", doc="how often the host reads the PLC's status")
+
+
+@dataclass(frozen=True)
+class PlcConfig:
+    """The PLC-emulating controller's runtime."""
+
+    scan_s: float = opt(0.01, min=0.001, max=0.5, unit="s", doc="fixed scan cycle")
+    speed_factor: float = opt(1.0, min=0, max=1000, doc="1 real time, N faster, 0 as fast as possible")
+    seed: int = opt(0, min=0, max=2**31 - 1, doc="seed of the emulated pick physics and bench world")
+    lab_http: str = opt("127.0.0.1:8081", check=_host_port, doc="bench camera and lab interface, \"\" for off")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Where the host gets its frames."""
+
+    source: str = opt("http://127.0.0.1:8081/snapshot.jpg", doc="image file, folder, camera index, RTSP/MJPEG URL or snapshot URL")
+    timeout_s: float = opt(5.0, min=0.1, max=120, unit="s")
+    roi: str = opt("auto", doc="auto, full, x0,y0,x1,y1 or four corners x,y,x,y,x,y,x,y (TL TR BR BL)")
+
+
+@dataclass(frozen=True)
+class ClassifierConfig:
+    """Which method classifies the cells and with what standard."""
+
+    method: str = opt("cnn", choices=("cnn", "threshold"))
+    model_path: str = opt("classifier/models/default.pt", doc="checkpoint of the CNN (relative to the package)")
+    weak_area_fraction: float = opt(0.02, min=0, max=1, doc="threshold method: leaf area below this fraction of the cell is empty")
+    healthy_area_fraction: float = opt(0.12, min=0, max=1, doc="threshold method: leaf area at or above this is healthy")
+    weak_area_mm2: float = opt(0.0, min=0, max=1e6, unit="mm^2", doc="operator's standard (0 = use the fraction)")
+    healthy_area_mm2: float = opt(0.0, min=0, max=1e6, unit="mm^2", doc="operator's standard (0 = use the fraction)")
+    cell_margin_pct: float = opt(0.0, min=-20, max=40, unit="%", doc="crop margin of each cell image")
+
+    def validate(self) -> str | None:
+        if self.weak_area_fraction > self.healthy_area_fraction:
+            return "weak_area_fraction must not exceed healthy_area_fraction"
+        if self.weak_area_mm2 and self.healthy_area_mm2 and self.weak_area_mm2 > self.healthy_area_mm2:
+            return "weak_area_mm2 must not exceed healthy_area_mm2"
+        return None
+
+
+@dataclass(frozen=True)
+class CullConfig:
+    """What the host culls and how it checks the work."""
+
+    classes: tuple[str, ...] = opt(("empty", "weak"), check=_cull_classes, doc="classes that are culled and replanted")
+    confidence_min: float = opt(0.6, min=0, max=1, doc="below this the classification is unsure and flagged for review")
+    unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
+    verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
+    path_order: str = opt("row-major", choices=("row-major", "optimized"))
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    """The industrial computer's process."""
+
+    db_path: str = opt("var/cullreplant.db", doc="SQLite records (WAL)")
+    image_dir: str = opt("var/images", doc="where tray images are kept")
+    reconnect_max_s: float = opt(10.0, min=0.1, max=600, unit="s", doc="longest backoff between reconnection attempts")
+
+
+@dataclass(frozen=True)
+class WebConfig:
+    """The operator's dashboard."""
+
+    bind: str = opt("127.0.0.1", doc="address to listen on; a LAN address only when asked")
+    port: int = opt(8080, min=1, max=65535)
+    session_timeout_s: float = opt(8 * 3600.0, min=60, max=7 * 86400, unit="s")
+    password_file: str = opt("var/web_password", doc="hashed operator password (cullreplant passwd)")
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    """The whole suite's configuration."""
+
+    axes: AxesConfig = section(AxesConfig)
+    jaw: JawConfig = section(JawConfig)
+    pick: PickConfig = section(PickConfig)
+    tray: TrayConfig = section(TrayConfig)
+    work_station: StationConfig = section(StationConfig)
+    supply: StationConfig = section(StationConfig, origin_x_mm=60.0, origin_y_mm=110.0)
+    discard: DiscardConfig = section(DiscardConfig)
+    conveyor: ConveyorConfig = section(ConveyorConfig)
+    bus: BusConfig = section(BusConfig)
+    plc: PlcConfig = section(PlcConfig)
+    camera: CameraConfig = section(CameraConfig)
+    classifier: ClassifierConfig = section(ClassifierConfig)
+    cull: CullConfig = section(CullConfig)
+    host: HostConfig = section(HostConfig)
+    web: WebConfig = section(WebConfig)
+
+    def validate(self) -> str | None:
+        return _check_layout(self)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(to_dict(self))
+
+
+def _check_layout(cfg: MachineConfig) -> str | None:
+    """Every station the sequencer visits must lie inside the strokes."""
+    spec = cfg.tray.tray_spec()
+    for name in ("work_station", "supply"):
+        station: StationConfig = getattr(cfg, name)
+        try:
+            frame = station.frame(spec, cfg.tray)
+        except (TeachError, TraySpecError) as exc:
+            return f"{name}.teach: {exc}"
+        x0, y0, x1, y1 = frame.bounds_mm()
+        if x0 < 0 or x1 > cfg.axes.x.stroke_mm or y0 < 0 or y1 > cfg.axes.y.stroke_mm:
+            return (
+                f"{name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
+                f"(X 0..{cfg.axes.x.stroke_mm:g}, Y 0..{cfg.axes.y.stroke_mm:g})"
+            )
+        bottom = station.z_top_mm + cfg.pick.picking_depth_mm
+        if bottom > cfg.axes.z.stroke_mm:
+            return f"{name}.z_top_mm {station.z_top_mm:g} + pick.picking_depth_mm {cfg.pick.picking_depth_mm:g} exceeds axes.z.stroke_mm"
+        if station.z_top_mm - cfg.pick.safe_height_mm < 0:
+            return f"{name}.z_top_mm {station.z_top_mm:g} - pick.safe_height_mm {cfg.pick.safe_height_mm:g} is above Z home"
+    if not (0 <= cfg.discard.x_mm <= cfg.axes.x.stroke_mm and 0 <= cfg.discard.y_mm <= cfg.axes.y.stroke_mm):
+        return "discard: the box lies outside the X/Y strokes"
+    return None
+
+
+DEFAULT_CONFIG_ENV = "CULLREPLANT_CONFIG"
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> MachineConfig:
+    """Built-in defaults, then the TOML file (if any), then `overrides` (a nested dict).
+
+    A refusal from the file starts with 'config FILE:' so the user knows which file to fix."""
+    config = MachineConfig()
+    if path is not None:
+        data = _read_toml(Path(path))
+        try:
+            config = build(MachineConfig, data, base=config)
+        except ConfigError as exc:
+            raise ConfigError(f"config {path}: {exc}") from None
+    if overrides:
+        config = build(MachineConfig, overrides, base=config)
+    return config
+
+
+def _read_toml(path: Path) -> dict:
+    if not path.exists():
+        raise ConfigError(f"config {path}: file not found")
+    if path.is_dir():
+        raise ConfigError(f"config {path}: is a folder, not a TOML file")
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config {path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"config {path}: cannot read: {exc.strerror}") from None
+
+
+def options() -> list:
+    """Every option of the configuration, for `config --show --doc` and docs/configuration.md."""
+    return describe(MachineConfig)
+
+
+__all__ = [
+    "AxisConfig",
+    "CLASSES",
+    "ConfigError",
+    "MachineConfig",
+    "StationConfig",
+    "load_config",
+    "options",
+]

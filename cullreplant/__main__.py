@@ -1,0 +1,3 @@
+from cullreplant.cli import main
+
+raise SystemExit(main())
