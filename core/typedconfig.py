@@ -168,7 +168,7 @@ def _coerce_tuple(key: str, kind: Any, value: Any, meta: Mapping[str, Any]) -> t
             raise ConfigError(f"{key} must be a list of {len(args)} values, got {len(value)}")
         item_kinds = list(args)
     item_meta = {k: v for k, v in meta.items() if k != "check"}
-    result = tuple(_coerce(f"{key}[{i}]", k, v, item_meta) for i, (k, v) in enumerate(zip(item_kinds, value)))
+    result = tuple(_coerce(f"{key}[{i}]", k, v, item_meta) for i, (k, v) in enumerate(zip(item_kinds, value, strict=True)))
     _run_check(key, result, meta)
     return result
 
