@@ -1,0 +1,140 @@
+"""Closed-loop verification: what each round did to each cell, and what the next round must redo.
+
+The paper's machine never checks its work; here, after each job the tray is imaged again at
+the work station and re-classified. A cell the check still finds unqualified (a cull that did
+not pull the plug, a replant dropped or fallen over, or a bad cell the first picture missed)
+is worked again in a retry job, up to `cull.verify_rounds` rounds. Without a picture (camera
+down, verification off) the PLC's own per-cell results are all there is, and the ledger says
+so rather than guess.
+
+The ledger keeps the paper's counts both ways: the first pass (what the paper would have
+reported) and the final state after the retries.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+from core.metrics import CullCounts
+from host.policy import CellDecision
+
+NOT_CULLED = ("not_culled", "skipped")
+
+
+@dataclass(frozen=True)
+class PlcCellResults:
+    """The PLC's per-cell report of one job (its done / cull-failed / replant-failed bitmaps)."""
+
+    done: frozenset[int]
+    cull_failed: frozenset[int]
+    replant_failed: frozenset[int]
+
+    def outcome(self, index: int) -> str:
+        if index not in self.done:
+            return "skipped"
+        if index in self.cull_failed:
+            return "not_culled"
+        if index in self.replant_failed:
+            return "replant_failed"
+        return "ok"
+
+
+@dataclass
+class _Round:
+    targets: frozenset[int]
+    outcomes: dict[int, str] = field(default_factory=dict)
+    check: frozenset[int] | None = None  # cells the re-image after this round finds unqualified; None: no picture
+
+
+class TrayLedger:
+    """Per-cell history of one tray over its job rounds."""
+
+    def __init__(self, first_decisions: Iterable[CellDecision]):
+        decisions = list(first_decisions)
+        self.flagged = frozenset(d.index for d in decisions if d.unsure)
+        self.rounds: list[_Round] = [_Round(frozenset(d.index for d in decisions if d.cull))]
+
+    @property
+    def round_no(self) -> int:
+        return len(self.rounds) - 1
+
+    @property
+    def targets(self) -> frozenset[int]:
+        return self.rounds[-1].targets
+
+    def record_job(self, results: PlcCellResults) -> dict[int, str]:
+        """The PLC's results for the current round's job; returns each target's outcome."""
+        current = self.rounds[-1]
+        current.outcomes = {i: results.outcome(i) for i in sorted(current.targets)}
+        return dict(current.outcomes)
+
+    def record_check(self, decisions: Iterable[CellDecision] | None) -> dict[int, str]:
+        """The re-image after the current round's job (None: no picture could be taken).
+
+        A cell the PLC reports as culled and replanted but the picture shows unqualified is a
+        replant failure the PLC could not sense (a seedling fallen over); returns the outcomes
+        as they stand after the check."""
+        current = self.rounds[-1]
+        if decisions is None:
+            current.check = None
+            return dict(current.outcomes)
+        decisions = list(decisions)
+        current.check = frozenset(d.index for d in decisions if d.cull)
+        self.flagged |= frozenset(d.index for d in decisions if d.unsure)
+        for index, outcome in current.outcomes.items():
+            if outcome == "ok" and index in current.check:
+                current.outcomes[index] = "replant_failed"
+        return dict(current.outcomes)
+
+    def retry_targets(self) -> frozenset[int]:
+        """What the next round must work: what the last check found, or without a check the PLC's failures."""
+        current = self.rounds[-1]
+        if current.check is not None:
+            return current.check
+        return frozenset(i for i, o in current.outcomes.items() if o != "ok")
+
+    def start_retry(self, targets: Iterable[int]) -> None:
+        self.rounds.append(_Round(frozenset(targets)))
+
+    @property
+    def verified(self) -> bool:
+        """Whether the final state was seen by the camera (not only reported by the PLC)."""
+        return self.rounds[-1].check is not None
+
+    # --- the paper's counts -----------------------------------------------------------------
+    def first_pass(self) -> CullCounts:
+        first = self.rounds[0]
+        outcomes = [first.outcomes.get(i, "skipped") for i in first.targets]
+        return CullCounts(
+            len(first.targets),
+            sum(o in NOT_CULLED for o in outcomes),
+            sum(o == "replant_failed" for o in outcomes),
+        )
+
+    def final(self) -> CullCounts:
+        """Every cell any round targeted (or the last check found), judged by its last evidence."""
+        last_outcome: dict[int, str] = {}
+        for rnd in self.rounds:
+            for index in rnd.targets:
+                last_outcome[index] = rnd.outcomes.get(index, "skipped")
+        last = self.rounds[-1]
+        if last.check is not None:
+            failures = set(last.check)
+        else:
+            failures = {i for i, o in last_outcome.items() if o != "ok"}
+        worked = set(last_outcome) | failures
+        not_culled = sum(1 for i in failures if last_outcome.get(i, "skipped") in NOT_CULLED)
+        return CullCounts(len(worked), not_culled, len(failures) - not_culled)
+
+    def culled_replanted(self) -> tuple[int, int]:
+        """Plugs pulled and seedlings planted over all rounds (as the PLC reports them)."""
+        culled = replanted = 0
+        for rnd in self.rounds:
+            for outcome in rnd.outcomes.values():
+                culled += outcome not in NOT_CULLED
+                replanted += outcome == "ok"
+        return culled, replanted
+
+    def outcomes(self, round_no: int) -> Mapping[int, str]:
+        return dict(self.rounds[round_no].outcomes)
