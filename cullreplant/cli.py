@@ -34,7 +34,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("train", "train the EfficientNet-CBAM cell classifier", "cullreplant.commands.train", 4),
     Command("eval", "evaluate a classifier checkpoint on a data set", "cullreplant.commands.eval", 4),
     Command("tray", "print a tray's cells with their centres (tray mm, machine mm when taught)", "cullreplant.commands.tray", 2),
-    Command("pick-model", "predicted pick success from the paper's response surface", None, 5),
+    Command("pick-model", "predicted pick success from the paper's response surface", "cullreplant.commands.pick_model", 5),
     Command("protocol", "print the bus contract (point map) as JSON, Markdown or EDS", "cullreplant.commands.protocol", 6),
     Command("conveyor", "print the conveyor's rule table", None, 7),
     Command("passwd", "set the dashboard's operator password", None, 9),
