@@ -1,0 +1,285 @@
+"""PlcClient: the host's typed view of the PLC, the same over Modbus TCP, Modbus RTU and CANopen.
+
+The transports only move raw point values (a PointIO); everything about the contract's
+meaning lives here once: the command sequence handshake, the job hand-over, scaling, the
+status record. A command is sent by writing `command` and a new `command_seq` in one
+request and waiting for the PLC to echo the sequence; a write is never repeated, so a
+timed-out command is checked by reading the echo, not by sending it again.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Protocol
+
+from core.contract.points import BY_NAME, CONTRACT_VERSION, WORD_ORDER_PROBE, Axis, point
+from core.contract.vocabulary import ALARM_BY_CODE, Command, CommandResult, State
+from host.bus.errors import BusError, BusTimeout
+
+RawValue = int | frozenset
+
+STATUS_POINTS = ("state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
+                 "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos",
+                 "capture_seq", "station_capture_seq")
+INPUT_POINTS = tuple(p.name for p in BY_NAME.values() if p.table == "discrete_input")
+PARAMETER_POINTS = ("x_speed", "y_speed", "z_speed", "picking_depth", "safe_height", "substrate_moisture")
+CELL_BITMAPS = ("cell_done_mask", "cell_cull_failed_mask", "cell_replant_failed_mask")
+
+
+class PointIO(Protocol):
+    """A transport: raw values of named points; `write` keeps the order given (one request where it can)."""
+
+    description: str
+
+    def read(self, names: Iterable[str]) -> dict[str, RawValue]: ...
+
+    def write(self, values: Mapping[str, RawValue]) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class PlcStatus:
+    """One status read, in engineering units."""
+
+    state: State
+    alarm_code: int
+    command_ack_seq: int
+    command_result: CommandResult
+    plc_heartbeat: int
+    job_id_active: int
+    cells_done: int
+    culled_ok: int
+    cull_failed: int
+    replanted_ok: int
+    replant_failed: int
+    supply_remaining: int
+    x_mm: float
+    y_mm: float
+    z_mm: float
+    capture_seq: int
+    station_capture_seq: int
+    t_s: float  # host monotonic time of the read
+
+    @property
+    def alarm_name(self) -> str:
+        info = ALARM_BY_CODE.get(self.alarm_code)
+        return info.name if info else f"UNKNOWN_{self.alarm_code}"
+
+
+@dataclass(frozen=True)
+class CellResults:
+    done: frozenset[int]
+    cull_failed: frozenset[int]
+    replant_failed: frozenset[int]
+
+    @property
+    def ok(self) -> frozenset[int]:
+        return self.done - self.cull_failed - self.replant_failed
+
+
+def _enum(enum_type, value: int):
+    try:
+        return enum_type(value)
+    except ValueError:
+        return value
+
+
+def status_from_raw(raw: Mapping[str, RawValue], t_s: float) -> PlcStatus:
+    return PlcStatus(
+        state=_enum(State, int(raw["state"])),
+        alarm_code=int(raw["alarm_code"]),
+        command_ack_seq=int(raw["command_ack_seq"]),
+        command_result=_enum(CommandResult, int(raw["command_result"])),
+        plc_heartbeat=int(raw["plc_heartbeat"]),
+        job_id_active=int(raw["job_id_active"]),
+        cells_done=int(raw["cells_done"]),
+        culled_ok=int(raw["culled_ok"]),
+        cull_failed=int(raw["cull_failed"]),
+        replanted_ok=int(raw["replanted_ok"]),
+        replant_failed=int(raw["replant_failed"]),
+        supply_remaining=int(raw["supply_remaining"]),
+        x_mm=point("x_pos").from_raw(int(raw["x_pos"])),
+        y_mm=point("y_pos").from_raw(int(raw["y_pos"])),
+        z_mm=point("z_pos").from_raw(int(raw["z_pos"])),
+        capture_seq=int(raw["capture_seq"]),
+        station_capture_seq=int(raw["station_capture_seq"]),
+        t_s=t_s,
+    )
+
+
+class PlcClient:
+    """Typed methods over one transport. Not thread-safe by itself: one lock serialises callers."""
+
+    def __init__(self, io: PointIO, *, command_timeout_s: float = 5.0, poll_s: float = 0.005):
+        self.io = io
+        self.command_timeout_s = command_timeout_s
+        self.poll_s = poll_s
+        self._lock = threading.RLock()
+        self._seq: int | None = None
+        self._heartbeat = 0
+        self._heartbeat_thread: threading.Thread | None = None
+        self._heartbeat_stop = threading.Event()
+        self._last_plc_heartbeat: tuple[int, float] | None = None
+
+    @property
+    def description(self) -> str:
+        return self.io.description
+
+    # ---- reads --------------------------------------------------------------------------
+    def check_contract(self) -> None:
+        """Refuse to work with a PLC of another contract version or word order, with a message that says which."""
+        raw = self._read(["word_order_probe", "contract_version"])
+        if raw["word_order_probe"] != WORD_ORDER_PROBE:
+            raise BusError(f"{self.description}: word-order probe reads 0x{raw['word_order_probe']:08X}, expected "
+                           f"0x{WORD_ORDER_PROBE:08X}: the PLC uses the other word order (set word_order= in the URL)")
+        if raw["contract_version"] != CONTRACT_VERSION:
+            raise BusError(f"{self.description}: PLC speaks contract version {raw['contract_version']}, "
+                           f"this host {CONTRACT_VERSION}")
+
+    def read_status(self) -> PlcStatus:
+        raw = self._read(STATUS_POINTS)
+        now = time.monotonic()
+        beat = int(raw["plc_heartbeat"])
+        if self._last_plc_heartbeat is None or self._last_plc_heartbeat[0] != beat:
+            self._last_plc_heartbeat = (beat, now)
+        return status_from_raw(raw, now)
+
+    def plc_heartbeat_age_s(self) -> float:
+        """Seconds since plc_heartbeat was last seen to change (by read_status); inf before the first read."""
+        if self._last_plc_heartbeat is None:
+            return float("inf")
+        return time.monotonic() - self._last_plc_heartbeat[1]
+
+    def read_inputs(self) -> dict[str, bool]:
+        return {name: bool(value) for name, value in self._read(INPUT_POINTS).items()}
+
+    def read_estop(self) -> bool:
+        return bool(self._read(["estop"])["estop"])
+
+    def read_parameters(self) -> dict[str, float]:
+        raw = self._read(PARAMETER_POINTS)
+        return {name: point(name).from_raw(int(value)) for name, value in raw.items()}
+
+    def read_cell_results(self) -> CellResults:
+        raw = self._read(CELL_BITMAPS)
+        return CellResults(*(frozenset(raw[name]) for name in CELL_BITMAPS))
+
+    def read_points(self, names: Iterable[str]) -> dict[str, RawValue]:
+        return self._read(list(names))
+
+    def _read(self, names) -> dict[str, RawValue]:
+        with self._lock:
+            return self.io.read(names)
+
+    # ---- writes -------------------------------------------------------------------------
+    def write_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> None:
+        """Stage a job: the mask is cleared first so a smaller tray never meets the old mask's bits."""
+        cells = frozenset(cells)
+        with self._lock:
+            self.io.write({"cull_mask": frozenset()})
+            self.io.write({"tray_rows": rows, "tray_cols": cols})
+            self.io.write({"cull_mask": cells})
+            self.io.write({"job_id": job_id})
+
+    def submit_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> CommandResult:
+        """Stage the job and start it; returns the PLC's answer (ACCEPTED or why not)."""
+        self.write_job(job_id, rows, cols, cells)
+        return self.send_command(Command.START_JOB)
+
+    def set_parameters(self, **values_mm: float) -> None:
+        """x_speed=..., picking_depth=... in the contract's engineering units (mm/s, mm, %)."""
+        unknown = set(values_mm) - set(PARAMETER_POINTS)
+        if unknown:
+            raise BusError(f"unknown parameter {sorted(unknown)[0]!r}; known: {', '.join(PARAMETER_POINTS)}")
+        with self._lock:
+            self.io.write({name: point(name).to_raw(value) for name, value in values_mm.items()})
+
+    def jog(self, axis: str | Axis, distance_mm: float) -> CommandResult:
+        axis = Axis[axis.upper()] if isinstance(axis, str) else Axis(axis)
+        with self._lock:
+            self.io.write({"jog_axis": int(axis), "jog_distance": point("jog_distance").to_raw(distance_mm)})
+            return self.send_command(Command.JOG)
+
+    def set_estop(self, on: bool) -> None:
+        with self._lock:
+            self.io.write({"estop": int(bool(on))})
+
+    def send_command(self, command: Command, *, timeout_s: float | None = None) -> CommandResult:
+        """Write command + a new sequence number in one request, then wait for the PLC's echo and return its result."""
+        timeout_s = self.command_timeout_s if timeout_s is None else timeout_s
+        with self._lock:
+            seq = self._next_seq()
+            try:
+                self.io.write({"command": int(command), "command_seq": seq})
+            except BusTimeout:
+                pass  # the write may have landed: the echo below tells (a write is never sent twice)
+            deadline = time.monotonic() + timeout_s
+            while True:
+                raw = self.io.read(["command_ack_seq", "command_result"])
+                if raw["command_ack_seq"] == seq:
+                    return _enum(CommandResult, int(raw["command_result"]))
+                if time.monotonic() > deadline:
+                    raise BusTimeout(f"{self.description}: {command.name} (seq {seq}) not acknowledged in {timeout_s:g} s")
+                time.sleep(self.poll_s)
+
+    def _next_seq(self) -> int:
+        if self._seq is None:
+            self._seq = int(self.io.read(["command_ack_seq"])["command_ack_seq"])
+        self._seq = (self._seq + 1) & 0xFFFF or 1
+        return self._seq
+
+    # ---- heartbeat ----------------------------------------------------------------------
+    def heartbeat(self) -> None:
+        """Change host_heartbeat once (the PLC's watchdog wants a change every bus.host_heartbeat_timeout_s)."""
+        with self._lock:
+            self._heartbeat = (self._heartbeat + 1) & 0xFFFF
+            self.io.write({"host_heartbeat": self._heartbeat})
+
+    def start_heartbeat(self, interval_s: float = 0.5) -> None:
+        """Keep the heartbeat going from a thread; bus errors are survived (the link may come back)."""
+        if self._heartbeat_thread is not None:
+            return
+        self._heartbeat_stop.clear()
+
+        def beat() -> None:
+            while not self._heartbeat_stop.wait(interval_s):
+                try:
+                    self.heartbeat()
+                except BusError:
+                    pass
+
+        self._heartbeat_thread = threading.Thread(target=beat, name="host-heartbeat", daemon=True)
+        self._heartbeat_thread.start()
+
+    def stop_heartbeat(self) -> None:
+        self._heartbeat_stop.set()
+        if self._heartbeat_thread is not None:
+            self._heartbeat_thread.join(2)
+            self._heartbeat_thread = None
+
+    # ---- lifetime -----------------------------------------------------------------------
+    def wait_for(self, predicate, *, timeout_s: float, poll_s: float = 0.02) -> PlcStatus:
+        """Poll read_status until predicate(status) holds; BusTimeout with the last status otherwise."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            status = self.read_status()
+            if predicate(status):
+                return status
+            if time.monotonic() > deadline:
+                raise BusTimeout(f"{self.description}: condition not met in {timeout_s:g} s; last state "
+                                 f"{getattr(status.state, 'name', status.state)}, alarm {status.alarm_name}")
+            time.sleep(poll_s)
+
+    def close(self) -> None:
+        self.stop_heartbeat()
+        self.io.close()
+
+    def __enter__(self) -> PlcClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
