@@ -8,13 +8,23 @@ tools. A test regenerates it and fails if the checked-in copy drifts from the ma
 from __future__ import annotations
 
 import io
+import struct
 from pathlib import Path
 
 from canopen import objectdictionary as od_mod
 from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 from canopen.objectdictionary.eds import export_eds
 
-from core.contract.points import CANOPEN_TYPE, CONTRACT_VERSION, PDOS, POINTS, TPDO_EVENT_TIMER_MS, Point
+from core.contract.points import (
+    CANOPEN_TYPE,
+    CONTRACT_VERSION,
+    PDOS,
+    POINTS,
+    TPDO_EVENT_TIMER_MS,
+    Point,
+    bytes_to_cells,
+    cells_to_bytes,
+)
 
 EDS_PATH = Path(__file__).with_name("cullreplant.eds")
 HEARTBEAT_PRODUCER_MS = 100
@@ -164,3 +174,39 @@ SDO_ABORT = {
     "busy": 0x08000022,  # data cannot be transferred because of the present device state
     "length": 0x06070010,
 }
+
+
+# ---- values on CAN: little-endian raw integers, bitmaps as OCTET_STRINGs (both sides use these) -----------
+_STRUCT = {"u16": "H", "i16": "h", "u32": "I", "i32": "i", "bool": "B"}
+
+
+def pdo_struct(points) -> struct.Struct:
+    """The byte layout of a PDO carrying these points in this order."""
+    return struct.Struct("<" + "".join(_STRUCT[p.type] for p in points))
+
+
+def encode_value(p: Point, raw) -> bytes:
+    if p.type == "bitmap":
+        return cells_to_bytes(raw, p.count * 2)
+    return struct.pack("<" + _STRUCT[p.type], int(raw))
+
+
+def decode_value(p: Point, data: bytes):
+    """Raw value from an SDO's bytes; ValueError when the length does not fit the point."""
+    if p.type == "bitmap":
+        if len(data) > p.count * 2:
+            raise ValueError(f"{p.name}: {len(data)} bytes, at most {p.count * 2}")
+        return bytes_to_cells(data)
+    size = struct.calcsize(_STRUCT[p.type])
+    if len(data) != size:
+        raise ValueError(f"{p.name}: {len(data)} bytes, expected {size}")
+    return struct.unpack("<" + _STRUCT[p.type], data)[0]
+
+
+def pdo_values(points, values) -> tuple:
+    """Raw values ready for pdo_struct().pack (signed stay signed, unsigned wrap to their width)."""
+    out = []
+    for p in points:
+        raw = int(values[p.name])
+        out.append(raw if p.type.startswith("i") else raw & (0xFFFF if p.count == 1 else 0xFFFFFFFF))
+    return tuple(out)

@@ -149,7 +149,11 @@ class PlcClient:
         return status_from_raw(raw, now)
 
     def plc_heartbeat_age_s(self) -> float:
-        """Seconds since plc_heartbeat was last seen to change (by read_status); inf before the first read."""
+        """Seconds since the PLC last showed life: its CANopen heartbeat, or (Modbus) plc_heartbeat seen changing by
+        read_status; inf before the first."""
+        link_age = getattr(self.io, "heartbeat_age_s", None)
+        if link_age is not None:
+            return link_age()
         if self._last_plc_heartbeat is None:
             return float("inf")
         return time.monotonic() - self._last_plc_heartbeat[1]
