@@ -26,11 +26,11 @@ class Command:
 
 COMMANDS: tuple[Command, ...] = (
     Command("demo", "run emulator, host and dashboard together on embedded defaults", None, 8),
-    Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", None, 6),
+    Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", "cullreplant.commands.emulator", 6),
     Command("host", "run the host: camera, classifier, job over the bus, records", None, 8),
     Command("web", "run the operator's dashboard", None, 9),
-    Command("classify", "classify the cells of a tray image", None, 3),
-    Command("dataset", "build a cell-image data set from rendered scenes or photographs", None, 4),
+    Command("classify", "classify the cells of a tray image", "cullreplant.commands.classify", 3),
+    Command("dataset", "build a cell-image data set from rendered scenes or photographs", "cullreplant.commands.dataset", 4),
     Command("train", "train the EfficientNet-CBAM cell classifier", "cullreplant.commands.train", 4),
     Command("eval", "evaluate a classifier checkpoint on a data set", "cullreplant.commands.eval", 4),
     Command("tray", "print a tray's cells with their centres (tray mm, machine mm when taught)", "cullreplant.commands.tray", 2),
