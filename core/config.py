@@ -239,13 +239,22 @@ class CameraConfig:
 class ClassifierConfig:
     """Which method classifies the cells and with what standard."""
 
-    method: str = opt("cnn", choices=("cnn", "threshold"))
+    method: str = opt("threshold", choices=("cnn", "threshold"), doc="threshold until a trained CNN checkpoint ships")
     model_path: str = opt("classifier/models/default.pt", doc="checkpoint of the CNN (relative to the package)")
-    weak_area_fraction: float = opt(0.02, min=0, max=1, doc="threshold method: leaf area below this fraction of the cell is empty")
-    healthy_area_fraction: float = opt(0.12, min=0, max=1, doc="threshold method: leaf area at or above this is healthy")
+    weak_area_fraction: float = opt(
+        0.001, min=0, max=1, doc="threshold method: leaf area below this fraction of the cell opening is empty"
+    )
+    healthy_area_fraction: float = opt(0.035, min=0, max=1, doc="threshold method: leaf area at or above this is healthy")
     weak_area_mm2: float = opt(0.0, min=0, max=1e6, unit="mm^2", doc="operator's standard (0 = use the fraction)")
     healthy_area_mm2: float = opt(0.0, min=0, max=1e6, unit="mm^2", doc="operator's standard (0 = use the fraction)")
     cell_margin_pct: float = opt(0.0, min=-20, max=40, unit="%", doc="crop margin of each cell image")
+    confidence_softness: float = opt(0.35, min=0.01, max=5, doc="threshold method: uncertain band around a standard (ln area)")
+    leaf_exg_min: float = opt(30.0, min=0, max=255, doc="least excess green (2G-R-B) a leaf pixel has, floor under Otsu")
+    moss_green_min: float = opt(10.0, min=0, max=255, doc="non-leaf pixels whose G exceeds R and B by this much are moss")
+    opening_mm: float = opt(1.0, min=0, max=20, unit="mm", doc="side of the speck-removing opening (Agronomy 2022: 5x5 px)")
+    rectified_px_per_mm: float = opt(0.0, min=0, max=50, unit="px/mm", doc="scale of the top view (0 = the photograph's own)")
+    grid_refine_pitch: float = opt(0.3, min=0, max=0.45, doc="how far the cell grid may move to the walls, in pitches (0 = nominal)")
+    min_grid_contrast: float = opt(0.8, min=0, max=100, doc="wall evidence below which the image shows no tray")
 
     def validate(self) -> str | None:
         if self.weak_area_fraction > self.healthy_area_fraction:

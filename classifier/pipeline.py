@@ -1,0 +1,263 @@
+"""Tray image -> rectified tray -> cells -> leaf features -> classes: the one entry point.
+
+The host's camera loop, the dashboard's algorithm and picture tests, `cullreplant classify`
+and the CNN data-set builder all call `analyse_tray`, so they see the same region, the same
+cells and the same features (IEEE Access 2023: region of interest, split into cells, each
+cell then resized for the CNN; AgriEngineering 2024 and Agronomy 2022: leaf area by excess
+green, Otsu and opening, judged against a standard).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from classifier.errors import ImageError, MethodUnavailable, RoiError
+from classifier.features import cell_features, leaf_mask
+from classifier.grid import CellGrid, fit_grid
+from classifier.images import check_image
+from classifier.roi import choose_px_per_mm, full_corners, parse_roi, rectify
+from classifier.threshold import ThresholdStandard
+from core.config import ClassifierConfig
+from core.tray import TraySpec
+
+METHODS = ("threshold", "cnn")
+MIN_CELL_PX = 12  # a cell narrower than this in the rectified view holds no usable leaf
+
+
+@dataclass(frozen=True)
+class CellAnalysis:
+    row: int
+    col: int
+    index: int
+    box_px: tuple[int, int, int, int]  # x0, y0, x1, y1 of the cell opening in the rectified tray
+    image: np.ndarray = field(repr=False)  # BGR crop with the configured margin (a view into `rectified`)
+    features: dict[str, float]
+    cls: str
+    confidence: float
+    probabilities: dict[str, float]
+    centre_px: tuple[float, float]  # the cell's centre in the source image
+
+    def to_dict(self) -> dict:
+        extra = {k: round(v, 4) if isinstance(v, float) else v for k, v in self.features.items()
+                 if k not in ("leaf_area_px", "leaf_area_mm2")}
+        return {
+            "row": self.row,
+            "col": self.col,
+            "index": self.index,
+            "class": self.cls,
+            "confidence": round(self.confidence, 4),
+            "leaf_area_px": int(self.features["leaf_area_px"]),
+            "leaf_area_mm2": round(self.features["leaf_area_mm2"], 2),
+            "probabilities": {k: round(v, 4) for k, v in self.probabilities.items()},
+            "box_px": list(self.box_px),
+            "centre_px": [round(v, 1) for v in self.centre_px],
+            "features": extra,
+        }
+
+
+@dataclass(frozen=True)
+class TrayAnalysis:
+    spec: TraySpec
+    roi_corners_px: np.ndarray  # (4, 2) TL, TR, BR, BL of the tray's outer outline in the source image
+    rectified: np.ndarray = field(repr=False)  # BGR top view of the tray
+    mm_per_px: float  # of the rectified view
+    cells: list[CellAnalysis]  # row-major
+    timing_ms: dict[str, float]
+    method: str = "threshold"
+    roi_mode: str = "auto"
+    homography: np.ndarray = field(default=None, repr=False)  # 3x3 source px -> rectified px
+    leaf_threshold: float = 0.0  # the ExG level used for leaf pixels
+    grid_contrast: float = 0.0  # wall evidence of the fitted grid
+    standard_mm2: tuple[float, float] = (0.0, 0.0)  # threshold method: (weak, healthy) standards in force
+
+    def cell(self, row: int, col: int) -> CellAnalysis:
+        return self.cells[self.spec.index(row, col)]
+
+    def classes(self) -> list[str]:
+        return [c.cls for c in self.cells]
+
+    def to_dict(self) -> dict:
+        """The documented JSON of `cullreplant classify --json`."""
+        return {
+            "tray": {
+                "name": self.spec.name,
+                "rows": self.spec.rows,
+                "cols": self.spec.cols,
+                "roi": [[round(float(x), 1), round(float(y), 1)] for x, y in self.roi_corners_px],
+                "roi_mode": self.roi_mode,
+                "mm_per_px": round(self.mm_per_px, 5),
+                "rectified_px": [int(self.rectified.shape[1]), int(self.rectified.shape[0])],
+                "method": self.method,
+                "leaf_exg_threshold": round(self.leaf_threshold, 1),
+                "grid_contrast": round(self.grid_contrast, 2),
+                "standard_mm2": {"weak": round(self.standard_mm2[0], 1), "healthy": round(self.standard_mm2[1], 1)},
+            },
+            "cells": [c.to_dict() for c in self.cells],
+            "timing_ms": {k: round(v, 2) for k, v in self.timing_ms.items()},
+        }
+
+
+def analyse_tray(
+    image_bgr: np.ndarray,
+    spec: TraySpec,
+    *,
+    roi="auto",
+    method: str = "threshold",
+    config: ClassifierConfig | None = None,
+    cnn=None,
+    source: str = "image",
+) -> TrayAnalysis:
+    """Classify every cell of the tray in `image_bgr`.
+
+    roi: 'auto', 'full', 'x0,y0,x1,y1', eight corner numbers or a 4x2 array (see classifier.roi).
+    method: 'threshold' (leaf area against the standard) or 'cnn' (classifier.cnn; `cnn` may be
+    a loaded CellClassifier, else the checkpoint at config.model_path is loaded).
+    source: how the image is named in errors (a path, a camera URL)."""
+    config = config or ClassifierConfig()
+    if method not in METHODS:
+        raise MethodUnavailable(f"method {method!r} unknown; choose one of {', '.join(METHODS)}")
+    classifier = _cnn_classifier(cnn, config) if method == "cnn" else None
+    clock = _Clock()
+    image = check_image(image_bgr, source)
+    request = parse_roi(roi)
+    if request.mode == "auto":
+        from classifier.tray_finder import find_tray
+
+        corners = find_tray(image, spec, source=source)
+    elif request.mode == "full":
+        corners = full_corners(image)
+    else:
+        corners = request.corners
+    px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
+    _check_cell_size(spec, px_per_mm, source)
+    clock.lap("region")
+
+    view = rectify(image, corners, spec, px_per_mm)
+    clock.lap("warp")
+
+    grid = fit_grid(view.image, spec, px_per_mm, coverage=view.coverage, max_shift_pitch=config.grid_refine_pitch)
+    if grid.contrast < config.min_grid_contrast:
+        raise RoiError(
+            f"{source}: no {spec.rows}x{spec.cols} tray grid in the region {request.text()} "
+            f"(wall contrast {grid.contrast:.2f} < {config.min_grid_contrast:g}); check the tray spec and the roi"
+        )
+    boxes = _integer_boxes(grid, view.image.shape)
+    clock.lap("split")
+
+    mm_per_px = 1.0 / px_per_mm
+    region = (int(boxes[:, 0].min()), int(boxes[:, 1].min()), int(boxes[:, 2].max()), int(boxes[:, 3].max()))
+    leaf = leaf_mask(view.image, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm, region=region)
+    features = [cell_features(view.image, leaf, tuple(box), mm_per_px, config.moss_green_min) for box in boxes]
+    clock.lap("features")
+
+    crops = [_crop(view.image, box, config.cell_margin_pct) for box in boxes]
+    standard = ThresholdStandard.from_config(config, spec.cell_top_x_mm * spec.cell_top_y_mm)
+    if classifier is None:
+        verdicts = [standard.classify(f["leaf_area_mm2"]) for f in features]
+    else:
+        verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
+    centres = view.to_source(grid.centres_px)
+    cells = [
+        CellAnalysis(
+            row=cell.row,
+            col=cell.col,
+            index=cell.index,
+            box_px=tuple(int(v) for v in boxes[cell.index]),
+            image=crops[cell.index],
+            features=features[cell.index],
+            cls=verdicts[cell.index][0],
+            confidence=float(verdicts[cell.index][1]),
+            probabilities={k: float(v) for k, v in verdicts[cell.index][2].items()},
+            centre_px=(float(centres[cell.index, 0]), float(centres[cell.index, 1])),
+        )
+        for cell in spec.cells()
+    ]
+    clock.lap("classes")
+    return TrayAnalysis(
+        spec=spec,
+        roi_corners_px=np.asarray(corners, dtype=np.float64),
+        rectified=view.image,
+        mm_per_px=mm_per_px,
+        cells=cells,
+        timing_ms=clock.laps,
+        method=method,
+        roi_mode=request.mode if request.mode != "corners" else "manual",
+        homography=view.homography,
+        leaf_threshold=leaf.threshold,
+        grid_contrast=grid.contrast,
+        standard_mm2=(standard.weak_mm2, standard.healthy_mm2),
+    )
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.started = self.last = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = (now - self.last) * 1000
+        self.laps["total"] = (now - self.started) * 1000
+        self.last = now
+
+
+def _check_cell_size(spec: TraySpec, px_per_mm: float, source: str) -> None:
+    smallest = min(spec.cell_top_x_mm, spec.cell_top_y_mm) * px_per_mm
+    if smallest < MIN_CELL_PX:
+        raise ImageError(
+            f"{source}: the tray's cells would be {smallest:.0f} px across in this image; "
+            f"at least {MIN_CELL_PX} px are needed (a larger image, or a tray with fewer cells)"
+        )
+
+
+def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:
+    height, width = shape[:2]
+    boxes = np.rint(grid.boxes_px).astype(int)
+    boxes[:, [0, 2]] = np.clip(boxes[:, [0, 2]], 0, width)
+    boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, height)
+    boxes[:, 2] = np.maximum(boxes[:, 2], boxes[:, 0] + 1)
+    boxes[:, 3] = np.maximum(boxes[:, 3], boxes[:, 1] + 1)
+    return boxes
+
+
+def _crop(image: np.ndarray, box: np.ndarray, margin_pct: float) -> np.ndarray:
+    x0, y0, x1, y1 = (int(v) for v in box)
+    dx, dy = round((x1 - x0) * margin_pct / 100), round((y1 - y0) * margin_pct / 100)
+    height, width = image.shape[:2]
+    x0, x1 = max(0, x0 - dx), min(width, x1 + dx)
+    y0, y1 = max(0, y0 - dy), min(height, y1 + dy)
+    if x1 <= x0 or y1 <= y0:
+        x0, y0, x1, y1 = (int(v) for v in box)
+    return image[y0:y1, x0:x1]
+
+
+_LOADED: dict[str, object] = {}
+
+
+def _cnn_classifier(cnn, config: ClassifierConfig):
+    """The CNN to use: the one given, or the checkpoint at config.model_path (loaded once)."""
+    if cnn is not None:
+        return cnn
+    try:
+        from classifier.cnn.inference import CellClassifier
+    except ImportError as exc:
+        raise MethodUnavailable(
+            f"cnn method not available: classifier.cnn.inference cannot be imported ({exc}); use the threshold method"
+        ) from None
+    path = Path(config.model_path)
+    if not path.is_absolute():
+        package_root = Path(__file__).resolve().parents[1]
+        path = path if path.exists() else package_root / path
+    if not path.exists():
+        raise MethodUnavailable(
+            f"cnn method not available: no checkpoint at {path} (train one with `cullreplant train`, "
+            "set classifier.model_path, or use the threshold method)"
+        )
+    key = str(path.resolve())
+    if key not in _LOADED:
+        _LOADED[key] = CellClassifier.load(path)
+    return _LOADED[key]

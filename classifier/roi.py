@@ -1,0 +1,131 @@
+"""The tray region: how the operator names it, and the perspective warp to a top view.
+
+Modes (the `camera.roi` option, `--roi` of `cullreplant classify`):
+- `auto`: the tray is found in the image (`classifier.tray_finder`);
+- `full`: the image already is the rectified tray, edge to edge;
+- `x0,y0,x1,y1`: an axis-aligned box around the tray's outer edge;
+- `x,y,x,y,x,y,x,y`: the four outer corners TL, TR, BR, BL (e.g. from a calibration), in any
+  perspective; corners may lie outside the image when the tray is cut by its border.
+
+The region is always the tray's outer outline (the spec's outer_x_mm x outer_y_mm); a spec
+with rim_mm = 0 makes it the outline of the cell grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from classifier.errors import RoiError
+from core.tray import TraySpec
+
+MODES = ("auto", "full")
+MAX_RECTIFIED_SIDE_PX = 6000
+
+
+@dataclass(frozen=True)
+class RoiRequest:
+    mode: str  # "auto", "full" or "corners"
+    corners: np.ndarray | None = None  # (4, 2) float: TL, TR, BR, BL in image px
+
+    def text(self) -> str:
+        if self.corners is None:
+            return self.mode
+        return ",".join(f"{v:g}" for v in self.corners.ravel())
+
+
+def parse_roi(value) -> RoiRequest:
+    """A RoiRequest from text ('auto', 'full', 'x0,y0,x1,y1', eight numbers), 4 or 8 numbers, or a 4x2 array."""
+    if isinstance(value, RoiRequest):
+        return value
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text in MODES:
+            return RoiRequest(text)
+        try:
+            numbers = [float(part) for part in text.replace(";", ",").replace(" ", ",").split(",") if part]
+        except ValueError:
+            raise RoiError(f"roi {value!r}: expected auto, full, x0,y0,x1,y1 or x,y,x,y,x,y,x,y (TL TR BR BL)") from None
+    else:
+        try:
+            numbers = [float(v) for v in np.asarray(value, dtype=float).ravel()]
+        except (TypeError, ValueError):
+            raise RoiError(f"roi {value!r}: expected 4 or 8 numbers") from None
+    if not all(np.isfinite(numbers)):
+        raise RoiError(f"roi {value!r}: numbers must be finite")
+    if len(numbers) == 4:
+        x0, y0, x1, y1 = numbers
+        if x1 <= x0 or y1 <= y0:
+            raise RoiError(f"roi {value!r}: box x0,y0,x1,y1 needs x1 > x0 and y1 > y0")
+        return RoiRequest("corners", np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64))
+    if len(numbers) == 8:
+        corners = np.array(numbers, dtype=np.float64).reshape(4, 2)
+        problem = corner_problem(corners)
+        if problem:
+            raise RoiError(f"roi {value!r}: {problem}")
+        return RoiRequest("corners", corners)
+    raise RoiError(f"roi {value!r}: expected auto, full, 4 numbers (x0,y0,x1,y1) or 8 (TL TR BR BL corners), got {len(numbers)}")
+
+
+def corner_problem(corners: np.ndarray) -> str | None:
+    """Why four corners cannot be a tray seen from above (None if they can)."""
+    # image y points down: TL -> TR -> BR -> BL turns clockwise on screen, i.e. every cross product > 0
+    turns = []
+    for i in range(4):
+        (ax, ay), (bx, by), (cx, cy) = corners[i], corners[(i + 1) % 4], corners[(i + 2) % 4]
+        turns.append(float((bx - ax) * (cy - by) - (by - ay) * (cx - bx)))
+    if all(t < 0 for t in turns):
+        return "corners go anticlockwise; give them as TL, TR, BR, BL"
+    if not all(t > 0 for t in turns):
+        return "corners do not form a convex quadrilateral in the order TL, TR, BR, BL"
+    if cv2.contourArea(corners.astype(np.float32)) < 16:
+        return "the quadrilateral is too small"
+    return None
+
+
+def full_corners(image: np.ndarray) -> np.ndarray:
+    height, width = image.shape[:2]
+    return np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float64)
+
+
+def choose_px_per_mm(corners: np.ndarray, spec: TraySpec, requested: float = 0.0) -> float:
+    """The requested scale, or (0) the photograph's own: the longer of each pair of opposite sides
+    over its length in mm, so the warp never throws resolution away, capped at MAX_RECTIFIED_SIDE_PX."""
+    if requested > 0:
+        scale = requested
+    else:
+        top, right, bottom, left = (float(np.linalg.norm(corners[(i + 1) % 4] - corners[i])) for i in range(4))
+        scale = max(max(top, bottom) / spec.outer_x_mm, max(left, right) / spec.outer_y_mm)
+    return min(scale, MAX_RECTIFIED_SIDE_PX / max(spec.outer_x_mm, spec.outer_y_mm))
+
+
+@dataclass(frozen=True)
+class Rectified:
+    image: np.ndarray  # BGR top view, outer_x_mm x outer_y_mm at px_per_mm
+    homography: np.ndarray  # 3x3, source image px -> rectified px
+    px_per_mm: float
+    coverage: np.ndarray | None  # uint8 255 where the view lies inside the photograph; None = everywhere
+
+    def to_source(self, points_px: np.ndarray) -> np.ndarray:
+        """Rectified px -> source image px."""
+        pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
+        return cv2.perspectiveTransform(pts, np.linalg.inv(self.homography)).reshape(-1, 2)
+
+
+def rectify(image: np.ndarray, corners: np.ndarray, spec: TraySpec, px_per_mm: float) -> Rectified:
+    """Warp the tray to a top view; parts of the tray beyond the image border come out black
+    and are marked in `coverage` so they are not read as walls or empty substrate."""
+    width = max(1, round(spec.outer_x_mm * px_per_mm))
+    height = max(1, round(spec.outer_y_mm * px_per_mm))
+    target = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float32)
+    homography = cv2.getPerspectiveTransform(corners.astype(np.float32), target)
+    top_view = cv2.warpPerspective(image, homography, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    coverage = None
+    img_h, img_w = image.shape[:2]
+    inside = (corners[:, 0] >= -0.5) & (corners[:, 0] <= img_w + 0.5) & (corners[:, 1] >= -0.5) & (corners[:, 1] <= img_h + 0.5)
+    if not inside.all():
+        ones = np.full((img_h, img_w), 255, dtype=np.uint8)
+        coverage = cv2.warpPerspective(ones, homography, (width, height), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+    return Rectified(top_view, homography.astype(np.float64), px_per_mm, coverage)

@@ -1,0 +1,122 @@
+"""`cullreplant classify IMAGE`: classify the cells of one tray image (the dashboard's picture test, from a shell)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from core.errors import UserError
+from cullreplant.commands.common import add_config_option, config_from
+
+_LETTERS = {"empty": "E", "weak": "W", "healthy": "H"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("image", metavar="IMAGE", help="image file, folder (first image), camera index, RTSP/MJPEG or snapshot URL")
+    parser.add_argument("--tray", metavar="SPEC", help="preset hole count or ROWSxCOLS (default: tray.spec of the configuration)")
+    parser.add_argument(
+        "--tray-mm", metavar="WxH", help="outer size of the tray in mm (default: tray.outer_x_mm x tray.outer_y_mm)"
+    )
+    parser.add_argument("--rim-mm", type=float, metavar="MM", help="outer edge to first cell wall (default: tray.rim_mm)")
+    parser.add_argument(
+        "--roi", metavar="ROI", help="auto, full, x0,y0,x1,y1 or x,y,x,y,x,y,x,y (TL TR BR BL) (default: camera.roi)"
+    )
+    parser.add_argument("--method", choices=("threshold", "cnn"), help="classifier (default: classifier.method)")
+    parser.add_argument("--weak-mm2", type=float, metavar="MM2", help="leaf area below which a cell is empty")
+    parser.add_argument("--healthy-mm2", type=float, metavar="MM2", help="leaf area from which a seedling is healthy")
+    parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    parser.add_argument("--overlay", metavar="OUT.png", help="write the rectified tray with each cell's box and leaf area")
+    parser.add_argument("--overlay-source", action="store_true", help="draw the overlay on the original photograph instead")
+    parser.add_argument("--bubbles", metavar="OUT.png", help="write the leaf-area bubble chart")
+    parser.add_argument("--timeout", type=float, metavar="S", help="camera/URL timeout (default: camera.timeout_s)")
+    add_config_option(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from core.typedconfig import build
+
+    config = config_from(args)
+    overrides = {}
+    if args.weak_mm2 is not None:
+        overrides["weak_area_mm2"] = args.weak_mm2
+    if args.healthy_mm2 is not None:
+        overrides["healthy_area_mm2"] = args.healthy_mm2
+    classifier_config = build(type(config.classifier), overrides, prefix="classifier.", base=config.classifier)
+    spec = _tray_spec(args, config)
+    for option, path in (("--overlay", args.overlay), ("--bubbles", args.bubbles)):
+        if path and Path(path).suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp"):
+            raise UserError(f"{option} {path}: give a .png (or .jpg) file name")
+
+    import cv2
+
+    from classifier.overlay import bubble_chart, draw_overlay
+    from classifier.pipeline import analyse_tray
+    from classifier.sources import open_source
+
+    source = open_source(args.image, timeout_s=args.timeout or config.camera.timeout_s)
+    try:
+        frame = source.read()
+    finally:
+        source.close()
+    analysis = analyse_tray(
+        frame.image_bgr,
+        spec,
+        roi=args.roi or config.camera.roi,
+        method=args.method or classifier_config.method,
+        config=classifier_config,
+        source=args.image,
+    )
+    culled = tuple(config.cull.classes)
+    if args.overlay:
+        picture = draw_overlay(analysis, culled=culled, source_bgr=frame.image_bgr if args.overlay_source else None)
+        _write(cv2, args.overlay, picture, "--overlay")
+    if args.bubbles:
+        _write(cv2, args.bubbles, bubble_chart(analysis, culled=culled), "--bubbles")
+    if args.json:
+        json.dump(analysis.to_dict(), sys.stdout, indent=1)
+        print()
+        return 0
+    _print_summary(analysis, culled)
+    return 0
+
+
+def _tray_spec(args: argparse.Namespace, config):
+    from core.tray import TraySpec, parse_tray_spec
+
+    base = parse_tray_spec(args.tray or config.tray.spec)
+    outer_x, outer_y = config.tray.outer_x_mm, config.tray.outer_y_mm
+    if args.tray_mm:
+        try:
+            outer_x, outer_y = (float(v) for v in args.tray_mm.lower().replace("×", "x").split("x"))
+        except ValueError:
+            raise UserError(f"--tray-mm {args.tray_mm!r}: expected WIDTHxHEIGHT in mm, e.g. 540x280") from None
+    rim = config.tray.rim_mm if args.rim_mm is None else args.rim_mm
+    return TraySpec.grid(base.rows, base.cols, outer_x_mm=outer_x, outer_y_mm=outer_y, rim_mm=rim, name=base.name)
+
+
+def _write(cv2, path: str, picture, option: str) -> None:
+    try:
+        ok = cv2.imwrite(path, picture)
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise UserError(f"{option} {path}: cannot write the image (does the folder exist?)")
+
+
+def _print_summary(analysis, culled: tuple[str, ...]) -> None:
+    spec = analysis.spec
+    counts = {name: 0 for name in _LETTERS}
+    for cell in analysis.cells:
+        counts[cell.cls] = counts.get(cell.cls, 0) + 1
+    print(
+        f"tray {spec.name} ({spec.rows}x{spec.cols}), roi {analysis.roi_mode}, method {analysis.method}, "
+        f"{analysis.mm_per_px:.3f} mm/px, {analysis.timing_ms['total']:.0f} ms"
+    )
+    print("row" + "".join(f"{c:>3}" for c in range(1, spec.cols + 1)))
+    for row in range(1, spec.rows + 1):
+        print(f"{row:>3}" + "".join(f"{_LETTERS.get(analysis.cell(row, c).cls, '?'):>3}" for c in range(1, spec.cols + 1)))
+    to_cull = [f"({c.row},{c.col})" for c in analysis.cells if c.cls in culled]
+    summary = ", ".join(f"{n} {name}" for name, n in counts.items())
+    print(f"{summary}; cull {len(to_cull)}: {' '.join(to_cull) or '-'}")
