@@ -174,18 +174,31 @@ class DiscardConfig:
 
 @dataclass(frozen=True)
 class ConveyorConfig:
-    """The belt that carries trays past the camera to the work station (along machine Y)."""
+    """The belt that carries trays past the camera (sensor 1) to the work station (sensor 2), along machine Y.
+
+    Belt positions are mm from the infeed end in the direction of travel. A tray's leading edge
+    is the first to meet a sensor; the cell grid starts `tray.rim_mm` behind it."""
 
     length_mm: float = opt(2500.0, min=500, max=20000, unit="mm")
-    speed_mm_s: float = opt(150.0, min=1, max=1000, unit="mm/s")
-    accel_mm_s2: float = opt(300.0, min=10, max=10000, unit="mm/s^2", doc="start and stop ramps")
-    min_gap_mm: float = opt(100.0, min=0, max=2000, unit="mm", doc="least gap between trays fed at the infeed")
+    speed_mm_s: float = opt(150.0, min=1, max=1000, unit="mm/s", doc="running speed")
+    accel_mm_s2: float = opt(300.0, min=10, max=10000, unit="mm/s^2", doc="start and stop ramps (drive setting)")
+    creep_speed_mm_s: float = opt(
+        50.0, min=0, max=1000, unit="mm/s", doc="approach speed into sensor 2 for a precise stop (0 = stop from full speed)"
+    )
+    creep_before_mm: float = opt(
+        30.0, min=0, max=2000, unit="mm", doc="slow to creep speed this far before a tracked tray is due at sensor 2"
+    )
+    min_gap_mm: float = opt(100.0, min=20, max=2000, unit="mm", doc="least gap between trays fed at the infeed (sensors need a gap)")
     sensor1_mm: float = opt(700.0, min=0, max=20000, unit="mm", doc="camera-station beam, from the infeed end")
-    sensor2_mm: float = opt(1700.0, min=0, max=20000, unit="mm", doc="work-station beam, from the infeed end")
-    camera_mm: float = opt(700.0, min=0, max=20000, unit="mm", doc="centre of the camera's view along the belt")
+    sensor2_mm: float = opt(1680.0, min=0, max=20000, unit="mm", doc="work-station beam, from the infeed end")
+    camera_mm: float = opt(560.0, min=0, max=20000, unit="mm", doc="centre of the camera's view along the belt")
     work_stop_mm: float = opt(1700.0, min=0, max=20000, unit="mm", doc="belt position the tray's leading grid edge stops at")
-    debounce_s: float = opt(0.02, min=0, max=1, unit="s")
-    jam_timeout_s: float = opt(30.0, min=1, max=600, unit="s", doc="a sensor not reached or cleared in this time is a jam")
+    direction: str = opt("+y", choices=("+y", "-y"), doc="machine direction the belt carries trays in")
+    debounce_s: float = opt(0.02, min=0, max=1, unit="s", doc="PLC input filter on both sensors")
+    jam_margin_mm: float = opt(
+        150.0, min=5, max=5000, unit="mm", doc="belt travel beyond the expected before a sensor not reached or cleared is a jam"
+    )
+    stall_timeout_s: float = opt(1.0, min=0.05, max=60, unit="s", doc="belt commanded to run but not moving this long is a jam")
     startup_run_s: float = opt(2.0, min=0, max=60, unit="s", doc="belt run at power-up (the paper's 2 s)")
 
     def validate(self) -> str | None:
@@ -194,7 +207,22 @@ class ConveyorConfig:
                 return f"{key} {getattr(self, key):g} must lie on the belt (< length_mm {self.length_mm:g})"
         if self.sensor1_mm >= self.sensor2_mm:
             return "sensor1_mm (camera station) must come before sensor2_mm (work station)"
+        if self.creep_speed_mm_s > self.speed_mm_s:
+            return f"creep_speed_mm_s {self.creep_speed_mm_s:g} exceeds speed_mm_s {self.speed_mm_s:g}"
+        needed = self.stop_distance_mm()
+        if self.work_stop_mm - self.sensor2_mm < needed:
+            approach = self.creep_speed_mm_s or self.speed_mm_s
+            return (
+                f"sensor2_mm {self.sensor2_mm:g} is {self.work_stop_mm - self.sensor2_mm:g} mm before work_stop_mm "
+                f"{self.work_stop_mm:g}; a stop from {approach:g} mm/s needs {needed:.1f} mm "
+                "(move sensor 2 upstream, or lower creep_speed_mm_s)"
+            )
         return None
+
+    def stop_distance_mm(self, scan_s: float = 0.05) -> float:
+        """Belt travel from the sensor 2 beam to standstill: input filter, a scan's latency, the ramp (at 80 %)."""
+        approach = self.creep_speed_mm_s or self.speed_mm_s
+        return approach * approach / (2 * 0.8 * self.accel_mm_s2) + approach * (self.debounce_s + scan_s)
 
 
 @dataclass(frozen=True)

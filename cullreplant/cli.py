@@ -36,7 +36,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("tray", "print a tray's cells with their centres (tray mm, machine mm when taught)", "cullreplant.commands.tray", 2),
     Command("pick-model", "predicted pick success from the paper's response surface", "cullreplant.commands.pick_model", 5),
     Command("protocol", "print the bus contract (point map) as JSON, Markdown or EDS", "cullreplant.commands.protocol", 6),
-    Command("conveyor", "print the conveyor's rule table", None, 7),
+    Command("conveyor", "print the conveyor's rule tables (--rules)", "cullreplant.commands.conveyor", 7),
     Command("passwd", "set the dashboard's operator password", None, 9),
     Command("bench", "run the benchmarks under bench/ and print their figures", "cullreplant.commands.bench", 2),
     Command("config", "show the effective configuration or check a file", "cullreplant.commands.config", 2),
