@@ -1,0 +1,290 @@
+"""Seedlings placed in their cells at their true size and drawn onto the rectified canvas.
+
+Placing scales a grown plant so that its rasterised leaf area is the truth's `size_frac` of the
+cell box, keeps a plant that should not cross inside its box (moving it towards the centre before
+shrinking it), and stretches one leaf over the wall when it should cross. Drawing works in a patch
+around the plant: soft shadow on the substrate, leaves in order with midribs, shadows of upper
+leaves on lower ones, margins darker than the blade; the plant's own mask gives its area.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from scene.plants import Plant, fall_over, hsv_to_bgr
+from scene.truth import CellTruth
+
+SHIFT_BITS = 4
+SHIFT = 1 << SHIFT_BITS
+FIT_LIMIT = 0.47  # a plant that should not cross stays within this share of the pitch from the cell centre
+
+
+@dataclass(frozen=True)
+class PlacedLeaf:
+    polygon_mm: np.ndarray
+    midrib_mm: np.ndarray
+    bgr: tuple[float, float, float]
+    length_mm: float
+    width_mm: float
+
+
+@dataclass(frozen=True)
+class PlacedPlant:
+    leaves: tuple[PlacedLeaf, ...]
+    stem_mm: np.ndarray  # polyline base -> apex
+    stem_width_mm: float
+    stem_bgr: tuple[float, float, float]
+    plug_mm: np.ndarray | None  # polygon of a fallen plug
+
+    def bounds_mm(self) -> tuple[float, float, float, float]:
+        points = [leaf.polygon_mm for leaf in self.leaves] + [self.stem_mm]
+        if self.plug_mm is not None:
+            points.append(self.plug_mm)
+        allpts = np.vstack(points)
+        return (*allpts.min(axis=0), *allpts.max(axis=0))
+
+
+def place(plant: Plant, scale_mm: float, origin_mm: tuple[float, float], px_per_mm: float) -> PlacedPlant:
+    """Plant units to tray millimetres: lean about the apex, scale, move the stem base to `origin_mm`."""
+    cos_tilt, ux, uy = plant.lean
+    apex = np.asarray(plant.apex)
+    direction = np.array([ux, uy])
+    origin = np.asarray(origin_mm, dtype=np.float64)
+    leaves = []
+    for leaf in plant.leaves:
+        samples = int(np.clip(leaf.length * scale_mm * px_per_mm / 3.0, 10, 48))
+        polygon, midrib = leaf.outline(samples)
+        out = []
+        for pts in (polygon, midrib):
+            along = pts @ direction
+            pts = pts - (1.0 - cos_tilt) * along[:, None] * direction[None, :] + apex
+            out.append(origin + scale_mm * pts)
+        width = 2 * leaf.shape.width * leaf.width_scale * leaf.length * scale_mm
+        leaves.append(PlacedLeaf(out[0], out[1], hsv_to_bgr(leaf.hsv), leaf.length * scale_mm, width))
+    stem = origin + scale_mm * np.array([[0.0, 0.0], apex])
+    return PlacedPlant(tuple(leaves), stem, plant.stem_width * scale_mm, hsv_to_bgr(plant.stem_hsv), None)
+
+
+@dataclass(frozen=True)
+class CellSite:
+    """Where a plant grows: its cell's centre, pitch box, opening and depth (tray mm)."""
+
+    centre_mm: tuple[float, float]
+    pitch_mm: tuple[float, float]
+    opening_mm: tuple[float, float]
+    depth_mm: float
+
+
+def realise(truth: CellTruth, plant: Plant, site: CellSite, px_per_mm: float, rng: np.random.Generator) -> PlacedPlant:
+    """The plant at its true size and place in the tray (millimetres)."""
+    centre_mm, pitch_mm = site.centre_mm, site.pitch_mm
+    target_px = truth.size_frac * pitch_mm[0] * pitch_mm[1] * px_per_mm**2
+    origin = (centre_mm[0] + truth.offset_mm[0], centre_mm[1] + truth.offset_mm[1])
+    unit_area = sum(_polygon_area(leaf.outline(24)[0]) for leaf in plant.leaves) * 0.85
+    scale = math.sqrt(target_px / px_per_mm**2 / max(unit_area, 1e-9))
+    for _ in range(2):
+        area = mask_area_px(place(plant, scale, origin, px_per_mm), px_per_mm)
+        scale *= math.sqrt(target_px / max(area, 1.0))
+    if truth.fallen:
+        return _fallen(plant, scale, site, px_per_mm, rng)
+    if truth.cross_dir_deg is not None:
+        plant = _stretch_across(plant, truth.cross_dir_deg, scale, origin, site, rng)
+        return place(plant, scale, origin, px_per_mm)
+    placed = place(plant, scale, origin, px_per_mm)
+    x0, y0, x1, y1 = placed.bounds_mm()
+    new_origin, shrink = [], 1.0
+    for axis, (low, high) in enumerate(((x0, x1), (y0, y1))):
+        limit = FIT_LIMIT * pitch_mm[axis]
+        below, above = origin[axis] - low, high - origin[axis]
+        lowest, highest = centre_mm[axis] - limit + below, centre_mm[axis] + limit - above
+        if lowest <= highest:
+            new_origin.append(float(np.clip(origin[axis], lowest, highest)))
+        else:
+            new_origin.append(centre_mm[axis] + (below - above) / 2 * (2 * limit / (below + above)))
+            shrink = min(shrink, 2 * limit / (below + above))
+    if shrink < 1.0 or tuple(new_origin) != origin:
+        # shrinking about the new origin keeps the plant inside because both extents scale together
+        placed = place(plant, scale * shrink, tuple(new_origin), px_per_mm)
+    return placed
+
+
+def _stretch_across(
+    plant: Plant,
+    cross_dir_deg: float,
+    scale: float,
+    origin: tuple[float, float],
+    site: CellSite,
+    rng: np.random.Generator,
+) -> Plant:
+    """Turn the plant's longest leaf towards the neighbour and lengthen it to reach past the wall."""
+    centre_mm, pitch_mm = site.centre_mm, site.pitch_mm
+    angle = math.radians(cross_dir_deg)
+    dx, dy = math.cos(angle), math.sin(angle)
+    apex = (origin[0] + scale * plant.apex[0], origin[1] + scale * plant.apex[1])
+    reach = []
+    for d, a, c, p in ((dx, apex[0], centre_mm[0], pitch_mm[0]), (dy, apex[1], centre_mm[1], pitch_mm[1])):
+        if abs(d) > 1e-6:
+            reach.append((p / 2 - math.copysign(1.0, d) * (a - c)) / abs(d))
+    edge_mm = min(reach)
+    over_mm = float(rng.uniform(0.08, 0.25)) * min(pitch_mm)
+    index = max(range(len(plant.leaves)), key=lambda i: plant.leaves[i].length)
+    leaf = plant.leaves[index]
+    length = (edge_mm + over_mm) / (leaf.foreshorten * scale)
+    stretched = replace(
+        leaf,
+        angle=angle - leaf.bend * 0.5,
+        length=max(length, leaf.length),
+        width_scale=leaf.width_scale * (leaf.length / max(length, leaf.length)) ** 0.8,
+    )
+    leaves = list(plant.leaves)
+    leaves[index] = stretched
+    return replace(plant, leaves=tuple(leaves))
+
+
+def _fallen(plant: Plant, scale: float, site: CellSite, px_per_mm: float, rng: np.random.Generator) -> PlacedPlant:
+    """The plug on its side across the cell, the seedling sticking out sideways from its top end."""
+    assert plant.fallen_dir is not None
+    d = np.asarray(plant.fallen_dir, dtype=np.float64)
+    n = np.array([-d[1], d[0]])
+    length = min(site.depth_mm, 0.75 * min(site.pitch_mm))
+    width = 0.7 * min(site.opening_mm)
+    centre = np.asarray(site.centre_mm) + d * length * float(rng.uniform(0.0, 0.2))
+    # a tapered plug: the cavity's shape, wide at the top end where the seedling stands
+    corners = [centre + sa * d * length / 2 + sb * n * width / 2 for sa, sb in ((-1, -0.55), (1, -1), (1, 1), (-1, 0.55))]
+    top_end = centre + d * length / 2
+    placed = place(fall_over(plant, rng), scale, tuple(top_end + d * 0.05 * length), px_per_mm)
+    stem = np.vstack([top_end, top_end + d * 0.05 * length])
+    return replace(placed, stem_mm=stem, plug_mm=np.array(corners))
+
+
+def _polygon_area(points: np.ndarray) -> float:
+    x, y = points[:, 0], points[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
+
+
+def _fixed(points_mm: np.ndarray, px_per_mm: float, origin_px: tuple[int, int]) -> np.ndarray:
+    """Tray mm to fixed-point canvas pixel coordinates for cv2's sub-pixel drawing."""
+    px = points_mm * px_per_mm - 0.5 - np.asarray(origin_px, dtype=np.float64)
+    return np.round(px * SHIFT).astype(np.int32).reshape(-1, 1, 2)
+
+
+def _patch(placed: PlacedPlant, px_per_mm: float, margin_px: int) -> tuple[int, int, int, int]:
+    x0, y0, x1, y1 = placed.bounds_mm()
+    return (
+        int(math.floor(x0 * px_per_mm)) - margin_px,
+        int(math.floor(y0 * px_per_mm)) - margin_px,
+        int(math.ceil(x1 * px_per_mm)) + margin_px + 1,
+        int(math.ceil(y1 * px_per_mm)) + margin_px + 1,
+    )
+
+
+def _stem_px(placed: PlacedPlant, px_per_mm: float) -> int:
+    return max(1, int(round(placed.stem_width_mm * px_per_mm)))
+
+
+def draw_mask(placed: PlacedPlant, px_per_mm: float, origin_px: tuple[int, int], size: tuple[int, int]) -> np.ndarray:
+    """The plant's own leaves and stem, anti-aliased, uint8 (255 inside)."""
+    mask = np.zeros((size[1], size[0]), np.uint8)
+    polys = [_fixed(leaf.polygon_mm, px_per_mm, origin_px) for leaf in placed.leaves]
+    cv2.fillPoly(mask, polys, 255, cv2.LINE_AA, SHIFT_BITS)
+    if len(placed.stem_mm) >= 2 and np.ptp(placed.stem_mm, axis=0).max() * px_per_mm >= 1.0:
+        cv2.polylines(
+            mask, [_fixed(placed.stem_mm, px_per_mm, origin_px)], False, 255, _stem_px(placed, px_per_mm), cv2.LINE_AA, SHIFT_BITS
+        )
+    return mask
+
+
+def mask_area_px(placed: PlacedPlant, px_per_mm: float) -> int:
+    x0, y0, x1, y1 = _patch(placed, px_per_mm, 1)
+    mask = draw_mask(placed, px_per_mm, (x0, y0), (x1 - x0, y1 - y0))
+    return int(np.count_nonzero(mask >= 128))
+
+
+@dataclass
+class DrawnPlant:
+    mask: np.ndarray  # uint8, 255 = own leaf, in the canvas window below
+    x0: int
+    y0: int
+
+
+def draw_plant(
+    canvas: np.ndarray,
+    placed: PlacedPlant,
+    px_per_mm: float,
+    light: tuple[float, float],
+    rng: np.random.Generator,
+    plug_texture=None,
+) -> DrawnPlant | None:
+    """Composite one plant onto the uint8 BGR canvas; returns its own mask clipped to the canvas."""
+    longest_px = max((leaf.length_mm for leaf in placed.leaves), default=1.0) * px_per_mm
+    shadow_px = np.array([-light[0], -light[1]]) * max(1.0, 0.06 * longest_px)
+    margin = int(abs(shadow_px).max() + 3 * max(1.0, 0.04 * longest_px)) + 3
+    x0, y0, x1, y1 = _patch(placed, px_per_mm, margin)
+    height, width = canvas.shape[:2]
+    cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+    if cx0 >= cx1 or cy0 >= cy1:
+        return None
+    size = (x1 - x0, y1 - y0)
+    origin = (x0, y0)
+    region = canvas[cy0:cy1, cx0:cx1].astype(np.float32)
+    window = (slice(cy0 - y0, cy1 - y0), slice(cx0 - x0, cx1 - x0))
+
+    if placed.plug_mm is not None and plug_texture is not None:
+        plug = np.zeros((size[1], size[0]), np.uint8)
+        cv2.fillPoly(plug, [_fixed(placed.plug_mm, px_per_mm, origin)], 255, cv2.LINE_AA, SHIFT_BITS)
+        plug_shadow = cv2.GaussianBlur(np.roll(plug, (int(shadow_px[1] * 2), int(shadow_px[0] * 2)), (0, 1)), (0, 0), 2.0)
+        region *= (1.0 - 0.5 * plug_shadow[window] / 255.0)[..., None]
+        texture = plug_texture(size, rng)[window[0], window[1]]
+        a = (plug[window] / 255.0)[..., None].astype(np.float32)
+        region += (texture - region) * a
+
+    mask = draw_mask(placed, px_per_mm, origin, size)
+    # Soft shadow of the whole plant on what lies below.
+    sigma = max(0.8, 0.035 * longest_px)
+    offset = np.float32([[1, 0, shadow_px[0]], [0, 1, shadow_px[1]]])
+    drop = cv2.GaussianBlur(cv2.warpAffine(mask, offset, size), (0, 0), sigma)
+    region *= (1.0 - 0.45 * drop[window] / 255.0)[..., None]
+
+    colour = np.zeros((size[1], size[0], 3), np.uint8)
+    zbuf = np.zeros((size[1], size[0]), np.uint8)
+    shade = np.zeros((size[1], size[0]), np.uint8)
+    stem_px = _stem_px(placed, px_per_mm)
+    if len(placed.stem_mm) >= 2:
+        cv2.polylines(
+            colour, [_fixed(placed.stem_mm, px_per_mm, origin)], False, placed.stem_bgr, stem_px + 1, cv2.LINE_8, SHIFT_BITS
+        )
+    for z, leaf in enumerate(placed.leaves, start=1):
+        poly = _fixed(leaf.polygon_mm, px_per_mm, origin)
+        leaf_px = leaf.width_mm * px_per_mm
+        edge = tuple(c * 0.86 for c in leaf.bgr) if leaf_px >= 10 else leaf.bgr
+        cv2.polylines(colour, [poly], True, edge, 2 if leaf_px >= 10 else 1, cv2.LINE_8, SHIFT_BITS)
+        cv2.fillPoly(colour, [poly], leaf.bgr, cv2.LINE_8, SHIFT_BITS)
+        if leaf_px >= 10:
+            vein = tuple(min(255.0, c * 1.12 + 12) for c in leaf.bgr)
+            cv2.polylines(
+                colour,
+                [_fixed(leaf.midrib_mm, px_per_mm, origin)],
+                False,
+                vein,
+                max(1, int(leaf_px * 0.05)),
+                cv2.LINE_AA,
+                SHIFT_BITS,
+            )
+        if z > 1:
+            shifted = poly + np.round(shadow_px * 0.6 * SHIFT).astype(np.int32)
+            cv2.fillPoly(shade, [shifted], z, cv2.LINE_8, SHIFT_BITS)
+        cv2.fillPoly(zbuf, [poly], z, cv2.LINE_8, SHIFT_BITS)
+    overlap = ((shade > zbuf) & (zbuf > 0)).astype(np.float32)
+    dome = cv2.GaussianBlur(mask, (0, 0), max(0.8, 0.06 * longest_px)).astype(np.float32) / 255.0
+    tone = 0.86 + 0.18 * dome
+    tone *= 1.0 - 0.22 * cv2.GaussianBlur(overlap, (0, 0), max(0.7, 0.02 * longest_px))
+    leaves = colour[window].astype(np.float32) * tone[window][..., None]
+    a = (mask[window].astype(np.float32) / 255.0)[..., None]
+    region += (leaves - region) * a
+    np.clip(region, 0, 255, out=region)
+    canvas[cy0:cy1, cx0:cx1] = region.astype(np.uint8)
+    return DrawnPlant(mask[window], cx0, cy0)

@@ -1,0 +1,187 @@
+"""render_tray: one seeded photograph of a tray with the exact truth of every cell.
+
+Random streams are split by purpose (tray texture, each cell's substrate, each plant, belt, sensor
+noise per frame), so re-rendering a tray after some cells changed keeps the rest of it identical:
+the bench world photographs the same tray before and after culling and replanting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.tray import TraySpec
+from scene.camera import make_view
+from scene.materials import MATERIAL_TABLE
+from scene.optics import background, expose, project
+from scene.params import SceneError, SceneParams
+from scene.plant_draw import CellSite, draw_plant, realise
+from scene.plants import grow
+from scene.tray_body import CellGrid, TrayLook, cell_window_px, paint_cavity, paint_moss, render_body, render_substrate
+from scene.truth import CellTruth
+
+_TRAY, _CELL, _PLANT, _BELT, _SENSOR = 1, 2, 3, 4, 5
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedScene:
+    """A photograph and its truth. Areas are in the rectified top view: the tray at `px_per_mm`,
+    origin at its outer top-left corner; a cell's box is its pitch rectangle (`cell_box_px`)."""
+
+    image: np.ndarray  # BGR uint8, as decoded from `jpeg` when compressed
+    spec: TraySpec
+    truth: tuple[CellTruth, ...]
+    params: SceneParams
+    seed: int
+    tray_corners_px: np.ndarray  # 4 x 2: outer TL, TR, BR, BL in image px
+    cell_centres_px: np.ndarray  # cells x 2, row-major
+    tray_to_image: np.ndarray  # 3 x 3 homography: tray mm -> image px
+    px_per_mm: float
+    own_leaf_area_px: np.ndarray  # cells; the seedling's own leaves, wherever they reach
+    green_in_box_px: np.ndarray  # cells; every leaf pixel inside the cell's box, neighbours' included
+    neighbour_crossing: np.ndarray  # cells, bool: a neighbour's leaf reaches into this cell's box
+    moss: np.ndarray  # cells, bool
+    jpeg: bytes  # the encoded photograph (b"" when jpeg_quality is 0)
+
+    @property
+    def mm_per_px(self) -> float:
+        return 1.0 / self.px_per_mm
+
+    @property
+    def own_leaf_area_mm2(self) -> np.ndarray:
+        return self.own_leaf_area_px / self.px_per_mm**2
+
+    @property
+    def green_in_box_mm2(self) -> np.ndarray:
+        return self.green_in_box_px / self.px_per_mm**2
+
+    @property
+    def rectified_size(self) -> tuple[int, int]:
+        """(width, height) of the rectified top view the areas refer to."""
+        return (int(math.ceil(self.spec.outer_x_mm * self.px_per_mm)), int(math.ceil(self.spec.outer_y_mm * self.px_per_mm)))
+
+    def cell_box_px(self, index: int) -> tuple[int, int, int, int]:
+        """A cell's pitch box in the rectified top view: (x0, y0, x1, y1), pixel ends exclusive."""
+        row0, col0 = divmod(index, self.spec.cols)
+        return cell_window_px(_grid_of(self.spec, self.params), row0, col0, self.px_per_mm)
+
+    def to_dict(self) -> dict:
+        """The truth as JSON-ready data (the image itself excluded)."""
+        return {
+            "tray": self.spec.to_dict(),
+            "seed": self.seed,
+            "image_size": [int(self.image.shape[1]), int(self.image.shape[0])],
+            "tray_corners_px": self.tray_corners_px.round(3).tolist(),
+            "mm_per_px": self.mm_per_px,
+            "cells": [
+                {
+                    "row": index // self.spec.cols + 1,
+                    "col": index % self.spec.cols + 1,
+                    "class": truth.cls,
+                    "stage_days": round(truth.stage_days, 2),
+                    "centre_px": self.cell_centres_px[index].round(3).tolist(),
+                    "own_leaf_area_px": int(self.own_leaf_area_px[index]),
+                    "own_leaf_area_mm2": round(float(self.own_leaf_area_mm2[index]), 2),
+                    "green_in_box_px": int(self.green_in_box_px[index]),
+                    "green_in_box_mm2": round(float(self.green_in_box_mm2[index]), 2),
+                    "neighbour_crossing": bool(self.neighbour_crossing[index]),
+                    "moss": bool(self.moss[index]),
+                    "fallen": truth.fallen,
+                }
+                for index, truth in enumerate(self.truth)
+            ],
+        }
+
+
+def _grid_of(spec: TraySpec, params: SceneParams) -> CellGrid:
+    return CellGrid.from_spec(spec, MATERIAL_TABLE[params.material])
+
+
+def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams = SceneParams(), seed: int = 0) -> RenderedScene:
+    """Render one photograph of `spec` holding `truth` (row-major, one per cell)."""
+    truth = tuple(truth)
+    if len(truth) != spec.cell_count:
+        raise SceneError(f"tray {spec.name} has {spec.cell_count} cells but {len(truth)} cell truths were given")
+    for index, cell in enumerate(truth):
+        if not isinstance(cell, CellTruth):
+            raise SceneError(f"cell truth {index} is a {type(cell).__name__}, not a CellTruth")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SceneError(f"seed must be a non-negative integer, got {seed!r}")
+    material = MATERIAL_TABLE[params.material]
+    view = make_view(spec, params)
+    scale = view.px_per_mm
+    grid = _grid_of(spec, params)
+    tray_rng = np.random.default_rng([seed, _TRAY])
+    look = TrayLook.draw(material, params.substrate_moisture_pct, tray_rng)
+    canvas, alpha = render_body(grid, material, look, view.canvas_size, scale, params.light_dir_deg, tray_rng)
+
+    for index, cell in enumerate(truth):
+        row0, col0 = divmod(index, spec.cols)
+        cell_rng = np.random.default_rng([seed, _CELL, index])
+        if not cell.plug or cell.fallen:
+            paint_cavity(canvas, grid, look, row0, col0, scale, cell_rng)
+        elif cell.moss > 0:
+            paint_moss(canvas, grid, row0, col0, cell.moss, scale, cell_rng)
+
+    count = spec.cell_count
+    own = np.zeros(count, np.int64)
+    crossing = np.zeros(count, bool)
+    leaf_mask = np.zeros(canvas.shape[:2], np.uint8)
+    boxes = [cell_window_px(grid, *divmod(i, spec.cols), scale) for i in range(count)]
+    angle = math.radians(params.light_dir_deg)
+    light = (math.cos(angle), math.sin(angle))
+
+    opening_mm = (2 * grid.half_open_mm[0], 2 * grid.half_open_mm[1])
+
+    def plug_texture(size, rng):
+        return render_substrate(look, size[0], size[1], scale, rng) * np.float32(0.9)
+
+    for index, cell in enumerate(truth):
+        if not cell.has_plant:
+            continue
+        row0, col0 = divmod(index, spec.cols)
+        plant_rng = np.random.default_rng(cell.plant_seed if cell.plant_seed is not None else [seed, _PLANT, index])
+        plant = grow(cell, plant_rng)
+        site = CellSite(grid.cell_centre_mm(row0, col0), grid.pitch_mm, opening_mm, spec.depth_mm)
+        placed = realise(cell, plant, site, scale, plant_rng)
+        drawn = draw_plant(canvas, placed, scale, light, plant_rng, plug_texture)
+        if drawn is None:
+            continue
+        solid = drawn.mask >= 128
+        own[index] = int(np.count_nonzero(solid))
+        h, w = drawn.mask.shape
+        window = leaf_mask[drawn.y0 : drawn.y0 + h, drawn.x0 : drawn.x0 + w]
+        np.maximum(window, drawn.mask, out=window)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r, c = row0 + dr, col0 + dc
+                if (dr or dc) and 0 <= r < spec.rows and 0 <= c < spec.cols:
+                    x0, y0, x1, y1 = boxes[r * spec.cols + c]
+                    sub = solid[max(y0 - drawn.y0, 0) : max(y1 - drawn.y0, 0), max(x0 - drawn.x0, 0) : max(x1 - drawn.x0, 0)]
+                    if sub.any():
+                        crossing[r * spec.cols + c] = True
+
+    green = np.array([np.count_nonzero(leaf_mask[y0:y1, x0:x1] >= 128) for x0, y0, x1, y1 in boxes], np.int64)
+    image = project(canvas, alpha, view, background(view, params, np.random.default_rng([seed, _BELT])))
+    image, jpeg = expose(image, view, params, np.random.default_rng([seed, _SENSOR, params.frame]))
+
+    centres_mm = [spec.centre_mm(c.row, c.col) for c in spec.cells()]
+    return RenderedScene(
+        image=image,
+        spec=spec,
+        truth=truth,
+        params=params,
+        seed=seed,
+        tray_corners_px=view.corners_px(),
+        cell_centres_px=view.project(centres_mm),
+        tray_to_image=view.tray_to_image,
+        px_per_mm=scale,
+        own_leaf_area_px=own,
+        green_in_box_px=green,
+        neighbour_crossing=crossing,
+        moss=np.array([c.moss > 0 and c.plug and not c.fallen for c in truth]),
+        jpeg=jpeg,
+    )

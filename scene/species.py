@@ -1,0 +1,71 @@
+"""Crops the renderer can grow, as data: habit, leaf shapes, colour range and how fast true leaves come.
+
+A tray holds one crop sown on one day, so `random_truth` picks one species per tray. Hues are
+OpenCV's (0..180, green = 60); the ranges span the yellow-green lettuce and arabidopsis rosettes of
+the real photographs to the dark and glaucous greens of pepper and cabbage, because a classifier
+trained only on one green fails on the next crop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class LeafShape:
+    """Half-width of a leaf along its axis (t: 0 at the base, 1 at the tip), as fractions of its length.
+
+    The blade spans t in [petiole, 1] and is u^a (1-u)^c scaled to `width` at its widest, with
+    a = bluntness * widest_at and c = bluntness * (1 - widest_at): bluntness 1 is an ellipse,
+    larger is more pointed, smaller is rounder. `notch` pulls the tip in (heart-shaped cotyledons),
+    `serration` and `teeth` cut the margin.
+    """
+
+    width: float
+    widest_at: float = 0.5
+    bluntness: float = 1.0
+    petiole: float = 0.0
+    petiole_width: float = 0.035
+    notch: float = 0.0
+    serration: float = 0.0
+    teeth: int = 0
+
+
+LEAF_SHAPES: dict[str, LeafShape] = {
+    "lanceolate": LeafShape(width=0.17, widest_at=0.42, bluntness=1.6, petiole=0.06),
+    "oval": LeafShape(width=0.28, widest_at=0.5, bluntness=1.0, petiole=0.05),
+    "round": LeafShape(width=0.42, widest_at=0.55, bluntness=0.8, petiole=0.08),
+    "ovate": LeafShape(width=0.30, widest_at=0.4, bluntness=1.3, petiole=0.12),
+    "obovate": LeafShape(width=0.36, widest_at=0.65, bluntness=0.9, petiole=0.10),
+    "spatulate": LeafShape(width=0.22, widest_at=0.68, bluntness=0.9, petiole=0.42, petiole_width=0.03),
+    "heart": LeafShape(width=0.50, widest_at=0.55, bluntness=0.7, petiole=0.12, notch=0.12),
+    "lobed": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.14, serration=0.35, teeth=5),
+    "serrate": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.10, serration=0.12, teeth=9),
+}
+
+
+@dataclass(frozen=True)
+class Species:
+    """How a crop looks from above as it grows."""
+
+    habit: str  # "rosette": flat leaves radiating on petioles; "upright": true leaves on top of the stem
+    cotyledon: str
+    true_leaf: str
+    hue: tuple[float, float]  # OpenCV hue range of healthy leaves
+    saturation: tuple[float, float]  # 0..255
+    value: tuple[float, float]  # 0..255
+    first_leaf_day: float  # first true leaf visible
+    days_per_leaf: float
+    max_true_leaves: int
+    cotyledon_length: float = 0.30  # at the cotyledon stage, relative to the later plant's leaf length
+    stem_visible: float = 0.3  # how much hypocotyl shows from above on a tilted plant (0..1)
+
+
+SPECIES: dict[str, Species] = {
+    "pepper": Species("upright", "lanceolate", "ovate", (54, 64), (130, 200), (95, 165), 12.0, 4.0, 5, 0.40),
+    "tomato": Species("upright", "lanceolate", "lobed", (50, 60), (120, 190), (95, 160), 10.0, 3.5, 5),
+    "lettuce": Species("rosette", "oval", "obovate", (38, 50), (120, 190), (150, 220), 10.0, 3.0, 8, 0.28),
+    "arabidopsis": Species("rosette", "round", "spatulate", (44, 54), (110, 180), (160, 225), 9.0, 2.5, 12, 0.22),
+    "cabbage": Species("upright", "heart", "serrate", (58, 70), (100, 160), (110, 175), 10.0, 4.0, 5),
+    "cucumber": Species("upright", "oval", "heart", (48, 58), (120, 190), (110, 180), 9.0, 4.5, 4),
+}

@@ -1,0 +1,340 @@
+"""The tray and its substrate in the rectified top view: walls, cell openings, slopes, shadows, peat, specks.
+
+The whole grid is described by one signed distance field to the nearest cell opening (negative
+inside), computed from two 1-D axis profiles so it costs a handful of array operations at any
+resolution; every region and shade (top surface, inner slope, substrate, cast shadow, ambient
+occlusion, plastic ridge highlight) is a function of it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import cv2
+import numpy as np
+
+from core.tray import TraySpec
+from scene.materials import SUBSTRATE, Material
+from scene.noise import fractal_noise, ramp, smooth_noise, smoothstep
+
+
+@dataclass(frozen=True)
+class CellGrid:
+    """Cell openings as rounded rectangles on the pitch grid, in tray millimetres."""
+
+    rows: int
+    cols: int
+    origin_mm: tuple[float, float]
+    pitch_mm: tuple[float, float]
+    half_open_mm: tuple[float, float]
+    radius_mm: float
+    inner_mm: float  # visible sloping wall inside the opening
+    outer_mm: tuple[float, float]
+    outer_radius_mm: float
+
+    @classmethod
+    def from_spec(cls, spec: TraySpec, material: Material) -> CellGrid:
+        pitch = (spec.pitch_x_mm, spec.pitch_y_mm)
+        tops = (spec.cell_top_x_mm, spec.cell_top_y_mm)
+        half_open = tuple(min(top, p * (1 - material.min_wall_frac)) / 2 for top, p in zip(tops, pitch, strict=True))
+        return cls(
+            rows=spec.rows,
+            cols=spec.cols,
+            origin_mm=spec.grid_origin_mm,
+            pitch_mm=pitch,
+            half_open_mm=half_open,
+            radius_mm=material.corner_radius_frac * min(half_open),
+            inner_mm=material.inner_wall_frac * min(pitch),
+            outer_mm=(spec.outer_x_mm, spec.outer_y_mm),
+            outer_radius_mm=min(8.0, 0.1 * min(spec.outer_x_mm, spec.outer_y_mm)),
+        )
+
+    def cell_centre_mm(self, row0: int, col0: int) -> tuple[float, float]:
+        """Centre of a cell, 0-based row and column."""
+        return (self.origin_mm[0] + (col0 + 0.5) * self.pitch_mm[0], self.origin_mm[1] + (row0 + 0.5) * self.pitch_mm[1])
+
+    def _axis_q(self, coords_mm: np.ndarray, axis: int) -> np.ndarray:
+        count = self.cols if axis == 0 else self.rows
+        pitch = self.pitch_mm[axis]
+        index = np.clip(np.floor((coords_mm - self.origin_mm[axis]) / pitch), 0, count - 1)
+        centre = self.origin_mm[axis] + (index + 0.5) * pitch
+        return (np.abs(coords_mm - centre) - (self.half_open_mm[axis] - self.radius_mm)).astype(np.float32)
+
+    def opening_sdf(self, xs_mm: np.ndarray, ys_mm: np.ndarray) -> np.ndarray:
+        """Signed distance (mm) to the nearest opening's edge at each (y, x) of the two axes; < 0 inside."""
+        return _rounded_sdf(self._axis_q(xs_mm, 0), self._axis_q(ys_mm, 1), self.radius_mm)
+
+    def outline_sdf(self, xs_mm: np.ndarray, ys_mm: np.ndarray) -> np.ndarray:
+        """Signed distance (mm) to the tray's outer outline; < 0 on the tray."""
+        half_x, half_y = self.outer_mm[0] / 2, self.outer_mm[1] / 2
+        r = self.outer_radius_mm
+        qx = (np.abs(xs_mm - half_x) - (half_x - r)).astype(np.float32)
+        qy = (np.abs(ys_mm - half_y) - (half_y - r)).astype(np.float32)
+        return _rounded_sdf(qx, qy, r)
+
+
+def _rounded_sdf(qx: np.ndarray, qy: np.ndarray, radius: float) -> np.ndarray:
+    outside = np.sqrt(np.maximum(qx, 0)[None, :] ** 2 + np.maximum(qy, 0)[:, None] ** 2)
+    inside = np.minimum(np.maximum(qx[None, :], qy[:, None]), 0)
+    outside += inside
+    outside -= np.float32(radius)
+    return outside
+
+
+def pixel_axes_mm(x0_px: int, y0_px: int, width: int, height: int, px_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Tray millimetres of the pixel centres of a canvas window."""
+    xs = (np.arange(x0_px, x0_px + width, dtype=np.float64) + 0.5) / px_per_mm
+    ys = (np.arange(y0_px, y0_px + height, dtype=np.float64) + 0.5) / px_per_mm
+    return xs, ys
+
+
+@dataclass(frozen=True)
+class TrayLook:
+    """Per-tray draws: the same tray model varies in colour and sheen from tray to tray."""
+
+    top_bgr: np.ndarray
+    sheen: float
+    peat_bgr: np.ndarray
+    perlite_cover: float
+    vermiculite_cover: float
+
+    @classmethod
+    def draw(cls, material: Material, moisture_pct: float, rng: np.random.Generator) -> TrayLook:
+        jitter = 1.0 + rng.normal(0.0, material.colour_jitter, 3) * np.array([1.0, 0.6, 1.0])
+        tint = rng.uniform(0.9, 1.1)
+        wet = float(np.clip((moisture_pct - 30.0) / 50.0, 0.0, 1.0))
+        peat = (1 - wet) * np.array(SUBSTRATE.peat_dry_bgr) + wet * np.array(SUBSTRATE.peat_wet_bgr)
+        peat = peat * rng.uniform(0.85, 1.2) * np.array([1.0, 1.0, tint])
+        return cls(
+            top_bgr=np.array(material.top_bgr) * jitter,
+            sheen=float(rng.uniform(*material.sheen)),
+            peat_bgr=peat,
+            perlite_cover=float(rng.uniform(*SUBSTRATE.perlite_cover)),
+            vermiculite_cover=float(rng.uniform(*SUBSTRATE.vermiculite_cover)),
+        )
+
+    @property
+    def inner_bgr(self) -> np.ndarray:
+        return self.top_bgr * 0.8
+
+
+def _coverage(d: np.ndarray, offset_mm: float, px_per_mm: float) -> np.ndarray:
+    """Anti-aliased share of each pixel inside the contour d = -offset_mm (d in mm, < 0 inside)."""
+    out = d * np.float32(-px_per_mm)
+    out += np.float32(0.5 - offset_mm * px_per_mm)
+    np.clip(out, 0.0, 1.0, out=out)
+    return out
+
+
+def render_body(
+    grid: CellGrid,
+    material: Material,
+    look: TrayLook,
+    canvas_size: tuple[int, int],
+    px_per_mm: float,
+    light_dir_deg: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The empty tray filled with substrate: (BGR uint8 canvas, alpha float32 of the tray outline).
+
+    Built as four weight fields (tray material, neutral grey light, peat, vermiculite) combined
+    into colour by one 3x4 matrix, so the cost is a few dozen single-channel passes.
+    """
+    width, height = canvas_size
+    angle = math.radians(light_dir_deg)
+    shadow_mm = material.shadow_frac * min(grid.pitch_mm)
+    sx, sy = (int(round(c * shadow_mm * px_per_mm)) for c in (math.cos(angle), math.sin(angle)))
+    pad_x, pad_y = abs(sx), abs(sy)
+    xs, ys = pixel_axes_mm(-pad_x, -pad_y, width + 2 * pad_x, height + 2 * pad_y, px_per_mm)
+    d_all = grid.opening_sdf(xs, ys)
+    d = np.ascontiguousarray(d_all[pad_y : pad_y + height, pad_x : pad_x + width])
+    d_lit = d_all[pad_y + sy : pad_y + sy + height, pad_x + sx : pad_x + sx + width]  # d towards the light
+    inner = grid.inner_mm
+    f32 = np.float32
+
+    t_open = _coverage(d, 0.0, px_per_mm)
+    t_sub = _coverage(d, inner, px_per_mm)
+    # substrate: shadow where the way towards the light runs into the wall, occlusion against every wall
+    w_sub = ramp(d_lit, -inner - 0.35 * shadow_mm, -inner + 0.35 * shadow_mm)
+    w_sub *= f32(-0.45)
+    w_sub += f32(1.0)
+    occlusion = d + f32(inner)
+    occlusion *= f32(1.0 / (0.12 * min(grid.pitch_mm)))
+    occlusion += f32(1.0)
+    np.clip(occlusion, 0.0, 1.0, out=occlusion)
+    occlusion *= occlusion
+    occlusion *= f32(-material.ambient_occlusion)
+    occlusion += f32(1.0)
+    w_sub *= occlusion
+    w_sub *= t_sub
+
+    # the sloping inner wall: darker further down, brighter where it faces the light
+    w_slope = t_open - t_sub
+    facing = d - d_lit
+    facing *= f32(1.0 / shadow_mm)
+    np.clip(facing, -1.0, 1.0, out=facing)
+    deep = d * f32(-1.0 / max(inner, 1.0 / px_per_mm))
+    np.clip(deep, 0.0, 1.0, out=deep)
+    slope_tone = facing * f32(0.2)
+    slope_tone += f32(1.0)
+    slope_tone *= f32(1.0) - f32(0.45) * deep
+    slope_tone *= f32(material.inner_tone)
+
+    w_top = f32(1.0) - t_open
+    top_tone, top_light = render_top(grid, material, look, d, width, height, px_per_mm, rng)
+    w_material = w_top * top_tone
+    w_material += w_slope * slope_tone
+    neutral = w_top * top_light
+    if material.gloss > 0:
+        glint = np.clip(facing, 0.0, 1.0)
+        glint *= f32(1.0) - deep
+        glint *= w_slope
+        glint *= f32(material.gloss * (30.0 + 0.5 * look.sheen))
+        neutral += glint
+
+    s = SUBSTRATE
+    peat_tone = fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
+    peat_tone *= f32(0.16)
+    grain = smooth_noise(rng, width, height, s.grain_mm * px_per_mm)
+    peat_tone += f32(0.22) * grain
+    peat_tone += f32(1.0)
+    np.clip(peat_tone, 0.35, 1.8, out=peat_tone)
+    specks = smooth_noise(rng, width, height, s.perlite_mm * px_per_mm, channels=2)
+    perlite = ramp(specks[..., 0], _quantile(look.perlite_cover), _quantile(look.perlite_cover) + 0.45)
+    vermiculite = ramp(specks[..., 1], _quantile(look.vermiculite_cover), _quantile(look.vermiculite_cover) + 0.45)
+    peat_tone *= np.maximum(f32(1.0) - perlite - vermiculite, f32(0.0))
+    w_peat = peat_tone * w_sub
+    grain *= f32(0.12)
+    grain += f32(0.85)
+    perlite *= grain
+    perlite *= w_sub
+    neutral += perlite * f32(np.mean(s.perlite_bgr))
+    vermiculite *= grain
+    w_verm = vermiculite * w_sub
+
+    weights = cv2.merge([w_material, neutral, w_peat, w_verm])
+    mix = np.column_stack([look.top_bgr, np.ones(3), look.peat_bgr, np.asarray(s.vermiculite_bgr)]).astype(np.float32)
+    canvas = cv2.convertScaleAbs(cv2.transform(weights, mix))
+    alpha = np.clip(0.5 - grid.outline_sdf(xs[pad_x : pad_x + width], ys[pad_y : pad_y + height]) * px_per_mm, 0.0, 1.0)
+    return canvas, alpha
+
+
+def _quantile(cover: float) -> float:
+    """Threshold of a unit normal field that a share `cover` of it exceeds."""
+    return NormalDist().inv_cdf(1.0 - cover)
+
+
+def render_top(
+    grid: CellGrid,
+    material: Material,
+    look: TrayLook,
+    d: np.ndarray,
+    width: int,
+    height: int,
+    px_per_mm: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray | float, np.ndarray]:
+    """The tray's upper surface as (tone, added light): foam beads, or smooth plastic with sheen and ridge highlights."""
+    f32 = np.float32
+    if material.bead_mm > 0:
+        beads = smooth_noise(rng, width, height, material.bead_mm * px_per_mm * 0.6)
+        tone = ramp(np.abs(beads), 0.0, 0.45)
+        tone *= f32(0.10)
+        tone += f32(0.90)
+    else:
+        tone = f32(1.0)
+    light = smooth_noise(rng, width // 8 + 2, height // 8 + 2, 40.0 * px_per_mm / 8)
+    light = cv2.resize(light * f32(0.2 * look.sheen) + f32(look.sheen), (width, height), interpolation=cv2.INTER_LINEAR)
+    if material.gloss > 0:
+        ridge_mm = (min(grid.pitch_mm) - 2 * max(grid.half_open_mm)) / 2
+        half_mm = max(0.4 * ridge_mm, 1.5 / px_per_mm)
+        bump = d - f32(ridge_mm)
+        bump *= f32(1.0 / half_mm)
+        bump *= bump
+        np.subtract(f32(1.0), bump, out=bump)
+        np.clip(bump, 0.0, 1.0, out=bump)
+        bump *= bump
+        bump *= f32(material.gloss * (30.0 + 0.6 * look.sheen))
+        light += bump
+    return tone, light
+
+
+def render_substrate(look: TrayLook, width: int, height: int, px_per_mm: float, rng: np.random.Generator) -> np.ndarray:
+    """A patch of plug substrate (peat, perlite, vermiculite), float32 BGR: for a plug lying on its side."""
+    s = SUBSTRATE
+    tone = 1.0 + 0.16 * fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
+    tone += 0.22 * smooth_noise(rng, width, height, s.grain_mm * px_per_mm)
+    image = look.peat_bgr.astype(np.float32) * np.clip(tone, 0.35, 1.8)[..., None]
+    specks = smooth_noise(rng, width, height, s.perlite_mm * px_per_mm, channels=2)
+    for channel, cover, colour in ((0, look.perlite_cover, s.perlite_bgr), (1, look.vermiculite_cover, s.vermiculite_bgr)):
+        amount = ramp(specks[..., channel], _quantile(cover), _quantile(cover) + 0.45)
+        image += (np.asarray(colour, np.float32) - image) * amount[..., None]
+    return image
+
+
+def cell_window_px(grid: CellGrid, row0: int, col0: int, px_per_mm: float) -> tuple[int, int, int, int]:
+    """The canvas pixels whose centres lie in a cell's pitch box: (x0, y0, x1, y1), end exclusive."""
+    left = grid.origin_mm[0] + col0 * grid.pitch_mm[0]
+    top = grid.origin_mm[1] + row0 * grid.pitch_mm[1]
+    return (
+        int(math.ceil(left * px_per_mm - 0.5)),
+        int(math.ceil(top * px_per_mm - 0.5)),
+        int(math.ceil((left + grid.pitch_mm[0]) * px_per_mm - 0.5)),
+        int(math.ceil((top + grid.pitch_mm[1]) * px_per_mm - 0.5)),
+    )
+
+
+def _cell_field(
+    grid: CellGrid, row0: int, col0: int, px_per_mm: float, canvas_shape
+) -> tuple[tuple[slice, slice], np.ndarray, int, int]:
+    x0, y0, x1, y1 = cell_window_px(grid, row0, col0, px_per_mm)
+    x0, y0 = max(x0, 0), max(y0, 0)
+    x1, y1 = min(x1, canvas_shape[1]), min(y1, canvas_shape[0])
+    xs, ys = pixel_axes_mm(x0, y0, x1 - x0, y1 - y0, px_per_mm)
+    return (slice(y0, y1), slice(x0, x1)), grid.opening_sdf(xs, ys), x1 - x0, y1 - y0
+
+
+def paint_cavity(
+    canvas: np.ndarray, grid: CellGrid, look: TrayLook, row0: int, col0: int, px_per_mm: float, rng: np.random.Generator
+) -> None:
+    """A cell without its plug (culled): the tapering walls go down into the dark, a few crumbs at the bottom."""
+    window, d, width, height = _cell_field(grid, row0, col0, px_per_mm, canvas.shape)
+    depth = np.clip(-d / (0.7 * min(grid.half_open_mm)), 0.0, 1.0)
+    tone = 1.0 - 0.82 * depth**0.7
+    cavity = look.inner_bgr.astype(np.float32) * tone[..., None]
+    crumbs = smoothstep(1.3, 1.6, smooth_noise(rng, width, height, SUBSTRATE.clump_mm * 0.5 * px_per_mm))
+    crumbs *= depth > 0.6
+    cavity += (look.peat_bgr.astype(np.float32) * 0.6 - cavity) * crumbs[..., None]
+    blend_into(canvas, window, cavity, np.clip(0.5 - d * px_per_mm, 0.0, 1.0))
+
+
+def paint_moss(
+    canvas: np.ndarray,
+    grid: CellGrid,
+    row0: int,
+    col0: int,
+    coverage: float,
+    px_per_mm: float,
+    rng: np.random.Generator,
+) -> None:
+    """Moss and algae on the substrate: a fine-grained, dull green film in patches, with rare brighter algae dots."""
+    window, d, width, height = _cell_field(grid, row0, col0, px_per_mm, canvas.shape)
+    inside = np.clip(0.5 - (d + grid.inner_mm) * px_per_mm, 0.0, 1.0)
+    patches = fractal_noise(rng, width, height, 4.0 * px_per_mm, octaves=3)
+    threshold = NormalDist().inv_cdf(1.0 - coverage)
+    amount = smoothstep(threshold - 0.3, threshold + 0.3, patches) * 0.9 * inside
+    fine = smooth_noise(rng, width, height, 0.3 * px_per_mm)
+    moss = np.asarray(SUBSTRATE.moss_bgr, np.float32) * (0.8 + 0.18 * fine)[..., None]
+    dots = smoothstep(2.9, 3.1, fine) * amount
+    moss += (np.asarray(SUBSTRATE.algae_bgr, np.float32) - moss) * dots[..., None]
+    blend_into(canvas, window, moss, amount)
+
+
+def blend_into(canvas: np.ndarray, window: tuple[slice, slice], colour: np.ndarray, amount: np.ndarray) -> None:
+    """canvas[window] (uint8 BGR) moves towards `colour` (float32 BGR) by `amount` (0..1 per pixel)."""
+    region = canvas[window].astype(np.float32)
+    region += (colour - region) * amount[..., None]
+    np.clip(region, 0, 255, out=region)
+    canvas[window] = region.astype(np.uint8)
