@@ -71,7 +71,9 @@ class AxisConfig:
     home_speed_mm_s: float = opt(50.0, min=1, max=500, unit="mm/s", doc="fast search towards the home switch")
     home_slow_speed_mm_s: float = opt(5.0, min=0.1, max=100, unit="mm/s", doc="slow re-approach of the home switch")
     home_backoff_mm: float = opt(5.0, min=0.5, max=50, unit="mm", doc="back-off after the fast search")
-    move_timeout_s: float = opt(15.0, min=0.5, max=120, unit="s", doc="a move not done in this time raises an alarm")
+    move_timeout_s: float = opt(
+        2.0, min=0.1, max=120, unit="s", doc="a move not in position this long after its planned end raises MOVE_TIMEOUT"
+    )
 
     def validate(self) -> str | None:
         for key in ("working_speed_mm_s", "travel_speed_mm_s", "home_speed_mm_s"):
@@ -92,19 +94,31 @@ class AxisConfig:
 class AxesConfig:
     """The X, Y and Z belt modules: one axis class configured three times."""
 
-    x: AxisConfig = section(AxisConfig, stroke_mm=1700.0, working_speed_mm_s=230.0)
-    y: AxisConfig = section(AxisConfig, stroke_mm=500.0, working_speed_mm_s=230.0)
-    z: AxisConfig = section(
-        AxisConfig, stroke_mm=450.0, working_speed_mm_s=130.0, travel_speed_mm_s=300.0, mm_per_rev=40.0, home_speed_mm_s=30.0
+    x: AxisConfig = section(
+        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=230.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
+    y: AxisConfig = section(
+        AxisConfig, stroke_mm=500.0, working_speed_mm_s=230.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+    )
+    z: AxisConfig = section(
+        AxisConfig, stroke_mm=450.0, working_speed_mm_s=130.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
+        home_speed_mm_s=50.0,
+    )
+    park_x_mm: float = opt(655.0, min=0, max=5000, unit="mm", doc="X the head waits at while the belt runs (off the belt)")
+    park_y_mm: float = opt(250.0, min=0, max=5000, unit="mm", doc="Y the head waits at while the belt runs")
+
+    def validate(self) -> str | None:
+        if self.park_x_mm > self.x.stroke_mm or self.park_y_mm > self.y.stroke_mm:
+            return f"park position ({self.park_x_mm:g}, {self.park_y_mm:g}) mm lies outside the X/Y strokes"
+        return None
 
 
 @dataclass(frozen=True)
 class JawConfig:
     """The picking jaw (a 1.8 deg stepper in the paper)."""
 
-    open_time_s: float = opt(0.15, min=0.01, max=5, unit="s")
-    close_time_s: float = opt(0.15, min=0.01, max=5, unit="s")
+    open_time_s: float = opt(0.1, min=0.01, max=5, unit="s")
+    close_time_s: float = opt(0.1, min=0.01, max=5, unit="s")
 
 
 @dataclass(frozen=True)
@@ -114,6 +128,16 @@ class PickConfig:
     picking_depth_mm: float = opt(40.0, min=5, max=100, unit="mm", doc="insertion below the cell top (paper optimum 40)")
     safe_height_mm: float = opt(15.0, min=0, max=300, unit="mm", doc="jaw tip clearance above the tray tops for XY travel")
     substrate_moisture_pct: float = opt(61.0, min=0, max=100, unit="%", doc="substrate water content for the pick model")
+    plug_clearance_mm: float = opt(
+        5.0, min=0, max=100, unit="mm",
+        doc="least gap under a carried plug (it hangs cell depth - picking depth below the jaw tip): lifts higher than safe_height on deep cells",
+    )
+    cull_carry: str = opt(
+        "travel", choices=("travel", "working"),
+        doc="speeds of the carry to the discard box: the culled plug is waste, so travel speed (working = the seedling carry speeds)",
+    )
+    cull_retries: int = opt(0, min=0, max=5, doc="new attempts at a plug that stayed in its cell (0: the paper's single pass)")
+    replant_retries: int = opt(0, min=0, max=5, doc="new seedlings fetched for a replant lost on the way (0: the paper's single pass)")
 
 
 @dataclass(frozen=True)
@@ -145,7 +169,9 @@ class StationConfig:
 
     origin_x_mm: float = opt(700.0, min=-100, max=5000, unit="mm", doc="machine X of the tray's outer top-left corner")
     origin_y_mm: float = opt(110.0, min=-100, max=5000, unit="mm", doc="machine Y of the tray's outer top-left corner")
-    rotation_deg: float = opt(0.0, min=-45, max=45, unit="deg")
+    rotation_deg: float = opt(
+        0.0, min=-180, max=180, unit="deg", doc="rows turned from machine +X by this angle (90: rows along +Y, row 1 at the high-X edge)"
+    )
     z_top_mm: float = opt(300.0, min=0, max=5000, unit="mm", doc="Z (down from home) where the jaw tip meets the cell tops")
     teach: tuple[tuple[float, float], ...] = opt(
         (), unit="mm", check=_teach_points, doc="taught machine X,Y of cells (1,1), (1,N), (M,1); empty = nominal"
@@ -165,10 +191,12 @@ class StationConfig:
 class DiscardConfig:
     """The discard box the culled plugs drop into."""
 
-    x_mm: float = opt(650.0, min=-100, max=5000, unit="mm")
+    x_mm: float = opt(655.0, min=-100, max=5000, unit="mm", doc="centre of the box, between the supply table and the belt")
     y_mm: float = opt(250.0, min=-100, max=5000, unit="mm")
-    z_open_mm: float = opt(250.0, min=0, max=5000, unit="mm", doc="Z at which the jaw opens over the box")
-    size_x_mm: float = opt(80.0, min=10, max=2000, unit="mm")
+    z_open_mm: float = opt(
+        250.0, min=0, max=5000, unit="mm", doc="Z at which the jaw opens over the box (it opens at the travel plane when that is lower)"
+    )
+    size_x_mm: float = opt(70.0, min=10, max=2000, unit="mm")
     size_y_mm: float = opt(260.0, min=10, max=2000, unit="mm")
 
 
@@ -252,6 +280,13 @@ class PlcConfig:
     speed_factor: float = opt(1.0, min=0, max=1000, doc="1 real time, N faster, 0 as fast as possible")
     seed: int = opt(0, min=0, max=2**31 - 1, doc="seed of the emulated pick physics and bench world")
     lab_http: str = opt("127.0.0.1:8081", check=_host_port, doc="bench camera and lab interface, \"\" for off")
+    overrun_alarm_scans: int = opt(
+        100, min=0, max=100000, doc="in real time (factor 1): this many scans in a row over their cycle raise SCAN_OVERRUN (0 off)"
+    )
+    hold_tray_after_job: bool = opt(
+        False, doc="after a job the tray stays at the work station (AUTO_WAIT_JOB) for the host's re-image and retry job; "
+        "an empty job releases it (false: released at once, the paper's open loop)"
+    )
 
 
 @dataclass(frozen=True)
@@ -331,7 +366,9 @@ class MachineConfig:
     pick: PickConfig = section(PickConfig)
     tray: TrayConfig = section(TrayConfig)
     work_station: StationConfig = section(StationConfig)
-    supply: StationConfig = section(StationConfig, origin_x_mm=60.0, origin_y_mm=110.0)
+    # The supply table beside the conveyor, tray turned 90 deg (long side along the belt): its cells sit 190-460 mm
+    # from the work tray's instead of 640 mm, which is what brings the cycle to the paper's 5-6 s.
+    supply: StationConfig = section(StationConfig, origin_x_mm=610.0, origin_y_mm=-20.0, rotation_deg=90.0)
     discard: DiscardConfig = section(DiscardConfig)
     conveyor: ConveyorConfig = section(ConveyorConfig)
     bus: BusConfig = section(BusConfig)

@@ -71,6 +71,21 @@ class CommandResult(IntEnum):
     REFUSED_NO_TRAY = 12  # no tray at the work station
 
 
+class CellResult(IntEnum):
+    """What the PLC knows about one cell of the job in hand (or the last job), from its own sensors.
+
+    The jaw's closed-loop gripping input is all it has: a plug that slipped out during the lift
+    is a cull failure, a seedling lost on the way from the supply a replant failure. A seedling
+    that falls over after planting looks like a success here; the host's re-imaging finds it."""
+
+    NOT_IN_JOB = 0  # not in the cull mask
+    PENDING = 1  # in the mask, not worked yet
+    OK = 2  # culled, dropped in the discard box, replanted
+    CULL_FAILED = 3  # the plug stayed in the cell (not replanted)
+    REPLANT_FAILED = 4  # culled, but the replant was lost on the way: the cell is empty
+    ABANDONED = 5  # the job was stopped or aborted before this cell was worked
+
+
 AXES = ("x", "y", "z")
 
 
@@ -112,6 +127,8 @@ ALARMS: tuple[AlarmInfo, ...] = tuple(
             AlarmInfo(60, "JAW_FAULT", "jaw did not reach open/closed in time", "jaw", True, "check the jaw, reset alarm"),
             AlarmInfo(70, "SUPPLY_EXHAUSTED", "supply tray empty: the job waits", "supply", True,
                       "put a fresh supply tray in place and send 'supply tray replaced'"),
+            AlarmInfo(71, "SUPPLY_WRONG_SIZE", "the supply tray holds another tray size than the job: the job waits", "supply",
+                      True, "put a supply tray of the job's size in place and send 'supply tray replaced'"),
             AlarmInfo(80, "CONVEYOR_JAM", "tray did not reach or clear a sensor in time", "conveyor", True,
                       "clear the belt, reset alarm"),
             AlarmInfo(81, "SENSOR1_STUCK", "camera-station sensor stuck on or dead", "sensor1", True, "check sensor 1, reset alarm"),

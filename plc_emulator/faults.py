@@ -1,0 +1,146 @@
+"""Fault injection for the bench: what breaks on a real line, made to break on purpose.
+
+- an axis stalls (the carriage is blocked: the move never comes into position, MOVE_TIMEOUT),
+  loses steps (the closed-loop driver alarms, MISSED_STEPS), or its home switch dies or sticks
+  (HOMING_FAILED);
+- the jaw sticks (JAW_FAULT);
+- a sensor input is stuck on or dead (the conveyor logic then raises SENSOR*_STUCK or a jam);
+- bus replies are slowed or dropped: hooks the Modbus and CANopen adapters consult before
+  answering (`bus_reply()`), so the host's timeouts and retries can be tested.
+Forced pick failures belong to the plant (core.pick_model.PickPhysics.force_failures), since
+only the plant knows what the jaw really holds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import threading
+from dataclasses import dataclass
+
+from core.errors import UserError
+from core.plant_io import PlantInputs
+from plc_emulator.gantry import Gantry
+
+# injectable inputs: fault name -> PlantInputs field
+SENSORS = {
+    "sensor1": "sensor1",
+    "sensor2": "sensor2",
+    "jaw_gripping": "jaw_gripping",
+    "supply_present": "supply_present",
+    "belt_moving": "belt_moving",
+    "estop_input": "estop_pressed",
+}
+
+
+class FaultError(UserError):
+    """A fault that does not exist; the message lists what can be injected."""
+
+
+@dataclass(frozen=True)
+class BusReply:
+    drop: bool  # do not answer this request at all
+    delay_s: float  # answer after this long
+
+
+class Faults:
+    def __init__(self, gantry: Gantry, seed: int = 0) -> None:
+        self._gantry = gantry
+        self._lock = threading.Lock()
+        self._inputs: dict[str, bool] = {}
+        self._rng = random.Random(seed)
+        self.bus_delay_s = 0.0
+        self.bus_drop_next = 0
+        self.bus_drop_probability = 0.0
+
+    # ---- axes and jaw --------------------------------------------------------------------
+    def _axis(self, name: str):
+        try:
+            return self._gantry.axes[name]
+        except KeyError:
+            raise FaultError(f"no axis {name!r}; axes are x, y, z") from None
+
+    def stall_axis(self, axis: str, stalled: bool = True) -> None:
+        self._axis(axis).drive.stalled = stalled
+
+    def missed_steps(self, axis: str, steps: int) -> None:
+        if steps <= 0:
+            raise FaultError("missed steps must be a positive count")
+        self._axis(axis).drive.inject_missed_steps(steps)
+
+    def home_switch(self, axis: str, state: str) -> None:
+        """state: 'ok', 'dead' (never trips) or 'stuck' (always on)."""
+        values = {"ok": None, "dead": False, "stuck": True}
+        if state not in values:
+            raise FaultError(f"home switch state {state!r}: use ok, dead or stuck")
+        self._axis(axis).drive.home_switch_fault = values[state]
+
+    def jaw_stuck(self, stuck: bool = True) -> None:
+        self._gantry.jaw.stuck = stuck
+
+    # ---- sensor inputs -----------------------------------------------------------------------
+    def sensor(self, name: str, state: str) -> None:
+        """state: 'ok', 'stuck' (reads on) or 'dead' (reads off)."""
+        if name not in SENSORS:
+            raise FaultError(f"no input {name!r}; inputs are {', '.join(SENSORS)}")
+        if state not in ("ok", "stuck", "dead"):
+            raise FaultError(f"input state {state!r}: use ok, stuck or dead")
+        with self._lock:
+            if state == "ok":
+                self._inputs.pop(SENSORS[name], None)
+            else:
+                self._inputs[SENSORS[name]] = state == "stuck"
+
+    def apply(self, inputs: PlantInputs) -> PlantInputs:
+        if not self._inputs:
+            return inputs
+        with self._lock:
+            return dataclasses.replace(inputs, **self._inputs)
+
+    # ---- bus ------------------------------------------------------------------------------------
+    def slow_bus(self, delay_s: float) -> None:
+        if not 0 <= delay_s <= 60:
+            raise FaultError("bus reply delay must lie in 0 .. 60 s")
+        self.bus_delay_s = delay_s
+
+    def drop_bus_replies(self, count: int = 0, probability: float = 0.0) -> None:
+        if count < 0 or not 0 <= probability <= 1:
+            raise FaultError("drop count must be >= 0 and probability in 0 .. 1")
+        with self._lock:
+            self.bus_drop_next = count
+            self.bus_drop_probability = probability
+
+    def bus_reply(self) -> BusReply:
+        """For the bus adapters: what to do with the reply to the request in hand."""
+        with self._lock:
+            drop = False
+            if self.bus_drop_next > 0:
+                self.bus_drop_next -= 1
+                drop = True
+            elif self.bus_drop_probability and self._rng.random() < self.bus_drop_probability:
+                drop = True
+            return BusReply(drop, self.bus_delay_s)
+
+    def clear(self) -> None:
+        """Every fault off."""
+        for axis in self._gantry.axes.values():
+            axis.drive.stalled = False
+            axis.drive.home_switch_fault = None
+        self._gantry.jaw.stuck = False
+        with self._lock:
+            self._inputs.clear()
+            self.bus_delay_s = 0.0
+            self.bus_drop_next = 0
+            self.bus_drop_probability = 0.0
+
+    def active(self) -> dict:
+        return {
+            "stalled_axes": [n for n, a in self._gantry.axes.items() if a.drive.stalled],
+            "home_switches": {n: a.drive.home_switch_fault for n, a in self._gantry.axes.items()
+                              if a.drive.home_switch_fault is not None},
+            "jaw_stuck": self._gantry.jaw.stuck,
+            "inputs": dict(self._inputs),
+            "bus_delay_s": self.bus_delay_s,
+            "bus_drop_next": self.bus_drop_next,
+            "bus_drop_probability": self.bus_drop_probability,
+        }

@@ -1,0 +1,65 @@
+"""Where the sequencer goes for one tray size: cells at both stations, the discard box, the Z levels.
+
+Z counts down from the home switch at the top. The travel plane is where XY moves happen:
+the jaw tip at least safe_height above the highest tray top and, while carrying, the plug's
+bottom (it hangs cell depth - picking depth below the tip) at least plug_clearance above it.
+The pick level is picking depth below a station's cell tops. A job is refused before it
+starts if any of this falls outside the strokes or the picking depth exceeds the cells' depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from core.config import MachineConfig
+from core.teach import TeachError, TrayFrame
+from core.tray import TraySpec, TraySpecError
+
+
+@dataclass(frozen=True)
+class Layout:
+    spec: TraySpec
+    work: TrayFrame
+    supply: TrayFrame
+    travel_z_mm: float
+    work_pick_z_mm: float
+    supply_pick_z_mm: float
+    discard_xy_mm: tuple[float, float]
+    drop_z_mm: float  # where the jaw opens over the discard box (never below the travel plane's reach)
+    park_mm: tuple[float, float, float]
+
+    @classmethod
+    def for_tray(cls, config: MachineConfig, spec: TraySpec, *, picking_depth_mm: float, safe_height_mm: float) -> Layout:
+        """The layout, or LayoutError naming what does not fit."""
+        if picking_depth_mm > spec.depth_mm:
+            raise LayoutError(f"picking depth {picking_depth_mm:g} mm exceeds the {spec.depth_mm:g} mm deep cells of tray "
+                              f"{spec.name}: the jaw would hit the tray bottom (set a smaller picking depth)")
+        try:
+            work = config.work_station.frame(spec, config.tray)
+            supply = config.supply.frame(spec, config.tray)
+        except (TeachError, TraySpecError) as exc:
+            raise LayoutError(f"tray {spec.name}: {exc}") from None
+        strokes = {a: getattr(config.axes, a).stroke_mm for a in ("x", "y", "z")}
+        for name, frame in (("work station", work), ("supply", supply)):
+            x0, y0, x1, y1 = frame.bounds_mm()
+            if x0 < 0 or y0 < 0 or x1 > strokes["x"] or y1 > strokes["y"]:
+                raise LayoutError(f"tray {spec.name} at the {name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, "
+                                  f"outside the strokes (X 0..{strokes['x']:g}, Y 0..{strokes['y']:g})")
+        top = min(config.work_station.z_top_mm, config.supply.z_top_mm)
+        lift = max(safe_height_mm, spec.depth_mm - picking_depth_mm + config.pick.plug_clearance_mm)
+        travel = top - lift
+        if travel < 0:
+            raise LayoutError(f"tray {spec.name}: the travel plane ({lift:g} mm above the tray tops) is above Z home")
+        work_pick = config.work_station.z_top_mm + picking_depth_mm
+        supply_pick = config.supply.z_top_mm + picking_depth_mm
+        if max(work_pick, supply_pick) > strokes["z"]:
+            raise LayoutError(f"picking depth {picking_depth_mm:g} mm puts the jaw below the Z stroke ({strokes['z']:g} mm)")
+        d = config.discard
+        if not (0 <= d.x_mm <= strokes["x"] and 0 <= d.y_mm <= strokes["y"]):
+            raise LayoutError("the discard box lies outside the X/Y strokes")
+        park = (config.axes.park_x_mm, config.axes.park_y_mm, 0.0)
+        return cls(spec, work, supply, travel, work_pick, supply_pick, (d.x_mm, d.y_mm), max(travel, d.z_open_mm), park)
+
+
+class LayoutError(ValueError):
+    """A tray this machine cannot work with the parameters in force; the message says what does not fit."""

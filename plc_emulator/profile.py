@@ -1,0 +1,96 @@
+"""Motion profiles: constant-acceleration segments, closed-form in time.
+
+A move from rest to rest is trapezoidal (accelerate, cruise, decelerate) or, when too short
+to reach the cruise speed, triangular. A stop decelerates from whatever speed the axis has.
+Because every segment is closed-form, the position at any instant is exact however coarse
+the scan, which keeps emulated moves identical at every speed factor.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Segment:
+    t0_s: float  # start, relative to the profile's start
+    x0_mm: float
+    v0_mm_s: float
+    a_mm_s2: float
+
+
+class MotionProfile:
+    """Position and velocity against time since the profile started; at rest after `duration_s`."""
+
+    __slots__ = ("segments", "duration_s", "start_mm", "end_mm", "peak_speed_mm_s")
+
+    def __init__(self, segments: list[Segment], duration_s: float, end_mm: float) -> None:
+        self.segments = segments
+        self.duration_s = duration_s
+        self.start_mm = segments[0].x0_mm if segments else end_mm
+        self.end_mm = end_mm
+        self.peak_speed_mm_s = max((abs(s.v0_mm_s) for s in segments), default=0.0)
+        if segments:
+            last = segments[-1]
+            dt = duration_s - last.t0_s
+            self.peak_speed_mm_s = max(self.peak_speed_mm_s, abs(last.v0_mm_s + last.a_mm_s2 * dt))
+
+    @classmethod
+    def trapezoid(cls, start_mm: float, end_mm: float, speed_mm_s: float, accel_mm_s2: float) -> MotionProfile:
+        if speed_mm_s <= 0 or accel_mm_s2 <= 0:
+            raise ValueError("speed and acceleration must be > 0")
+        distance = end_mm - start_mm
+        d = abs(distance)
+        if d == 0:
+            return cls([], 0.0, end_mm)
+        sign = 1.0 if distance > 0 else -1.0
+        ramp_d = speed_mm_s * speed_mm_s / accel_mm_s2  # accelerate plus decelerate
+        if d >= ramp_d:
+            v = speed_mm_s
+            t_ramp = v / accel_mm_s2
+            t_cruise = (d - ramp_d) / v
+        else:  # triangular: the peak speed is never reached
+            v = math.sqrt(d * accel_mm_s2)
+            t_ramp = v / accel_mm_s2
+            t_cruise = 0.0
+        a = sign * accel_mm_s2
+        x1 = start_mm + 0.5 * a * t_ramp * t_ramp
+        x2 = x1 + sign * v * t_cruise
+        segments = [Segment(0.0, start_mm, 0.0, a)]
+        if t_cruise > 0:
+            segments.append(Segment(t_ramp, x1, sign * v, 0.0))
+        segments.append(Segment(t_ramp + t_cruise, x2, sign * v, -a))
+        return cls(segments, 2 * t_ramp + t_cruise, end_mm)
+
+    @classmethod
+    def stop(cls, start_mm: float, speed_mm_s: float, accel_mm_s2: float) -> MotionProfile:
+        """Decelerate from speed_mm_s (signed) to rest."""
+        if speed_mm_s == 0:
+            return cls([], 0.0, start_mm)
+        t = abs(speed_mm_s) / accel_mm_s2
+        a = -accel_mm_s2 if speed_mm_s > 0 else accel_mm_s2
+        end = start_mm + speed_mm_s * t + 0.5 * a * t * t
+        return cls([Segment(0.0, start_mm, speed_mm_s, a)], t, end)
+
+    def _segment(self, t_s: float) -> Segment:
+        segments = self.segments
+        k = len(segments) - 1
+        while k > 0 and t_s < segments[k].t0_s:
+            k -= 1
+        return segments[k]
+
+    def position(self, t_s: float) -> float:
+        if t_s >= self.duration_s or not self.segments:
+            return self.end_mm
+        if t_s <= 0:
+            return self.start_mm
+        s = self._segment(t_s)
+        dt = t_s - s.t0_s
+        return s.x0_mm + s.v0_mm_s * dt + 0.5 * s.a_mm_s2 * dt * dt
+
+    def velocity(self, t_s: float) -> float:
+        if t_s >= self.duration_s or t_s < 0 or not self.segments:
+            return 0.0
+        s = self._segment(t_s)
+        return s.v0_mm_s + s.a_mm_s2 * (t_s - s.t0_s)
