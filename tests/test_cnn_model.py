@@ -111,3 +111,20 @@ def test_config_round_trips_through_a_dict():
     config = variant("s1", cbam=("head",), num_classes=3)
     assert ModelConfig.from_dict(config.to_dict()) == config
     assert ModelConfig.from_dict(config.to_dict()).stages == B0_STAGES
+
+
+def test_fusing_batch_norm_for_inference_keeps_the_outputs():
+    from classifier.cnn.model import fuse_for_inference
+
+    torch.manual_seed(0)
+    model = build_model(variant("s2", resolution=48, cbam=("head", "stem")))
+    model.train()
+    for _ in range(3):  # move the running statistics away from their initial values
+        model(torch.randn(4, 3, 48, 48))
+    model.eval()
+    x = torch.randn(3, 3, 48, 48)
+    with torch.inference_mode():
+        before = model(x)
+        after = fuse_for_inference(model)(x)
+    assert torch.allclose(before, after, atol=1e-4)
+    assert _count(model, torch.nn.BatchNorm2d) == 2  # only the CBAM spatial gates' own BN stay

@@ -1,9 +1,9 @@
 """Image-folder data sets: labels from folders, split by whole trays, a hash that names the exact data."""
 
 import pytest
+from cnn_synth import write_folder
 
 from classifier.cnn.data import DatasetError, dataset_hash, load_images, scan_image_folder, split_by_tray, tray_id_of
-from cnn_synth import write_folder
 
 
 def test_labels_come_from_the_class_folders(tmp_path):

@@ -98,3 +98,16 @@ def load_images(samples: list[Sample], size: int) -> tuple[np.ndarray, np.ndarra
             raise DatasetError(f"{sample.path}: not a readable image")
         images[i] = resize_cell(image, size).transpose(2, 0, 1)
     return images, np.array([s.label for s in samples], np.int64)
+
+
+def read_manifest(root: str | Path) -> dict[Path, dict]:
+    """The rows of the manifest.csv that `cullreplant dataset` wrote beside ROOT (or in it), by resolved image path."""
+    import csv
+
+    root = Path(root)
+    for folder in (root, root.parent):
+        path = folder / "manifest.csv"
+        if path.is_file():
+            with path.open(newline="") as handle:
+                return {(folder / row["path"]).resolve(): row for row in csv.DictReader(handle)}
+    return {}

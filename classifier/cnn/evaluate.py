@@ -90,6 +90,32 @@ def evaluate(classifier, images_u8: np.ndarray, labels: np.ndarray, batch_size: 
     return result
 
 
+def subset_report(samples, predicted: np.ndarray, manifest: dict, class_names: tuple[str, ...]) -> dict:
+    """Accuracy on the cells a manifest flags (neighbour leaves crossing in; per tray material), beside the
+    threshold method's accuracy on the same cells where the manifest holds its verdict."""
+    rows = [manifest.get(s.path.resolve()) for s in samples]
+    if not any(rows):
+        return {}
+    subsets: dict[str, list[int]] = {"crossing_in": [], "no_crossing": []}
+    for i, row in enumerate(rows):
+        if row is None:
+            continue
+        subsets["crossing_in" if row.get("crossing_in") == "1" else "no_crossing"].append(i)
+        if row.get("material"):
+            subsets.setdefault(f"material={row['material']}", []).append(i)
+    report = {}
+    for name, indices in subsets.items():
+        if not indices:
+            continue
+        truth = [samples[i].label for i in indices]
+        entry = {"images": len(indices), "cnn_accuracy": round(float(np.mean(predicted[indices] == truth)), 5)}
+        verdicts = [rows[i].get("threshold_class") for i in indices]
+        if all(verdicts):
+            entry["threshold_accuracy"] = round(float(np.mean([class_names.index(v) == t for v, t in zip(verdicts, truth, strict=True)])), 5)
+        report[name] = entry
+    return report
+
+
 def tray_latency_ms(classifier, cells_bgr: list[np.ndarray], repeats: int = 5) -> float:
     """Median wall time of one `predict` over a tray's cells (resize + forward + softmax)."""
     classifier.predict(cells_bgr)

@@ -36,7 +36,8 @@ class TrainConfig:
     warmup_epochs: float = 1.0
     patience: int = 6
     seed: int = 0
-    threads: int = 2
+    # One thread: on cores shared with other work, two OpenMP threads stall each other (8x slower measured here)
+    threads: int = 1
     max_minutes: float = 0.0  # 0 = no time budget
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
@@ -99,7 +100,8 @@ def train(
     if len(images) == 0 or len(val_data[0]) == 0:
         raise ValueError("training and validation sets must not be empty")
     gen = seed_everything(config.seed, config.threads)
-    model = build_model(model_config)
+    # channels-last halves the depthwise convolutions' backward time on CPU
+    model = build_model(model_config).to(memory_format=torch.channels_last)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(images) / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
@@ -125,7 +127,7 @@ def train(
         for step in steps:
             index = order[step * config.batch_size : (step + 1) * config.batch_size]
             x = augment(torch.from_numpy(images[index]).float().div_(255.0), config.augment, gen)
-            x = normalise_unit(x, mean_bgr, std_bgr)
+            x = normalise_unit(x, mean_bgr, std_bgr).contiguous(memory_format=torch.channels_last)
             y = torch.from_numpy(labels[index])
             logits = model(x)
             loss = F.cross_entropy(logits, y, label_smoothing=config.label_smoothing)
@@ -173,7 +175,7 @@ def train(
     }
     checkpoint = Checkpoint(
         model_config=model_config,
-        state_dict={k: v.detach().clone() for k, v in model.state_dict().items()},
+        state_dict={k: v.detach().contiguous().clone() for k, v in model.state_dict().items()},
         class_names=tuple(class_names),
         input_size=model_config.resolution,
         mean_bgr=tuple(mean_bgr),

@@ -19,8 +19,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from classifier.cnn.data import dataset_hash, load_images, scan_image_folder, split_roots
-    from classifier.cnn.evaluate import confusion_png, evaluate
+    from classifier.cnn.data import dataset_hash, load_images, read_manifest, scan_image_folder, split_roots
+    from classifier.cnn.evaluate import confusion_png, evaluate, subset_report
     from classifier.cnn.inference import CellClassifier
 
     if args.threads > 0:
@@ -35,7 +35,9 @@ def run(args: argparse.Namespace) -> int:
     wrong = [{"image": str(s.path), "true": classifier.class_names[s.label], "predicted": classifier.class_names[p]}
              for s, p in zip(samples, predicted, strict=True) if p != s.label]
     result.update({"model": str(args.model), "data": str(root), "dataset_sha256": dataset_hash(samples, root),
-                   "trained_on_sha256": classifier.checkpoint.dataset_sha256, "misclassified": wrong})
+                   "trained_on_sha256": classifier.checkpoint.dataset_sha256,
+                   "subsets": subset_report(samples, predicted, read_manifest(root), classifier.class_names),
+                   "misclassified": wrong})
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -49,6 +51,9 @@ def run(args: argparse.Namespace) -> int:
     for name, m in result["per_class"].items():
         print(f"  {name:8} precision {m['precision']:.4f}  recall {m['recall']:.4f}  F1 {m['f1']:.4f}  ({m['support']} images)")
     print(f"  confusion (rows true, columns predicted {', '.join(classifier.class_names)}): {result['confusion_matrix']['counts']}")
+    for name, entry in result["subsets"].items():
+        versus = f", threshold method {entry['threshold_accuracy']:.4f}" if "threshold_accuracy" in entry else ""
+        print(f"  {name}: {entry['images']} images, accuracy {entry['cnn_accuracy']:.4f}{versus}")
     print(f"  latency {result['latency']['ms_per_image']} ms per image in batches of {result['latency']['batch_size']}")
     if args.out:
         print(f"  wrote {Path(args.out) / 'metrics.json'} and {Path(args.out) / 'confusion.png'}")

@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-minutes", type=float, default=0.0, help="stop after this much training time (0 = no limit)")
     parser.add_argument("--val-fraction", type=float, default=0.15, help="share of trays held out when DATA has no val/ split")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on shared cores 2 threads stall)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

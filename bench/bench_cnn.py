@@ -1,0 +1,70 @@
+"""CNN latency on this machine's CPU: the shipped default model on whole trays, and B0 / B7 for reference.
+
+Each figure is taken with 1 and with 2 torch threads: on the 2 shared cores here two OpenMP
+threads stall each other whenever another process runs, so 1 thread is often the faster. The
+load average at the start is reported with the figures.
+
+Tray figures are one `CellClassifier.predict` call (resize every crop, one batched forward pass,
+softmax), with crops the size a 2548 px tray photograph gives (50 cells: about 230 px, 200
+cells: about 115 px). B0@224 and B7@416 are untrained 3-class networks, batch 1, forward only.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from classifier.cnn.arch import variant
+from classifier.cnn.evaluate import tray_latency_ms
+from classifier.cnn.inference import CellClassifier
+from classifier.cnn.model import build_model, parameter_count
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "classifier" / "models" / "default.pt"
+TRAY_PX = 2548  # the IEEE Access camera's tray image width
+
+
+def _crops(cells: int, cols: int, rng: np.random.Generator) -> list[np.ndarray]:
+    side = int(TRAY_PX * 0.96 / cols * 0.88)
+    return [rng.integers(0, 256, (side, side, 3), dtype=np.uint8) for _ in range(cells)]
+
+
+def _per_image_ms(name: str, resolution: int, repeats: int) -> tuple[float, int]:
+    model = build_model(variant(name, num_classes=3)).eval()
+    x = torch.randn(1, 3, resolution, resolution)
+    with torch.inference_mode():
+        model(x)
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            model(x)
+            times.append(time.perf_counter() - started)
+    return round(1000 * float(np.median(times)), 1), parameter_count(model)
+
+
+def run(quick: bool = False) -> dict:
+    rng = np.random.default_rng(0)
+    figures: dict = {"load_average_1min": round(os.getloadavg()[0], 2)}
+    threads = (1, 2)
+    if DEFAULT_MODEL.is_file():
+        classifier = CellClassifier.load(DEFAULT_MODEL)
+        config = classifier.checkpoint.model_config
+        figures["default_model"] = f"{config.name} {config.resolution}px cbam={','.join(config.cbam) or 'none'}"
+        figures["default_model_params"] = parameter_count(classifier.model)
+        figures["default_model_file_mb"] = round(DEFAULT_MODEL.stat().st_size / 2**20, 2)
+        figures["tray_50_target_ms"] = 150
+        trays = {50: _crops(50, 10, rng), 200: _crops(200, 20, rng)}
+        for n in threads:
+            torch.set_num_threads(n)
+            for cells, crops in trays.items():
+                figures[f"tray_{cells}_ms_{n}thread"] = tray_latency_ms(classifier, crops, 3 if quick else 10)
+    else:
+        figures["default_model"] = f"missing: {DEFAULT_MODEL}"
+    for n in threads:
+        torch.set_num_threads(n)
+        figures[f"b0_224_ms_per_image_{n}thread"], figures["b0_params"] = _per_image_ms("b0", 224, 3 if quick else 10)
+        figures[f"b7_416_ms_per_image_{n}thread"], figures["b7_params"] = _per_image_ms("b7", 416, 1 if quick else 3)
+    return figures

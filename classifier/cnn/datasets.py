@@ -1,0 +1,286 @@
+"""Building cell-image data sets: from rendered bench scenes (exact truth) or from tray photographs.
+
+Both go through `classifier.pipeline.analyse_tray`, so a training cell is cut exactly as the host
+cuts a cell at run time. Photographs are labelled the IEEE Access paper's way, by the leaf-area
+standard (no leaf -> empty, small -> weak, larger -> healthy: the threshold method of the
+pipeline), and every auto-label is stored with the leaf area that gave it in `manifest.csv`, so a
+person can review and move files between class folders before training. Whole trays go to one
+split (train / val / test), chosen by a seeded shuffle of the trays.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from classifier.cnn.data import IMAGE_SUFFIXES, SPLITS, TRAY_SEPARATOR, DatasetError
+from core.config import CLASSES, ClassifierConfig, TrayConfig
+from core.tray import PRESETS, TraySpec
+
+MANIFEST_FIELDS = (
+    "split", "class", "path", "tray_id", "row", "col", "label_source", "leaf_area_px", "leaf_area_mm2",
+    "leaf_fraction", "threshold_class", "cell_px", "tray", "material", "seed", "stage_days", "crossing_in", "source",
+)
+MAX_TRAY_PX = 4000  # longest rendered tray side: keeps one render under a few seconds on 2 cores
+
+
+def assign_splits(n_trays: int, val_fraction: float, test_fraction: float, seed: int) -> list[str]:
+    """The split of each tray: a seeded shuffle, test first, then validation, the rest training."""
+    if not (0 <= val_fraction <= 1 and 0 <= test_fraction <= 1 and val_fraction + test_fraction <= 1):
+        raise DatasetError(f"split fractions val {val_fraction:g} + test {test_fraction:g} must lie in 0..1")
+    n_test = round(n_trays * test_fraction)
+    n_val = min(n_trays - n_test, round(n_trays * val_fraction))
+    order = np.random.default_rng(seed).permutation(n_trays)
+    splits = ["train"] * n_trays
+    for rank, tray in enumerate(order):
+        if rank < n_test:
+            splits[tray] = "test"
+        elif rank < n_test + n_val:
+            splits[tray] = "val"
+    return splits
+
+
+class DatasetWriter:
+    """Writes OUT/<split>/<class>/<tray>__rRRcCC.png plus OUT/manifest.csv; cells larger than max_px are shrunk."""
+
+    def __init__(self, out: str | Path, max_px: int):
+        self.out = Path(out)
+        if self.out.exists() and any(self.out.iterdir()):
+            raise DatasetError(f"data set {self.out}: folder exists and is not empty; choose a new one")
+        self.max_px = max_px
+        self.rows: list[dict] = []
+        self.out.mkdir(parents=True, exist_ok=True)
+
+    def add(self, split: str, cls: str, tray_id: str, row: int, col: int, image: np.ndarray, **info) -> None:
+        if TRAY_SEPARATOR in tray_id:
+            raise DatasetError(f"tray id {tray_id!r} must not contain {TRAY_SEPARATOR!r}")
+        h, w = image.shape[:2]
+        if max(h, w) > self.max_px:
+            scale = self.max_px / max(h, w)
+            image = cv2.resize(image, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+        relative = Path(split) / cls / f"{tray_id}{TRAY_SEPARATOR}r{row:02d}c{col:02d}.png"
+        (self.out / relative).parent.mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(self.out / relative), image):
+            raise DatasetError(f"could not write {self.out / relative}")
+        self.rows.append({"split": split, "class": cls, "path": relative.as_posix(), "tray_id": tray_id, "row": row,
+                          "col": col, "cell_px": max(h, w), **info})
+
+    def finish(self, description: dict) -> dict:
+        with (self.out / "manifest.csv").open("w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=MANIFEST_FIELDS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(self.rows)
+        counts = {s: dict(Counter(r["class"] for r in self.rows if r["split"] == s)) for s in SPLITS}
+        trays = {s: len({r["tray_id"] for r in self.rows if r["split"] == s}) for s in SPLITS}
+        summary = {**description, "images": len(self.rows), "trays_per_split": trays, "images_per_split_and_class": counts}
+        (self.out / "dataset.json").write_text(json.dumps(summary, indent=1) + "\n")
+        return summary
+
+
+# --- (a) rendered scenes ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SceneRecipe:
+    """What varies from one rendered tray to the next; the defaults cover what the default model must handle."""
+
+    presets: tuple[int, ...] = tuple(sorted(PRESETS))
+    materials: tuple[str, ...] = ("white_foam", "black_plastic")
+    cell_px: tuple[float, float] = (60.0, 416.0)  # cell pitch in the photograph, drawn log-uniformly
+    stage_days: tuple[float, float] = (8.0, 35.0)  # cotyledons .. 4-5 true leaves
+    unqualified_fraction: tuple[float, float] = (0.3, 0.6)  # more bad cells than a nursery has: class balance
+    crossing_rate: tuple[float, float] = (0.05, 0.35)
+
+    def tray(self, index: int, seed: int) -> dict:
+        """The i-th tray: presets in turn, materials in turn per round of presets, the rest drawn from the seed."""
+        rng = np.random.default_rng([seed, index])
+        preset = self.presets[index % len(self.presets)]
+        material = self.materials[(index // len(self.presets)) % len(self.materials)]
+        spec = TrayConfig().tray_spec(str(preset))
+        pitch_mm = max(spec.pitch_x_mm, spec.pitch_y_mm)
+        low, high = self.cell_px
+        high = min(high, MAX_TRAY_PX * pitch_mm / spec.outer_x_mm)
+        low = min(low, high)
+        cell_px = float(math.exp(rng.uniform(math.log(low), math.log(high))))
+        stage = float(rng.uniform(*self.stage_days))
+        return {
+            "spec": spec,
+            "material": material,
+            "tray_px": cell_px * spec.outer_x_mm / pitch_mm,
+            "stage_days": (max(1.0, stage - 3.0), stage + 3.0),
+            "unqualified_fraction": float(rng.uniform(*self.unqualified_fraction)),
+            "crossing_rate": float(rng.uniform(*self.crossing_rate)),
+            "rng": rng,
+        }
+
+
+def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: ClassifierConfig) -> Iterator[tuple[object, dict]]:
+    """(CellAnalysis, info) for every cell of the i-th rendered tray, labelled by the scene's truth."""
+    from classifier.pipeline import analyse_tray
+    from scene import random_params, random_truth, render_tray
+
+    plan = recipe.tray(index, seed)
+    spec, rng = plan["spec"], plan["rng"]
+    truth = random_truth(spec, rng, unqualified_fraction=plan["unqualified_fraction"], stage_days=plan["stage_days"],
+                         crossing_rate=plan["crossing_rate"])
+    params = random_params(rng, material=plan["material"], tray_px=plan["tray_px"])
+    render_seed = int(rng.integers(2**31))
+    scene = render_tray(spec, truth, params, seed=render_seed)
+    # the tray's true outline: a data set must not inherit a region finder's rare miss as wrong labels
+    analysis = analyse_tray(scene.image, spec, roi=np.asarray(scene.tray_corners_px), method="threshold", config=config)
+    for cell, cell_truth in zip(analysis.cells, scene.truth, strict=True):
+        yield cell, {
+            "label": cell_truth.cls, "label_source": "scene truth", "tray": spec.name or f"{spec.rows}x{spec.cols}",
+            "material": plan["material"], "seed": f"{seed}:{index}:{render_seed}", "stage_days": round(cell_truth.stage_days, 1),
+            # a neighbour's leaf reaches into this cell: the threshold method's failure mode
+            "crossing_in": int(bool(scene.neighbour_crossing[cell.index])),
+        }
+
+
+def build_scene_dataset(
+    out: str | Path,
+    *,
+    trays: int,
+    seed: int,
+    val_fraction: float = 0.1,
+    test_fraction: float = 0.1,
+    max_px: int = 128,
+    recipe: SceneRecipe = SceneRecipe(),
+    config: ClassifierConfig | None = None,
+    progress: Callable[[Iterable], Iterable] = lambda it: it,
+) -> dict:
+    if trays < 1:
+        raise DatasetError("--trays must be at least 1")
+    config = config or ClassifierConfig()
+    splits = assign_splits(trays, val_fraction, test_fraction, seed)
+    writer = DatasetWriter(out, max_px)
+    for index in progress(range(trays)):
+        tray_id = f"scene{seed}-{index:05d}"
+        for cell, info in render_scene_cells(index, seed, recipe, config):
+            writer.add(splits[index], info.pop("label"), tray_id, cell.row, cell.col, cell.image, source="render_tray",
+                       **_leaf_info(cell), **info)
+    return writer.finish({"kind": "rendered scenes", "trays": trays, "seed": seed, "val_fraction": val_fraction,
+                          "test_fraction": test_fraction, "max_px": max_px, "recipe": _recipe_dict(recipe)})
+
+
+def _recipe_dict(recipe: SceneRecipe) -> dict:
+    return {k: list(v) for k, v in recipe.__dict__.items()}
+
+
+def _leaf_info(cell) -> dict:
+    f = cell.features
+    return {"leaf_area_px": int(f["leaf_area_px"]), "leaf_area_mm2": round(float(f["leaf_area_mm2"]), 2),
+            "leaf_fraction": round(float(f.get("leaf_fraction", 0.0)), 5), "threshold_class": cell.cls}
+
+
+# --- (b) photographs ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PhotoTray:
+    """One tray in a photograph: its region and grid (and, from a labels file, the cells' true classes)."""
+
+    image_path: Path
+    spec: TraySpec
+    roi: object  # anything classifier.roi.parse_roi takes
+    truth: dict[tuple[int, int], dict] | None = None
+
+
+def spec_for_box(rows: int, cols: int, roi_box: tuple[float, float, float, float], pitch_mm: float = 50.0) -> TraySpec:
+    """A rim-less spec whose aspect matches an axis-aligned box around the cell grid (photos of unknown trays)."""
+    x0, y0, x1, y1 = roi_box
+    pitch_y_mm = pitch_mm * ((y1 - y0) / rows) / ((x1 - x0) / cols)
+    return TraySpec.grid(rows, cols, outer_x_mm=cols * pitch_mm, outer_y_mm=rows * pitch_y_mm, rim_mm=0.0)
+
+
+def trays_from_labels(labels_path: str | Path) -> list[PhotoTray]:
+    """The trays of a labels.json (`shared/data/real` format: image, trays[roi x0,y0,x1,y1, rows, cols, cells])."""
+    labels_path = Path(labels_path)
+    try:
+        data = json.loads(labels_path.read_text())
+        image = labels_path.parent / data["image"]
+        trays = []
+        for tray in data["trays"]:
+            rows, cols, roi = int(tray["rows"]), int(tray["cols"]), tuple(float(v) for v in tray["roi"])
+            truth = {(int(c["row"]), int(c["col"])): c for c in tray.get("cells", [])} or None
+            trays.append(PhotoTray(image, spec_for_box(rows, cols, roi), roi, truth))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DatasetError(f"labels {labels_path}: not a usable labels file ({type(exc).__name__}: {exc})") from None
+    return trays
+
+
+def photo_trays(folder: str | Path, spec: TraySpec | None, roi) -> list[PhotoTray]:
+    """Every tray in a folder of photographs: labels.json files where present, else each image with --tray/--roi."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DatasetError(f"photographs {folder}: not a folder")
+    found: list[PhotoTray] = []
+    labelled: set[Path] = set()
+    for labels in sorted(folder.rglob("*.json")):
+        for tray in trays_from_labels(labels):
+            found.append(tray)
+            labelled.add(tray.image_path.resolve())
+    for image in sorted(p for p in folder.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES):
+        if image.resolve() in labelled:
+            continue
+        if spec is None:
+            raise DatasetError(f"{image}: no labels.json names its trays; give --tray SPEC (and --roi)")
+        found.append(PhotoTray(image, spec, roi))
+    if not found:
+        raise DatasetError(f"photographs {folder}: no images ({', '.join(IMAGE_SUFFIXES)}) found")
+    return found
+
+
+def analyse_photo_tray(tray: PhotoTray, *, method: str, config: ClassifierConfig, cnn=None):
+    from classifier.pipeline import analyse_tray
+
+    image = cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise DatasetError(f"{tray.image_path}: not a readable image")
+    return analyse_tray(image, tray.spec, roi=tray.roi, method=method, config=config, cnn=cnn, source=str(tray.image_path))
+
+
+def build_photo_dataset(
+    folder: str | Path,
+    out: str | Path,
+    *,
+    spec: TraySpec | None,
+    roi="auto",
+    seed: int = 0,
+    val_fraction: float = 0.15,
+    test_fraction: float = 0.0,
+    max_px: int = 128,
+    config: ClassifierConfig | None = None,
+    progress: Callable[[Iterable], Iterable] = lambda it: it,
+) -> dict:
+    config = config or ClassifierConfig()
+    trays = photo_trays(folder, spec, roi)
+    splits = assign_splits(len(trays), val_fraction, test_fraction, seed)
+    writer = DatasetWriter(out, max_px)
+    stems = Counter()
+    for index in progress(range(len(trays))):
+        tray = trays[index]
+        stem = "".join(ch if ch.isalnum() or ch in "-." else "-" for ch in tray.image_path.stem)
+        stems[stem] += 1
+        tray_id = f"{stem}-t{stems[stem]}"
+        analysis = analyse_photo_tray(tray, method="threshold", config=config)
+        for cell in analysis.cells:
+            writer.add(splits[index], cell.cls, tray_id, cell.row, cell.col, cell.image, label_source="leaf-area rule",
+                       tray=f"{tray.spec.rows}x{tray.spec.cols}", source=str(tray.image_path), **_leaf_info(cell))
+    standard = {"weak_area_fraction": config.weak_area_fraction, "healthy_area_fraction": config.healthy_area_fraction,
+                "weak_area_mm2": config.weak_area_mm2, "healthy_area_mm2": config.healthy_area_mm2}
+    return writer.finish({"kind": "photographs, labelled by the leaf-area rule (review manifest.csv)", "folder": str(folder),
+                          "trays": len(trays), "seed": seed, "val_fraction": val_fraction, "test_fraction": test_fraction,
+                          "max_px": max_px, "standard": standard})
+
+
+__all__ = ["CLASSES", "DatasetWriter", "PhotoTray", "SceneRecipe", "assign_splits", "build_photo_dataset",
+           "build_scene_dataset", "photo_trays", "spec_for_box", "trays_from_labels"]

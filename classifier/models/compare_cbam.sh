@@ -1,0 +1,13 @@
+#!/bin/sh
+# Where should CBAM sit? Trains the default recipe once per placement (same data, seed and budget)
+# and evaluates each on the held-out rendered set. Results: MODEL_CARD.md, "CBAM placement".
+# Usage: sh classifier/models/compare_cbam.sh TRAIN_SET HELDOUT_SET OUT_DIR [EPOCHS]
+set -e
+train_set=$1; heldout=$2; out=$3; epochs=${4:-3}
+mkdir -p "$out"
+for places in none replace_se after_se stem head; do
+    cullreplant train "$train_set" --out "$out/$places.pt" --variant s1 --resolution 64 --cbam "$places" \
+        --epochs "$epochs" --seed 0 --no-progress
+    cullreplant eval "$out/$places.pt" "$heldout" --out "$out/$places-eval" > "$out/$places-eval.txt"
+    head -1 "$out/$places-eval.txt"
+done
