@@ -14,7 +14,9 @@ from dataclasses import dataclass
 class Material:
     top_bgr: tuple[float, float, float]
     inner_tone: float  # the cell's sloping inner wall seen from above, relative to the top
-    min_wall_frac: float  # walls at least this share of the pitch (foam walls are thick)
+    slope_darkening: float  # how much darker the slope gets towards the substrate (0..1)
+    wall_frac: tuple[float, float]  # top of the walls between cells, share of the pitch (min, max)
+    wall_mm: tuple[float, float]  # ... and in millimetres (min, max): foam walls are thick, plastic ones thin
     corner_radius_frac: float  # of the opening's half-size
     inner_wall_frac: float  # visible slope between the top edge and the substrate, share of the pitch
     shadow_frac: float  # cast shadow of the wall on the substrate, share of the pitch
@@ -29,7 +31,9 @@ MATERIAL_TABLE: dict[str, Material] = {
     "white_foam": Material(
         top_bgr=(214.0, 222.0, 226.0),
         inner_tone=0.84,
-        min_wall_frac=0.20,
+        slope_darkening=0.45,
+        wall_frac=(0.18, 0.30),
+        wall_mm=(5.0, 14.0),
         corner_radius_frac=0.35,
         inner_wall_frac=0.055,
         shadow_frac=0.10,
@@ -40,16 +44,18 @@ MATERIAL_TABLE: dict[str, Material] = {
         colour_jitter=0.06,
     ),
     "black_plastic": Material(
-        top_bgr=(44.0, 41.0, 39.0),
-        inner_tone=0.78,
-        min_wall_frac=0.04,
+        top_bgr=(50.0, 48.0, 46.0),
+        inner_tone=0.85,
+        slope_darkening=0.3,
+        wall_frac=(0.03, 0.08),
+        wall_mm=(1.5, 4.0),
         corner_radius_frac=0.18,
-        inner_wall_frac=0.035,
+        inner_wall_frac=0.025,
         shadow_frac=0.06,
         ambient_occlusion=0.35,
         bead_mm=0.0,
         gloss=0.55,
-        sheen=(10.0, 95.0),
+        sheen=(15.0, 110.0),
         colour_jitter=0.10,
     ),
 }
@@ -62,15 +68,15 @@ class Substrate:
     peat_dry_bgr: tuple[float, float, float] = (62.0, 78.0, 96.0)
     peat_wet_bgr: tuple[float, float, float] = (33.0, 40.0, 50.0)
     perlite_bgr: tuple[float, float, float] = (206.0, 212.0, 214.0)
-    vermiculite_bgr: tuple[float, float, float] = (104.0, 150.0, 186.0)
+    vermiculite_bgr: tuple[float, float, float] = (92.0, 150.0, 196.0)
     moss_bgr: tuple[float, float, float] = (48.0, 74.0, 64.0)  # ExG ~ 35: greener than peat, far below a leaf
     algae_bgr: tuple[float, float, float] = (52.0, 108.0, 82.0)
     clump_mm: float = 3.5
     grain_mm: float = 0.45
-    perlite_mm: float = 1.1
+    perlite_mm: float = 1.4
     vermiculite_mm: float = 1.4
-    perlite_cover: tuple[float, float] = (0.02, 0.10)  # share of the surface, per tray
-    vermiculite_cover: tuple[float, float] = (0.01, 0.08)
+    perlite_cover: tuple[float, float] = (0.02, 0.09)  # share of the surface, per tray
+    vermiculite_cover: tuple[float, float] = (0.02, 0.16)
 
 
 SUBSTRATE = Substrate()

@@ -48,16 +48,27 @@ class PlacedPlant:
         return (*allpts.min(axis=0), *allpts.max(axis=0))
 
 
-def place(plant: Plant, scale_mm: float, origin_mm: tuple[float, float], px_per_mm: float) -> PlacedPlant:
-    """Plant units to tray millimetres: lean about the apex, scale, move the stem base to `origin_mm`."""
+def place(
+    plant: Plant, scale_mm: float, origin_mm: tuple[float, float], px_per_mm: float, cache: dict | None = None
+) -> PlacedPlant:
+    """Plant units to tray millimetres: lean about the apex, scale, move the stem base to `origin_mm`.
+
+    `cache` keeps the leaves' unit outlines between calls for the same plant at nearby scales.
+    """
     cos_tilt, ux, uy = plant.lean
     apex = np.asarray(plant.apex)
     direction = np.array([ux, uy])
     origin = np.asarray(origin_mm, dtype=np.float64)
     leaves = []
     for leaf in plant.leaves:
-        samples = int(np.clip(leaf.length * scale_mm * px_per_mm / 3.0, 10, 48))
-        polygon, midrib = leaf.outline(samples)
+        samples = int(np.clip(leaf.length * scale_mm * px_per_mm / 3.0, 10, 48)) // 4 * 4
+        key = (id(leaf), samples)
+        if cache is not None and key in cache:
+            polygon, midrib = cache[key]
+        else:
+            polygon, midrib = leaf.outline(samples)
+            if cache is not None:
+                cache[key] = (polygon, midrib)
         out = []
         for pts in (polygon, midrib):
             along = pts @ direction
@@ -86,15 +97,19 @@ def realise(truth: CellTruth, plant: Plant, site: CellSite, px_per_mm: float, rn
     origin = (centre_mm[0] + truth.offset_mm[0], centre_mm[1] + truth.offset_mm[1])
     unit_area = sum(_polygon_area(leaf.outline(24)[0]) for leaf in plant.leaves) * 0.85
     scale = math.sqrt(target_px / px_per_mm**2 / max(unit_area, 1e-9))
-    for _ in range(2):
-        area = mask_area_px(place(plant, scale, origin, px_per_mm), px_per_mm)
-        scale *= math.sqrt(target_px / max(area, 1.0))
+    cache: dict = {}
+    for _ in range(3):  # area grows as scale squared, but for anti-aliasing and overlaps: correct once or twice
+        area = mask_area_px(place(plant, scale, origin, px_per_mm, cache), px_per_mm)
+        ratio = target_px / max(area, 1.0)
+        scale *= math.sqrt(ratio)
+        if abs(ratio - 1.0) < 0.04:
+            break
     if truth.fallen:
         return _fallen(plant, scale, site, px_per_mm, rng)
     if truth.cross_dir_deg is not None:
         plant = _stretch_across(plant, truth.cross_dir_deg, scale, origin, site, rng)
         return place(plant, scale, origin, px_per_mm)
-    placed = place(plant, scale, origin, px_per_mm)
+    placed = place(plant, scale, origin, px_per_mm, cache)
     x0, y0, x1, y1 = placed.bounds_mm()
     new_origin, shrink = [], 1.0
     for axis, (low, high) in enumerate(((x0, x1), (y0, y1))):
@@ -108,7 +123,7 @@ def realise(truth: CellTruth, plant: Plant, site: CellSite, px_per_mm: float, rn
             shrink = min(shrink, 2 * limit / (below + above))
     if shrink < 1.0 or tuple(new_origin) != origin:
         # shrinking about the new origin keeps the plant inside because both extents scale together
-        placed = place(plant, scale * shrink, tuple(new_origin), px_per_mm)
+        placed = place(plant, scale * shrink, tuple(new_origin), px_per_mm, cache)
     return placed
 
 
@@ -159,6 +174,17 @@ def _fallen(plant: Plant, scale: float, site: CellSite, px_per_mm: float, rng: n
     placed = place(fall_over(plant, rng), scale, tuple(top_end + d * 0.05 * length), px_per_mm)
     stem = np.vstack([top_end, top_end + d * 0.05 * length])
     return replace(placed, stem_mm=stem, plug_mm=np.array(corners))
+
+
+def soft_blur(image: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian blur; wide ones on a reduced copy (the result is smooth anyway), same size and type out."""
+    if sigma <= 3.0:
+        return cv2.GaussianBlur(image, (0, 0), sigma)
+    factor = int(sigma / 1.5)
+    height, width = image.shape[:2]
+    small = cv2.resize(image, (max(1, width // factor), max(1, height // factor)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma / factor)
+    return cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
 
 
 def _polygon_area(points: np.ndarray) -> float:
@@ -246,7 +272,7 @@ def draw_plant(
     # Soft shadow of the whole plant on what lies below.
     sigma = max(0.8, 0.035 * longest_px)
     offset = np.float32([[1, 0, shadow_px[0]], [0, 1, shadow_px[1]]])
-    drop = cv2.GaussianBlur(cv2.warpAffine(mask, offset, size), (0, 0), sigma)
+    drop = soft_blur(cv2.warpAffine(mask, offset, size), sigma)
     region *= (1.0 - 0.45 * drop[window] / 255.0)[..., None]
 
     colour = np.zeros((size[1], size[0], 3), np.uint8)
@@ -279,9 +305,9 @@ def draw_plant(
             cv2.fillPoly(shade, [shifted], z, cv2.LINE_8, SHIFT_BITS)
         cv2.fillPoly(zbuf, [poly], z, cv2.LINE_8, SHIFT_BITS)
     overlap = ((shade > zbuf) & (zbuf > 0)).astype(np.float32)
-    dome = cv2.GaussianBlur(mask, (0, 0), max(0.8, 0.06 * longest_px)).astype(np.float32) / 255.0
+    dome = soft_blur(mask, max(0.8, 0.06 * longest_px)).astype(np.float32) / 255.0
     tone = 0.86 + 0.18 * dome
-    tone *= 1.0 - 0.22 * cv2.GaussianBlur(overlap, (0, 0), max(0.7, 0.02 * longest_px))
+    tone *= 1.0 - 0.15 * cv2.GaussianBlur(overlap, (0, 0), max(0.8, 0.03 * longest_px))
     leaves = colour[window].astype(np.float32) * tone[window][..., None]
     a = (mask[window].astype(np.float32) / 255.0)[..., None]
     region += (leaves - region) * a

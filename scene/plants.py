@@ -52,7 +52,8 @@ class Leaf:
         upper = np.column_stack([x, y + half_width])
         lower = np.column_stack([x, y - half_width])[::-1]
         polygon = np.vstack([upper, lower])
-        midrib = np.column_stack([x, y])[: max(2, int(samples * 0.9))]
+        blade_start = int(samples * s.petiole)
+        midrib = np.column_stack([x, y])[blade_start : max(blade_start + 2, int(samples * 0.88))]
         return self._place(polygon), self._place(midrib)
 
     def _place(self, points: np.ndarray) -> np.ndarray:
@@ -167,7 +168,7 @@ class PlantColour:
         hue = self.hue + rng.normal(0.0, 1.5) - 3.0 * age_rank - (2.0 if cotyledon else 0.0) - 16.0 * yellowing
         saturation = self.saturation * rng.normal(1.0, 0.05) * (1.0 - 0.3 * min(yellowing, 1.0))
         value = self.value * rng.normal(1.0, 0.04) * (1.0 + 0.08 * age_rank + 0.22 * min(yellowing, 1.0))
-        return (float(np.clip(hue, 24.0, 80.0)), float(np.clip(saturation, 40.0, 255.0)), float(np.clip(value, 50.0, 245.0)))
+        return (float(np.clip(hue, 24.0, 80.0)), float(np.clip(saturation, 110.0, 255.0)), float(np.clip(value, 105.0, 245.0)))
 
     def stem(self) -> tuple[float, float, float]:
         return (float(np.clip(self.hue - 8.0, 24.0, 80.0)), self.saturation * 0.55, min(235.0, self.value * 1.1))

@@ -37,7 +37,7 @@ LEAF_SHAPES: dict[str, LeafShape] = {
     "round": LeafShape(width=0.42, widest_at=0.55, bluntness=0.8, petiole=0.08),
     "ovate": LeafShape(width=0.30, widest_at=0.4, bluntness=1.3, petiole=0.12),
     "obovate": LeafShape(width=0.36, widest_at=0.65, bluntness=0.9, petiole=0.10),
-    "spatulate": LeafShape(width=0.22, widest_at=0.68, bluntness=0.9, petiole=0.42, petiole_width=0.03),
+    "spatulate": LeafShape(width=0.22, widest_at=0.62, bluntness=1.0, petiole=0.42, petiole_width=0.022),
     "heart": LeafShape(width=0.50, widest_at=0.55, bluntness=0.7, petiole=0.12, notch=0.12),
     "lobed": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.14, serration=0.35, teeth=5),
     "serrate": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.10, serration=0.12, teeth=9),
@@ -66,6 +66,6 @@ SPECIES: dict[str, Species] = {
     "tomato": Species("upright", "lanceolate", "lobed", (50, 60), (120, 190), (95, 160), 10.0, 3.5, 5),
     "lettuce": Species("rosette", "oval", "obovate", (38, 50), (120, 190), (150, 220), 10.0, 3.0, 8, 0.28),
     "arabidopsis": Species("rosette", "round", "spatulate", (44, 54), (110, 180), (160, 225), 9.0, 2.5, 12, 0.22),
-    "cabbage": Species("upright", "heart", "serrate", (58, 70), (100, 160), (110, 175), 10.0, 4.0, 5),
+    "cabbage": Species("upright", "heart", "serrate", (58, 70), (110, 170), (110, 175), 10.0, 4.0, 5),
     "cucumber": Species("upright", "oval", "heart", (48, 58), (120, 190), (110, 180), 9.0, 4.5, 4),
 }

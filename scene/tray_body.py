@@ -37,8 +37,10 @@ class CellGrid:
     @classmethod
     def from_spec(cls, spec: TraySpec, material: Material) -> CellGrid:
         pitch = (spec.pitch_x_mm, spec.pitch_y_mm)
-        tops = (spec.cell_top_x_mm, spec.cell_top_y_mm)
-        half_open = tuple(min(top, p * (1 - material.min_wall_frac)) / 2 for top, p in zip(tops, pitch, strict=True))
+        # The spec's opening is nominal; the material decides how thick its walls look (cell centres never move).
+        wall = min(float(np.clip(min(pitch) - min(spec.cell_top_x_mm, spec.cell_top_y_mm), *material.wall_mm)), min(pitch) * 0.4)
+        wall = float(np.clip(wall, material.wall_frac[0] * min(pitch), material.wall_frac[1] * min(pitch)))
+        half_open = tuple((p - wall) / 2 for p in pitch)
         return cls(
             rows=spec.rows,
             cols=spec.cols,
@@ -102,7 +104,8 @@ class TrayLook:
 
     @classmethod
     def draw(cls, material: Material, moisture_pct: float, rng: np.random.Generator) -> TrayLook:
-        jitter = 1.0 + rng.normal(0.0, material.colour_jitter, 3) * np.array([1.0, 0.6, 1.0])
+        # mostly brightness, a little tint: white foam stays white, black plastic stays grey
+        jitter = (1.0 + rng.normal(0.0, material.colour_jitter)) * (1.0 + rng.normal(0.0, 0.015, 3))
         tint = rng.uniform(0.9, 1.1)
         wet = float(np.clip((moisture_pct - 30.0) / 50.0, 0.0, 1.0))
         peat = (1 - wet) * np.array(SUBSTRATE.peat_dry_bgr) + wet * np.array(SUBSTRATE.peat_wet_bgr)
@@ -140,59 +143,30 @@ def render_body(
     """The empty tray filled with substrate: (BGR uint8 canvas, alpha float32 of the tray outline).
 
     Built as four weight fields (tray material, neutral grey light, peat, vermiculite) combined
-    into colour by one 3x4 matrix, so the cost is a few dozen single-channel passes.
+    into colour channel by channel. Only edges and textures need full resolution; the smooth
+    shading (shadows, occlusion, slope tone, sheen) is computed at half resolution and upsampled.
     """
     width, height = canvas_size
-    angle = math.radians(light_dir_deg)
-    shadow_mm = material.shadow_frac * min(grid.pitch_mm)
-    sx, sy = (int(round(c * shadow_mm * px_per_mm)) for c in (math.cos(angle), math.sin(angle)))
-    pad_x, pad_y = abs(sx), abs(sy)
-    xs, ys = pixel_axes_mm(-pad_x, -pad_y, width + 2 * pad_x, height + 2 * pad_y, px_per_mm)
-    d_all = grid.opening_sdf(xs, ys)
-    d = np.ascontiguousarray(d_all[pad_y : pad_y + height, pad_x : pad_x + width])
-    d_lit = d_all[pad_y + sy : pad_y + sy + height, pad_x + sx : pad_x + sx + width]  # d towards the light
-    inner = grid.inner_mm
     f32 = np.float32
+    xs, ys = pixel_axes_mm(0, 0, width, height, px_per_mm)
+    d = grid.opening_sdf(xs, ys)
+    shade, slope_tone, light = _smooth_shading(grid, material, look, canvas_size, px_per_mm, light_dir_deg, rng)
 
     t_open = _coverage(d, 0.0, px_per_mm)
-    t_sub = _coverage(d, inner, px_per_mm)
-    # substrate: shadow where the way towards the light runs into the wall, occlusion against every wall
-    w_sub = ramp(d_lit, -inner - 0.35 * shadow_mm, -inner + 0.35 * shadow_mm)
-    w_sub *= f32(-0.45)
-    w_sub += f32(1.0)
-    occlusion = d + f32(inner)
-    occlusion *= f32(1.0 / (0.12 * min(grid.pitch_mm)))
-    occlusion += f32(1.0)
-    np.clip(occlusion, 0.0, 1.0, out=occlusion)
-    occlusion *= occlusion
-    occlusion *= f32(-material.ambient_occlusion)
-    occlusion += f32(1.0)
-    w_sub *= occlusion
-    w_sub *= t_sub
-
-    # the sloping inner wall: darker further down, brighter where it faces the light
-    w_slope = t_open - t_sub
-    facing = d - d_lit
-    facing *= f32(1.0 / shadow_mm)
-    np.clip(facing, -1.0, 1.0, out=facing)
-    deep = d * f32(-1.0 / max(inner, 1.0 / px_per_mm))
-    np.clip(deep, 0.0, 1.0, out=deep)
-    slope_tone = facing * f32(0.2)
-    slope_tone += f32(1.0)
-    slope_tone *= f32(1.0) - f32(0.45) * deep
-    slope_tone *= f32(material.inner_tone)
-
-    w_top = f32(1.0) - t_open
-    top_tone, top_light = render_top(grid, material, look, d, width, height, px_per_mm, rng)
-    w_material = w_top * top_tone
-    w_material += w_slope * slope_tone
-    neutral = w_top * top_light
-    if material.gloss > 0:
-        glint = np.clip(facing, 0.0, 1.0)
-        glint *= f32(1.0) - deep
-        glint *= w_slope
-        glint *= f32(material.gloss * (30.0 + 0.5 * look.sheen))
-        neutral += glint
+    w_sub = _coverage(d, grid.inner_mm, px_per_mm)
+    slope = t_open - w_sub
+    slope *= slope_tone
+    w_top = np.subtract(f32(1.0), t_open, out=t_open)
+    if material.bead_mm > 0:
+        w_material = foam_beads(rng, width, height, material.bead_mm * px_per_mm)
+        w_material *= w_top
+    else:
+        w_material = w_top.copy()
+    w_material += slope
+    slope *= f32(0.8)  # the broad reflected light falls on the slopes too
+    slope += w_top
+    neutral = np.multiply(slope, light, out=slope)
+    w_sub *= shade
 
     s = SUBSTRATE
     peat_tone = fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
@@ -201,24 +175,119 @@ def render_body(
     peat_tone += f32(0.22) * grain
     peat_tone += f32(1.0)
     np.clip(peat_tone, 0.35, 1.8, out=peat_tone)
-    specks = smooth_noise(rng, width, height, s.perlite_mm * px_per_mm, channels=2)
+    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * px_per_mm, octaves=2, persistence=0.7, channels=2)
     perlite = ramp(specks[..., 0], _quantile(look.perlite_cover), _quantile(look.perlite_cover) + 0.45)
     vermiculite = ramp(specks[..., 1], _quantile(look.vermiculite_cover), _quantile(look.vermiculite_cover) + 0.45)
-    peat_tone *= np.maximum(f32(1.0) - perlite - vermiculite, f32(0.0))
-    w_peat = peat_tone * w_sub
+    bare = np.add(perlite, vermiculite, out=specks[..., 0])
+    np.subtract(f32(1.0), bare, out=bare)
+    np.maximum(bare, f32(0.0), out=bare)
+    peat_tone *= bare
+    w_peat = np.multiply(peat_tone, w_sub, out=peat_tone)
     grain *= f32(0.12)
     grain += f32(0.85)
+    grain *= w_sub
     perlite *= grain
-    perlite *= w_sub
-    neutral += perlite * f32(np.mean(s.perlite_bgr))
-    vermiculite *= grain
-    w_verm = vermiculite * w_sub
+    perlite *= f32(np.mean(s.perlite_bgr))
+    neutral += perlite
+    w_verm = np.multiply(vermiculite, grain, out=vermiculite)
 
-    weights = cv2.merge([w_material, neutral, w_peat, w_verm])
-    mix = np.column_stack([look.top_bgr, np.ones(3), look.peat_bgr, np.asarray(s.vermiculite_bgr)]).astype(np.float32)
-    canvas = cv2.convertScaleAbs(cv2.transform(weights, mix))
-    alpha = np.clip(0.5 - grid.outline_sdf(xs[pad_x : pad_x + width], ys[pad_y : pad_y + height]) * px_per_mm, 0.0, 1.0)
-    return canvas, alpha
+    channels = []
+    for c in range(3):  # colour = weights x colours, one channel at a time (cheaper than merge + transform)
+        acc = cv2.scaleAdd(w_material, float(look.top_bgr[c]), neutral, dst=grain if c == 0 else None)
+        cv2.scaleAdd(w_peat, float(look.peat_bgr[c]), acc, dst=acc)
+        cv2.scaleAdd(w_verm, float(s.vermiculite_bgr[c]), acc, dst=acc)
+        channels.append(cv2.convertScaleAbs(acc))
+    return cv2.merge(channels), _outline_alpha(grid, width, height, px_per_mm)
+
+
+def _outline_alpha(grid: CellGrid, width: int, height: int, px_per_mm: float) -> np.ndarray:
+    """Anti-aliased tray outline: 1 inside; only the border strips (rounded corners) are computed."""
+    alpha = np.ones((height, width), np.float32)
+    strip = min(int(math.ceil(grid.outer_radius_mm * px_per_mm)) + 2, width // 2, height // 2)
+    xs, ys = pixel_axes_mm(0, 0, width, height, px_per_mm)
+    for rows, cols in (
+        (slice(0, strip), slice(None)),
+        (slice(height - strip, height), slice(None)),
+        (slice(None), slice(0, strip)),
+        (slice(None), slice(width - strip, width)),
+    ):
+        d = grid.outline_sdf(xs[cols], ys[rows])
+        np.minimum(alpha[rows, cols], _coverage(d, 0.0, px_per_mm), out=alpha[rows, cols])
+    return alpha
+
+
+def _smooth_shading(
+    grid: CellGrid,
+    material: Material,
+    look: TrayLook,
+    canvas_size: tuple[int, int],
+    px_per_mm: float,
+    light_dir_deg: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(substrate shade, slope tone, added light) at full size, computed at half resolution.
+
+    Shade: the wall's shadow where the way towards the light runs into it, and occlusion against
+    every wall. Slope: darker further down, brighter where it faces the light. Light: the tray's
+    broad sheen, highlights along the ridges and on slopes facing the light (plastic).
+    """
+    f32 = np.float32
+    width, height = canvas_size
+    factor = 2 if min(width, height) >= 256 else 1
+    low_w, low_h = -(-width // factor), -(-height // factor)
+    low_scale = px_per_mm / factor
+    # sample where cv2.resize will take the samples from: low pixel j covers (j + 0.5) * (size / low size)
+    xs = (np.arange(low_w) + 0.5) * (width / low_w) / px_per_mm
+    ys = (np.arange(low_h) + 0.5) * (height / low_h) / px_per_mm
+    angle = math.radians(light_dir_deg)
+    shadow_mm = material.shadow_frac * min(grid.pitch_mm)
+    inner = grid.inner_mm
+    d = grid.opening_sdf(xs, ys)
+    d_lit = grid.opening_sdf(xs + math.cos(angle) * shadow_mm, ys + math.sin(angle) * shadow_mm)
+
+    shade = ramp(d_lit, -inner - 0.35 * shadow_mm, -inner + 0.35 * shadow_mm)
+    shade *= f32(-0.45)
+    shade += f32(1.0)
+    occlusion = d + f32(inner)
+    occlusion *= f32(1.0 / (0.12 * min(grid.pitch_mm)))
+    occlusion += f32(1.0)
+    np.clip(occlusion, 0.0, 1.0, out=occlusion)
+    occlusion *= occlusion
+    occlusion *= f32(-material.ambient_occlusion)
+    occlusion += f32(1.0)
+    shade *= occlusion
+
+    facing = d - d_lit
+    facing *= f32(1.0 / shadow_mm)
+    np.clip(facing, -1.0, 1.0, out=facing)
+    deep = d * f32(-1.0 / max(inner, 1.0 / px_per_mm))
+    np.clip(deep, 0.0, 1.0, out=deep)
+    slope_tone = facing * f32(0.2)
+    slope_tone += f32(1.0)
+    slope_tone *= f32(1.0) - f32(material.slope_darkening) * deep
+    slope_tone *= f32(material.inner_tone)
+
+    light = cv2.resize(smooth_noise(rng, low_w // 4 + 2, low_h // 4 + 2, 40.0 * low_scale / 4), (low_w, low_h))
+    light *= f32(0.2 * look.sheen)
+    light += f32(look.sheen)
+    if material.gloss > 0:
+        ridge_mm = (min(grid.pitch_mm) - 2 * max(grid.half_open_mm)) / 2
+        half_mm = max(0.25 * ridge_mm, 1.5 / px_per_mm)
+        bump = d - f32(ridge_mm)
+        bump *= f32(1.0 / half_mm)
+        bump *= bump
+        np.subtract(f32(1.0), bump, out=bump)
+        np.clip(bump, 0.0, 1.0, out=bump)
+        bump *= bump
+        bump *= f32(material.gloss * (15.0 + 0.3 * look.sheen))
+        light += bump
+        glint = np.clip(facing, 0.0, 1.0)
+        glint *= f32(1.0) - deep
+        glint *= f32(material.gloss * (30.0 + 0.5 * look.sheen))
+        light += glint
+    if factor == 1:
+        return shade, slope_tone, light
+    return tuple(cv2.resize(f, (width, height), interpolation=cv2.INTER_LINEAR) for f in (shade, slope_tone, light))
 
 
 def _quantile(cover: float) -> float:
@@ -226,39 +295,22 @@ def _quantile(cover: float) -> float:
     return NormalDist().inv_cdf(1.0 - cover)
 
 
-def render_top(
-    grid: CellGrid,
-    material: Material,
-    look: TrayLook,
-    d: np.ndarray,
-    width: int,
-    height: int,
-    px_per_mm: float,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray | float, np.ndarray]:
-    """The tray's upper surface as (tone, added light): foam beads, or smooth plastic with sheen and ridge highlights."""
+def foam_beads(rng: np.random.Generator, width: int, height: int, bead_px: float) -> np.ndarray:
+    """Expanded polystyrene: packed beads, each a low dome (darker where beads meet), varying a little in tone."""
     f32 = np.float32
-    if material.bead_mm > 0:
-        beads = smooth_noise(rng, width, height, material.bead_mm * px_per_mm * 0.6)
-        tone = ramp(np.abs(beads), 0.0, 0.45)
-        tone *= f32(0.10)
-        tone += f32(0.90)
-    else:
-        tone = f32(1.0)
-    light = smooth_noise(rng, width // 8 + 2, height // 8 + 2, 40.0 * px_per_mm / 8)
-    light = cv2.resize(light * f32(0.2 * look.sheen) + f32(look.sheen), (width, height), interpolation=cv2.INTER_LINEAR)
-    if material.gloss > 0:
-        ridge_mm = (min(grid.pitch_mm) - 2 * max(grid.half_open_mm)) / 2
-        half_mm = max(0.4 * ridge_mm, 1.5 / px_per_mm)
-        bump = d - f32(ridge_mm)
-        bump *= f32(1.0 / half_mm)
-        bump *= bump
-        np.subtract(f32(1.0), bump, out=bump)
-        np.clip(bump, 0.0, 1.0, out=bump)
-        bump *= bump
-        bump *= f32(material.gloss * (30.0 + 0.6 * look.sheen))
-        light += bump
-    return tone, light
+    if bead_px < 2.5:  # too small to resolve: a faint mottle
+        return f32(0.96) + f32(0.03) * smooth_noise(rng, width, height, 1.0)
+    seeds = np.full((height, width), 255, np.uint8)
+    count = int(width * height / (0.6 * bead_px * bead_px))
+    seeds[rng.integers(0, height, count), rng.integers(0, width, count)] = 0
+    distance = cv2.distanceTransform(seeds, cv2.DIST_L2, cv2.DIST_MASK_3)
+    distance *= f32(1.0 / (0.7 * bead_px))
+    np.clip(distance, 0.0, 1.0, out=distance)
+    distance *= distance
+    tone = distance * f32(-0.06)
+    tone += f32(0.98)
+    tone += f32(0.025) * smooth_noise(rng, width, height, 20.0 * bead_px)
+    return tone
 
 
 def render_substrate(look: TrayLook, width: int, height: int, px_per_mm: float, rng: np.random.Generator) -> np.ndarray:
@@ -267,7 +319,7 @@ def render_substrate(look: TrayLook, width: int, height: int, px_per_mm: float, 
     tone = 1.0 + 0.16 * fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
     tone += 0.22 * smooth_noise(rng, width, height, s.grain_mm * px_per_mm)
     image = look.peat_bgr.astype(np.float32) * np.clip(tone, 0.35, 1.8)[..., None]
-    specks = smooth_noise(rng, width, height, s.perlite_mm * px_per_mm, channels=2)
+    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * px_per_mm, octaves=2, persistence=0.7, channels=2)
     for channel, cover, colour in ((0, look.perlite_cover, s.perlite_bgr), (1, look.vermiculite_cover, s.vermiculite_bgr)):
         amount = ramp(specks[..., channel], _quantile(cover), _quantile(cover) + 0.45)
         image += (np.asarray(colour, np.float32) - image) * amount[..., None]

@@ -50,8 +50,9 @@ def test_exg_leaf_area_on_a_clean_top_view_agrees_with_the_truth(material):
         if expected == 0:
             assert measured[index] < 0.001 * box_px, f"cell {index} ({cell.cls}) shows green where there is no leaf"
         else:
-            # thin petioles and anti-aliased margins are what the opening and the threshold lose first
-            tolerance = 0.15 if expected >= 1000 else 0.25
+            # thin petioles and anti-aliased margins are what the opening and the threshold lose first:
+            # the boundary grows as the square root of the area
+            tolerance = 0.12 + 2.0 / np.sqrt(expected)
             assert measured[index] == pytest.approx(expected, rel=tolerance, abs=10), f"cell {index} ({cell.cls})"
 
 
