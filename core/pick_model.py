@@ -257,6 +257,23 @@ class PickPhysics:
         self.dropped_share = dropped_share  # of the replant failures, the share the jaw loses in transit
         self.breakage_shape = breakage_shape  # gamma shape of H per plug (coefficient of variation 1/sqrt(shape))
         self._factors: dict[tuple, SizeFactors] = {}
+        self._forced = {"cull": 0, "replant": 0, "any": 0}
+
+    def force_failures(self, count: int, kind: str = "any") -> None:
+        """Bench fault: the next `count` picks of `kind` fail whatever the odds ("cull": the plug stays;
+        "replant": the seedling is dropped on the way, which the PLC can see; "any": whichever comes)."""
+        if kind not in self._forced:
+            raise ValueError(f"pick kind {kind!r}: use cull, replant or any")
+        if count < 0:
+            raise ValueError("count must be >= 0")
+        self._forced[kind] = int(count)
+
+    def _forced_failure(self, kind: str) -> bool:
+        for key in (kind, "any"):
+            if self._forced[key] > 0:
+                self._forced[key] -= 1
+                return True
+        return False
 
     def factors(self, spec: TraySpec) -> SizeFactors:
         key = (spec.rows, spec.cols, spec.cell_top_x_mm, spec.cell_top_y_mm)
@@ -276,10 +293,14 @@ class PickPhysics:
 
     def cull_succeeds(self, spec: TraySpec, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float,
                       moisture_pct: float) -> bool:
+        if self._forced_failure("cull"):
+            return False
         return bool(self.rng.random() < self.cull_probability(spec, x_speed_mm_s, z_speed_mm_s, depth_mm, moisture_pct))
 
     def replant_outcome(self, spec: TraySpec, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float,
                         moisture_pct: float) -> str:
+        if self._forced_failure("replant"):
+            return "dropped"
         p = self.replant_probability(spec, x_speed_mm_s, z_speed_mm_s, depth_mm, moisture_pct)
         u = self.rng.random()
         if u < p:

@@ -238,3 +238,55 @@ class Rig:
 
     def finish_job(self, timeout_s: float = 2000) -> bool:
         return self.rt.run_until(lambda r: r.sequencer is None and r.state != State.AUTO_WORKING, timeout_s)
+
+    def press_estop(self, how: str) -> None:
+        """E-stop by command, coil or button; returns when the PLC's next scan reads it.
+
+        The button is wired to the plant's side: it shows in the input image at the end of the
+        scan during which it was pressed, so one scan passes here before the PLC can know."""
+        if how == "command":
+            self.send(Command.ESTOP)
+        elif how == "coil":
+            self.rt.set_estop_coil(True)
+        else:
+            self.plant.estop_pressed = True
+            self.rt.scan()
+
+
+def run_trays(holes: str, trays: int, *, seed: int = 0, config: MachineConfig | None = None,
+              unqualified: float = 0.15) -> tuple[list, Rig]:
+    """Trays of one size through the whole machine at the paper's operating point, scored against the plant's truth.
+
+    Each tray gets ~`unqualified` bad cells (seeded); the job culls exactly those (a perfect classifier),
+    so what is measured is the mechanism: per tray CullCounts(S, S1 not culled, S2 not replanted)."""
+    import numpy as np
+
+    from core.metrics import CullCounts
+
+    config = config or fast_config()
+    spec = config.tray.tray_spec(holes)
+    rng = np.random.default_rng(seed)
+    rig = Rig(spec, (), config=config, physics=PickPhysics(np.random.default_rng(seed + 1)), seed=seed,
+              plant=ScriptedPlant(config, spec, (), physics=PickPhysics(np.random.default_rng(seed + 1)), supply_spec=spec))
+    rig.home()
+    rig.rt.stage_job(tray_rows=spec.rows, tray_cols=spec.cols)
+    rig.send(Command.SUPPLY_REPLACED)
+    rig.send(Command.AUTO_ON)
+    counts = []
+    for job_id in range(1, trays + 1):
+        assert rig.rt.run_until(lambda r: r.state == State.AUTO_WAIT_JOB, 120), rig.rt.status().alarm_name
+        bad = [i for i in range(spec.cell_count) if rng.random() < unqualified]
+        rig.plant.load_tray(spec, bad)
+        assert rig.start_job(bad, job_id=job_id).name == "ACCEPTED", rig.rt.status().command_message
+        while True:
+            rig.rt.run_until(lambda r: r.state != State.AUTO_WORKING, 3000)
+            if rig.rt.state == State.ALARM and rig.rt.status().alarm_name == "SUPPLY_EXHAUSTED":
+                rig.plant.load_supply(spec)
+                rig.send(Command.SUPPLY_REPLACED)
+                continue
+            break
+        assert rig.rt.sequencer is None, rig.rt.status().alarm_name
+        work = rig.plant.work
+        counts.append(CullCounts(len(bad), sum(work[i] == BAD for i in bad),
+                                 sum(work[i] in (EMPTY, FALLEN) for i in bad)))
+    return counts, rig

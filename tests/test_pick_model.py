@@ -148,3 +148,17 @@ def test_cli_fit_and_json(cli):
 def test_cli_refuses_nonsense_in_one_line(cli):
     result = cli("pick-model", "--moisture", "140")
     assert result.returncode == 2 and "--moisture must lie in 0 .. 100" in result.stderr
+
+
+def test_forced_failures_for_the_bench():
+    spec = parse_tray_spec("21")
+    physics = PickPhysics(0)
+    physics.force_failures(2, "cull")
+    physics.force_failures(1, "replant")
+    assert [physics.cull_succeeds(spec, 230, 130, 40, 61) for _ in range(2)] == [False, False]
+    assert physics.replant_outcome(spec, 230, 130, 40, 61) == "dropped"
+    assert sum(physics.cull_succeeds(spec, 230, 130, 40, 61) for _ in range(50)) > 45  # back to the odds
+    physics.force_failures(1)
+    assert physics.replant_outcome(spec, 230, 130, 40, 61) == "dropped" and physics.cull_succeeds(spec, 230, 130, 40, 61)
+    with pytest.raises(ValueError, match="cull, replant or any"):
+        physics.force_failures(1, "jaw")

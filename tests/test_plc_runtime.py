@@ -206,14 +206,7 @@ def test_estop_stops_everything_within_one_scan_and_needs_release_reset_and_homi
     rt = rig.rt
     rig.start_job([0, 5, 17, 44])
     rt.run_until(lambda r: r.gantry.x.busy and abs(r.gantry.x.velocity(r.now_s)) > 100, 60)
-    if how == "command":
-        rig.send(Command.ESTOP)
-    elif how == "coil":
-        rt.set_estop_coil(True)
-    else:
-        rig.plant.estop_pressed = True
-        rt.scan()  # the plant reports the button at the end of this scan
-    rt.scan()
+    rig.press_estop(how)
     frozen = rt.gantry.true_position_mm()
     for _ in range(20):
         rt.scan()

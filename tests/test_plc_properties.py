@@ -1,0 +1,164 @@
+"""Properties of the PLC over any job on any tray (hypothesis), at speed factor 0.
+
+- every culled cell ends replanted or reported failed, and what is reported matches the truth
+  where the jaw can know it;
+- no axis ever leaves its stroke once homed;
+- X and Y never move while Z is below the safe height;
+- an e-stop at any step stops all motion within one scan.
+"""
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from plc_rig import BAD, EMPTY, FALLEN, REPLANTED, Rig, ScriptedPlant, fast_config
+
+from core.contract.vocabulary import CellResult, Command, CommandResult, State
+from core.pick_model import PickPhysics
+from plc_emulator.sequencer import CYCLE
+
+CONFIG = fast_config()
+SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+NEAR_HOME = {"x": 30.0, "y": 20.0, "z": 10.0}
+
+
+class WatchedPlant(ScriptedPlant):
+    """Checks every scan's outputs: strokes and the Z-before-XY rule, on the real carriage positions."""
+
+    runtime = None
+
+    def exchange(self, outputs, dt_s):
+        prev = self.outputs
+        rt = self.runtime
+        if rt is not None and rt.gantry.homed and rt.state != State.HOMING:
+            for axis, value in zip(("x", "y", "z"), (outputs.x_mm, outputs.y_mm, outputs.z_mm), strict=True):
+                stroke = getattr(CONFIG.axes, axis).stroke_mm
+                assert -0.1 <= value <= stroke + 0.1, f"{axis} at {value} outside its stroke"
+            counted = rt.gantry.position_mm()
+            assert all(0.0 <= v <= getattr(CONFIG.axes, a).stroke_mm for a, v in zip("xyz", counted, strict=True))
+        if (outputs.x_mm, outputs.y_mm) != (prev.x_mm, prev.y_mm) and rt is not None and rt.gantry.z.homed:
+            safe = min(CONFIG.work_station.z_top_mm, CONFIG.supply.z_top_mm) - rt.status().parameters["safe_height_mm"]
+            assert outputs.z_mm <= safe + 0.1, f"XY moved with Z at {outputs.z_mm:.2f} below the safe height {safe:.2f}"
+        return super().exchange(outputs, dt_s)
+
+
+@st.composite
+def jobs(draw):
+    rows = draw(st.integers(1, 8))
+    cols = draw(st.integers(1, 12))
+    spec = CONFIG.tray.tray_spec(f"{rows}x{cols}")
+    cells = draw(st.sets(st.integers(0, spec.cell_count - 1), max_size=min(10, spec.cell_count)))
+    depth = draw(st.floats(5.0, 45.0))
+    return spec, sorted(cells), depth, draw(st.integers(0, 10_000))
+
+
+def make_rig(spec, cells, seed):
+    plant = WatchedPlant(CONFIG, spec, cells, physics=PickPhysics(seed), supply_spec=spec)
+    rig = Rig(spec, config=CONFIG, plant=plant, start_mm=NEAR_HOME, seed=seed)
+    plant.runtime = rig.rt
+    rig.home()
+    rig.to_wait_job()
+    rig.rt.stage_job(tray_rows=spec.rows, tray_cols=spec.cols)
+    rig.send(Command.SUPPLY_REPLACED)  # a supply tray of the staged job's size
+    return rig
+
+
+def run_job(rig, timeout_s=2000.0):
+    rt = rig.rt
+    end = rt.now_s + timeout_s
+    while rt.now_s < end:
+        rt.run_until(lambda r: r.state != State.AUTO_WORKING, end - rt.now_s)
+        if rt.state == State.ALARM and rt.status().alarm_name == "SUPPLY_EXHAUSTED":
+            rig.plant.load_supply(rig.spec)
+            assert rig.send(Command.SUPPLY_REPLACED) == CommandResult.ACCEPTED
+            continue
+        return
+    raise AssertionError("job did not end")
+
+
+@SETTINGS
+@given(jobs())
+def test_any_job_ends_with_every_culled_cell_replanted_or_reported_failed(job):
+    spec, cells, depth, seed = job
+    rig = make_rig(spec, cells, seed)
+    rig.rt.set_parameter("picking_depth_mm", depth)
+    result = rig.start_job(cells)
+    if depth > spec.depth_mm:
+        assert result == CommandResult.REFUSED_TRAY_DOES_NOT_FIT and "exceeds" in rig.rt.status().command_message
+        return
+    assert result == CommandResult.ACCEPTED, rig.rt.status().command_message
+    run_job(rig)
+    s = rig.rt.status()
+    assert s.state in (State.AUTO_RELEASE, State.AUTO_WAIT_TRAY) and s.alarm_code == 0
+    truth = rig.plant.work
+    for index, result in enumerate(s.cell_results):
+        if index not in cells:
+            assert result == CellResult.NOT_IN_JOB and truth[index] != EMPTY
+        elif result == CellResult.OK:
+            assert truth[index] in (REPLANTED, FALLEN)
+        elif result == CellResult.CULL_FAILED:
+            assert truth[index] == BAD
+        else:
+            assert result == CellResult.REPLANT_FAILED and truth[index] == EMPTY
+    assert s.replanted_ok + s.replant_failed + s.cull_failed == len(cells) == s.cells_done
+    assert rig.plant.tally.discarded == s.culled_ok
+    assert all(z <= travel + 0.01 for _x, _y, z, travel in rig.xy_moves)  # within half a Z step
+
+
+STEP_NAMES = [s.name for s in CYCLE]
+
+
+def job_at_step(job, step, extra_scans, fallback_cells):
+    """A rig whose job has reached `step` (or ended), then `extra_scans` more."""
+    spec, cells, _depth, seed = job
+    if not cells or spec.depth_mm < 40:
+        cells, spec = fallback_cells, CONFIG.tray.tray_spec("50")
+    rig = make_rig(spec, cells, seed)
+    assert rig.start_job(cells) == CommandResult.ACCEPTED
+    rig.rt.run_until(lambda r: r.sequencer is None or r.sequencer.step_name == step, 200)
+    for _ in range(extra_scans):
+        rig.rt.scan()
+    return rig, cells
+
+
+@SETTINGS
+@given(jobs(), st.sampled_from(STEP_NAMES), st.integers(0, 40), st.sampled_from(["command", "coil", "input"]))
+def test_estop_at_any_step_stops_all_motion_within_one_scan(job, step, extra_scans, how):
+    rig, _cells = job_at_step(job, step, extra_scans, [0])
+    rt = rig.rt
+    rig.press_estop(how)
+    frozen = rt.gantry.true_position_mm()
+    jaw = rig.plant.outputs.jaw_closed
+    for _ in range(10):  # the first of these is the scan that reads it: nothing moves in it any more
+        rt.scan()
+        assert rt.gantry.true_position_mm() == frozen
+        assert not rig.plant.outputs.belt_run and rig.plant.outputs.jaw_closed == jaw
+    assert rt.state == State.ESTOP and not rt.status().homed
+
+
+@SETTINGS
+@given(jobs(), st.sampled_from(STEP_NAMES), st.integers(0, 30), st.booleans())
+def test_pause_resume_and_stop_work_at_any_step(job, step, extra_scans, stop):
+    rig, cells = job_at_step(job, step, extra_scans, [0, 1])
+    rt = rig.rt
+    if rt.sequencer is None:
+        return
+    in_hand = rt.sequencer.cell_index
+    if stop:
+        assert rig.send(Command.STOP) == CommandResult.ACCEPTED
+    else:
+        assert rig.send(Command.PAUSE) == CommandResult.ACCEPTED
+        rt.run_until(lambda r: r.sequencer is None or r.sequencer.paused, 30)
+        held = rt.gantry.true_position_mm()
+        rt.run_for(3.0)
+        assert rt.gantry.true_position_mm() == held and rt.state == State.PAUSED
+        assert rig.send(Command.RESUME) == CommandResult.ACCEPTED
+    run_job(rig)
+    s = rt.status()
+    assert s.alarm_code == 0 and rt.sequencer is None
+    truth = rig.plant.work
+    for index in cells:
+        result = s.cell_results[index]
+        if stop and index > in_hand:
+            assert result == CellResult.ABANDONED and truth[index] == BAD
+        else:  # the cell in hand was finished safely: never left emptied without a replant or a report
+            assert result in (CellResult.OK, CellResult.CULL_FAILED, CellResult.REPLANT_FAILED)
+            assert truth[index] != EMPTY or result == CellResult.REPLANT_FAILED
