@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from conveyor.placement import along_belt
 from conveyor.rules import EVENT_RULES, MOTION_RULES
 from conveyor.tracking import BeltModel, Geometry, InputFilter, Memory, ScanContext
 from core.config import ConveyorConfig, MachineConfig
@@ -56,9 +57,9 @@ class ConveyorController:
 
     @classmethod
     def for_machine(cls, config: MachineConfig) -> ConveyorController:
-        """The controller for this machine's line: the tray's outer size along the belt and its rim from config.tray."""
-        spec = config.tray.tray_spec()
-        return cls(config.conveyor, tray_length_mm=spec.outer_y_mm, grid_lead_mm=spec.grid_origin_mm[1])
+        """The controller for this machine's line: tray length along the belt and grid lead from the work station's frame."""
+        length_mm, grid_lead_mm = along_belt(config)
+        return cls(config.conveyor, tray_length_mm=length_mm, grid_lead_mm=grid_lead_mm)
 
     def set_speed(self, speed_mm_s: float) -> None:
         """Change the running speed (the paper sets it before a run); refused if the work position could not be held."""

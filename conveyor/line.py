@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from conveyor.belt import ramp_step
-from core.config import ConveyorConfig
+from core.config import BenchWorldConfig, ConveyorConfig
 
 SENSOR_FAULTS = ("", "stuck_on", "dead")
 
@@ -38,7 +38,11 @@ class LinePhysics:
     edge_jitter_mm: float = 0.15  # standard deviation, per tray and sensor
     chatter_mm: float = 0.3  # width around the switching point where the output flickers
     rail_clearance_mm: float = 1.0  # lateral play between the guide rails: bounds a tray's offset and skew
-    tray_width_mm: float = 540.0  # across the belt
+
+    @classmethod
+    def of(cls, bench: BenchWorldConfig) -> LinePhysics:
+        return cls(speed_error_pct=bench.speed_error_pct, edge_jitter_mm=bench.edge_jitter_mm, chatter_mm=bench.chatter_mm,
+                   rail_clearance_mm=bench.rail_clearance_mm)
 
 
 @dataclass
@@ -48,6 +52,7 @@ class TrayBody:
     tray_id: int
     length_mm: float  # along the belt
     lead_mm: float  # leading outer edge, on the belt's centre line
+    width_mm: float = 540.0  # across the belt
     lateral_mm: float = 0.0  # offset across the belt (towards the sensors' side positive)
     skew_deg: float = 0.0  # positive: the sensors' side leads
     edge_offsets_mm: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, 0.0))  # per sensor: (leading, trailing)
@@ -58,9 +63,10 @@ class TrayBody:
     def trail_mm(self) -> float:
         return self.lead_mm - self.length_mm
 
-    def side_lead_mm(self, half_width_mm: float) -> float:
+    @property
+    def side_lead_mm(self) -> float:
         """The leading edge where the sensors look (the belt's side): skew moves it against the centre line."""
-        return self.lead_mm + half_width_mm * math.sin(math.radians(self.skew_deg))
+        return self.lead_mm + self.width_mm / 2 * math.sin(math.radians(self.skew_deg))
 
 
 @dataclass
@@ -68,13 +74,13 @@ class Sensor:
     beam_mm: float
     fault: str = ""
 
-    def read(self, trays: list[TrayBody], index: int, half_width_mm: float, chatter_mm: float, rng: np.random.Generator) -> bool:
+    def read(self, trays: list[TrayBody], index: int, chatter_mm: float, rng: np.random.Generator) -> bool:
         if self.fault == "stuck_on":
             return True
         if self.fault == "dead":
             return False
         for tray in trays:
-            side_lead = tray.side_lead_mm(half_width_mm)
+            side_lead = tray.side_lead_mm
             on_at, off_at = tray.edge_offsets_mm[index]
             front = side_lead - on_at  # blocked once the leading edge has run on_at past the beam
             back = side_lead - tray.length_mm - off_at  # clear once the trailing edge has run off_at past it
@@ -109,7 +115,7 @@ class Line:
         self.readings = (False, False)
 
     # --- feeding ------------------------------------------------------------------------
-    def enqueue(self, tray_id: int, length_mm: float, payload: Any = None) -> TrayBody:
+    def enqueue(self, tray_id: int, length_mm: float, payload: Any = None, width_mm: float = 540.0) -> TrayBody:
         """Put a tray in the infeed queue; it goes on the belt once there is room (min_gap_mm behind the last)."""
         clearance = self.physics.rail_clearance_mm
         max_skew = math.degrees(math.asin(min(1.0, clearance / max(length_mm, 1.0)))) / 2
@@ -117,6 +123,7 @@ class Line:
             tray_id=tray_id,
             length_mm=length_mm,
             lead_mm=length_mm,
+            width_mm=width_mm,
             lateral_mm=float(self.rng.uniform(-clearance / 2, clearance / 2)),
             skew_deg=float(self.rng.uniform(-max_skew, max_skew)),
             edge_offsets_mm=tuple(
@@ -168,9 +175,8 @@ class Line:
         self.odo_mm += distance
         self._move_trays(distance)
         self._feed()
-        half_width = self.physics.tray_width_mm / 2
         self.readings = tuple(
-            sensor.read(self.trays, i, half_width, self.physics.chatter_mm, self.rng) for i, sensor in enumerate(self.sensors)
+            sensor.read(self.trays, i, self.physics.chatter_mm, self.rng) for i, sensor in enumerate(self.sensors)
         )
         return self.readings
 

@@ -201,6 +201,57 @@ class DiscardConfig:
 
 
 @dataclass(frozen=True)
+class BenchWorldConfig:
+    """The emulated bench (conveyor.world): where trays come from and how the real line departs from nominal."""
+
+    trays: int = opt(0, min=0, max=100000, doc="trays the seeded source feeds (0 = no end)")
+    scenario: str = opt("", doc="scenario TOML scripting trays, faults and timings (\"\" = the seeded source)")
+    tray_spec: str = opt("", check=lambda v: _tray_text(v) if v else None, doc="spec of the fed and supply trays (\"\" = tray.spec)")
+    unqualified_pct: float = opt(15.0, min=0, max=100, unit="%", doc="share of empty or weak cells in a fed tray (the paper's ~15 %)")
+    crossing_rate: float = opt(0.05, min=0, max=1, doc="share of healthy seedlings whose leaves reach into a neighbour cell")
+    stage_days_min: float = opt(12.0, min=1, max=120, unit="d", doc="youngest tray (days after sowing)")
+    stage_days_max: float = opt(24.0, min=1, max=120, unit="d", doc="oldest tray")
+    moisture_pct: float = opt(61.0, min=0, max=100, unit="%", doc="mean substrate moisture of a fed tray")
+    moisture_sd_pct: float = opt(2.0, min=0, max=30, unit="%", doc="tray-to-tray spread of the moisture")
+    material: str = opt("black_plastic", choices=("black_plastic", "white_foam"), doc="tray material (what the camera sees)")
+    feed_interval_s: float = opt(0.0, min=0, max=3600, unit="s", doc="least time between trays at the infeed (0 = whenever there is room)")
+    supply_replace_s: float = opt(20.0, min=0, max=3600, unit="s",
+                                  doc="an emptied supply tray is swapped for a full one after this (0 = only from the lab interface)")
+    grip_depth_min_mm: float = opt(10.0, min=1, max=100, unit="mm", doc="the jaw must be this deep in a cell to take hold of the plug")
+    centring_tolerance: float = opt(0.3, min=0.05, max=0.5, doc="the jaw tip must be within this share of the opening from a cell's centre")
+    substrate_density_g_cm3: float = opt(0.45, min=0.05, max=2, unit="g/cm^3", doc="wet substrate, for the plug masses behind H")
+    speed_error_pct: float = opt(0.3, min=0, max=10, unit="%", doc="belt drive speed against its setting (drawn within +-)")
+    edge_jitter_mm: float = opt(0.15, min=0, max=5, unit="mm", doc="repeatability of a sensor's switching point on a tray edge")
+    chatter_mm: float = opt(0.3, min=0, max=5, unit="mm", doc="travel over which a beam flickers at an edge")
+    rail_clearance_mm: float = opt(1.0, min=0, max=20, unit="mm", doc="play between tray and guide rails: bounds offset and skew")
+
+    def validate(self) -> str | None:
+        if self.stage_days_min > self.stage_days_max:
+            return "stage_days_min must not exceed stage_days_max"
+        return None
+
+
+@dataclass(frozen=True)
+class BenchCameraConfig:
+    """The bench camera over the camera station: the tray under it, rendered from the world's truth (scene)."""
+
+    tray_px: float = opt(2548.0, min=256, max=8000, unit="px", doc="tray length in the image (the paper's 2548 px across 540 mm)")
+    margin_mm: float = opt(40.0, min=0, max=500, unit="mm", doc="view beyond the tray's edges, when centred")
+    rotation_deg: float = opt(0.0, min=-180, max=180, unit="deg", doc="camera turned about its axis")
+    tilt_x_deg: float = opt(0.0, min=-25, max=25, unit="deg", doc="camera tilt (perspective across the rows)")
+    tilt_y_deg: float = opt(0.0, min=-25, max=25, unit="deg", doc="camera tilt (perspective along the rows)")
+    background: str = opt("belt_grey", choices=("belt_grey", "belt_black", "belt_green", "belt_white", "bench_steel"))
+    light_gradient: float = opt(0.15, min=0, max=0.8, doc="brightness change across the image (share)")
+    vignetting: float = opt(0.25, min=0, max=0.8, doc="brightness loss in the corners (share)")
+    exposure: float = opt(1.0, min=0.2, max=3, doc="1 = nominal")
+    blur_px: float = opt(0.6, min=0, max=20, unit="px", doc="optics blur (Gaussian sigma)")
+    noise_sigma: float = opt(2.0, min=0, max=40, doc="sensor noise, grey levels")
+    jpeg_quality: int = opt(90, min=1, max=100)
+    stream_fps: float = opt(2.0, min=0.1, max=30, unit="Hz", doc="MJPEG stream rate (the latest capture, repeated)")
+    keep_captures: int = opt(20, min=1, max=1000, doc="captures kept for /captures/N.jpg")
+
+
+@dataclass(frozen=True)
 class ConveyorConfig:
     """The belt that carries trays past the camera (sensor 1) to the work station (sensor 2), along machine Y.
 
@@ -228,6 +279,8 @@ class ConveyorConfig:
     )
     stall_timeout_s: float = opt(1.0, min=0.05, max=60, unit="s", doc="belt commanded to run but not moving this long is a jam")
     startup_run_s: float = opt(2.0, min=0, max=60, unit="s", doc="belt run at power-up (the paper's 2 s)")
+    bench: BenchWorldConfig = section(BenchWorldConfig)
+    camera: BenchCameraConfig = section(BenchCameraConfig)
 
     def validate(self) -> str | None:
         for key in ("sensor1_mm", "sensor2_mm", "camera_mm", "work_stop_mm"):

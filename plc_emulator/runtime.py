@@ -337,8 +337,9 @@ class PlcRuntime:
             self.last_job = seq
             self.sequencer = None
             self._parked = False
-            # closed-loop verification: the tray waits for the host's re-image and retry job (an empty job releases it)
-            hold = self.config.plc.hold_tray_after_job and seq.cells and not seq.stop_requested
+            # a stopped job leaves its tray for the host to decide; with closed-loop verification a finished one
+            # waits for the host's re-image and retry job too. An empty job releases it.
+            hold = seq.stop_requested or (self.config.plc.hold_tray_after_job and bool(seq.cells))
             self.state = State.AUTO_WAIT_JOB if hold else State.AUTO_RELEASE
         elif event is not None:
             self._raise(event, now)
@@ -346,8 +347,8 @@ class PlcRuntime:
     def _paused(self, now: float, inputs: PlantInputs) -> None:
         if self.sequencer is not None:
             self._working(now, inputs)
-            if self.state == State.AUTO_RELEASE:  # the job ended while pausing (stop, or nothing left)
-                self._resume_state = State.AUTO_RELEASE
+            if self.sequencer is None and self.state != State.ALARM:  # the job ended with its last step: stay paused
+                self._resume_state = self.state
                 self.state = State.PAUSED
 
     def _release(self, now: float, inputs: PlantInputs) -> None:

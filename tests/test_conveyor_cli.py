@@ -30,3 +30,12 @@ def test_a_line_that_cannot_stop_on_the_mark_is_refused(cli, tmp_path):
     result = cli("conveyor", "--rules", "--config", str(path))
     assert result.returncode == 2
     assert "a stop from 150 mm/s needs" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_docs_carry_the_rule_tables_as_printed(cli):
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "conveyor.md").read_text()
+    printed = cli("conveyor", "--rules", "--format", "markdown").stdout
+    between = doc.split("<!-- rules:begin -->\n", 1)[1].split("<!-- rules:end -->", 1)[0]
+    assert between == printed, "docs/conveyor.md is out of date: paste `cullreplant conveyor --rules --format markdown`"

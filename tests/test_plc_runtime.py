@@ -198,6 +198,8 @@ def test_stop_finishes_the_cell_in_hand_and_abandons_the_rest():
     s = rt.status()
     assert [s.cell_results[i] for i in (0, 5, 17)] == [CellResult.OK, CellResult.OK, CellResult.ABANDONED]
     assert rig.plant.work[5] == REPLANTED and rig.plant.work[17] == BAD
+    assert rt.run_until(lambda r: r.state == State.AUTO_WAIT_JOB and not r.gantry.busy, 10)  # the tray stays
+    assert rig.start_job([17], job_id=2) == R.ACCEPTED and rig.finish_job() and rig.plant.work[17] == REPLANTED
 
 
 @pytest.mark.parametrize("how", ["command", "coil", "input"])

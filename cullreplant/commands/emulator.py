@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lab-http", metavar="HOST:PORT", help="bench camera and lab interface (default plc.lab_http)")
     parser.add_argument("--speed-factor", type=float, metavar="F", help="1 real time, N faster, 0 as fast as possible")
     parser.add_argument("--seed", type=int, metavar="N", help="seed of the bench world and pick physics")
+    parser.add_argument("--trays", type=int, metavar="N", help="feed N seeded trays, then stop feeding (default: no end)")
+    parser.add_argument("--scenario", metavar="FILE", help="scenario TOML scripting trays, faults and timings (conveyor/scenarios/)")
     add_config_option(parser)
 
 
@@ -48,9 +50,10 @@ def plan_from(args: argparse.Namespace, config):
 
 
 def run(args: argparse.Namespace) -> int:
+    from conveyor.scenario import with_bench_options
     from plc_emulator.process import Emulator
 
-    config = config_from(args)
+    config = with_bench_options(config_from(args), trays=args.trays, scenario=args.scenario)
     emulator = Emulator(config, plan_from(args, config)).start()
     try:
         for line in emulator.describe():

@@ -1,0 +1,255 @@
+"""The bench's HTTP server: the camera (snapshot JPEG, MJPEG stream) and the lab interface (JSON).
+
+The camera half is what the host reads, exactly as it would read an IP camera: /snapshot.jpg
+is the latest triggered capture, /stream.mjpg the same as a multipart stream, /captures/N.jpg
+one capture; the X-Capture-Seq and X-Tray-Id headers tie a frame to the PLC's capture_seq.
+The /lab half is for people and tests on the bench, never for the host's control logic: the
+world's truth per tray, scores, fault injection, scenario loading, the supply tray, the
+emulator's speed factor.
+
+    server = LabServer(world, host="127.0.0.1", port=8081, speed=runtime).start()
+    ...
+    server.stop()
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import socket
+import threading
+import time
+from typing import Any, Protocol
+
+from flask import Flask, Response, jsonify, request
+from werkzeug.serving import WSGIRequestHandler, make_server
+
+from conveyor.camera import BenchCamera
+from conveyor.scenario import FAULTS, load_scenario
+from conveyor.world import BenchWorld
+from core.errors import UserError
+
+log = logging.getLogger(__name__)
+BOUNDARY = "frame"
+
+
+class SpeedControl(Protocol):
+    """What the lab's speed endpoint drives (the PLC runtime's clock)."""
+
+    def set_speed_factor(self, factor: float) -> None: ...
+
+
+class LabServerError(UserError):
+    """The server cannot start; the message names the address."""
+
+
+class _QuietHandler(WSGIRequestHandler):
+    def log_request(self, code="-", size="-") -> None:  # no line per request on the emulator's console
+        pass
+
+
+class LabServer:
+    def __init__(self, world: BenchWorld, *, host: str = "127.0.0.1", port: int = 8081, speed: Any = None,
+                 camera: BenchCamera | None = None) -> None:
+        self.world, self.host, self.requested_port = world, host, port
+        self.speed = speed
+        self.camera = camera or BenchCamera(world)
+        self._own_camera = camera is None
+        self._server = None
+        self._thread: threading.Thread | None = None
+        self._stopping = threading.Event()
+        self.app = self._make_app()
+
+    @property
+    def port(self) -> int:
+        return self._server.socket.getsockname()[1] if self._server else self.requested_port
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def start(self) -> LabServer:
+        # Bind here, so a taken port is our one-line error (werkzeug would print and exit).
+        listener = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            listener.bind((self.host, self.requested_port))
+            listener.listen(64)
+        except OSError as exc:
+            listener.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise LabServerError(f"lab HTTP {self.host}:{self.requested_port}: port already in use "
+                                     "(set plc.lab_http or --lab-http to another, or \"\" for none)") from None
+            raise LabServerError(f"lab HTTP {self.host}:{self.requested_port}: cannot listen: {exc.strerror}") from None
+        try:
+            self._server = make_server(self.host, listener.getsockname()[1], self.app, threaded=True,
+                                       request_handler=_QuietHandler, fd=listener.fileno())
+        finally:
+            listener.close()  # the server holds its own duplicate
+        self._server.daemon_threads = True
+        server = self._server
+        self._thread = threading.Thread(target=lambda: server.serve_forever(poll_interval=0.05), name="lab-http", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stopping.set()
+        with self.camera.new_frame:
+            self.camera.new_frame.notify_all()
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+            self._server = None
+        if self._thread is not None:
+            self._thread.join(5)
+            self._thread = None
+        if self._own_camera:
+            self.camera.close()
+
+    def __enter__(self) -> LabServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # --- routes ---------------------------------------------------------------------------
+    def _make_app(self) -> Flask:
+        app = Flask("cullreplant-lab")
+        world = self.world
+
+        @app.errorhandler(UserError)
+        def user_error(exc):
+            return jsonify(error=str(exc)), 400
+
+        @app.errorhandler(404)
+        def not_found(exc):
+            return jsonify(error=f"no such resource: {request.path}", see="/"), 404
+
+        @app.get("/")
+        def index():
+            return jsonify(
+                camera={"/snapshot.jpg": "latest triggered capture", "/stream.mjpg": "MJPEG stream of the captures",
+                        "/captures": "capture numbers with their tray ids", "/captures/<n>.jpg": "one capture"},
+                lab={"/lab/state": "GET", "/lab/trays": "GET", "/lab/trays/<id>": "GET truth",
+                     "/lab/trays/<id>/remove": "POST: lift a tray off the belt", "/lab/score": "GET, or POST {predictions}",
+                     "/lab/faults": "GET, POST {name: value}", "/lab/scenario": "POST TOML text, or JSON {path}",
+                     "/lab/supply/replace": "POST", "/lab/speed": "GET, POST {speed_factor}"},
+                faults=FAULTS,
+            )
+
+        @app.get("/snapshot.jpg")
+        def snapshot():
+            return self._jpeg_response(None)
+
+        @app.get("/captures/<int:number>.jpg")
+        def capture_jpeg(number: int):
+            return self._jpeg_response(number)
+
+        @app.get("/captures")
+        def captures():
+            return jsonify([{"number": c.number, "tray_id": c.tray_id, "t_s": round(c.t_s, 3)} for c in list(world.captures)])
+
+        @app.get("/stream.mjpg")
+        def stream():
+            return Response(self._mjpeg(), mimetype=f"multipart/x-mixed-replace; boundary={BOUNDARY}")
+
+        @app.get("/lab/state")
+        def state():
+            return jsonify(world.state())
+
+        @app.get("/lab/trays")
+        def trays():
+            return jsonify(world.tray_summaries())
+
+        @app.get("/lab/trays/<int:tray_id>")
+        def tray(tray_id: int):
+            return jsonify(world.truth(tray_id))
+
+        @app.post("/lab/trays/<int:tray_id>/remove")
+        def remove(tray_id: int):
+            world.remove_tray(tray_id)
+            return jsonify(ok=True)
+
+        @app.route("/lab/score", methods=["GET", "POST"])
+        def score():
+            predictions = None
+            if request.method == "POST":
+                body = _json()
+                raw = body.get("predictions", {})
+                if not isinstance(raw, dict):
+                    raise UserError("predictions must be an object {tray_id: [class per cell]}")
+                try:
+                    predictions = {int(k): list(v) for k, v in raw.items()}
+                except (TypeError, ValueError):
+                    raise UserError("predictions must map tray ids to lists of classes") from None
+            try:
+                return jsonify(world.score_summary(predictions))
+            except ValueError as exc:
+                raise UserError(str(exc)) from None
+
+        @app.route("/lab/faults", methods=["GET", "POST"])
+        def faults():
+            if request.method == "POST":
+                for name, value in _json().items():
+                    world.set_fault(name, value)
+            return jsonify(world.faults())
+
+        @app.post("/lab/scenario")
+        def scenario():
+            if request.is_json:
+                path = _json().get("path")
+                if not isinstance(path, str):
+                    raise UserError("give the scenario as TOML text, or JSON {\"path\": FILE}")
+                loaded = load_scenario(path, bench=world.config.conveyor.bench)
+            else:
+                loaded = load_scenario("posted scenario", text=request.get_data(as_text=True), bench=world.config.conveyor.bench)
+            world.load_scenario(loaded)
+            if loaded.speed_factor is not None and self.speed is not None:
+                self.speed.set_speed_factor(loaded.speed_factor)
+            return jsonify(loaded=loaded.name, trays=len(loaded.trays), faults=len(loaded.faults))
+
+        @app.post("/lab/supply/replace")
+        def supply():
+            return jsonify(world.replace_supply())
+
+        @app.route("/lab/speed", methods=["GET", "POST"])
+        def speed():
+            if self.speed is None:
+                raise UserError("this server was started without a speed control (no PLC runtime attached)")
+            if request.method == "POST":
+                factor = _json().get("speed_factor")
+                if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not 0 <= factor <= 1000:
+                    raise UserError(f"speed_factor must be a number 0 .. 1000 (0 = as fast as possible), got {factor!r}")
+                self.speed.set_speed_factor(float(factor))
+            current = getattr(getattr(self.speed, "clock", None), "speed_factor", None)
+            return jsonify(speed_factor=current)
+
+        return app
+
+    def _jpeg_response(self, number: int | None) -> Response:
+        try:
+            data, capture = self.camera.jpeg(number)
+        except KeyError:
+            return Response(f'{{"error": "no capture {number} kept"}}', status=404, mimetype="application/json")
+        headers = capture.header() if capture else {"X-Capture-Seq": "0", "X-Tray-Id": "0"}
+        headers["Cache-Control"] = "no-store"
+        return Response(data, mimetype="image/jpeg", headers=headers)
+
+    def _mjpeg(self):
+        period = 1.0 / self.camera.cfg.stream_fps
+        while not self._stopping.is_set():
+            data, capture = self.camera.jpeg(None)
+            number = capture.number if capture else 0
+            yield (f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(data)}\r\n"
+                   f"X-Capture-Seq: {number}\r\nX-Tray-Id: {capture.tray_id if capture else 0}\r\n\r\n").encode() + data + b"\r\n"
+            deadline = time.monotonic() + period
+            with self.camera.new_frame:  # wake early for a new capture
+                while not self._stopping.is_set() and self.camera.latest_number <= number and time.monotonic() < deadline:
+                    self.camera.new_frame.wait(max(0.0, deadline - time.monotonic()))
+
+
+def _json() -> dict:
+    body = request.get_json(silent=True)
+    if not isinstance(body, dict):
+        raise UserError("expected a JSON object in the request body")
+    return body
