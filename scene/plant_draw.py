@@ -27,6 +27,9 @@ FIT_LIMIT = 0.47  # a plant that should not cross stays within this share of the
 class PlacedLeaf:
     polygon_mm: np.ndarray
     midrib_mm: np.ndarray
+    lit_half_mm: np.ndarray
+    inner_mm: np.ndarray
+    veins_mm: np.ndarray  # (n, 2, 2)
     bgr: tuple[float, float, float]
     length_mm: float
     width_mm: float
@@ -63,19 +66,19 @@ def place(
     for leaf in plant.leaves:
         samples = int(np.clip(leaf.length * scale_mm * px_per_mm / 3.0, 10, 48)) // 4 * 4
         key = (id(leaf), samples)
-        if cache is not None and key in cache:
-            polygon, midrib = cache[key]
-        else:
-            polygon, midrib = leaf.outline(samples)
+        outline = cache.get(key) if cache is not None else None
+        if outline is None:
+            outline = leaf.outline(samples)
             if cache is not None:
-                cache[key] = (polygon, midrib)
-        out = []
-        for pts in (polygon, midrib):
-            along = pts @ direction
-            pts = pts - (1.0 - cos_tilt) * along[:, None] * direction[None, :] + apex
-            out.append(origin + scale_mm * pts)
+                cache[key] = outline
+        moved = []
+        for pts in outline:
+            flat = pts.reshape(-1, 2)
+            along = flat @ direction
+            flat = flat - (1.0 - cos_tilt) * along[:, None] * direction[None, :] + apex
+            moved.append((origin + scale_mm * flat).reshape(pts.shape))
         width = 2 * leaf.shape.width * leaf.width_scale * leaf.length * scale_mm
-        leaves.append(PlacedLeaf(out[0], out[1], hsv_to_bgr(leaf.hsv), leaf.length * scale_mm, width))
+        leaves.append(PlacedLeaf(*moved, hsv_to_bgr(leaf.hsv), leaf.length * scale_mm, width))
     stem = origin + scale_mm * np.array([[0.0, 0.0], apex])
     return PlacedPlant(tuple(leaves), stem, plant.stem_width * scale_mm, hsv_to_bgr(plant.stem_hsv), None)
 
@@ -95,7 +98,7 @@ def realise(truth: CellTruth, plant: Plant, site: CellSite, px_per_mm: float, rn
     centre_mm, pitch_mm = site.centre_mm, site.pitch_mm
     target_px = truth.size_frac * pitch_mm[0] * pitch_mm[1] * px_per_mm**2
     origin = (centre_mm[0] + truth.offset_mm[0], centre_mm[1] + truth.offset_mm[1])
-    unit_area = sum(_polygon_area(leaf.outline(24)[0]) for leaf in plant.leaves) * 0.85
+    unit_area = sum(_polygon_area(leaf.outline(12).polygon) for leaf in plant.leaves) * 0.85
     scale = math.sqrt(target_px / px_per_mm**2 / max(unit_area, 1e-9))
     cache: dict = {}
     for _ in range(3):  # area grows as scale squared, but for anti-aliasing and overlaps: correct once or twice
@@ -215,8 +218,8 @@ def _stem_px(placed: PlacedPlant, px_per_mm: float) -> int:
 def draw_mask(placed: PlacedPlant, px_per_mm: float, origin_px: tuple[int, int], size: tuple[int, int]) -> np.ndarray:
     """The plant's own leaves and stem, anti-aliased, uint8 (255 inside)."""
     mask = np.zeros((size[1], size[0]), np.uint8)
-    polys = [_fixed(leaf.polygon_mm, px_per_mm, origin_px) for leaf in placed.leaves]
-    cv2.fillPoly(mask, polys, 255, cv2.LINE_AA, SHIFT_BITS)
+    for leaf in placed.leaves:  # one call per leaf: a single call with several polygons cuts holes where they overlap
+        cv2.fillPoly(mask, [_fixed(leaf.polygon_mm, px_per_mm, origin_px)], 255, cv2.LINE_AA, SHIFT_BITS)
     if len(placed.stem_mm) >= 2 and np.ptp(placed.stem_mm, axis=0).max() * px_per_mm >= 1.0:
         cv2.polylines(
             mask, [_fixed(placed.stem_mm, px_per_mm, origin_px)], False, 255, _stem_px(placed, px_per_mm), cv2.LINE_AA, SHIFT_BITS
@@ -235,6 +238,29 @@ class DrawnPlant:
     mask: np.ndarray  # uint8, 255 = own leaf, in the canvas window below
     x0: int
     y0: int
+
+
+def _paint_leaf(colour: np.ndarray, leaf: PlacedLeaf, poly: np.ndarray, px_per_mm: float, origin, *, lit_side: bool) -> None:
+    """One leaf in the colour buffer: margin, blade, the half towards the light, a lighter middle, veins."""
+    leaf_px = leaf.width_mm * px_per_mm
+    bgr = leaf.bgr
+    detailed = leaf_px >= 10
+    edge = tuple(c * 0.86 for c in bgr) if detailed else bgr
+    cv2.polylines(colour, [poly], True, edge, 2 if detailed else 1, cv2.LINE_8, SHIFT_BITS)
+    cv2.fillPoly(colour, [poly], bgr, cv2.LINE_8, SHIFT_BITS)
+    if not detailed:
+        return
+    half = tuple(min(255.0, c * (1.05 if lit_side else 0.95)) for c in bgr)
+    cv2.fillPoly(colour, [_fixed(leaf.lit_half_mm, px_per_mm, origin)], half, cv2.LINE_8, SHIFT_BITS)
+    middle = tuple(min(255.0, c * 1.04) for c in (half if lit_side else bgr))
+    cv2.fillPoly(colour, [_fixed(leaf.inner_mm, px_per_mm, origin)], middle, cv2.LINE_8, SHIFT_BITS)
+    vein = tuple(min(255.0, c * 1.07 + 6) for c in bgr)
+    thickness = max(1, int(round(leaf_px * 0.03)))
+    cv2.polylines(colour, [_fixed(leaf.midrib_mm, px_per_mm, origin)], False, vein, thickness, cv2.LINE_AA, SHIFT_BITS)
+    if leaf_px >= 30:
+        veins = [_fixed(segment, px_per_mm, origin) for segment in leaf.veins_mm]
+        faint = tuple(min(255.0, c * 1.04 + 3) for c in bgr)
+        cv2.polylines(colour, veins, False, faint, max(1, thickness // 2), cv2.LINE_AA, SHIFT_BITS)
 
 
 def draw_plant(
@@ -285,25 +311,13 @@ def draw_plant(
         )
     for z, leaf in enumerate(placed.leaves, start=1):
         poly = _fixed(leaf.polygon_mm, px_per_mm, origin)
-        leaf_px = leaf.width_mm * px_per_mm
-        edge = tuple(c * 0.86 for c in leaf.bgr) if leaf_px >= 10 else leaf.bgr
-        cv2.polylines(colour, [poly], True, edge, 2 if leaf_px >= 10 else 1, cv2.LINE_8, SHIFT_BITS)
-        cv2.fillPoly(colour, [poly], leaf.bgr, cv2.LINE_8, SHIFT_BITS)
-        if leaf_px >= 10:
-            vein = tuple(min(255.0, c * 1.12 + 12) for c in leaf.bgr)
-            cv2.polylines(
-                colour,
-                [_fixed(leaf.midrib_mm, px_per_mm, origin)],
-                False,
-                vein,
-                max(1, int(leaf_px * 0.05)),
-                cv2.LINE_AA,
-                SHIFT_BITS,
-            )
+        _paint_leaf(colour, leaf, poly, px_per_mm, origin, lit_side=bool(z % 2))
         if z > 1:
             shifted = poly + np.round(shadow_px * 0.6 * SHIFT).astype(np.int32)
             cv2.fillPoly(shade, [shifted], z, cv2.LINE_8, SHIFT_BITS)
         cv2.fillPoly(zbuf, [poly], z, cv2.LINE_8, SHIFT_BITS)
+    if longest_px >= 24:  # melt the painted bands into gradients
+        colour = cv2.GaussianBlur(colour, (0, 0), float(np.clip(0.005 * longest_px, 0.6, 1.5)))
     overlap = ((shade > zbuf) & (zbuf > 0)).astype(np.float32)
     dome = soft_blur(mask, max(0.8, 0.06 * longest_px)).astype(np.float32) / 255.0
     tone = 0.86 + 0.18 * dome

@@ -11,6 +11,7 @@ from __future__ import annotations
 import colorsys
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,6 +22,14 @@ GOLDEN_ANGLE = math.radians(137.508)
 LEAF_GROWTH_DAYS = 7.0  # a leaf reaches 63% of its final length this many days after it shows
 COTYLEDON_GROWTH_DAYS = 3.0
 EMERGENCE_DAY = 4.0
+
+
+class LeafOutline(NamedTuple):
+    polygon: np.ndarray  # the margin, closed
+    midrib: np.ndarray  # polyline along the blade
+    lit_half: np.ndarray  # one half of the blade (margin to midrib), drawn a little brighter
+    inner: np.ndarray  # the blade's middle, drawn a little lighter (the leaf is slightly domed)
+    veins: np.ndarray  # lateral veins, (n, 2, 2) segments
 
 
 @dataclass(frozen=True)
@@ -34,10 +43,37 @@ class Leaf:
     hsv: tuple[float, float, float]  # OpenCV ranges: hue 0..180, s and v 0..255
     width_scale: float = 1.0
 
-    def outline(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
-        """(polygon, midrib) in the plant's frame: arrays of (x, y) points."""
+    def outline(self, samples: int) -> LeafOutline:
+        """The leaf in the plant's frame (arrays of (x, y) points)."""
         s = self.shape
         t = np.linspace(0.0, 1.0, samples)
+        half_width = self._half_width(t) * self.length * self.width_scale
+        x = self.length * (t - s.notch * np.clip((t - 0.85) / 0.15, 0.0, 1.0) ** 2)
+        y = self.bend * self.length * t * t
+        centre = np.column_stack([x, y])
+        upper = np.column_stack([x, y + half_width])
+        lower = np.column_stack([x, y - half_width])
+        blade_start = int(samples * s.petiole)
+        midrib = centre[blade_start : max(blade_start + 2, int(samples * 0.88))]
+        inner = np.vstack([np.column_stack([x, y + 0.45 * half_width]), np.column_stack([x, y - 0.45 * half_width])[::-1]])
+        # lateral veins: from the midrib forwards to three quarters of the way to the margin
+        starts = np.linspace(s.petiole + 0.12 * (1 - s.petiole), 0.8, 4)
+        ends = np.minimum(starts + 0.12, 0.95)
+        veins = []
+        for side in (1.0, -1.0):
+            for t0, t1 in zip(starts, ends, strict=True):
+                i0, i1 = int(t0 * (samples - 1)), int(t1 * (samples - 1))
+                veins.append([centre[i0], centre[i1] + [0.0, side * 0.75 * half_width[i1]]])
+        return LeafOutline(
+            polygon=self._place(np.vstack([upper, lower[::-1]])),
+            midrib=self._place(midrib),
+            lit_half=self._place(np.vstack([upper, centre[::-1]])),
+            inner=self._place(inner),
+            veins=self._place(np.array(veins).reshape(-1, 2)).reshape(-1, 2, 2),
+        )
+
+    def _half_width(self, t: np.ndarray) -> np.ndarray:
+        s = self.shape
         u = np.clip((t - s.petiole) / max(1.0 - s.petiole, 1e-6), 0.0, 1.0)
         a, c = s.bluntness * s.widest_at, s.bluntness * (1.0 - s.widest_at)
         peak = s.widest_at**a * (1.0 - s.widest_at) ** c
@@ -45,16 +81,7 @@ class Leaf:
         if s.serration > 0 and s.teeth > 0:
             saw = (u * s.teeth) % 1.0
             blade = blade * (1.0 - s.serration * saw * (u > 0.05))
-        half_width = np.where(t < s.petiole, s.petiole_width, np.maximum(blade, s.petiole_width * (u < 0.5)))
-        half_width = half_width * self.length * self.width_scale
-        x = self.length * (t - s.notch * np.clip((t - 0.85) / 0.15, 0.0, 1.0) ** 2)
-        y = self.bend * self.length * t * t
-        upper = np.column_stack([x, y + half_width])
-        lower = np.column_stack([x, y - half_width])[::-1]
-        polygon = np.vstack([upper, lower])
-        blade_start = int(samples * s.petiole)
-        midrib = np.column_stack([x, y])[blade_start : max(blade_start + 2, int(samples * 0.88))]
-        return self._place(polygon), self._place(midrib)
+        return np.where(t < s.petiole, s.petiole_width, np.maximum(blade, s.petiole_width * (u < 0.5)))
 
     def _place(self, points: np.ndarray) -> np.ndarray:
         pts = points * np.array([self.foreshorten, 1.0])
@@ -78,10 +105,23 @@ class Plant:
         return max((leaf.length for leaf in self.leaves), default=0.0)
 
 
+def vary_shape(shape: LeafShape, rng: np.random.Generator) -> LeafShape:
+    """This plant's version of its species' leaf: no two seedlings have quite the same leaves."""
+    return replace(
+        shape,
+        width=shape.width * float(rng.uniform(0.82, 1.18)),
+        widest_at=float(np.clip(shape.widest_at + rng.normal(0.0, 0.05), 0.25, 0.75)),
+        bluntness=shape.bluntness * float(rng.uniform(0.85, 1.15)),
+        petiole=float(np.clip(shape.petiole * rng.uniform(0.75, 1.25), 0.0, 0.6)),
+    )
+
+
 def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
     species = SPECIES[truth.species]
     theta0 = math.radians(truth.rotation_deg)
     colour = PlantColour.draw(truth, rng)
+    cotyledon_shape = vary_shape(LEAF_SHAPES[species.cotyledon], rng)
+    leaf_shape = vary_shape(LEAF_SHAPES[species.true_leaf], rng)
     leaves: list[Leaf] = []
     cot_age = max(truth.stage_days - EMERGENCE_DAY, 0.5)
     cot_len = species.cotyledon_length * (1.0 - math.exp(-cot_age / COTYLEDON_GROWTH_DAYS))
@@ -91,7 +131,7 @@ def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
                 base=(0.0, 0.0),
                 angle=theta0 + i * math.pi + rng.normal(0.0, 0.12),
                 length=cot_len * rng.normal(1.0, 0.06),
-                shape=LEAF_SHAPES[species.cotyledon],
+                shape=cotyledon_shape,
                 foreshorten=float(rng.uniform(0.85, 1.0)),
                 bend=float(rng.normal(0.0, 0.05)),
                 hsv=colour.leaf(rng, age_rank=0.0, cotyledon=True),
@@ -107,7 +147,7 @@ def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
                 base=(0.0, 0.0),
                 angle=theta0 + math.pi / 2 + k * GOLDEN_ANGLE + rng.normal(0.0, 0.15),
                 length=(1.0 - math.exp(-age / LEAF_GROWTH_DAYS)) * rng.normal(1.0, 0.07),
-                shape=LEAF_SHAPES[species.true_leaf],
+                shape=leaf_shape,
                 foreshorten=float(rng.uniform(0.85, 1.0) if rosette else rng.uniform(0.6, 0.95) - 0.15 * youth),
                 bend=float(rng.normal(0.0, 0.08)),
                 hsv=colour.leaf(rng, age_rank=youth, cotyledon=False),

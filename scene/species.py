@@ -37,7 +37,7 @@ LEAF_SHAPES: dict[str, LeafShape] = {
     "round": LeafShape(width=0.42, widest_at=0.55, bluntness=0.8, petiole=0.08),
     "ovate": LeafShape(width=0.30, widest_at=0.4, bluntness=1.3, petiole=0.12),
     "obovate": LeafShape(width=0.36, widest_at=0.65, bluntness=0.9, petiole=0.10),
-    "spatulate": LeafShape(width=0.22, widest_at=0.62, bluntness=1.0, petiole=0.42, petiole_width=0.022),
+    "spatulate": LeafShape(width=0.18, widest_at=0.6, bluntness=1.1, petiole=0.40, petiole_width=0.022),
     "heart": LeafShape(width=0.50, widest_at=0.55, bluntness=0.7, petiole=0.12, notch=0.12),
     "lobed": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.14, serration=0.35, teeth=5),
     "serrate": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.10, serration=0.12, teeth=9),

@@ -101,6 +101,7 @@ class TrayLook:
     peat_bgr: np.ndarray
     perlite_cover: float
     vermiculite_cover: float
+    speck_scale: float  # grade of the mix: fine to coarse perlite and vermiculite
 
     @classmethod
     def draw(cls, material: Material, moisture_pct: float, rng: np.random.Generator) -> TrayLook:
@@ -116,6 +117,7 @@ class TrayLook:
             peat_bgr=peat,
             perlite_cover=float(rng.uniform(*SUBSTRATE.perlite_cover)),
             vermiculite_cover=float(rng.uniform(*SUBSTRATE.vermiculite_cover)),
+            speck_scale=float(rng.uniform(0.75, 1.5)),
         )
 
     @property
@@ -175,7 +177,7 @@ def render_body(
     peat_tone += f32(0.22) * grain
     peat_tone += f32(1.0)
     np.clip(peat_tone, 0.35, 1.8, out=peat_tone)
-    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * px_per_mm, octaves=2, persistence=0.7, channels=2)
+    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2)
     perlite = ramp(specks[..., 0], _quantile(look.perlite_cover), _quantile(look.perlite_cover) + 0.45)
     vermiculite = ramp(specks[..., 1], _quantile(look.vermiculite_cover), _quantile(look.vermiculite_cover) + 0.45)
     bare = np.add(perlite, vermiculite, out=specks[..., 0])
@@ -319,7 +321,7 @@ def render_substrate(look: TrayLook, width: int, height: int, px_per_mm: float, 
     tone = 1.0 + 0.16 * fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
     tone += 0.22 * smooth_noise(rng, width, height, s.grain_mm * px_per_mm)
     image = look.peat_bgr.astype(np.float32) * np.clip(tone, 0.35, 1.8)[..., None]
-    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * px_per_mm, octaves=2, persistence=0.7, channels=2)
+    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2)
     for channel, cover, colour in ((0, look.perlite_cover, s.perlite_bgr), (1, look.vermiculite_cover, s.vermiculite_bgr)):
         amount = ramp(specks[..., channel], _quantile(cover), _quantile(cover) + 0.45)
         image += (np.asarray(colour, np.float32) - image) * amount[..., None]
@@ -371,17 +373,19 @@ def paint_moss(
     px_per_mm: float,
     rng: np.random.Generator,
 ) -> None:
-    """Moss and algae on the substrate: a fine-grained, dull green film in patches, with rare brighter algae dots."""
+    """Moss and algae on the substrate, in patches: a fine-grained dull green film, or a scatter of
+    tiny algae dots (too small to survive the classical pipeline's opening), or both."""
     window, d, width, height = _cell_field(grid, row0, col0, px_per_mm, canvas.shape)
     inside = np.clip(0.5 - (d + grid.inner_mm) * px_per_mm, 0.0, 1.0)
     patches = fractal_noise(rng, width, height, 4.0 * px_per_mm, octaves=3)
     threshold = NormalDist().inv_cdf(1.0 - coverage)
-    amount = smoothstep(threshold - 0.3, threshold + 0.3, patches) * 0.9 * inside
+    amount = smoothstep(threshold - 0.3, threshold + 0.3, patches) * inside
     fine = smooth_noise(rng, width, height, 0.3 * px_per_mm)
+    film, dots = ((0.9, 0.0), (0.45, 1.0), (0.7, 1.0))[int(rng.integers(0, 3))]
     moss = np.asarray(SUBSTRATE.moss_bgr, np.float32) * (0.8 + 0.18 * fine)[..., None]
-    dots = smoothstep(2.9, 3.1, fine) * amount
-    moss += (np.asarray(SUBSTRATE.algae_bgr, np.float32) - moss) * dots[..., None]
-    blend_into(canvas, window, moss, amount)
+    speckle = smoothstep(1.6, 2.0, smooth_noise(rng, width, height, 0.45 * px_per_mm)) * dots
+    moss += (np.asarray(SUBSTRATE.algae_bgr, np.float32) - moss) * speckle[..., None]
+    blend_into(canvas, window, moss, amount * np.maximum(film, speckle))
 
 
 def blend_into(canvas: np.ndarray, window: tuple[slice, slice], colour: np.ndarray, amount: np.ndarray) -> None:
