@@ -18,6 +18,11 @@ from core.errors import UserError
 MATERIALS = ("white_foam", "black_plastic")
 BACKGROUNDS = ("belt_grey", "belt_black", "belt_green", "belt_white", "bench_steel")
 CUT_SIDES = ("left", "right", "top", "bottom")
+# a line is set up so the camera sees the tray against its belt: no white tray on a white belt
+CONTRASTING_BACKGROUNDS = {
+    "white_foam": ("belt_grey", "belt_black", "belt_green", "bench_steel"),
+    "black_plastic": ("belt_grey", "belt_green", "belt_white", "bench_steel"),
+}
 
 
 class SceneError(UserError):
@@ -102,10 +107,12 @@ class SceneParams:
 def random_params(rng: np.random.Generator, **fixed) -> SceneParams:
     """A plausible photograph drawn at random (domain randomisation); keyword arguments are kept as given.
 
-    Rotation and tilt stay within the 8 degrees the vision pipeline is specified for, the cut within 3%.
+    Rotation and tilt stay within the 8 degrees the vision pipeline is specified for, the cut within 3%,
+    and the belt contrasts with the tray (CONTRASTING_BACKGROUNDS).
     """
+    material = str(fixed.get("material", rng.choice(MATERIALS)))
     draw: dict = {
-        "material": str(rng.choice(MATERIALS)),
+        "material": material,
         "rotation_deg": float(rng.uniform(-8.0, 8.0)),
         "tilt_x_deg": float(rng.uniform(-6.0, 6.0)),
         "tilt_y_deg": float(rng.uniform(-6.0, 6.0)),
@@ -113,7 +120,7 @@ def random_params(rng: np.random.Generator, **fixed) -> SceneParams:
         "margin_frac": float(rng.uniform(0.02, 0.10)),
         "cut_fraction": float(rng.choice([0.0, 0.0, rng.uniform(0.0, 0.03)])),
         "cut_side": str(rng.choice(CUT_SIDES)),
-        "background": str(rng.choice(BACKGROUNDS)),
+        "background": str(rng.choice(CONTRASTING_BACKGROUNDS[material])),
         "light_dir_deg": float(rng.uniform(0.0, 360.0)),
         "light_gradient": float(rng.uniform(0.0, 0.35)),
         "vignetting": float(rng.uniform(0.0, 0.45)),

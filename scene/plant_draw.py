@@ -9,13 +9,14 @@ leaves on lower ones, margins darker than the blade; the plant's own mask gives 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
-from scene.plants import Plant, fall_over, hsv_to_bgr
+from scene.plants import LeafOutline, Plant, fall_over, hsv_to_bgr
 from scene.truth import CellTruth
 
 SHIFT_BITS = 4
@@ -23,16 +24,40 @@ SHIFT = 1 << SHIFT_BITS
 FIT_LIMIT = 0.47  # a plant that should not cross stays within this share of the pitch from the cell centre
 
 
-@dataclass(frozen=True)
+@dataclass
 class PlacedLeaf:
-    polygon_mm: np.ndarray
-    midrib_mm: np.ndarray
-    lit_half_mm: np.ndarray
-    inner_mm: np.ndarray
-    veins_mm: np.ndarray  # (n, 2, 2)
+    """A leaf in tray millimetres; its outlines are computed when first asked for (most placements are
+    only measured by their margin)."""
+
+    unit: LeafOutline  # in plant units, leaning already applied
+    scale_mm: float
+    origin_mm: np.ndarray
     bgr: tuple[float, float, float]
     length_mm: float
     width_mm: float
+
+    def _mm(self, points: np.ndarray) -> np.ndarray:
+        return self.origin_mm + self.scale_mm * points
+
+    @functools.cached_property
+    def polygon_mm(self) -> np.ndarray:
+        return self._mm(self.unit.polygon)
+
+    @functools.cached_property
+    def midrib_mm(self) -> np.ndarray:
+        return self._mm(self.unit.midrib)
+
+    @functools.cached_property
+    def lit_half_mm(self) -> np.ndarray:
+        return self._mm(self.unit.lit_half)
+
+    @functools.cached_property
+    def inner_mm(self) -> np.ndarray:
+        return self._mm(self.unit.inner)
+
+    @functools.cached_property
+    def veins_mm(self) -> np.ndarray:
+        return self._mm(self.unit.veins)
 
 
 @dataclass(frozen=True)
@@ -56,31 +81,31 @@ def place(
 ) -> PlacedPlant:
     """Plant units to tray millimetres: lean about the apex, scale, move the stem base to `origin_mm`.
 
-    `cache` keeps the leaves' unit outlines between calls for the same plant at nearby scales.
+    `cache` keeps the leaves' leaning unit outlines between calls for the same plant.
     """
-    cos_tilt, ux, uy = plant.lean
-    apex = np.asarray(plant.apex)
-    direction = np.array([ux, uy])
     origin = np.asarray(origin_mm, dtype=np.float64)
+    cache = {} if cache is None else cache
     leaves = []
     for leaf in plant.leaves:
         samples = int(np.clip(leaf.length * scale_mm * px_per_mm / 3.0, 10, 48)) // 4 * 4
         key = (id(leaf), samples)
-        outline = cache.get(key) if cache is not None else None
-        if outline is None:
-            outline = leaf.outline(samples)
-            if cache is not None:
-                cache[key] = outline
-        moved = []
-        for pts in outline:
-            flat = pts.reshape(-1, 2)
-            along = flat @ direction
-            flat = flat - (1.0 - cos_tilt) * along[:, None] * direction[None, :] + apex
-            moved.append((origin + scale_mm * flat).reshape(pts.shape))
+        unit = cache.get(key)
+        if unit is None:
+            unit = cache[key] = LeafOutline(*(_lean(plant, pts) for pts in leaf.outline(samples)))
         width = 2 * leaf.shape.width * leaf.width_scale * leaf.length * scale_mm
-        leaves.append(PlacedLeaf(*moved, hsv_to_bgr(leaf.hsv), leaf.length * scale_mm, width))
-    stem = origin + scale_mm * np.array([[0.0, 0.0], apex])
+        leaves.append(PlacedLeaf(unit, scale_mm, origin, hsv_to_bgr(leaf.hsv), leaf.length * scale_mm, width))
+    stem = origin + scale_mm * np.array([[0.0, 0.0], plant.apex])
     return PlacedPlant(tuple(leaves), stem, plant.stem_width * scale_mm, hsv_to_bgr(plant.stem_hsv), None)
+
+
+def _lean(plant: Plant, points: np.ndarray) -> np.ndarray:
+    """A leaning plant: foreshortened along the lean, its leaves carried over by the stem's top."""
+    cos_tilt, ux, uy = plant.lean
+    flat = points.reshape(-1, 2)
+    if cos_tilt < 1.0:
+        direction = np.array([ux, uy])
+        flat = flat - (1.0 - cos_tilt) * (flat @ direction)[:, None] * direction[None, :]
+    return (flat + np.asarray(plant.apex)).reshape(points.shape)
 
 
 @dataclass(frozen=True)
@@ -98,7 +123,7 @@ def realise(truth: CellTruth, plant: Plant, site: CellSite, px_per_mm: float, rn
     centre_mm, pitch_mm = site.centre_mm, site.pitch_mm
     target_px = truth.size_frac * pitch_mm[0] * pitch_mm[1] * px_per_mm**2
     origin = (centre_mm[0] + truth.offset_mm[0], centre_mm[1] + truth.offset_mm[1])
-    unit_area = sum(_polygon_area(leaf.outline(12).polygon) for leaf in plant.leaves) * 0.85
+    unit_area = sum(leaf.area() for leaf in plant.leaves) * 0.85
     scale = math.sqrt(target_px / px_per_mm**2 / max(unit_area, 1e-9))
     cache: dict = {}
     for _ in range(3):  # area grows as scale squared, but for anti-aliasing and overlaps: correct once or twice
@@ -188,11 +213,6 @@ def soft_blur(image: np.ndarray, sigma: float) -> np.ndarray:
     small = cv2.resize(image, (max(1, width // factor), max(1, height // factor)), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (0, 0), sigma / factor)
     return cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
-
-
-def _polygon_area(points: np.ndarray) -> float:
-    x, y = points[:, 0], points[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
 
 
 def _fixed(points_mm: np.ndarray, px_per_mm: float, origin_px: tuple[int, int]) -> np.ndarray:

@@ -58,19 +58,19 @@ class Leaf:
         inner = np.vstack([np.column_stack([x, y + 0.45 * half_width]), np.column_stack([x, y - 0.45 * half_width])[::-1]])
         # lateral veins: from the midrib forwards to three quarters of the way to the margin
         starts = np.linspace(s.petiole + 0.12 * (1 - s.petiole), 0.8, 4)
-        ends = np.minimum(starts + 0.12, 0.95)
-        veins = []
-        for side in (1.0, -1.0):
-            for t0, t1 in zip(starts, ends, strict=True):
-                i0, i1 = int(t0 * (samples - 1)), int(t1 * (samples - 1))
-                veins.append([centre[i0], centre[i1] + [0.0, side * 0.75 * half_width[i1]]])
-        return LeafOutline(
-            polygon=self._place(np.vstack([upper, lower[::-1]])),
-            midrib=self._place(midrib),
-            lit_half=self._place(np.vstack([upper, centre[::-1]])),
-            inner=self._place(inner),
-            veins=self._place(np.array(veins).reshape(-1, 2)).reshape(-1, 2, 2),
-        )
+        i0 = (starts * (samples - 1)).astype(int)
+        i1 = (np.minimum(starts + 0.12, 0.95) * (samples - 1)).astype(int)
+        tips = [centre[i1] + np.column_stack([np.zeros(4), side * 0.75 * half_width[i1]]) for side in (1.0, -1.0)]
+        veins = np.stack([np.vstack([centre[i0], centre[i0]]), np.vstack(tips)], axis=1)
+        parts = [np.vstack([upper, lower[::-1]]), midrib, np.vstack([upper, centre[::-1]]), inner, veins.reshape(-1, 2)]
+        placed = self._place(np.vstack(parts))  # one transform for all, then split
+        polygon, midrib, lit_half, inner, veins = np.split(placed, np.cumsum([len(p) for p in parts])[:-1])
+        return LeafOutline(polygon, midrib, lit_half, inner, veins.reshape(-1, 2, 2))
+
+    def area(self) -> float:
+        """Area in plant units (the margin's integral), for a first guess of the scale."""
+        half_width = self._half_width(np.linspace(0.0, 1.0, 17))
+        return float(2.0 * half_width.mean() * self.length**2 * self.width_scale * self.foreshorten)
 
     def _half_width(self, t: np.ndarray) -> np.ndarray:
         s = self.shape

@@ -177,7 +177,9 @@ def render_body(
     peat_tone += f32(0.22) * grain
     peat_tone += f32(1.0)
     np.clip(peat_tone, 0.35, 1.8, out=peat_tone)
-    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2)
+    specks = fractal_noise(
+        rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2
+    )
     perlite = ramp(specks[..., 0], _quantile(look.perlite_cover), _quantile(look.perlite_cover) + 0.45)
     vermiculite = ramp(specks[..., 1], _quantile(look.vermiculite_cover), _quantile(look.vermiculite_cover) + 0.45)
     bare = np.add(perlite, vermiculite, out=specks[..., 0])
@@ -321,7 +323,9 @@ def render_substrate(look: TrayLook, width: int, height: int, px_per_mm: float, 
     tone = 1.0 + 0.16 * fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
     tone += 0.22 * smooth_noise(rng, width, height, s.grain_mm * px_per_mm)
     image = look.peat_bgr.astype(np.float32) * np.clip(tone, 0.35, 1.8)[..., None]
-    specks = fractal_noise(rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2)
+    specks = fractal_noise(
+        rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2
+    )
     for channel, cover, colour in ((0, look.perlite_cover, s.perlite_bgr), (1, look.vermiculite_cover, s.vermiculite_bgr)):
         amount = ramp(specks[..., channel], _quantile(cover), _quantile(cover) + 0.45)
         image += (np.asarray(colour, np.float32) - image) * amount[..., None]
