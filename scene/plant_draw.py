@@ -9,7 +9,6 @@ leaves on lower ones, margins darker than the blade; the plant's own mask gives 
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -24,6 +23,20 @@ SHIFT = 1 << SHIFT_BITS
 FIT_LIMIT = 0.47  # a plant that should not cross stays within this share of the pitch from the cell centre
 
 
+class _InMillimetres:
+    """`leaf.NAME_mm`: the unit outline's NAME scaled and moved into the tray, computed once on first use."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name, self.part = name, name.removesuffix("_mm")
+
+    def __get__(self, leaf, owner=None):
+        if leaf is None:
+            return self
+        value = leaf.origin_mm + leaf.scale_mm * getattr(leaf.unit, self.part)
+        leaf.__dict__[self.name] = value
+        return value
+
+
 @dataclass
 class PlacedLeaf:
     """A leaf in tray millimetres; its outlines are computed when first asked for (most placements are
@@ -36,28 +49,11 @@ class PlacedLeaf:
     length_mm: float
     width_mm: float
 
-    def _mm(self, points: np.ndarray) -> np.ndarray:
-        return self.origin_mm + self.scale_mm * points
-
-    @functools.cached_property
-    def polygon_mm(self) -> np.ndarray:
-        return self._mm(self.unit.polygon)
-
-    @functools.cached_property
-    def midrib_mm(self) -> np.ndarray:
-        return self._mm(self.unit.midrib)
-
-    @functools.cached_property
-    def lit_half_mm(self) -> np.ndarray:
-        return self._mm(self.unit.lit_half)
-
-    @functools.cached_property
-    def inner_mm(self) -> np.ndarray:
-        return self._mm(self.unit.inner)
-
-    @functools.cached_property
-    def veins_mm(self) -> np.ndarray:
-        return self._mm(self.unit.veins)
+    polygon_mm = _InMillimetres()
+    midrib_mm = _InMillimetres()
+    lit_half_mm = _InMillimetres()
+    inner_mm = _InMillimetres()
+    veins_mm = _InMillimetres()
 
 
 @dataclass(frozen=True)
