@@ -344,3 +344,58 @@ def draw_plant(
     np.clip(region, 0, 255, out=region)
     canvas[cy0:cy1, cx0:cx1] = region.astype(np.uint8)
     return DrawnPlant(mask[window], cx0, cy0)
+
+
+def draw_label(
+    canvas: np.ndarray, site: CellSite, px_per_mm: float, light: tuple[float, float], rng: np.random.Generator
+) -> None:
+    """A white plant label stuck in the substrate along a wall, seen from above, with a scrawl of ink."""
+    side = rng.normal(0.0, 0.25) + rng.integers(0, 4) * math.pi / 2
+    inward = np.array([math.cos(side), math.sin(side)])
+    along = np.array([-inward[1], inward[0]])
+    reach = 0.5 * min(site.opening_mm)
+    width = float(rng.uniform(0.10, 0.16)) * min(site.pitch_mm)
+    length = float(rng.uniform(0.45, 0.8)) * reach * 2
+    base = np.asarray(site.centre_mm) + inward * reach * 0.72 + along * rng.uniform(-0.2, 0.2) * reach
+    tip = 0.6 * width
+    outline = [
+        (-length / 2, -width / 2),
+        (length / 2 - tip, -width / 2),
+        (length / 2, 0.0),
+        (length / 2 - tip, width / 2),
+        (-length / 2, width / 2),
+    ]
+    polygon = np.array([base + a * along + b * inward for a, b in outline])
+    x0 = int(math.floor(polygon[:, 0].min() * px_per_mm)) - 8
+    y0 = int(math.floor(polygon[:, 1].min() * px_per_mm)) - 8
+    x1 = int(math.ceil(polygon[:, 0].max() * px_per_mm)) + 9
+    y1 = int(math.ceil(polygon[:, 1].max() * px_per_mm)) + 9
+    height, width_px = canvas.shape[:2]
+    if x0 < 0 or y0 < 0 or x1 > width_px or y1 > height:
+        return
+    size = (x1 - x0, y1 - y0)
+    mask = np.zeros((size[1], size[0]), np.uint8)
+    cv2.fillPoly(mask, [_fixed(polygon, px_per_mm, (x0, y0))], 255, cv2.LINE_AA, SHIFT_BITS)
+    shift = np.float32([[1, 0, -light[0] * 4], [0, 1, -light[1] * 4]])
+    shadow = soft_blur(cv2.warpAffine(mask, shift, size), 2.0).astype(np.float32) / 255.0
+    region = canvas[y0:y1, x0:x1].astype(np.float32)
+    region *= (1.0 - 0.45 * shadow)[..., None]
+    face = np.full_like(region, float(rng.uniform(215, 245)))
+    for _ in range(int(rng.integers(2, 5))):  # handwriting: short dark strokes along the label
+        a, b = rng.uniform(-0.4, 0.3, 2) * length
+        offset = rng.uniform(-0.25, 0.25) * width
+        stroke = np.array(
+            [base + a * along + offset * inward, base + (a + abs(b) * 0.5 + 0.05 * length) * along + offset * inward]
+        )
+        cv2.polylines(
+            face,
+            [_fixed(stroke, px_per_mm, (x0, y0))],
+            False,
+            (40.0, 40.0, 60.0),
+            max(1, int(0.25 * width * px_per_mm / 4)),
+            cv2.LINE_AA,
+            SHIFT_BITS,
+        )
+    alpha = (mask.astype(np.float32) / 255.0)[..., None]
+    region += (face - region) * alpha
+    canvas[y0:y1, x0:x1] = np.clip(region, 0, 255).astype(np.uint8)

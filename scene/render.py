@@ -18,12 +18,12 @@ from scene.camera import make_view
 from scene.materials import MATERIAL_TABLE
 from scene.optics import background, expose, project
 from scene.params import SceneError, SceneParams
-from scene.plant_draw import CellSite, draw_plant, realise
+from scene.plant_draw import CellSite, draw_label, draw_plant, realise
 from scene.plants import grow
 from scene.tray_body import CellGrid, TrayLook, cell_window_px, paint_cavity, paint_moss, render_body, render_substrate
 from scene.truth import CellTruth
 
-_TRAY, _CELL, _PLANT, _BELT, _SENSOR = 1, 2, 3, 4, 5
+_TRAY, _CELL, _PLANT, _BELT, _SENSOR, _LABEL = 1, 2, 3, 4, 5, 6
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +90,7 @@ class RenderedScene:
                     "neighbour_crossing": bool(self.neighbour_crossing[index]),
                     "moss": bool(self.moss[index]),
                     "fallen": truth.fallen,
+                    "label": truth.label,
                 }
                 for index, truth in enumerate(self.truth)
             ],
@@ -140,6 +141,10 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
         return render_substrate(look, size[0], size[1], scale, rng) * np.float32(0.9)
 
     for index, cell in enumerate(truth):
+        if cell.label:
+            row0, col0 = divmod(index, spec.cols)
+            site = CellSite(grid.cell_centre_mm(row0, col0), grid.pitch_mm, opening_mm, spec.depth_mm)
+            draw_label(canvas, site, scale, light, np.random.default_rng([seed, _LABEL, index]))
         if not cell.has_plant:
             continue
         row0, col0 = divmod(index, spec.cols)

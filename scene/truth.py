@@ -51,6 +51,7 @@ class CellTruth:
     moss: float = 0.0  # share of the substrate covered by moss or algae (0..1)
     fallen: bool = False
     plug: bool = True
+    label: bool = False  # a white plant label stuck in the cell (a distractor: not a leaf)
     plant_seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -90,8 +91,8 @@ class CellTruth:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def empty(cls, *, moss: float = 0.0, plug: bool = True, species: str = "pepper") -> CellTruth:
-        return cls(cls="empty", stage_days=0.0, size_frac=0.0, moss=moss, plug=plug, species=species)
+    def empty(cls, *, moss: float = 0.0, plug: bool = True, species: str = "pepper", label: bool = False) -> CellTruth:
+        return cls(cls="empty", stage_days=0.0, size_frac=0.0, moss=moss, plug=plug, species=species, label=label)
 
 
 def true_leaf_count(truth: CellTruth) -> int:
@@ -121,7 +122,9 @@ def random_truth(
     fallen_rate: float = 0.0,
     offcentre_rate: float = 0.15,
     tilt_rate: float = 0.15,
+    label_rate: float = 0.01,
     species: str | None = None,
+    weak_size_frac: tuple[float, float] = WEAK_AREA_FRACTION,
 ) -> list[CellTruth]:
     """A tray as a nursery sows it: one crop and age, about `unqualified_fraction` of the cells empty or weak.
 
@@ -129,6 +132,8 @@ def random_truth(
     random (so 15% of 50 is 7 or 8), placed at random; of those, `weak_share` hold a weak seedling
     (small, pale, often a single cotyledon, or a fallen plug at `fallen_rate`) and the rest are empty.
     `crossing_rate` of the healthy seedlings that have true leaves reach into a neighbour cell.
+    `weak_size_frac` is the range weak seedlings' areas are drawn from (log-uniform), e.g. lower to
+    include the tiniest (the real photographs have one at 0.2%).
     """
     for name, value in (
         ("unqualified_fraction", unqualified_fraction),
@@ -138,9 +143,13 @@ def random_truth(
         ("fallen_rate", fallen_rate),
         ("offcentre_rate", offcentre_rate),
         ("tilt_rate", tilt_rate),
+        ("label_rate", label_rate),
     ):
         if not _is_number(value) or not 0.0 <= value <= 1.0:
             raise SceneError(f"{name} must be a fraction 0..1, got {value!r}")
+    weak_low, weak_high = weak_size_frac
+    if not (_is_number(weak_low) and _is_number(weak_high) and 0 < weak_low <= weak_high <= HEALTHY_AREA_FRACTION[0]):
+        raise SceneError(f"weak_size_frac must be 0 < low <= high <= {HEALTHY_AREA_FRACTION[0]}, got {weak_size_frac!r}")
     if species is None:
         species = str(rng.choice(sorted(SPECIES)))
     elif species not in SPECIES:
@@ -174,19 +183,20 @@ def random_truth(
             moss=float(rng.uniform(0.1, 0.6)) if rng.uniform() < moss_rate else 0.0,
             plant_seed=int(rng.integers(0, 2**31 - 1)),
             offset_mm=_offset(rng, pitch, offcentre_rate),
+            label=bool(rng.uniform() < label_rate),
         )
         if rng.uniform() < tilt_rate:
             common.update(tilt_deg=float(rng.uniform(8.0, 35.0)), tilt_dir_deg=float(rng.uniform(0.0, 360.0)))
         if index in unqualified:
             if rng.uniform() >= weak_share:
-                cells.append(CellTruth.empty(moss=common["moss"], species=species))
+                cells.append(CellTruth.empty(moss=common["moss"], species=species, label=common["label"]))
                 continue
             fallen = rng.uniform() < fallen_rate
             cells.append(
                 CellTruth(
                     cls="weak",
                     stage_days=max(1.0, days - float(rng.uniform(0.0, 8.0))),
-                    size_frac=float(np.exp(rng.uniform(*np.log(WEAK_AREA_FRACTION)))),
+                    size_frac=float(np.exp(rng.uniform(np.log(weak_low), np.log(weak_high)))),
                     pale=float(rng.uniform(0.3, 1.0)) if rng.uniform() < 0.6 else float(rng.uniform(0.0, 0.3)),
                     single_cotyledon=bool(rng.uniform() < 0.3),
                     fallen=fallen,

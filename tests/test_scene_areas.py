@@ -56,7 +56,7 @@ def test_exg_leaf_area_on_a_clean_top_view_agrees_with_the_truth(material):
             assert measured[index] == pytest.approx(expected, rel=tolerance, abs=10), f"cell {index} ({cell.cls})"
 
 
-def test_moss_is_visible_but_not_leaf():
+def test_moss_and_plant_labels_are_visible_but_not_leaf():
     spec = parse_tray_spec("32")
     truth = random_truth(spec, np.random.default_rng(4), moss_rate=0.0, unqualified_fraction=0.0, crossing_rate=0.0)
     moss_cells = [spec.index(1, 1), spec.index(2, 4), spec.index(3, 7), spec.index(4, 2)]
@@ -64,12 +64,14 @@ def test_moss_is_visible_but_not_leaf():
     for index in moss_cells:
         truth[index] = CellTruth.empty(moss=0.7)
     truth[bare] = CellTruth.empty()
+    labelled = spec.index(3, 3)
+    truth[labelled] = CellTruth.empty(label=True)
     truth[spec.index(1, 8)] = CellTruth(cls="weak", size_frac=0.008, stage_days=10, moss=0.5, plant_seed=3)
     scene = render_tray(spec, truth, SceneParams.clean(tray_px=1100.0), seed=4)
     assert scene.moss[moss_cells].all() and not scene.moss[bare]
     measured = _box_counts(scene, _exg_leaf_mask(scene.image, scene.tray_corners_px))
     box_px = spec.pitch_x_mm * spec.pitch_y_mm * scene.px_per_mm**2
-    assert all(measured[i] < 0.002 * box_px for i in moss_cells)
+    assert all(measured[i] < 0.002 * box_px for i in [*moss_cells, labelled])
     # a weak seedling on moss is still found, at about its area
     weak = spec.index(1, 8)
     assert measured[weak] == pytest.approx(scene.own_leaf_area_px[weak], rel=0.25)
@@ -83,3 +85,7 @@ def test_moss_is_visible_but_not_leaf():
         return exg[y - half : y + half, x - half : x + half].mean()
 
     assert min(mean_exg(i) for i in moss_cells) > mean_exg(bare) + 8
+    grey = scene.image.mean(axis=2)
+    x, y = scene.cell_centres_px[labelled].round().astype(int)
+    half = int(0.45 * spec.pitch_x_mm * scene.px_per_mm)
+    assert (grey[y - half : y + half, x - half : x + half] > 200).sum() > 0.03 * (2 * half) ** 2  # the white label
