@@ -20,6 +20,9 @@ import cv2
 import numpy as np
 
 _EXG_WEIGHTS = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # B, G, R
+# Gaussian kernel side: 1 mm (5 px at the IEEE Access camera's 0.21 mm/px), so a 2 mm cotyledon
+# keeps its colour at any resolution.
+_BLUR_MM = 1.0
 
 
 @dataclass(frozen=True)
@@ -45,7 +48,8 @@ def leaf_mask(
 ) -> LeafMask:
     """Leaf pixels of the rectified tray; Otsu's level is taken over `region` (x0, y0, x1, y1:
     the cell grid), so the background beyond the tray does not shift it."""
-    exg = cv2.GaussianBlur(excess_green(image_bgr), (5, 5), 0)
+    blur = _blur_kernel_px(px_per_mm)
+    exg = cv2.GaussianBlur(excess_green(image_bgr), (blur, blur), 0)
     sample = exg if region is None else exg[region[1] : region[3], region[0] : region[2]]
     otsu, _ = cv2.threshold(sample if sample.size else exg, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     threshold = max(float(otsu), float(leaf_exg_min))
@@ -56,18 +60,62 @@ def leaf_mask(
     return LeafMask(mask, exg, threshold, float(otsu))
 
 
+def add_pale_leaves(
+    image_bgr: np.ndarray,
+    leaf: LeafMask,
+    box: tuple[int, int, int, int],
+    *,
+    opening_px: int,
+    level: float,
+    green_min: float,
+    min_area_px: float,
+) -> int:
+    """A second look at one cell with little leaf: pale or small seedlings sit below Otsu's
+    level, which the tray's healthy plants set. Blobs above the lower `level` that survive the
+    opening join the cell's leaf mask if they are clearly green rather than yellow (G above
+    both R and B by `green_min` on average: vermiculite specks are yellow, the substrate brown)
+    or, a chlorotic seedling being yellow too, at least `min_area_px` (bigger than a speck).
+    Returns the px added."""
+    x0, y0, x1, y1 = box
+    exg = leaf.exg[y0:y1, x0:x1]
+    if exg.size == 0 or float(exg.max()) < level:
+        return 0
+    _, low = cv2.threshold(exg, level, 255, cv2.THRESH_BINARY)
+    if opening_px > 1:
+        low = cv2.morphologyEx(low, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (opening_px, opening_px)))
+    mask = leaf.mask[y0:y1, x0:x1]
+    count, labels = cv2.connectedComponents(low, connectivity=8)
+    if count <= 1:
+        return 0
+    # blobs that hold leaf already are that leaf's blurred rim, not another plant
+    touching = np.bincount(labels[mask > 0], minlength=count) > 0
+    blue, green, red = (channel.astype(np.int16) for channel in cv2.split(image_bgr[y0:y1, x0:x1]))
+    greener = (green - np.maximum(red, blue)).astype(np.float64)
+    sizes = np.bincount(labels.ravel(), minlength=count)
+    mean_green = np.bincount(labels.ravel(), weights=greener.ravel(), minlength=count) / np.maximum(sizes, 1)
+    keep = ((mean_green >= green_min) | (sizes >= min_area_px)) & ~touching
+    keep[0] = False
+    if not keep.any():
+        return 0
+    added = keep[labels]
+    mask[added] = 255
+    return int(added.sum())
+
+
 def opening_kernel_px(px_per_mm: float, opening_mm: float) -> int:
-    """Odd kernel side of `opening_mm` at this scale (at least 3 px, 1 = no opening)."""
+    """Kernel side of `opening_mm` at this scale (at least 2 px; 1 = no opening)."""
     if opening_mm <= 0:
         return 1
-    return max(3, int(round(opening_mm * px_per_mm)) | 1)
+    return max(2, int(round(opening_mm * px_per_mm)))
 
 
-def cell_features(
-    image_bgr: np.ndarray, leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: float, moss_green_min: float
-) -> dict[str, float]:
+def _blur_kernel_px(px_per_mm: float) -> int:
+    return max(3, int(round(_BLUR_MM * px_per_mm)) | 1)
+
+
+def cell_features(leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: float) -> dict[str, float]:
     """Leaf area (px, mm^2), leaf fraction, largest component, centroid offset from the box
-    centre, green on the box border (a neighbour's leaves reaching in) and moss fraction."""
+    centre and green on the box border (a neighbour's leaves reaching in)."""
     x0, y0, x1, y1 = box
     mask = leaf.mask[y0:y1, x0:x1]
     height, width = mask.shape
@@ -96,19 +144,28 @@ def cell_features(
         "largest_component_px": largest,
         "centroid_offset_mm": offset_mm,
         "border_green_fraction": border_leaf / border_px if border_px else 0.0,
-        "moss_fraction": _moss_px(image_bgr[y0:y1, x0:x1], mask, leaf_px, moss_green_min) / area_px if area_px else 0.0,
         "cell_area_px": area_px,
     }
 
 
-def _moss_px(crop_bgr: np.ndarray, mask: np.ndarray, leaf_px: int, green_min: float) -> int:
-    """Pixels that are green (G above both R and B by `green_min`) but not leaf nor a leaf's rim.
+def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, green_min: float) -> np.ndarray:
+    """Per box: the share of pixels that are green (G above both R and B by `green_min`) but
+    below the leaf level and off the leaves' rims. Measured on a small view: it is a share.
 
     Excess green alone cannot tell moss from the yellow of perlite specks (2G-R-B is high for
     both); asking G to exceed R as well as B can."""
-    blue, green, red = cv2.split(crop_bgr)
+    blue, green, red = cv2.split(view_bgr)
     greener = cv2.min(cv2.subtract(green, red), cv2.subtract(green, blue))
-    faint = greener >= green_min
-    if leaf_px:
-        faint &= cv2.dilate(mask, np.ones((5, 5), np.uint8)) == 0
-    return int(np.count_nonzero(faint))
+    exg = excess_green(view_bgr)
+    leaves = cv2.dilate((exg >= leaf_exg).astype(np.uint8), np.ones((3, 3), np.uint8))
+    moss = ((greener >= green_min) & (leaves == 0)).astype(np.float64)
+    integral = cv2.integral(moss)
+    height, width = moss.shape
+    out = np.zeros(len(boxes_px))
+    for i, (x0, y0, x1, y1) in enumerate(np.rint(boxes_px).astype(int)):
+        x0, x1 = np.clip((x0, x1), 0, width)
+        y0, y1 = np.clip((y0, y1), 0, height)
+        if x1 > x0 and y1 > y0:
+            total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+            out[i] = total / ((x1 - x0) * (y1 - y0))
+    return out

@@ -13,7 +13,7 @@ material that is not substrate, in straight bands between the cells. So:
    and cell openings where it is low, over the whole tray;
 3. the same fit per row band (column walls) and per column band (row walls), which takes
    in rotation and bowing left over by the region;
-4. a shift per cell (up to 0.1 pitch) from its own two walls on each axis, kept only where
+4. a shift per cell (up to 0.08 pitch) from its own two walls on each axis, kept only where
    the walls say so.
 
 The contrast of the final fit (walls minus openings, in substrate standard deviations) is the
@@ -29,16 +29,23 @@ import numpy as np
 
 from core.tray import TraySpec
 
-# Low-resolution working pitch: walls of 6-12 % of the pitch stay a few pixels wide.
-_WORK_PITCH_PX = 48.0
-_GREEN_EXG = 40.0
+# Working scale of the fit: walls of 6-12 % of the pitch stay a few pixels wide.
+WORK_PITCH_PX = 40.0
+_GREEN_EXG = 25.0
 # Least gain in wall-minus-opening wallness (substrate standard deviations) worth moving for.
 _MIN_GAIN = 0.3
+_CELL_GAIN = 0.8  # a single cell moves on its own walls only when they are this clear
+_MAX_SAMPLES = 6000
+
+
+def work_px_per_mm(spec: TraySpec) -> float:
+    """The scale at which the grid is fitted: WORK_PITCH_PX across the smaller pitch."""
+    return WORK_PITCH_PX / min(spec.pitch_x_mm, spec.pitch_y_mm)
 
 
 @dataclass(frozen=True)
 class Lattice:
-    """Wall centre lines at offset + k * pitch (k = 0..n) along one axis, in rectified px."""
+    """Wall centre lines at offset + k * pitch (k = 0..n) along one axis, in view px."""
 
     offset: float
     pitch: float
@@ -50,7 +57,7 @@ class Lattice:
 
 @dataclass(frozen=True)
 class CellGrid:
-    """Where each cell's top opening lies in the rectified image (row-major)."""
+    """Where each cell's top opening lies (row-major), at the scale asked for."""
 
     boxes_px: np.ndarray  # (cells, 4): x0, y0, x1, y1, float
     nominal_boxes_px: np.ndarray  # (cells, 4): the spec's grid before refinement
@@ -58,17 +65,22 @@ class CellGrid:
 
     @property
     def centres_px(self) -> np.ndarray:
-        return np.column_stack(((self.boxes_px[:, 0] + self.boxes_px[:, 2]) / 2, (self.boxes_px[:, 1] + self.boxes_px[:, 3]) / 2))
+        return _centres(self.boxes_px)
 
     @property
     def shift_px(self) -> np.ndarray:
-        nominal = self.nominal_boxes_px
-        centres = np.column_stack(((nominal[:, 0] + nominal[:, 2]) / 2, (nominal[:, 1] + nominal[:, 3]) / 2))
-        return self.centres_px - centres
+        return self.centres_px - _centres(self.nominal_boxes_px)
+
+    def scaled(self, factor: float) -> CellGrid:
+        return CellGrid(self.boxes_px * factor, self.nominal_boxes_px * factor, self.contrast)
+
+
+def _centres(boxes: np.ndarray) -> np.ndarray:
+    return np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))
 
 
 def nominal_boxes(spec: TraySpec, px_per_mm: float) -> np.ndarray:
-    """Each cell's opening (cell_top) around its nominal centre, in rectified px."""
+    """Each cell's opening (cell_top) around its nominal centre, in px at `px_per_mm`."""
     boxes = np.empty((spec.cell_count, 4))
     half_x, half_y = spec.cell_top_x_mm / 2, spec.cell_top_y_mm / 2
     for cell in spec.cells():
@@ -78,100 +90,147 @@ def nominal_boxes(spec: TraySpec, px_per_mm: float) -> np.ndarray:
 
 
 def fit_grid(
-    rectified_bgr: np.ndarray,
+    view_bgr: np.ndarray,
     spec: TraySpec,
     px_per_mm: float,
     *,
     coverage: np.ndarray | None = None,
     max_shift_pitch: float = 0.3,
+    max_stretch: float = 0.08,
+    origin_px: tuple[float, float] = (0.0, 0.0),
 ) -> CellGrid:
-    """Cell boxes fitted to the walls of `rectified_bgr` (a top view at `px_per_mm`).
+    """Cell boxes fitted to the walls of `view_bgr`, a top view of the tray at `px_per_mm`
+    (best at `work_px_per_mm(spec)`: the fit's cost grows with the view's size).
 
-    `coverage` (uint8, same size, 0 where the rectified image lies outside the photograph)
-    keeps a tray cut by the image border from reading as walls. `max_shift_pitch` bounds how
-    far the grid may move from nominal, as a fraction of the pitch; 0 keeps the nominal grid."""
-    nominal = nominal_boxes(spec, px_per_mm)
-    pitch_x, pitch_y = spec.pitch_x_mm * px_per_mm, spec.pitch_y_mm * px_per_mm
-    scale = min(1.0, _WORK_PITCH_PX / min(pitch_x, pitch_y))
-    wall, valid = wallness(rectified_bgr, spec, px_per_mm * scale, coverage)
-    origin_x, origin_y = (v * px_per_mm * scale for v in spec.grid_origin_mm)
-    half_wall_x = max(1.0, (spec.pitch_x_mm - spec.cell_top_x_mm) * px_per_mm * scale / 2)
-    half_wall_y = max(1.0, (spec.pitch_y_mm - spec.cell_top_y_mm) * px_per_mm * scale / 2)
-    nominal_x = Lattice(origin_x, pitch_x * scale, spec.cols)
-    nominal_y = Lattice(origin_y, pitch_y * scale, spec.rows)
+    `coverage` (uint8, same size, 0 where the view lies outside the photograph) keeps a tray
+    cut by the image border from reading as walls. `max_shift_pitch` bounds how far the grid
+    may move from nominal, as a fraction of the pitch (0 keeps the nominal grid), and
+    `max_stretch` how much its pitch may differ from the spec's. `origin_px` is where the
+    tray's outer top-left corner lies in the view (a view with a margin around the tray)."""
+    nominal = nominal_boxes(spec, px_per_mm) + np.array([origin_px[0], origin_px[1], origin_px[0], origin_px[1]])
+    features, valid = _features(view_bgr, coverage)
+    origin_x, origin_y = (v * px_per_mm + o for v, o in zip(spec.grid_origin_mm, origin_px, strict=True))
+    half_wall_x = max(1.0, (spec.pitch_x_mm - spec.cell_top_x_mm) * px_per_mm / 2)
+    half_wall_y = max(1.0, (spec.pitch_y_mm - spec.cell_top_y_mm) * px_per_mm / 2)
+    nominal_x = Lattice(origin_x, spec.pitch_x_mm * px_per_mm, spec.cols)
+    nominal_y = Lattice(origin_y, spec.pitch_y_mm * px_per_mm, spec.rows)
     if max_shift_pitch <= 0:
+        wall = _distance(features, _substrate_samples(features, valid, spec, px_per_mm, "centres", origin_px))
         contrast = _grid_contrast(wall, valid, nominal_x, nominal_y, half_wall_x, half_wall_y)
         return CellGrid(nominal.copy(), nominal, contrast)
 
-    # 2. one lattice per axis over the whole tray
-    lat_x = _fit_lattice(_profile(wall, valid, 0), nominal_x, half_wall_x, max_shift_pitch, 0.08)
-    lat_y = _fit_lattice(_profile(wall, valid, 1), nominal_y, half_wall_y, max_shift_pitch, 0.08)
-    # 3. per row band (column walls) and per column band (row walls)
-    row_walls_x = np.empty((spec.rows, 2 * spec.cols))
-    for r in range(spec.rows):
-        band = _band(lat_y, r)
-        lat = _fit_lattice(_profile(wall, valid, 0, band), lat_x, half_wall_x, 0.15, 0.03)
-        row_walls_x[r] = _cell_shifts(_profile(wall, valid, 0, band), lat, half_wall_x)
-    col_walls_y = np.empty((spec.cols, 2 * spec.rows))
-    for c in range(spec.cols):
-        band = _band(lat_x, c)
-        lat = _fit_lattice(_profile(wall, valid, 1, band), lat_y, half_wall_y, 0.15, 0.03)
-        col_walls_y[c] = _cell_shifts(_profile(wall, valid, 1, band), lat, half_wall_y)
+    # 1-2. wallness, and one lattice per axis over the whole tray, its walls then centred on the
+    #      openings and their real thickness measured (foam walls are thicker than the spec's
+    #      cell top says). The substrate is first sampled at the nominal cell centres; where that
+    #      finds no grid (centres under leaves, region far off) the darkest or the lightest third
+    #      of the tray is taken for substrate instead, whichever shows the grid better.
+    best = None
+    for strategy in _STRATEGIES:
+        wall = _distance(features, _substrate_samples(features, valid, spec, px_per_mm, strategy, origin_px))
+        profile_x, profile_y = _profile(wall, valid, 0), _profile(wall, valid, 1)
+        lat_x, hw_x = _centre_on_openings(profile_x, _fit_lattice(profile_x, nominal_x, half_wall_x, max_shift_pitch, max_stretch), half_wall_x)
+        lat_y, hw_y = _centre_on_openings(profile_y, _fit_lattice(profile_y, nominal_y, half_wall_y, max_shift_pitch, max_stretch), half_wall_y)
+        contrast = _grid_contrast(wall, valid, lat_x, lat_y, hw_x, hw_y)
+        if best is None or contrast > best[0]:
+            best = (contrast, wall, lat_x, lat_y, hw_x, hw_y)
+        if contrast >= _GOOD_CONTRAST:
+            break
+    _, wall, lat_x, lat_y, half_wall_x, half_wall_y = best
+    # 3. per row band (column walls) and per column band (row walls), smoothed across the
+    #    bands, 4. per cell
+    row_walls_x = _band_walls(wall, valid, 0, lat_x, lat_y, half_wall_x)
+    col_walls_y = _band_walls(wall, valid, 1, lat_y, lat_x, half_wall_y)
 
-    # 4. boxes: the opening between the two walls on each axis, at full resolution
+    # boxes: the spec's cell top, centred between the cell's two walls on each axis
     boxes = np.empty_like(nominal)
-    wall_x_full = (spec.pitch_x_mm - spec.cell_top_x_mm) * px_per_mm / 2
-    wall_y_full = (spec.pitch_y_mm - spec.cell_top_y_mm) * px_per_mm / 2
+    half_x, half_y = spec.cell_top_x_mm * px_per_mm / 2, spec.cell_top_y_mm * px_per_mm / 2
     for cell in spec.cells():
         r, c = cell.row - 1, cell.col - 1
-        left, right = row_walls_x[r, 2 * c] / scale, row_walls_x[r, 2 * c + 1] / scale
-        top, bottom = col_walls_y[c, 2 * r] / scale, col_walls_y[c, 2 * r + 1] / scale
-        boxes[cell.index] = (left + wall_x_full, top + wall_y_full, right - wall_x_full, bottom - wall_y_full)
+        cx = (row_walls_x[r, 2 * c] + row_walls_x[r, 2 * c + 1]) / 2
+        cy = (col_walls_y[c, 2 * r] + col_walls_y[c, 2 * r + 1]) / 2
+        boxes[cell.index] = (cx - half_x, cy - half_y, cx + half_x, cy + half_y)
     contrast = _grid_contrast(wall, valid, lat_x, lat_y, half_wall_x, half_wall_y)
     return CellGrid(boxes, nominal, contrast)
 
 
 def wallness(
-    rectified_bgr: np.ndarray, spec: TraySpec, px_per_mm: float, coverage: np.ndarray | None = None
+    view_bgr: np.ndarray, spec: TraySpec, px_per_mm: float, coverage: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(wallness, valid) at `px_per_mm` (the working scale): float32 distance from the substrate
-    and a float32 0/1 mask of the pixels that carry evidence (not plant, inside the photograph)."""
-    height, width = rectified_bgr.shape[:2]
-    out_w = max(8, round(spec.outer_x_mm * px_per_mm))
-    out_h = max(8, round(spec.outer_y_mm * px_per_mm))
-    small = cv2.resize(rectified_bgr, (out_w, out_h), interpolation=cv2.INTER_AREA) if (out_w, out_h) != (width, height) else rectified_bgr
-    small = cv2.medianBlur(small, 3)
+    """(wallness, valid) of a top view, the substrate sampled at the nominal cell centres:
+    float32 distance from the substrate and a float32 0/1 mask of the pixels that carry
+    evidence (not plant, inside the photograph)."""
+    features, valid = _features(view_bgr, coverage)
+    return _distance(features, _substrate_samples(features, valid, spec, px_per_mm, "centres")), valid.astype(np.float32)
+
+
+_STRATEGIES = ("centres", "dark", "light")
+_GOOD_CONTRAST = 3.0
+
+
+def _features(view_bgr: np.ndarray, coverage: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel Lab colour and local texture (float32, 4 channels), and which pixels count."""
+    small = cv2.medianBlur(view_bgr, 3)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB).astype(np.float32)
-    lightness = lab[..., 0]
+    lightness = np.ascontiguousarray(lab[..., 0])
     mean = cv2.blur(lightness, (5, 5))
-    texture = np.sqrt(np.maximum(cv2.blur(lightness * lightness, (5, 5)) - mean * mean, 0.0))
-    features = np.dstack((lab, texture))
+    texture = cv2.sqrt(cv2.max(cv2.blur(lightness * lightness, (5, 5)) - mean * mean, 0.0))
+    features = cv2.merge((*cv2.split(lab), texture))
     exg = cv2.transform(small, np.array([[-1.0, 2.0, -1.0]], dtype=np.float32))
     plant = cv2.dilate((exg > _GREEN_EXG).astype(np.uint8), np.ones((3, 3), np.uint8))
     valid = plant == 0
     if coverage is not None:
-        covered = cv2.resize(coverage, (out_w, out_h), interpolation=cv2.INTER_AREA) > 250
-        valid &= covered
-    substrate = valid & _centre_mask(spec, px_per_mm, (out_h, out_w))
-    samples = features[substrate]
+        valid &= coverage > 250
+    return features, valid
+
+
+def _substrate_samples(
+    features: np.ndarray, valid: np.ndarray, spec: TraySpec, px_per_mm: float, strategy: str, origin_px=(0.0, 0.0)
+) -> np.ndarray:
+    """Feature samples taken to be substrate: the middle of the nominal cells ('centres'), or
+    the darkest or lightest third of the grid area ('dark', 'light'), robustly trimmed."""
+    if strategy == "centres":
+        chosen = valid & _centre_mask(spec, px_per_mm, valid.shape, origin_px)
+        samples = features[chosen]
+    else:
+        grid = np.zeros_like(valid)
+        x0, y0 = (max(0, round(v * px_per_mm + o)) for v, o in zip(spec.grid_origin_mm, origin_px, strict=True))
+        grid[y0 : y0 + round(spec.grid_y_mm * px_per_mm), x0 : x0 + round(spec.grid_x_mm * px_per_mm)] = True
+        samples = features[valid & grid]
+        if len(samples) >= 90:
+            order = np.argsort(samples[:, 0])
+            third = len(samples) // 3
+            samples = samples[order[:third]] if strategy == "dark" else samples[order[-third:]]
     if len(samples) < 50:
         samples = features[valid] if valid.sum() >= 50 else features.reshape(-1, 4)
+    if len(samples) > _MAX_SAMPLES:
+        samples = samples[:: len(samples) // _MAX_SAMPLES + 1]
+    # the middle of a cell is mostly substrate, but leaves' rims and, on a grid still off, wall
+    # get in: keep the samples within 2.5 robust deviations of the median on every feature
     centre = np.median(samples, axis=0)
-    covariance = np.cov((samples - centre).T) + np.eye(4) * 1.0
-    inverse = np.linalg.inv(covariance).astype(np.float32)
-    delta = features - centre.astype(np.float32)
-    distance = np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", delta, inverse, delta), 0.0))
-    distance = np.minimum(distance, 12.0).astype(np.float32)
-    return distance, valid.astype(np.float32)
+    spread = 1.4826 * np.median(np.abs(samples - centre), axis=0) + 1.0
+    core = samples[(np.abs(samples - centre) <= 2.5 * spread).all(axis=1)]
+    return core if len(core) >= 30 else samples
 
 
-def _centre_mask(spec: TraySpec, px_per_mm: float, shape: tuple[int, int]) -> np.ndarray:
+def _distance(features: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Mahalanobis distance of every pixel from the samples' distribution, capped at 12."""
+    centre = np.median(samples, axis=0)
+    covariance = np.cov((samples - centre).T) + np.eye(4)
+    whitening = np.linalg.cholesky(np.linalg.inv(covariance)).T.astype(np.float32)
+    # z = W (f - centre) per pixel, |z| the Mahalanobis distance, all in OpenCV's per-pixel loops
+    offset = -(whitening @ centre.astype(np.float32)).reshape(4, 1)
+    z = cv2.transform(features, np.hstack((whitening, offset)))
+    distance = cv2.sqrt(cv2.transform(z * z, np.ones((1, 4), dtype=np.float32)))
+    return cv2.min(distance, 12.0)
+
+
+def _centre_mask(spec: TraySpec, px_per_mm: float, shape: tuple[int, int], origin_px=(0.0, 0.0)) -> np.ndarray:
     """The middle 40 % of every nominal cell: substrate even with the grid off by 0.3 pitch."""
     mask = np.zeros(shape, dtype=bool)
     half_x, half_y = 0.2 * spec.pitch_x_mm * px_per_mm, 0.2 * spec.pitch_y_mm * px_per_mm
     for cell in spec.cells():
-        cx, cy = (v * px_per_mm for v in spec.centre_mm(cell.row, cell.col))
-        mask[max(0, round(cy - half_y)) : round(cy + half_y), max(0, round(cx - half_x)) : round(cx + half_x)] = True
+        cx, cy = (v * px_per_mm + o for v, o in zip(spec.centre_mm(cell.row, cell.col), origin_px, strict=True))
+        mask[max(0, round(cy - half_y)) : max(0, round(cy + half_y)), max(0, round(cx - half_x)) : max(0, round(cx + half_x))] = True
     return mask
 
 
@@ -211,15 +270,40 @@ def _interval_means(cumulative: np.ndarray, starts: np.ndarray, ends: np.ndarray
     return np.where(span >= 1.0, total / np.maximum(span, 1e-9), np.nan), span
 
 
-def _lattice_scores(profile: np.ndarray, offsets: np.ndarray, pitches: np.ndarray, n: int, half_wall: float) -> np.ndarray:
-    """Mean wallness on the wall bands minus mean on the openings, for every (offset, pitch) pair."""
+def _wall_responses(profile: np.ndarray, half_wall: float, opening: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At every position x: mean wallness on a wall band centred there minus the mean over the
+    openings on both sides (inner walls), on the right only (first wall), on the left only (last)."""
     cumulative = np.concatenate(([0.0], np.cumsum(profile)))
+    x = np.arange(len(profile), dtype=np.float64) + 0.5
+    wall, _ = _interval_means(cumulative, x - half_wall, x + half_wall)
+    right, _ = _interval_means(cumulative, x + half_wall, x + half_wall + opening)
+    left, _ = _interval_means(cumulative, x - half_wall - opening, x - half_wall)
+    middle = wall - np.where(np.isnan(left), right, np.where(np.isnan(right), left, (left + right) / 2))
+    return middle, wall - right, wall - left
+
+
+def _sample(response: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Linear interpolation of a per-pixel response at fractional positions; NaN outside."""
+    index = positions - 0.5
+    inside = (index >= 0) & (index <= len(response) - 1)
+    lower = np.clip(np.floor(index).astype(np.int64), 0, len(response) - 1)
+    upper = np.minimum(lower + 1, len(response) - 1)
+    fraction = index - lower
+    values = response[lower] * (1 - fraction) + response[upper] * fraction
+    return np.where(inside, values, np.nan)
+
+
+def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int) -> np.ndarray:
+    """Mean wall response over the n+1 walls of every (offset, pitch) lattice."""
+    middle, first, last = responses
     k = np.arange(n + 1)
     walls = offsets[:, None, None] + pitches[None, :, None] * k[None, None, :]
-    wall_means, _ = _interval_means(cumulative, walls - half_wall, walls + half_wall)
-    cell_means, _ = _interval_means(cumulative, walls[..., :-1] + half_wall, walls[..., 1:] - half_wall)
-    score = _nan_mean(wall_means) - _nan_mean(cell_means)
-    return np.nan_to_num(score, nan=-np.inf)
+    values = np.empty(walls.shape)
+    values[..., 0] = _sample(first, walls[..., 0])
+    values[..., -1] = _sample(last, walls[..., -1])
+    if n > 1:
+        values[..., 1:-1] = _sample(middle, walls[..., 1:-1])
+    return np.nan_to_num(_nan_mean(values), nan=-np.inf)
 
 
 def _nan_mean(values: np.ndarray) -> np.ndarray:
@@ -230,28 +314,95 @@ def _nan_mean(values: np.ndarray) -> np.ndarray:
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
+def _centre_on_openings(profile: np.ndarray, lattice: Lattice, half_wall: float) -> tuple[Lattice, float]:
+    """The lattice moved so its walls sit midway between the openings, and the walls' half
+    thickness, from the profile folded over one pitch (every cell of the axis averaged)."""
+    if lattice.n < 3:
+        return lattice, half_wall  # one or two cells: their plants and specks would decide, not the walls
+    phase = np.arange(0.0, lattice.pitch, 0.5)
+    positions = lattice.offset + lattice.pitch * np.arange(max(1, lattice.n))[:, None] + phase[None, :]
+    folded = _nan_mean(_sample(profile, positions).T)
+    if np.isnan(folded).all():
+        return lattice, half_wall
+    folded = np.convolve(np.nan_to_num(folded, nan=float(np.nanmedian(folded))), np.ones(3) / 3, mode="same")
+    low, high = float(folded.min()), float(folded.max())
+    if high - low < _MIN_GAIN:
+        return lattice, half_wall
+    below = folded < (low + high) / 2
+    runs = np.flatnonzero(np.diff(np.concatenate(([0], below.astype(np.int8), [0]))))
+    starts, ends = runs[0::2], runs[1::2]
+    longest = int(np.argmax(ends - starts))
+    width = (ends[longest] - starts[longest]) * 0.5
+    if not 0.3 * lattice.pitch <= width <= 0.97 * lattice.pitch:
+        return lattice, half_wall
+    centre = (starts[longest] + ends[longest]) * 0.25
+    if abs(centre - lattice.pitch / 2) > 0.2 * lattice.pitch:
+        return lattice, half_wall
+    moved = Lattice(lattice.offset + centre - lattice.pitch / 2, lattice.pitch, lattice.n)
+    return moved, max(1.0, (lattice.pitch - width) / 2)
+
+
 def _fit_lattice(profile: np.ndarray, start: Lattice, half_wall: float, shift_pitch: float, stretch: float) -> Lattice:
-    """The best lattice within offset +- shift_pitch pitches and pitch within +- stretch of `start`;
-    `start` itself where the walls give no clear answer (cut off, hidden by leaves)."""
-    step = max(0.25, start.pitch * 0.01)
-    count = int(np.ceil(shift_pitch * start.pitch / step))
-    offsets = start.offset + step * np.arange(-count, count + 1)
-    pitch_step = max(0.25 / max(1, start.n), 0.001 * start.pitch)
-    pitch_count = int(np.ceil(stretch * start.pitch / pitch_step))
-    pitches = start.pitch + pitch_step * np.arange(-pitch_count, pitch_count + 1)
-    scores = _lattice_scores(profile, offsets, pitches, start.n, half_wall)
-    i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
-    if scores[i, j] - scores[count, pitch_count] < _MIN_GAIN:
+    """The best lattice within offset +- shift_pitch pitches and pitch within +- stretch of `start`
+    (coarse then fine); `start` itself where the walls give no clear answer (cut off, hidden by leaves)."""
+    responses = _wall_responses(profile, half_wall, max(1.0, 0.4 * start.pitch - half_wall))
+    n = max(1, start.n)
+    best_offset, best_pitch = start.offset, start.pitch
+    offset_span, pitch_span = shift_pitch * start.pitch, stretch * start.pitch
+    for offset_step, pitch_step in ((1.0, 1.0 / n), (0.2, 0.2 / n)):
+        offsets = best_offset + np.arange(-offset_span, offset_span + 1e-9, offset_step)
+        pitches = best_pitch + np.arange(-pitch_span, pitch_span + 1e-9, pitch_step)
+        scores = _lattice_scores(responses, offsets, pitches, start.n)
+        i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
+        best_offset, best_pitch, best_score = float(offsets[i]), float(pitches[j]), float(scores[i, j])
+        offset_span, pitch_span = 2 * offset_step, 2 * pitch_step
+    start_score = float(_lattice_scores(responses, np.array([start.offset]), np.array([start.pitch]), start.n)[0, 0])
+    if best_score - start_score < _MIN_GAIN:
         return start
-    return Lattice(float(offsets[i]), float(pitches[j]), start.n)
+    return Lattice(best_offset, best_pitch, start.n)
+
+
+def _band_walls(wall, valid, axis: int, lattice: Lattice, across: Lattice, half_wall: float) -> np.ndarray:
+    """Left and right wall of every cell, band by band (the rows for axis 0, the columns for 1).
+
+    Each band's own lattice is kept only where it agrees with a straight-line trend over all
+    bands (a turned or sheared tray shifts the bands linearly): a band whose walls are hidden
+    by leaves, or read off a speck, takes the trend's lattice instead."""
+    bands = range(across.n)
+    profiles = [_profile(wall, valid, axis, _band(across, b)) for b in bands]
+    fitted = [_fit_lattice(p, lattice, half_wall, 0.15, 0.03) for p in profiles]
+    offsets = np.array([f.offset for f in fitted])
+    pitches = np.array([f.pitch for f in fitted])
+    if across.n >= 3:
+        index = np.arange(across.n, dtype=np.float64)
+        offsets = _robust_trend(index, offsets, 0.06 * lattice.pitch)
+        pitches = _robust_trend(index, pitches, 0.01 * lattice.pitch)
+    out = np.empty((across.n, 2 * lattice.n))
+    for b in bands:
+        out[b] = _cell_shifts(profiles[b], Lattice(float(offsets[b]), float(pitches[b]), lattice.n), half_wall)
+    return out
+
+
+def _robust_trend(x: np.ndarray, y: np.ndarray, tolerance: float) -> np.ndarray:
+    """y where it lies within `tolerance` of its robust straight-line fit over x, the fit elsewhere."""
+    keep = np.ones(len(x), dtype=bool)
+    for _ in range(3):
+        slope, intercept = np.polyfit(x[keep], y[keep], 1)
+        residual = np.abs(y - (intercept + slope * x))
+        new_keep = residual <= max(tolerance, 2.5 * 1.4826 * float(np.median(residual)))
+        if new_keep.sum() < 2 or (new_keep == keep).all():
+            break
+        keep = new_keep
+    trend = intercept + slope * x
+    return np.where(np.abs(y - trend) <= tolerance, y, trend)
 
 
 def _cell_shifts(profile: np.ndarray, lattice: Lattice, half_wall: float) -> np.ndarray:
     """Left and right wall of every cell along the band: the lattice's, each cell then moved
-    by up to 0.1 pitch to where its own two walls are, when that clearly fits better."""
+    by up to 0.08 pitch to where its own two walls are, when that clearly fits better."""
     walls = lattice.walls()
     cumulative = np.concatenate(([0.0], np.cumsum(profile)))
-    limit = 0.1 * lattice.pitch
+    limit = 0.08 * lattice.pitch
     shifts = np.linspace(-limit, limit, max(3, int(2 * limit / 0.25) | 1))
     left = walls[:-1][:, None] + shifts[None, :]
     right = walls[1:][:, None] + shifts[None, :]
@@ -266,7 +417,7 @@ def _cell_shifts(profile: np.ndarray, lattice: Lattice, half_wall: float) -> np.
     rows = np.arange(len(best))
     gain = score[rows, best] - score[rows, zero]
     # a small gain is noise (perlite, a leaf edge): keep the band's lattice there
-    chosen = np.where(np.isfinite(gain) & (gain > _MIN_GAIN), shifts[best], 0.0)
+    chosen = np.where(np.isfinite(gain) & (gain > _CELL_GAIN), shifts[best], 0.0)
     out = np.empty(2 * lattice.n)
     out[0::2] = walls[:-1] + chosen
     out[1::2] = walls[1:] + chosen

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from classifier.errors import ImageError, MethodUnavailable, RoiError
-from classifier.features import cell_features, leaf_mask
-from classifier.grid import CellGrid, fit_grid
+from classifier.features import add_pale_leaves, cell_features, leaf_mask, moss_fractions, opening_kernel_px
+from classifier.grid import CellGrid, fit_grid, work_px_per_mm
 from classifier.images import check_image
-from classifier.roi import choose_px_per_mm, full_corners, parse_roi, rectify
+from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
 from core.tray import TraySpec
@@ -123,11 +123,12 @@ def analyse_tray(
     classifier = _cnn_classifier(cnn, config) if method == "cnn" else None
     clock = _Clock()
     image = check_image(image_bgr, source)
+    photo = SourceImage(image)
     request = parse_roi(roi)
     if request.mode == "auto":
         from classifier.tray_finder import find_tray
 
-        corners = find_tray(image, spec, source=source)
+        corners = find_tray(photo, spec, source=source)
     elif request.mode == "full":
         corners = full_corners(image)
     else:
@@ -137,25 +138,40 @@ def analyse_tray(
     clock.lap("region")
 
     view = rectify(image, corners, spec, px_per_mm)
+    work_scale = work_px_per_mm(spec)
+    work = rectify(photo, corners, spec, work_scale, coverage=True)
     clock.lap("warp")
 
-    grid = fit_grid(view.image, spec, px_per_mm, coverage=view.coverage, max_shift_pitch=config.grid_refine_pitch)
-    if grid.contrast < config.min_grid_contrast:
+    work_grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
+    if work_grid.contrast < config.min_grid_contrast:
         raise RoiError(
             f"{source}: no {spec.rows}x{spec.cols} tray grid in the region {request.text()} "
-            f"(wall contrast {grid.contrast:.2f} < {config.min_grid_contrast:g}); check the tray spec and the roi"
+            f"(wall contrast {work_grid.contrast:.2f} < {config.min_grid_contrast:g}); check the tray spec and the roi"
         )
+    grid = work_grid.scaled(px_per_mm / work_scale)
     boxes = _integer_boxes(grid, view.image.shape)
     clock.lap("split")
 
     mm_per_px = 1.0 / px_per_mm
     region = (int(boxes[:, 0].min()), int(boxes[:, 1].min()), int(boxes[:, 2].max()), int(boxes[:, 3].max()))
     leaf = leaf_mask(view.image, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm, region=region)
-    features = [cell_features(view.image, leaf, tuple(box), mm_per_px, config.moss_green_min) for box in boxes]
+    standard = ThresholdStandard.from_config(config, spec.cell_top_x_mm * spec.cell_top_y_mm)
+    features = [cell_features(leaf, tuple(box), mm_per_px) for box in boxes]
+    if config.pale_leaf_level < 1:
+        opening_px = opening_kernel_px(px_per_mm, config.opening_mm)
+        level = max(config.leaf_exg_min, config.pale_leaf_level * leaf.otsu)
+        for index, box in enumerate(boxes):
+            if features[index]["leaf_area_mm2"] < standard.healthy_mm2 and add_pale_leaves(
+                view.image, leaf, tuple(box), opening_px=opening_px, level=level, green_min=config.pale_leaf_green_min,
+                min_area_px=config.pale_leaf_min_mm2 * px_per_mm**2,
+            ):
+                features[index] = cell_features(leaf, tuple(box), mm_per_px)
+    moss = moss_fractions(work.image, work_grid.boxes_px, leaf.threshold, config.moss_green_min)
+    for index, fraction in enumerate(moss):
+        features[index]["moss_fraction"] = float(fraction)
     clock.lap("features")
 
     crops = [_crop(view.image, box, config.cell_margin_pct) for box in boxes]
-    standard = ThresholdStandard.from_config(config, spec.cell_top_x_mm * spec.cell_top_y_mm)
     if classifier is None:
         verdicts = [standard.classify(f["leaf_area_mm2"]) for f in features]
     else:

@@ -101,6 +101,27 @@ def choose_px_per_mm(corners: np.ndarray, spec: TraySpec, requested: float = 0.0
     return min(scale, MAX_RECTIFIED_SIDE_PX / max(spec.outer_x_mm, spec.outer_y_mm))
 
 
+class SourceImage:
+    """A photograph with shrunk copies made once, for the small top views of the tray finder
+    and the grid fit (warping a shrunk copy is far cheaper than shrinking a full-size view)."""
+
+    def __init__(self, image: np.ndarray):
+        self.image = image
+        self._shrunk: dict[float, np.ndarray] = {}
+
+    def shrunk(self, factor: float) -> tuple[np.ndarray, float]:
+        """(copy, factor actually used); factors near 1 give the photograph itself."""
+        if factor >= 0.75:
+            return self.image, 1.0
+        key = round(factor, 2)
+        if key not in self._shrunk:
+            height, width = self.image.shape[:2]
+            size = (max(8, round(width * key)), max(8, round(height * key)))
+            self._shrunk[key] = cv2.resize(self.image, size, interpolation=cv2.INTER_LINEAR)
+        copy = self._shrunk[key]
+        return copy, copy.shape[1] / self.image.shape[1]
+
+
 @dataclass(frozen=True)
 class Rectified:
     image: np.ndarray  # BGR top view, outer_x_mm x outer_y_mm at px_per_mm
@@ -114,18 +135,26 @@ class Rectified:
         return cv2.perspectiveTransform(pts, np.linalg.inv(self.homography)).reshape(-1, 2)
 
 
-def rectify(image: np.ndarray, corners: np.ndarray, spec: TraySpec, px_per_mm: float) -> Rectified:
-    """Warp the tray to a top view; parts of the tray beyond the image border come out black
-    and are marked in `coverage` so they are not read as walls or empty substrate."""
+def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, *, coverage: bool = False) -> Rectified:
+    """Warp the tray to a top view. Given a SourceImage and a scale well below the photograph's,
+    the warp starts from a shrunk copy. Parts of the tray beyond the image border come out
+    black; with `coverage` they are marked, so they are not read as walls or empty substrate."""
+    image = source.image if isinstance(source, SourceImage) else source
     width = max(1, round(spec.outer_x_mm * px_per_mm))
     height = max(1, round(spec.outer_y_mm * px_per_mm))
     target = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float32)
-    homography = cv2.getPerspectiveTransform(corners.astype(np.float32), target)
+    factor = 1.0
+    if isinstance(source, SourceImage):
+        image, factor = source.shrunk(2.0 * px_per_mm / choose_px_per_mm(corners, spec))
+    small_corners = (corners * factor).astype(np.float32)
+    homography = cv2.getPerspectiveTransform(small_corners, target)
     top_view = cv2.warpPerspective(image, homography, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    coverage = None
+    covered = None
     img_h, img_w = image.shape[:2]
-    inside = (corners[:, 0] >= -0.5) & (corners[:, 0] <= img_w + 0.5) & (corners[:, 1] >= -0.5) & (corners[:, 1] <= img_h + 0.5)
-    if not inside.all():
+    inside = (small_corners[:, 0] >= -0.5) & (small_corners[:, 0] <= img_w + 0.5)
+    inside &= (small_corners[:, 1] >= -0.5) & (small_corners[:, 1] <= img_h + 0.5)
+    if coverage and not inside.all():
         ones = np.full((img_h, img_w), 255, dtype=np.uint8)
-        coverage = cv2.warpPerspective(ones, homography, (width, height), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
-    return Rectified(top_view, homography.astype(np.float64), px_per_mm, coverage)
+        covered = cv2.warpPerspective(ones, homography, (width, height), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+    to_view = homography.astype(np.float64) @ np.diag([factor, factor, 1.0])
+    return Rectified(top_view, to_view, px_per_mm, covered)

@@ -20,64 +20,88 @@ import cv2
 import numpy as np
 
 from classifier.errors import RoiError
-from classifier.grid import fit_grid
-from classifier.roi import corner_problem, rectify
+from classifier.grid import fit_grid, work_px_per_mm
+from classifier.roi import SourceImage, corner_problem, rectify
 from core.tray import TraySpec
 
 _WORK_LONG_SIDE_PX = 512
-_GRID_PITCH_PX = 40.0
 _MIN_TRAY_SHARE = 0.12  # of the image area
+_MIN_DISTANCE = 6.0  # robust z from the background below which a pixel is background whatever Otsu says
 _MIN_GRID_CONTRAST = 0.8
+# (margin of the view around the first region as a share of the tray, shift in pitches, stretch)
+_LOCK_ATTEMPTS = ((0.0, 0.45, 0.08), (0.1, 0.8, 0.15))
+_GOOD_LOCK = 3.0
 
 
-def find_tray(image_bgr: np.ndarray, spec: TraySpec, *, source: str = "image") -> np.ndarray:
+def find_tray(image: np.ndarray | SourceImage, spec: TraySpec, *, source: str = "image") -> np.ndarray:
     """Outer corners TL, TR, BR, BL of the tray in image px (may lie outside the image)."""
-    outline = outline_corners(image_bgr, spec, source=source)
-    return grid_corners(image_bgr, spec, outline, source=source)
+    photo = image if isinstance(image, SourceImage) else SourceImage(image)
+    outline = outline_corners(photo, spec, source=source)
+    return grid_corners(photo, spec, outline, source=source)
 
 
-def outline_corners(image_bgr: np.ndarray, spec: TraySpec, *, source: str = "image") -> np.ndarray:
+def outline_corners(photo: SourceImage, spec: TraySpec, *, source: str = "image") -> np.ndarray:
     """First region: four corners of the blob that differs from the background."""
-    height, width = image_bgr.shape[:2]
+    height, width = photo.image.shape[:2]
+    base, _ = photo.shrunk(min(1.0, 2 * _WORK_LONG_SIDE_PX / max(height, width)))
     scale = min(1.0, _WORK_LONG_SIDE_PX / max(height, width))
-    small = cv2.resize(image_bgr, (max(8, round(width * scale)), max(8, round(height * scale))), interpolation=cv2.INTER_AREA)
+    small = cv2.resize(base, (max(8, round(width * scale)), max(8, round(height * scale))), interpolation=cv2.INTER_AREA)
     distance = _distance_from_border(small)
     level, _ = cv2.threshold(np.clip(distance * 32, 0, 255).astype(np.uint8), 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    foreground = (distance * 32 >= max(level, 3.0 * 32)).astype(np.uint8)
+    foreground = (distance * 32 >= max(level, _MIN_DISTANCE * 32)).astype(np.uint8)
     pitch_px = min(spec.pitch_x_mm, spec.pitch_y_mm) / max(spec.outer_x_mm / small.shape[1], spec.outer_y_mm / small.shape[0])
     close = max(3, int(0.6 * pitch_px) | 1)
-    foreground = cv2.morphologyEx(foreground, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close, close)))
-    foreground = cv2.morphologyEx(foreground, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
-    contours, _ = cv2.findContours(foreground, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    # closed inside a frame of background, or the closing would glue the tray to a near border;
+    # then opened, which cuts off belt streaks and shadows that touch the tray
+    padded = cv2.copyMakeBorder(foreground, close, close, close, close, cv2.BORDER_CONSTANT, value=0)
+    padded = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close, close)))
+    foreground = padded[close:-close, close:-close]
+    opening = max(5, int(0.35 * pitch_px) | 1)
+    foreground = cv2.morphologyEx(foreground, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (opening, opening)))
+    contours, _ = cv2.findContours(foreground, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
-        raise RoiError(f"{source}: no tray found (nothing stands out from the background)")
+        raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (nothing stands out from the background)")
     blob = max(contours, key=cv2.contourArea)
     hull = cv2.convexHull(blob)
     image_area = small.shape[0] * small.shape[1]
     if cv2.contourArea(hull) < _MIN_TRAY_SHARE * image_area:
-        raise RoiError(f"{source}: no tray found (the largest object covers {cv2.contourArea(hull) / image_area:.0%} of the image)")
-    corners = _four_corners(hull) / scale
+        raise RoiError(
+            f"{source}: no {spec.rows}x{spec.cols} tray found (the largest object covers {cv2.contourArea(hull) / image_area:.0%} of the image)"
+        )
+    corners = _four_corners(blob, small.shape) / scale
     problem = corner_problem(corners)
     if problem:
-        raise RoiError(f"{source}: no tray found (outline: {problem})")
+        raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (outline: {problem})")
     return corners
 
 
-def grid_corners(image_bgr: np.ndarray, spec: TraySpec, outline: np.ndarray, *, source: str = "image") -> np.ndarray:
-    """The tray's outer corners from the cell grid fitted inside the first region."""
-    px_per_mm = _GRID_PITCH_PX / min(spec.pitch_x_mm, spec.pitch_y_mm)
-    view = rectify(image_bgr, outline, spec, px_per_mm)
-    grid = fit_grid(view.image, spec, px_per_mm, coverage=view.coverage, max_shift_pitch=0.45)
+def grid_corners(photo: SourceImage, spec: TraySpec, outline: np.ndarray, *, source: str = "image") -> np.ndarray:
+    """The tray's outer corners from the cell grid fitted inside the first region.
+
+    Where the grid is not clearly found inside the region, a wider view is tried, with a margin
+    around the region, the grid free to move by most of a pitch and to stretch by 15 %: a region
+    that lost a foam rim to a white belt, or took in a shadow, is still found by its walls. The
+    narrow fit comes first because the wide one can mistake a textured belt for a row of cells."""
+    px_per_mm = work_px_per_mm(spec)
+    best = None
+    for margin, shift, stretch in _LOCK_ATTEMPTS:
+        attempt = _lock(photo, spec, outline, px_per_mm, margin, shift, stretch)
+        if best is None or attempt[0].contrast > 1.5 * best[0].contrast:
+            best = attempt
+        if best[0].contrast >= _GOOD_LOCK:
+            break
+    grid, view, origin = best
     if grid.contrast < _MIN_GRID_CONTRAST:
         raise RoiError(
             f"{source}: no {spec.rows}x{spec.cols} tray found (wall contrast {grid.contrast:.2f} where the tray seemed to be)"
         )
-    nominal = np.array([spec.centre_mm(c.row, c.col) for c in spec.cells()], dtype=np.float64) * px_per_mm
+    outer_mm = np.array([[0, 0], [spec.outer_x_mm, 0], [spec.outer_x_mm, spec.outer_y_mm], [0, spec.outer_y_mm]], dtype=np.float64)
+    nominal = np.array([spec.centre_mm(c.row, c.col) for c in spec.cells()], dtype=np.float64) * px_per_mm + origin
     found = grid.centres_px
-    outer = np.array([[0, 0], [spec.outer_x_mm, 0], [spec.outer_x_mm, spec.outer_y_mm], [0, spec.outer_y_mm]]) * px_per_mm
+    outer = outer_mm * px_per_mm + origin
     homography = None
     if spec.rows > 1 and spec.cols > 1:
-        homography, _ = cv2.findHomography(nominal, found, cv2.RANSAC, 0.15 * _GRID_PITCH_PX)
+        homography, _ = cv2.findHomography(nominal, found, cv2.RANSAC, 0.15 * min(spec.pitch_x_mm, spec.pitch_y_mm) * px_per_mm)
     if homography is not None:
         moved = cv2.perspectiveTransform(outer.reshape(-1, 1, 2), homography).reshape(-1, 2)
     else:
@@ -92,8 +116,22 @@ def grid_corners(image_bgr: np.ndarray, spec: TraySpec, outline: np.ndarray, *, 
     corners = view.to_source(moved)
     problem = corner_problem(corners)
     if problem:
-        raise RoiError(f"{source}: no tray found (grid: {problem})")
+        raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (grid: {problem})")
     return corners
+
+
+def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: float, margin: float, shift: float, stretch: float):
+    """(grid, view, origin of the tray in the view) for one attempt of `grid_corners`."""
+    margin_x, margin_y = margin * spec.outer_x_mm, margin * spec.outer_y_mm
+    outer_mm = np.array([[0, 0], [spec.outer_x_mm, 0], [spec.outer_x_mm, spec.outer_y_mm], [0, spec.outer_y_mm]], dtype=np.float64)
+    tray_to_image = cv2.getPerspectiveTransform(outer_mm.astype(np.float32), outline.astype(np.float32))
+    wide_mm = outer_mm + np.array([[-margin_x, -margin_y], [margin_x, -margin_y], [margin_x, margin_y], [-margin_x, margin_y]])
+    wide = cv2.perspectiveTransform(wide_mm.reshape(-1, 1, 2), tray_to_image).reshape(-1, 2)
+    wide_spec = spec.replace(outer_x_mm=spec.outer_x_mm + 2 * margin_x, outer_y_mm=spec.outer_y_mm + 2 * margin_y)
+    view = rectify(photo, wide, wide_spec, px_per_mm, coverage=True)
+    origin = (margin_x * px_per_mm, margin_y * px_per_mm)
+    grid = fit_grid(view.image, spec, px_per_mm, coverage=view.coverage, max_shift_pitch=shift, max_stretch=stretch, origin_px=origin)
+    return grid, view, origin
 
 
 def _distance_from_border(small_bgr: np.ndarray) -> np.ndarray:
@@ -106,31 +144,82 @@ def _distance_from_border(small_bgr: np.ndarray) -> np.ndarray:
     features = np.dstack((lab, texture))
     height, width = lightness.shape
     frame = max(2, round(0.02 * min(height, width)))
-    border = np.zeros((height, width), dtype=bool)
-    border[:frame], border[-frame:], border[:, :frame], border[:, -frame:] = True, True, True, True
-    samples = features[border]
-    median = np.median(samples, axis=0)
-    spread = 1.4826 * np.median(np.abs(samples - median), axis=0)
-    spread = np.maximum(spread, np.array([3.0, 2.0, 2.0, 1.5], dtype=np.float32))
+    # each side of the frame on its own, then the median over the sides: a side the tray runs
+    # across (a cut of up to 3 %) does not move the background model
+    sides = (features[:frame].reshape(-1, 4), features[-frame:].reshape(-1, 4),
+             features[:, :frame].reshape(-1, 4), features[:, -frame:].reshape(-1, 4))
+    medians = np.array([np.median(side, axis=0) for side in sides])
+    spreads = np.array([1.4826 * np.median(np.abs(side - m), axis=0) for side, m in zip(sides, medians, strict=True)])
+    median = np.median(medians, axis=0)
+    spread = np.maximum(np.median(spreads, axis=0), np.array([4.0, 2.0, 2.0, 1.5], dtype=np.float32))
     z = (features - median) / spread
     return np.sqrt((z * z).sum(axis=2))
 
 
-def _four_corners(hull: np.ndarray) -> np.ndarray:
-    """TL, TR, BR, BL of a convex hull: the four-vertex polygon closest to it."""
-    points = hull.reshape(-1, 2).astype(np.float32)
-    perimeter = cv2.arcLength(points, True)
-    quad = None
-    for fraction in (0.01, 0.02, 0.03, 0.05, 0.08):
-        approx = cv2.approxPolyDP(points, fraction * perimeter, True).reshape(-1, 2)
-        if len(approx) == 4:
-            quad = approx.astype(np.float64)
-            break
-        if len(approx) < 4:
-            break
-    if quad is None:
-        quad = cv2.boxPoints(cv2.minAreaRect(points)).astype(np.float64)
-    return _order_corners(quad)
+def _four_corners(contour: np.ndarray, image_shape: tuple[int, ...]) -> np.ndarray:
+    """TL, TR, BR, BL of the quadrilateral whose sides are fitted to the blob's outline.
+
+    Outline points are sorted onto the four sides of the blob's minimum-area rectangle; points
+    on the image border (where the tray runs out of the picture) and near the rectangle's
+    corners (rounded tray corners) are left out; each side is a RANSAC line, so a shadow or a
+    streak merged into the blob is outvoted. A side with too few points stays the rectangle's."""
+    points = contour.reshape(-1, 2).astype(np.float64)
+    rect = _order_corners(cv2.boxPoints(cv2.minAreaRect(points.astype(np.float32))).astype(np.float64))
+    height, width = image_shape[:2]
+    keep = ~((points[:, 0] <= 1) | (points[:, 1] <= 1) | (points[:, 0] >= width - 2) | (points[:, 1] >= height - 2))
+    across = []
+    for i in range(4):
+        a, b = rect[i], rect[(i + 1) % 4]
+        length = max(np.linalg.norm(b - a), 1e-9)
+        direction = (b - a) / length
+        normal = np.array([-direction[1], direction[0]])
+        along = (points - a) @ direction / length
+        across.append((np.abs((points - a) @ normal), along))
+    nearest = np.argmin(np.stack([d for d, _ in across]), axis=0)
+    short = min(np.linalg.norm(rect[1] - rect[0]), np.linalg.norm(rect[2] - rect[1]))
+    lines = []
+    for i in range(4):
+        distance, along = across[i]
+        chosen = keep & (nearest == i) & (along > 0.08) & (along < 0.92) & (distance < 0.15 * short)
+        line = _ransac_line(points[chosen]) if chosen.sum() >= 10 else None
+        if line is None:
+            a, b = rect[i], rect[(i + 1) % 4]
+            line = (a, (b - a) / max(np.linalg.norm(b - a), 1e-9))
+        lines.append(line)
+    corners = [_intersect(lines[i - 1], lines[i]) for i in range(4)]
+    if any(c is None for c in corners):
+        return rect
+    return np.array(corners)
+
+
+def _ransac_line(points: np.ndarray, tolerance: float = 1.5, tries: int = 60):
+    """(point, unit direction) of the line most points lie within `tolerance` of, refitted to them."""
+    count = len(points)
+    rng = np.random.default_rng(count)  # deterministic: the same outline gives the same line
+    best = None
+    for _ in range(tries):
+        i, j = rng.choice(count, size=2, replace=False)
+        direction = points[j] - points[i]
+        norm = np.linalg.norm(direction)
+        if norm < 4:
+            continue
+        normal = np.array([-direction[1], direction[0]]) / norm
+        inliers = np.abs((points - points[i]) @ normal) <= tolerance
+        if best is None or inliers.sum() > best.sum():
+            best = inliers
+    if best is None or best.sum() < 6:
+        return None
+    vx, vy, x0, y0 = cv2.fitLine(points[best].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+    return np.array([x0, y0], dtype=np.float64), np.array([vx, vy], dtype=np.float64)
+
+
+def _intersect(first, second) -> np.ndarray | None:
+    (p, u), (q, v) = first, second
+    matrix = np.array([[u[0], -v[0]], [u[1], -v[1]]])
+    if abs(np.linalg.det(matrix)) < 1e-6:
+        return None
+    t, _ = np.linalg.solve(matrix, q - p)
+    return p + t * u
 
 
 def _order_corners(quad: np.ndarray) -> np.ndarray:

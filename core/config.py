@@ -398,6 +398,13 @@ class HostConfig:
     db_path: str = opt("var/cullreplant.db", doc="SQLite records (WAL)")
     image_dir: str = opt("var/images", doc="where tray images are kept")
     reconnect_max_s: float = opt(10.0, min=0.1, max=600, unit="s", doc="longest backoff between reconnection attempts")
+    verify_camera: str = opt(
+        "", doc="work-station camera for the re-image after each job ({capture_seq} allowed); \"\" = none: "
+        "verification then has only the PLC's per-cell results"
+    )
+    reset_watchdog: bool = opt(
+        True, doc="reset the PLC's HOST_WATCHDOG alarm once the host beats again, so the job resumes (false: the operator resets)"
+    )
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ class Command:
 COMMANDS: tuple[Command, ...] = (
     Command("demo", "run emulator, host and dashboard together on embedded defaults", None, 8),
     Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", "cullreplant.commands.emulator", 6),
-    Command("host", "run the host: camera, classifier, job over the bus, records", None, 8),
+    Command("host", "run the host: camera, classifier, job over the bus, records", "cullreplant.commands.host", 8),
     Command("web", "run the operator's dashboard", None, 9),
     Command("classify", "classify the cells of a tray image", "cullreplant.commands.classify", 3),
     Command("dataset", "build a cell-image data set from rendered scenes or photographs", "cullreplant.commands.dataset", 4),

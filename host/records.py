@@ -93,7 +93,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     tray_id INTEGER NOT NULL REFERENCES trays (id),
     round INTEGER NOT NULL,
     job_id INTEGER NOT NULL,
-    command_seq INTEGER NOT NULL,
+    command_seq INTEGER,
     cells TEXT NOT NULL,
     status TEXT NOT NULL,
     result TEXT,
@@ -135,6 +135,15 @@ CREATE TABLE IF NOT EXISTS parameter_changes (
     name TEXT NOT NULL,
     old TEXT,
     new TEXT
+);
+CREATE TABLE IF NOT EXISTS commands (
+    id INTEGER PRIMARY KEY,
+    t_s REAL NOT NULL,
+    user TEXT NOT NULL,
+    name TEXT NOT NULL,
+    args TEXT NOT NULL,
+    ok INTEGER NOT NULL,
+    result TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS entries (
     id INTEGER PRIMARY KEY,
@@ -381,8 +390,8 @@ class Records:
         return dict(row)
 
     # --- jobs and operations -------------------------------------------------------------
-    def stage_job(self, tray_id: int, round_no: int, *, job_id: int, command_seq: int, cells: Sequence[int],
-                  t_s: float | None = None) -> int:
+    def stage_job(self, tray_id: int, round_no: int, *, job_id: int, cells: Sequence[int],
+                  command_seq: int | None = None, t_s: float | None = None) -> int:
         """Written BEFORE the start command is sent: a host killed right after sending finds the job here."""
         t_s = time.time() if t_s is None else t_s
         with self._transaction() as db:
@@ -396,7 +405,7 @@ class Records:
             return cur.lastrowid
 
     def update_job(self, job_row: int, *, status: str, result: str | None = None, t_s: float | None = None,
-                   plc_s: float | None = None) -> None:
+                   plc_s: float | None = None, command_seq: int | None = None) -> None:
         if status not in ("accepted", "refused", "done", "stopped", "abandoned"):
             raise ValueError(f"unknown job status {status!r}")
         t_s = time.time() if t_s is None else t_s
@@ -404,8 +413,8 @@ class Records:
         with self._transaction() as db:
             db.execute(
                 f"UPDATE jobs SET status = ?, result = COALESCE(?, result), {column} = ?,"
-                " plc_s = COALESCE(?, plc_s) WHERE id = ?",
-                (status, result, t_s, plc_s, job_row),
+                " plc_s = COALESCE(?, plc_s), command_seq = COALESCE(?, command_seq) WHERE id = ?",
+                (status, result, t_s, plc_s, command_seq, job_row),
             )
 
     def jobs(self, tray_id: int) -> list[dict]:
@@ -484,7 +493,22 @@ class Records:
         where = "WHERE cleared_t_s IS NULL" if active_only else ""
         return self._query(f"SELECT * FROM alarms {where} ORDER BY id DESC LIMIT ?", (limit,))
 
-    # --- parameter changes and operator entries -------------------------------------------
+    # --- operator commands, parameter changes and entries ------------------------------------
+    def record_command(self, name: str, args: Mapping, *, user: str, ok: bool, result: str,
+                       t_s: float | None = None) -> None:
+        t_s = time.time() if t_s is None else t_s
+        with self._transaction() as db:
+            db.execute(
+                "INSERT INTO commands (t_s, user, name, args, ok, result) VALUES (?, ?, ?, ?, ?, ?)",
+                (t_s, user, name, json.dumps(dict(args or {})), int(ok), result),
+            )
+
+    def commands(self, limit: int = 200) -> list[dict]:
+        rows = self._query("SELECT * FROM commands ORDER BY id DESC LIMIT ?", (limit,))
+        for row in rows:
+            row["args"] = json.loads(row["args"])
+        return rows
+
     def record_parameter_change(self, name: str, old, new, *, user: str, t_s: float | None = None) -> None:
         t_s = time.time() if t_s is None else t_s
         with self._transaction() as db:

@@ -58,11 +58,15 @@ def test_emulator_process_serves_a_job_and_notices_a_silent_host(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "cullreplant", "emulator", "--modbus-tcp", f"127.0.0.1:{port}",
                              "--lab-http", "", "--speed-factor", "0"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
-        assert "ready" in proc.stdout.readline() + proc.stdout.readline() + proc.stdout.readline()
+        banner = [proc.stdout.readline()]
+        while "ready" not in banner[-1] and banner[-1] and len(banner) < 10:  # one line per server, then "ready"
+            banner.append(proc.stdout.readline())
+        assert "ready" in banner[-1], banner
         with connect(f"modbus-tcp://127.0.0.1:{port}") as client:
             client.start_heartbeat(0.2)
             assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
             client.wait_for(lambda s: s.state == State.IDLE, timeout_s=30)
+            assert client.send_command(Command.AUTO_ON) == CommandResult.ACCEPTED  # IDLE is not watched; auto is
             client.stop_heartbeat()
             client.heartbeat()
             status = client.wait_for(lambda s: s.alarm_code == 2, timeout_s=30)
