@@ -33,7 +33,7 @@ from plc_emulator.sequencer import Sequencer, SequencerOptions, SupplyTray
 from plc_emulator.states import check_command
 from plc_emulator.status import PlcInputs, PlcStatus, StepTiming
 
-WATCHED_STATES = frozenset({State.HOMING, State.MANUAL, State.PAUSED} | {s for s in State if s.is_auto})
+WATCHED_STATES = frozenset(State) - {State.ALARM, State.ESTOP}  # once armed, a lost host is an alarm wherever it happens
 PARK_TOLERANCE_MM = 0.5
 NO_ALARM = ALARM_BY_CODE[0]
 

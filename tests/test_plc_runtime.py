@@ -257,10 +257,18 @@ def test_host_watchdog_lifts_stops_alarms_and_resumes_after_reset():
     assert rig.plant.work[0] == rig.plant.work[5] == REPLANTED and rig.plant.tally.debris == 0
 
 
-def test_watchdog_is_armed_only_by_a_first_heartbeat():
+def test_watchdog_is_armed_only_by_a_first_heartbeat_and_then_watches_every_state():
     rig = working_rig()
     rig.rt.run_for(10.0)
     assert rig.rt.state == State.AUTO_WAIT_JOB
+    rig.send(Command.AUTO_OFF)
+    rig.rt.host_heartbeat(5)
+    rig.rt.run_for(rig.config.bus.host_heartbeat_timeout_s - 0.1)
+    assert rig.rt.state == State.IDLE
+    rig.rt.run_for(0.2)
+    assert rig.rt.status().alarm_name == "HOST_WATCHDOG"
+    rig.rt.host_heartbeat(6)
+    assert rig.send(Command.RESET_ALARM) == R.ACCEPTED and rig.rt.state == State.IDLE
 
 
 def test_parameters_and_job_staging_refuse_with_the_bus_kinds():
