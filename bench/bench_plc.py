@@ -63,6 +63,32 @@ def _job(holes: str, cells: list[int] | None, seed: int = 0) -> dict:
     }
 
 
+def _world(quick: bool) -> dict:
+    """The same through the real bench world and conveyor controller, scored at the outfeed."""
+    rigs = _rig()
+    out: dict = {}
+    trays = 10 if quick else 100
+    for cal in CALIBRATION:
+        host = rigs.WorldHost(str(cal.holes), seed=cal.holes)
+        host.start()
+        worked, walls, jobs = [], [], []
+        for _ in range(trays):
+            started = time.perf_counter()
+            report = host.work_tray()
+            worked.append(report["tray_id"])
+            walls.append(time.perf_counter() - started)
+            jobs.append(report["job_wall_s"])
+        host.finish(worked[-1])
+        scores = [s for s in host.world.scores() if s.tray_id in set(worked)]
+        out[f"world_q_{cal.holes}_q1_q2_q_pct"] = tuple(
+            round(mean_pct(getattr(s, k) for s in scores), 2) for k in ("q1_pct", "q2_pct", "q_pct"))
+        out[f"world_{cal.holes}_trays_scored"] = len(scores)
+        out[f"world_{cal.holes}_tray_wall_s_mean"] = round(statistics.mean(walls), 3)  # arrival + job
+        out[f"world_{cal.holes}_job_wall_s_mean_max"] = (round(statistics.mean(jobs), 3), round(max(jobs), 3))
+        out[f"world_{cal.holes}_us_per_scan"] = round(1e6 * sum(walls) / max(1, host.rt.clock.scans), 1)
+    return out
+
+
 def run(quick: bool = False) -> dict:
     rigs = _rig()
     _rows, rms = fit_report()
@@ -82,6 +108,7 @@ def run(quick: bool = False) -> dict:
         figures[f"cycle_{holes}_mean_s"] = cycle["cycle_mean_s"]
         figures[f"cycle_{holes}_min_max_s"] = (cycle["cycle_min_s"], cycle["cycle_max_s"])
     figures["cycle_50_steps_s"] = full["steps_s"]
+    figures.update(_world(quick))
     seeds = range(1) if quick else range(5)
     for cal in CALIBRATION:
         per_seed = []

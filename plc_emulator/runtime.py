@@ -126,6 +126,7 @@ class PlcRuntime:
         self._auto_off = False
         self._parked = False
         self._belt = (False, 0.0)
+        self._decision = None
         self._captures = 0
         self._between: list[int] = []  # capture numbers of trays between sensor 1 and the work station
         self._station_capture = 0
@@ -138,18 +139,27 @@ class PlcRuntime:
 
     # ==== the bus-facing API =====================================================================
     def command(self, seq: int, command: Command | int, args: Mapping | None = None) -> CommandResult:
-        """Run `command` if `seq` differs from the last one handled; the (seq, result) pair is kept for status."""
+        """Run `command` if `seq` differs from the last one handled; the (seq, result) pair is kept for status.
+
+        `args` may carry parameters for this command (e.g. jog_axis, jog_distance_mm), set first."""
         with self._lock:
             if seq == self._ack_seq:
                 return self._ack_result
-            try:
-                command = Command(int(command))
-            except ValueError:
-                result, message = CommandResult.REFUSED_UNKNOWN_COMMAND, f"unknown command {int(command)}"
-            else:
-                result, message = self._execute(command, dict(args or {}))
-            self._ack_seq, self._ack_result, self._ack_message = seq, result, message
-            return result
+            self._ack_seq = seq
+            self._ack_result, self._ack_message = self._command(command, dict(args or {}))
+            return self._ack_result
+
+    def _command(self, command: Command | int, args: dict) -> tuple[CommandResult, str]:
+        try:
+            command = Command(int(command))
+        except ValueError:
+            return CommandResult.REFUSED_UNKNOWN_COMMAND, f"unknown command {int(command)}"
+        try:
+            for name, value in args.items():
+                self.set_parameter(name, value)
+        except Refused as exc:
+            return CommandResult.REFUSED_BAD_ARGUMENT, f"{command.name} refused: {exc}"
+        return self._execute(command, args)
 
     def stage_job(self, *, job_id: int | None = None, tray_rows: int | None = None, tray_cols: int | None = None,
                   cull_mask: frozenset[int] | None = None) -> None:

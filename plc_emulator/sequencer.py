@@ -267,6 +267,7 @@ class Sequencer:
         self.waiting_for = None
 
     def _issue(self, step: Step, now_s: float) -> None:
+        """Start a step (its grip check, if any, comes when it has finished)."""
         self._step = step
         self._step_started = now_s
         g = self.gantry
@@ -284,7 +285,6 @@ class Sequencer:
             if z is None:
                 z = layout.supply_pick_z_mm if step.phase == "fetch" else layout.work_pick_z_mm
             g.move_z(z, self._speeds(step.speed)[2], now_s)
-        return None
 
     def _speeds(self, which: str) -> tuple[float, float, float]:
         if which == "cull_carry":

@@ -290,3 +290,73 @@ def run_trays(holes: str, trays: int, *, seed: int = 0, config: MachineConfig | 
         counts.append(CullCounts(len(bad), sum(work[i] == BAD for i in bad),
                                  sum(work[i] in (EMPTY, FALLEN) for i in bad)))
     return counts, rig
+
+
+class WorldHost:
+    """Drives PlcRuntime over the real bench world and conveyor controller as a host would, except that
+    the cull mask is read from the world's intake truth (a perfect classifier): the mechanism is measured."""
+
+    def __init__(self, holes: str = "50", *, seed: int = 0, config: MachineConfig | None = None, trays: int = 0) -> None:
+        from conveyor.world import BenchWorld
+
+        config = config or fast_config(conveyor={"bench": {"tray_spec": holes, "trays": trays}})
+        self.config = config
+        self.world = BenchWorld(config, None, seed=seed)
+        self.rt = PlcRuntime(config, self.world, seed=seed)
+        self.seq = 0
+        self.jobs = 0
+
+    def send(self, command: Command):
+        self.seq += 1
+        return self.rt.command(self.seq, command)
+
+    def start(self) -> None:
+        rt = self.rt
+        assert self.send(Command.HOME).name == "ACCEPTED"
+        assert rt.run_until(lambda r: r.state == State.IDLE, 300), rt.status().alarm_name
+        spec = self.world.spec
+        rt.stage_job(tray_rows=spec.rows, tray_cols=spec.cols)
+        self.send(Command.SUPPLY_REPLACED)
+        assert self.send(Command.AUTO_ON).name == "ACCEPTED"
+
+    def work_tray(self, timeout_s: float = 600.0) -> dict:
+        """Wait for the next tray at the work station, cull its unqualified cells, return the PLC's report."""
+        rt = self.rt
+        assert rt.run_until(lambda r: r.state in (State.AUTO_WAIT_JOB, State.ALARM), timeout_s), rt.state
+        s = rt.status()
+        assert s.state == State.AUTO_WAIT_JOB, (s.alarm_name, s.command_message)
+        capture = self.world.capture(s.station_capture_seq)
+        truth = self.world.truth(capture.tray_id)
+        cells = [c["index"] for c in truth["cells"] if c["intake"] in self.config.cull.classes]
+        self.jobs += 1
+        spec = capture.spec
+        rt.stage_job(job_id=self.jobs, tray_rows=spec.rows, tray_cols=spec.cols, cull_mask=frozenset(cells))
+        import time
+
+        started = time.perf_counter()
+        result = self.send(Command.START_JOB)
+        assert result.name == "ACCEPTED", rt.status().command_message
+        while True:
+            rt.run_until(lambda r: r.state != State.AUTO_WORKING, timeout_s)
+            if rt.state == State.ALARM and rt.status().alarm_name == "SUPPLY_EXHAUSTED":
+                assert rt.run_until(lambda r: self.world.supply.present and self.world.supply.tray.remaining, 120)
+                self.send(Command.SUPPLY_REPLACED)
+                continue
+            break
+        s = rt.status()
+        assert rt.sequencer is None and s.alarm_code == 0, s.alarm_name
+        return {"tray_id": capture.tray_id, "cells": cells, "status": s, "job_wall_s": time.perf_counter() - started}
+
+    def finish(self, trays: int, timeout_s: float = 600.0) -> None:
+        """Run the belt until `trays` trays have left at the outfeed (so the world scores them); trays that
+        arrive meanwhile are let through with an empty job."""
+        rt = self.rt
+        end = rt.now_s + timeout_s
+        while len(self.world.finished) < trays:
+            assert rt.now_s < end, len(self.world.finished)
+            rt.run_until(lambda r: len(self.world.finished) >= trays or r.state == State.AUTO_WAIT_JOB, end - rt.now_s)
+            if rt.state == State.AUTO_WAIT_JOB and len(self.world.finished) < trays:
+                self.jobs += 1
+                rt.stage_job(job_id=self.jobs, cull_mask=frozenset())
+                self.send(Command.START_JOB)
+                rt.run_until(lambda r: r.state != State.AUTO_WAIT_JOB, 60)

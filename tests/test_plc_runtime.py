@@ -53,6 +53,7 @@ def test_a_repeated_sequence_number_is_not_executed_again():
     assert rig.rt.state == State.HOMING
     rig.rt.run_until(lambda r: r.state == State.IDLE, 200)
     assert rig.rt.command(7, Command.HOME) == R.ACCEPTED  # the kept result, not a second homing
+    assert rig.rt.command(8, 99) == R.REFUSED_UNKNOWN_COMMAND and "unknown command 99" in rig.rt.status().command_message
     assert rig.rt.state == State.IDLE
     assert rig.rt.command(0, Command.HOME) == R.ACCEPTED and rig.rt.state == State.HOMING  # 0 differs from 7
 
@@ -332,8 +333,12 @@ def test_manual_jog_and_jaw():
     assert rig.send(Command.JOG) == R.ACCEPTED
     rt.run_until(lambda r: not r.gantry.busy, 10)
     assert rt.status().x_mm == pytest.approx(120.0, abs=0.02)
-    rt.set_parameter("jog_distance_mm", -200.0)
-    assert rig.send(Command.JOG) == R.REFUSED_BAD_ARGUMENT and "outside the stroke" in rt.status().command_message
+    rig.seq += 1
+    assert rt.command(rig.seq, Command.JOG, {"jog_distance_mm": -200.0}) == R.REFUSED_BAD_ARGUMENT
+    assert "outside the stroke" in rt.status().command_message
+    rig.seq += 1
+    assert rt.command(rig.seq, Command.JOG, {"jog_axis": 7}) == R.REFUSED_BAD_ARGUMENT
+    assert "jog_axis = 7" in rt.status().command_message
     rt.set_parameter("jog_axis", 2)
     rt.set_parameter("jog_distance_mm", 330.0)
     assert rig.send(Command.JOG) == R.ACCEPTED
