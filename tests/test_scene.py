@@ -184,3 +184,15 @@ def test_fallen_seedlings_and_culled_cavities_render_as_such():
 
     # the empty cavity is darker than a cell of substrate
     assert centre_mean(5) < 0.6 * centre_mean(4)
+
+
+def test_random_params_stay_in_the_specified_envelope_and_keep_what_is_fixed():
+    rng = np.random.default_rng(0)
+    draws = [random_params(rng) for _ in range(200)]
+    assert all(abs(p.rotation_deg) <= 8 and abs(p.tilt_x_deg) <= 8 and abs(p.tilt_y_deg) <= 8 for p in draws)
+    assert all(p.cut_fraction <= 0.03 for p in draws) and any(p.cut_fraction > 0 for p in draws)
+    assert {p.material for p in draws} == {"white_foam", "black_plastic"}
+    assert not any(p.material == "white_foam" and p.background == "belt_white" for p in draws)
+    assert not any(p.material == "black_plastic" and p.background == "belt_black" for p in draws)
+    fixed = random_params(rng, material="white_foam", tray_px=777.0, jpeg_quality=0)
+    assert (fixed.material, fixed.tray_px, fixed.jpeg_quality) == ("white_foam", 777.0, 0)

@@ -104,3 +104,16 @@ def test_a_tray_cut_by_the_border_has_its_corners_outside_the_image():
     first = scene.cell_centres_px[0]
     expected_x = left[0] + (spec.grid_origin_mm[0] + spec.pitch_x_mm / 2) * scene.px_per_mm
     assert first[0] == pytest.approx(expected_x, abs=0.01)
+
+
+def test_a_fixed_camera_frame_places_the_tray_by_its_offset():
+    """The bench camera: a fixed image size, the tray wherever the belt has carried it."""
+    spec = parse_tray_spec("32")
+    truth = [CellTruth.empty() for _ in range(spec.cell_count)]
+    base = SceneParams.clean(tray_px=400.0, image_size=(640, 480))
+    centred = render_tray(spec, truth, base, seed=0)
+    moved = render_tray(spec, truth, base.replace(offset_px=(150.0, -40.0)), seed=0)
+    assert centred.image.shape == moved.image.shape == (480, 640, 3)
+    assert np.allclose(moved.tray_corners_px - centred.tray_corners_px, [150.0, -40.0])
+    assert np.allclose(moved.cell_centres_px - centred.cell_centres_px, [150.0, -40.0])
+    assert np.allclose(centred.tray_corners_px.mean(axis=0), [319.5, 239.5])
