@@ -411,10 +411,12 @@ class HostConfig:
 class WebConfig:
     """The operator's dashboard."""
 
-    bind: str = opt("127.0.0.1", doc="address to listen on; a LAN address only when asked")
-    port: int = opt(8080, min=1, max=65535)
-    session_timeout_s: float = opt(8 * 3600.0, min=60, max=7 * 86400, unit="s")
-    password_file: str = opt("var/web_password", doc="hashed operator password (cullreplant passwd)")
+    bind: str = opt("127.0.0.1", doc="address to listen on; a LAN address (or 0.0.0.0) only when asked")
+    port: int = opt(8080, min=0, max=65535, doc="TCP port (0 = any free port, printed at start)")
+    session_timeout_s: float = opt(8 * 3600.0, min=60, max=7 * 86400, unit="s", doc="a login lasts this long, then asks again")
+    password_file: str = opt("var/web_password", doc="hashed operator and viewer passwords (cullreplant passwd)")
+    login_max_failures: int = opt(5, min=1, max=1000, doc="wrong passwords from one address before it must wait")
+    login_lockout_s: float = opt(60.0, min=1, max=86400, unit="s", doc="how long wrong passwords count (and the wait)")
 
 
 @dataclass(frozen=True)

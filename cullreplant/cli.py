@@ -28,7 +28,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("demo", "run emulator, host and dashboard together on embedded defaults", None, 8),
     Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", "cullreplant.commands.emulator", 6),
     Command("host", "run the host: camera, classifier, job over the bus, records", "cullreplant.commands.host", 8),
-    Command("web", "run the operator's dashboard", None, 9),
+    Command("web", "run the host with the operator's dashboard (browser)", "cullreplant.commands.web", 9),
     Command("classify", "classify the cells of a tray image", "cullreplant.commands.classify", 3),
     Command("dataset", "build a cell-image data set from rendered scenes or photographs", "cullreplant.commands.dataset", 4),
     Command("train", "train the EfficientNet-CBAM cell classifier", "cullreplant.commands.train", 4),
@@ -37,7 +37,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("pick-model", "predicted pick success from the paper's response surface", "cullreplant.commands.pick_model", 5),
     Command("protocol", "print the bus contract (point map) as JSON, Markdown or EDS", "cullreplant.commands.protocol", 6),
     Command("conveyor", "print the conveyor's rule tables (--rules)", "cullreplant.commands.conveyor", 7),
-    Command("passwd", "set the dashboard's operator password", None, 9),
+    Command("passwd", "set the dashboard's operator or viewer password (stored hashed)", "cullreplant.commands.passwd", 9),
     Command("bench", "run the benchmarks under bench/ and print their figures", "cullreplant.commands.bench", 2),
     Command("config", "show the effective configuration or check a file", "cullreplant.commands.config", 2),
 )

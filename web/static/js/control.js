@@ -1,0 +1,87 @@
+// The Control panel and the always-visible e-stop: buttons enabled from the snapshot's `controls`,
+// each with the reason it is greyed out; every press goes to POST /api/command and its answer is shown.
+import { post, role } from "./api.js";
+import { $, $$, fmt, figures, say } from "./ui.js";
+import { isOnline } from "./live.js";
+
+const READ_ONLY = "read-only login: log in with the operator's password to control the machine";
+let pending = null; // the one ordinary command waiting for its answer (the e-stop never waits)
+
+export async function sendCommand(command, args = {}, { button = null, urgent = false } = {}) {
+  const message = $("#command-message");
+  if (!urgent && pending) { say(message, `still waiting for "${pending}"…`, "busy"); return null; }
+  if (!urgent) pending = command;
+  button?.classList.add("pending");
+  try {
+    const answer = await post("/api/command", { command, ...args }, { keepalive: urgent });
+    say(message, `${label(command)}: ${answer.message}`, "ok");
+    return answer;
+  } catch (err) {
+    say(message, `${label(command)} refused: ${err.message}`, "error");
+    return null;
+  } finally {
+    if (!urgent) pending = null;
+    button?.classList.remove("pending");
+  }
+}
+
+function label(command) {
+  const button = document.querySelector(`[data-command="${command}"]`);
+  return button ? button.textContent.trim() : command;
+}
+
+function jogStep() {
+  const checked = document.querySelector('input[name="jog-step"]:checked');
+  return checked ? Number(checked.value) : 10;
+}
+
+export function init() {
+  for (const button of $$("[data-command]")) {
+    const command = button.dataset.command;
+    const urgent = command === "estop";
+    // pointerdown for the e-stop: it goes out the moment the finger lands, not when it lifts
+    button.addEventListener(urgent ? "pointerdown" : "click", (event) => {
+      event.preventDefault();
+      if (!button.disabled) sendCommand(command, {}, { button, urgent });
+    });
+    if (urgent) button.addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") sendCommand("estop", {}, { urgent: true }); });
+  }
+  for (const button of $$("[data-jog]")) {
+    button.addEventListener("click", () => {
+      sendCommand("jog", { axis: button.dataset.jog, distance_mm: Number(button.dataset.sign) * jogStep() }, { button });
+    });
+  }
+}
+
+export function render(snapshot) {
+  const controls = snapshot.controls || {};
+  const viewer = role() !== "operator";
+  const online = isOnline();
+  for (const button of $$("[data-command]")) {
+    const info = controls[button.dataset.command] || { enabled: false, why: "" };
+    const why = viewer ? READ_ONLY : !online && button.dataset.command !== "estop" ? "no connection" : info.why;
+    button.disabled = viewer || !info.enabled || (!online && button.dataset.command !== "estop");
+    button.title = button.disabled ? why : "";
+    const caption = document.querySelector(`[data-why="${button.dataset.command}"]`);
+    if (caption) caption.textContent = button.disabled ? why : "";
+  }
+  const jog = controls.jog || { enabled: false, why: "" };
+  $("#jog").disabled = viewer || !jog.enabled;
+  const jogWhy = $('[data-why="jog"]');
+  if (jogWhy) jogWhy.textContent = viewer ? "(read-only login)" : jog.enabled ? "" : `(${jog.why})`;
+
+  $("#state-help").textContent = snapshot.state_text ? snapshot.state_text.help : "";
+  const m = snapshot.machine || {};
+  const tray = snapshot.tray;
+  figures($("#now-figures"), [
+    ["Tray at the work station", tray ? `#${tray.tray_id} (${tray.spec}), ${tray.phase}` : "none"],
+    ["Cells to replace", tray ? String(tray.cull.length) : "–"],
+    ["Cells done", fmt(m.cells_done, 0)],
+    ["Culled / failed", m.state ? `${m.culled_ok} / ${m.cull_failed}` : "–"],
+    ["Replanted / lost", m.state ? `${m.replanted_ok} / ${m.replant_failed}` : "–"],
+    ["Supply seedlings left", fmt(m.supply_remaining, 0)],
+    ["Trays waiting", String((snapshot.queued || []).length)],
+    ["Trays done (since start)", fmt(snapshot.trays_done, 0)],
+    ["Classifier", snapshot.classifier ? snapshot.classifier.note : "–"],
+  ]);
+}

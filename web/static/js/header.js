@@ -1,0 +1,39 @@
+// The top bar: the machine's state in words, the three links (screen, PLC, camera), active alarms, offline overlay.
+import { $, clock } from "./ui.js";
+
+export function render(snapshot) {
+  const state = snapshot.machine ? snapshot.machine.state : "unknown";
+  $("#state-badge").dataset.state = state;
+  $("#state-words").textContent = snapshot.state_text ? snapshot.state_text.words : state;
+  const links = snapshot.links || {};
+  setLink("#link-plc", links.plc, "PLC");
+  setLink("#link-camera", links.camera, "Camera");
+  const alarms = snapshot.alarms || [];
+  const banner = $("#alarm-banner");
+  banner.hidden = alarms.length === 0;
+  if (alarms.length) {
+    const first = alarms[0];
+    banner.textContent = `Alarm: ${first.text || first.name}. ${first.clear || ""}` + (alarms.length > 1 ? ` (+${alarms.length - 1} more: see Alarms)` : "");
+  }
+  const count = $("#alarm-count");
+  count.hidden = alarms.length === 0;
+  count.textContent = String(alarms.length);
+}
+
+function setLink(selector, link, name) {
+  const node = $(selector);
+  if (!link) { node.dataset.ok = "unknown"; return; }
+  node.dataset.ok = String(Boolean(link.ok));
+  node.title = link.ok ? `${name}: connected since ${clock(link.since_t_s)}` : `${name}: down since ${clock(link.since_t_s)}: ${link.last_error}`;
+}
+
+export function connection(online, attempts, reason) {
+  const node = $("#link-browser");
+  node.dataset.ok = String(online);
+  node.title = online ? "this screen is connected to the machine's computer" : `no connection: ${reason || ""}`;
+  $("#offline").hidden = online || attempts === 0;
+  if (!online) {
+    $("#offline-detail").textContent = `${reason || "connection lost"}. Reconnecting (attempt ${attempts})…`;
+    for (const link of ["#link-plc", "#link-camera"]) $(link).dataset.ok = "unknown";
+  }
+}

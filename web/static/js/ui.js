@@ -1,0 +1,49 @@
+// Small DOM helpers shared by the panels.
+const SVG_NS = "http://www.w3.org/2000/svg";
+
+export function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  setAttrs(node, attrs);
+  node.append(...children.flat().filter((c) => c !== null && c !== undefined && c !== false));
+  return node;
+}
+
+export function svg(tag, attrs = {}, ...children) {
+  const node = document.createElementNS(SVG_NS, tag);
+  setAttrs(node, attrs);
+  node.append(...children.flat().filter((c) => c !== null && c !== undefined));
+  return node;
+}
+
+function setAttrs(node, attrs) {
+  for (const [key, value] of Object.entries(attrs)) {
+    if (value === null || value === undefined || value === false) continue;
+    if (key === "text") node.textContent = value;
+    else if (key.startsWith("on")) node.addEventListener(key.slice(2), value);
+    else node.setAttribute(key, value === true ? "" : value);
+  }
+}
+
+export const $ = (selector, root = document) => root.querySelector(selector);
+export const $$ = (selector, root = document) => [...root.querySelectorAll(selector)];
+
+export function fmt(value, digits = 1, unit = "") {
+  if (value === null || value === undefined || Number.isNaN(value)) return "–";
+  const text = typeof value === "number" ? value.toFixed(digits) : String(value);
+  return unit ? `${text} ${unit}` : text;
+}
+
+export function clock(t_s) {
+  if (!t_s) return "–";
+  const d = new Date(t_s * 1000);
+  return d.toLocaleString(undefined, { dateStyle: "short", timeStyle: "medium" });
+}
+
+export function say(node, text, kind = "") {
+  node.textContent = text || "";
+  node.className = "message" + (kind ? " " + kind : "");
+}
+
+export function figures(dl, rows) {
+  dl.replaceChildren(...rows.flatMap(([label, value, id]) => [el("dt", { text: label }), el("dd", { text: value, "data-figure": id || label })]));
+}
