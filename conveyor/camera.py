@@ -6,6 +6,9 @@ it with the scene renderer, from the camera's configured pose, lighting and nois
 full-size tray takes about a second, so each capture is rendered once, in a worker thread, as
 soon as the PLC triggers it; the HTTP server (conveyor.lab_server) serves the JPEGs. A frame
 carries its capture number and tray id, never the truth.
+
+A second view looks at the work station (station_jpeg): the tray standing there as it is now,
+for the host's re-image after a job; it is rendered on request, from the same camera settings.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ class BenchCamera:
         self.world = world
         self.cfg = cfg or world.config.conveyor.camera
         self._frames: OrderedDict[int, Future] = OrderedDict()
+        self._station: OrderedDict[tuple, bytes] = OrderedDict()
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bench-camera")
         self.new_frame = threading.Condition()
@@ -115,3 +119,21 @@ class BenchCamera:
                 raise KeyError(number)
             return self.blank_jpeg(), None
         return self._future(capture).result(timeout=timeout_s), capture
+
+    def station_jpeg(self, capture_no: int = 0) -> tuple[bytes, Capture]:
+        """The work-station view of a tray as it stands now (the host's re-image after a job), rendered on request.
+
+        KeyError when no such tray is under the work-station camera."""
+        view = self.world.station_view(capture_no)
+        if view is None:
+            raise KeyError(capture_no)
+        key = (view.tray_id, view.truth, view.offset_tray_mm, view.skew_deg)
+        with self._lock:
+            cached = self._station.get(key)
+        if cached is None:
+            cached = self._render(view)
+            with self._lock:
+                self._station[key] = cached
+                while len(self._station) > 4:
+                    self._station.popitem(last=False)
+        return cached, view

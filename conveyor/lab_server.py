@@ -128,7 +128,9 @@ class LabServer:
         @app.get("/")
         def index():
             return jsonify(
-                camera={"/snapshot.jpg": "latest triggered capture", "/stream.mjpg": "MJPEG stream of the captures",
+                camera={"/snapshot.jpg": "latest triggered capture (?capture=N: that one)",
+                        "/station.jpg": "the tray at the work station as it is now (?capture=N: that tray)",
+                        "/stream.mjpg": "MJPEG stream of the captures",
                         "/captures": "capture numbers with their tray ids", "/captures/<n>.jpg": "one capture"},
                 lab={"/lab/state": "GET", "/lab/trays": "GET", "/lab/trays/<id>": "GET truth",
                      "/lab/trays/<id>/remove": "POST: lift a tray off the belt", "/lab/score": "GET, or POST {predictions}",
@@ -139,7 +141,21 @@ class LabServer:
 
         @app.get("/snapshot.jpg")
         def snapshot():
-            return self._jpeg_response(None)
+            number = request.args.get("capture", default=0, type=int)  # the host's {capture_seq}; 0 = latest
+            return self._jpeg_response(number or None)
+
+        @app.get("/station.jpg")
+        def station():
+            number = request.args.get("capture", default=0, type=int)
+            try:
+                data, view = self.camera.station_jpeg(number)
+            except KeyError:
+                what = f"the tray of capture {number}" if number else "a tray"
+                return Response(f'{{"error": "{what} is not under the work-station camera"}}', status=404,
+                                mimetype="application/json")
+            headers = view.header()
+            headers.update({"X-View": "work-station", "Cache-Control": "no-store"})
+            return Response(data, mimetype="image/jpeg", headers=headers)
 
         @app.get("/captures/<int:number>.jpg")
         def capture_jpeg(number: int):

@@ -246,15 +246,35 @@ class BenchWorld:
             body, centre = best
             tray: WorldTray = body.payload
             tray.captures.append(number)
-            placement = tray.placement
-            along = placement.belt_direction_in_tray() * (centre - cam_mm)
-            across = np.linalg.solve(placement.nominal.matrix, np.array([1.0, 0.0]))
-            offset = along + across / np.linalg.norm(across) * body.lateral_mm
-            capture = Capture(number, self.t_s, tray.tray_id, tray.spec, tuple(tray.cells), tray.plan.material,
-                              tray.plan.moisture_pct, (float(offset[0]), float(offset[1])), placement.sign * body.skew_deg)
+            capture = self._view(number, body, centre - cam_mm)
         self.captures.append(capture)
         for listener in list(self.capture_listeners):
             listener(capture)
+
+    def station_view(self, capture_no: int = 0) -> Capture | None:
+        """The work-station camera's view now: the tray of capture `capture_no` (0: the tray nearest the work
+        position) where it stands, with its truth as it is now (after the job: for the host's re-image)."""
+        with self._lock:
+            stop = self.config.conveyor.work_stop_mm
+            candidates = [b for b in self.line.trays if not capture_no or capture_no in b.payload.captures]
+            if not candidates:
+                return None
+            body = min(candidates, key=lambda b: abs(b.lead_mm - b.payload.placement.stop_lead_mm))
+            tray: WorldTray = body.payload
+            placement = tray.placement
+            if abs(body.lead_mm - placement.grid_lead_mm - stop) > body.length_mm:
+                return None  # that tray is not under the work-station camera
+            return self._view(capture_no or (tray.captures[-1] if tray.captures else 0), body,
+                              body.lead_mm - placement.stop_lead_mm)
+
+    def _view(self, number: int, body, along_mm: float) -> Capture:
+        """A camera's record of a tray `along_mm` off the view centre along the belt, as it is now."""
+        tray: WorldTray = body.payload
+        placement = tray.placement
+        across = np.linalg.solve(placement.nominal.matrix, np.array([1.0, 0.0]))
+        offset = placement.belt_direction_in_tray() * along_mm + across / np.linalg.norm(across) * body.lateral_mm
+        return Capture(number, self.t_s, tray.tray_id, tray.spec, tuple(tray.cells), tray.plan.material,
+                       tray.plan.moisture_pct, (float(offset[0]), float(offset[1])), placement.sign * body.skew_deg)
 
     def capture(self, number: int | None = None) -> Capture | None:
         with self._lock:

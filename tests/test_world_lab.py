@@ -29,19 +29,21 @@ def world_with(trays: int, *, tray_px: float = 700.0, **bench) -> BenchWorld:
     return BenchWorld(config, seed=3)
 
 
-def run_line(world: BenchWorld, captures: int, limit_s: float = 120.0) -> None:
-    """Belt and camera trigger driven by the conveyor controller; trays are released at once (no jobs)."""
+def run_line(world: BenchWorld, captures: int, limit_s: float = 120.0, *, until_station: bool = False) -> None:
+    """Belt and camera trigger driven by the conveyor controller; trays are released at once (no jobs),
+    or the line stops once a tray stands at the work station."""
     controller = ConveyorController.for_machine(world.config)
     t_s, seq, decision = 0.0, world._last_capture_seq, None
-    while seq < captures and t_s < limit_s:
+    while (seq < captures or (until_station and not decision.tray_at_station)) and t_s < limit_s:
         outputs = PlantOutputs(belt_run=bool(decision and decision.belt_run),
                                belt_speed_mm_s=decision.belt_speed_mm_s if decision else 0.0, capture_seq=seq)
         inputs = world.exchange(outputs, 0.01 if decision else 0.0)
         t_s += 0.01
-        decision = controller.scan(t_s, inputs, auto_on=True, job_done=decision.tray_at_station if decision else False, stop=False)
+        job_done = not until_station and bool(decision and decision.tray_at_station)
+        decision = controller.scan(t_s, inputs, auto_on=True, job_done=job_done, stop=False)
         seq += decision.capture
     world.exchange(PlantOutputs(capture_seq=seq), 0.01)
-    assert seq == captures
+    assert seq == captures or (until_station and seq > captures)
 
 
 def get(url: str, data: bytes | None = None, content_type: str = "application/json"):
@@ -86,6 +88,22 @@ def test_captures_are_numbered_tied_to_their_tray_and_read_as_an_ip_camera(lab):
         assert frame.image_bgr.shape[:2] == (world.captures[-1] and cv2.imdecode(
             np.frombuffer(get(f"{server.url}/snapshot.jpg")[2], np.uint8), cv2.IMREAD_COLOR).shape[:2])
     assert get(f"{server.url}/captures/9.jpg")[0] == 404
+
+
+def test_the_work_station_view_shows_the_tray_standing_there_as_it_is_now(lab):
+    world, server = lab
+    run_line(world, 1, until_station=True)
+    status, headers, before = get(f"{server.url}/station.jpg?capture=1")
+    assert status == 200 and (headers["X-Tray-Id"], headers["X-View"]) == ("1", "work-station")
+    assert get(f"{server.url}/snapshot.jpg?capture=1")[1]["X-Tray-Id"] == "1"
+    tray = world.trays[1]
+    healthy = next(i for i, c in enumerate(tray.cells) if c.cls == "healthy")
+    tray.cells[healthy] = tray.cells[healthy].empty(plug=False)  # as a cull leaves it
+    after = get(f"{server.url}/station.jpg?capture=1")[2]
+    assert after != before
+    assert cv2.imdecode(np.frombuffer(after, np.uint8), cv2.IMREAD_COLOR).shape == \
+        cv2.imdecode(np.frombuffer(before, np.uint8), cv2.IMREAD_COLOR).shape
+    assert get(f"{server.url}/station.jpg?capture=7")[0] == 404
 
 
 def test_lab_truth_faults_scenario_and_score(lab):
