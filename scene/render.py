@@ -20,7 +20,7 @@ from scene.optics import background, expose, project
 from scene.params import SceneError, SceneParams
 from scene.plant_draw import CellSite, draw_label, draw_plant, realise
 from scene.plants import grow
-from scene.tray_body import CellGrid, TrayLook, cell_window_px, paint_cavity, paint_moss, render_body, render_substrate
+from scene.tray_body import BodyStyle, CellGrid, TrayLook, cell_window_px, paint_cavity, paint_moss, render_body, render_substrate
 from scene.truth import CellTruth
 
 _TRAY, _CELL, _PLANT, _BELT, _SENSOR, _LABEL = 1, 2, 3, 4, 5, 6
@@ -117,7 +117,7 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
     grid = _grid_of(spec, params)
     tray_rng = np.random.default_rng([seed, _TRAY])
     look = TrayLook.draw(material, params.substrate_moisture_pct, tray_rng)
-    canvas, alpha = render_body(grid, material, look, view.canvas_size, scale, params.light_dir_deg, tray_rng)
+    canvas, alpha = render_body(BodyStyle(grid, material, look, scale, params.light_dir_deg), view.canvas_size, tray_rng)
 
     for index, cell in enumerate(truth):
         row0, col0 = divmod(index, spec.cols)

@@ -133,75 +133,161 @@ def _coverage(d: np.ndarray, offset_mm: float, px_per_mm: float) -> np.ndarray:
     return out
 
 
-def render_body(
-    grid: CellGrid,
-    material: Material,
-    look: TrayLook,
-    canvas_size: tuple[int, int],
-    px_per_mm: float,
-    light_dir_deg: float,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray]:
+STRIP_ROWS = 48  # rows per pass: the temporaries of a strip stay in the CPU's cache
+
+
+@dataclass(frozen=True)
+class BodyTextures:
+    """A tray's random fields at full size, drawn once and read strip by strip."""
+
+    clumps: np.ndarray
+    grain: np.ndarray
+    specks: np.ndarray  # (h, w, 2): perlite, vermiculite
+    beads: np.ndarray | None  # foam only
+    sheen: np.ndarray
+
+    @classmethod
+    def draw(cls, material: Material, look: TrayLook, width: int, height: int, px_per_mm: float, rng: np.random.Generator):
+        s = SUBSTRATE
+        speck_px = 1.6 * s.perlite_mm * look.speck_scale * px_per_mm
+        coarse = smooth_noise(rng, width // 32 + 2, height // 32 + 2, 40.0 * px_per_mm / 32)
+        return cls(
+            clumps=fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2),
+            grain=smooth_noise(rng, width, height, s.grain_mm * px_per_mm),
+            specks=fractal_noise(rng, width, height, speck_px, octaves=2, persistence=0.7, channels=2),
+            beads=foam_beads(rng, width, height, material.bead_mm * px_per_mm) if material.bead_mm > 0 else None,
+            sheen=cv2.resize(coarse, (width, height), interpolation=cv2.INTER_LINEAR),
+        )
+
+
+@dataclass(frozen=True)
+class BodyStyle:
+    """How one tray is drawn: its grid, material, look and light, at the canvas scale."""
+
+    grid: CellGrid
+    material: Material
+    look: TrayLook
+    px_per_mm: float
+    light_dir_deg: float
+
+    @property
+    def shadow_mm(self) -> float:
+        return self.material.shadow_frac * min(self.grid.pitch_mm)
+
+    @property
+    def light_mm(self) -> tuple[float, float]:
+        """From a point of the substrate towards the light, as far as a wall's shadow reaches."""
+        angle = math.radians(self.light_dir_deg)
+        return (math.cos(angle) * self.shadow_mm, math.sin(angle) * self.shadow_mm)
+
+
+def render_body(style: BodyStyle, canvas_size: tuple[int, int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """The empty tray filled with substrate: (BGR uint8 canvas, alpha float32 of the tray outline).
 
-    Built as four weight fields (tray material, neutral grey light, peat, vermiculite) combined
-    into colour channel by channel. Only edges and textures need full resolution; the smooth
-    shading (shadows, occlusion, slope tone, sheen) is computed at half resolution and upsampled.
+    Every pixel is four weights (tray material, neutral grey light, peat, vermiculite) times their
+    colours; the weights are functions of the openings' distance field and the textures, computed
+    a strip of rows at a time so that the few dozen passes run in cache.
     """
     width, height = canvas_size
-    f32 = np.float32
-    xs, ys = pixel_axes_mm(0, 0, width, height, px_per_mm)
-    d = grid.opening_sdf(xs, ys)
-    shade, slope_tone, light = _smooth_shading(grid, material, look, canvas_size, px_per_mm, light_dir_deg, rng)
+    textures = BodyTextures.draw(style.material, style.look, width, height, style.px_per_mm, rng)
+    canvas = np.empty((height, width, 3), np.uint8)
+    xs, ys = pixel_axes_mm(0, 0, width, height, style.px_per_mm)
+    for y0 in range(0, height, STRIP_ROWS):
+        rows = slice(y0, min(height, y0 + STRIP_ROWS))
+        canvas[rows] = _body_rows(style, textures, xs, ys[rows], rows)
+    return canvas, _outline_alpha(style.grid, width, height, style.px_per_mm)
 
-    t_open = _coverage(d, 0.0, px_per_mm)
-    w_sub = _coverage(d, grid.inner_mm, px_per_mm)
-    slope = t_open - w_sub
+
+def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.ndarray, rows: slice) -> np.ndarray:
+    grid, material, look = style.grid, style.material, style.look
+    f32 = np.float32
+    inner = grid.inner_mm
+    shadow_mm = style.shadow_mm
+    lx, ly = style.light_mm
+    d = grid.opening_sdf(xs, ys)
+    d_lit = grid.opening_sdf(xs + lx, ys + ly)
+
+    # substrate shade: the wall's shadow where the way towards the light runs into it, occlusion against every wall
+    shade = ramp(d_lit, -inner - 0.35 * shadow_mm, -inner + 0.35 * shadow_mm)
+    shade *= f32(-0.45)
+    shade += f32(1.0)
+    occlusion = d + f32(inner)
+    occlusion *= f32(1.0 / (0.12 * min(grid.pitch_mm)))
+    occlusion += f32(1.0)
+    np.clip(occlusion, 0.0, 1.0, out=occlusion)
+    occlusion *= occlusion
+    occlusion *= f32(-material.ambient_occlusion)
+    occlusion += f32(1.0)
+    shade *= occlusion
+    # the sloping inner wall: darker further down, brighter where it faces the light
+    facing = np.subtract(d, d_lit, out=d_lit)
+    facing *= f32(1.0 / shadow_mm)
+    np.clip(facing, -1.0, 1.0, out=facing)
+    deep = d * f32(-1.0 / max(inner, 1.0 / style.px_per_mm))
+    np.clip(deep, 0.0, 1.0, out=deep)
+    slope_tone = facing * f32(0.2)
+    slope_tone += f32(1.0)
+    slope_tone *= f32(1.0) - f32(material.slope_darkening) * deep
+    slope_tone *= f32(material.inner_tone)
+    # broad reflected light, and for plastic highlights along the ridges and on slopes facing the light
+    light = textures.sheen[rows] * f32(0.2 * look.sheen)
+    light += f32(look.sheen)
+    if material.gloss > 0:
+        ridge_mm = (min(grid.pitch_mm) - 2 * max(grid.half_open_mm)) / 2
+        bump = d - f32(ridge_mm)
+        bump *= f32(1.0 / max(0.25 * ridge_mm, 1.5 / style.px_per_mm))
+        bump *= bump
+        np.subtract(f32(1.0), bump, out=bump)
+        np.clip(bump, 0.0, 1.0, out=bump)
+        bump *= bump
+        bump *= f32(material.gloss * (15.0 + 0.3 * look.sheen))
+        light += bump
+        glint = np.clip(facing, 0.0, 1.0, out=facing)
+        glint *= f32(1.0) - deep
+        glint *= f32(material.gloss * (30.0 + 0.5 * look.sheen))
+        light += glint
+
+    t_open = _coverage(d, 0.0, style.px_per_mm)
+    w_sub = _coverage(d, inner, style.px_per_mm)
+    slope = np.subtract(t_open, w_sub, out=deep)
     slope *= slope_tone
     w_top = np.subtract(f32(1.0), t_open, out=t_open)
-    if material.bead_mm > 0:
-        w_material = foam_beads(rng, width, height, material.bead_mm * px_per_mm)
-        w_material *= w_top
-    else:
-        w_material = w_top.copy()
+    w_material = w_top * textures.beads[rows] if textures.beads is not None else w_top.copy()
     w_material += slope
-    slope *= f32(0.8)  # the broad reflected light falls on the slopes too
+    slope *= f32(0.8)  # the broad light falls on the slopes too
     slope += w_top
-    neutral = np.multiply(slope, light, out=slope)
+    neutral = np.multiply(slope, light, out=light)
     w_sub *= shade
 
     s = SUBSTRATE
-    peat_tone = fractal_noise(rng, width, height, s.clump_mm * px_per_mm, octaves=2)
-    peat_tone *= f32(0.16)
-    grain = smooth_noise(rng, width, height, s.grain_mm * px_per_mm)
+    grain = textures.grain[rows]
+    peat_tone = textures.clumps[rows] * f32(0.16)
     peat_tone += f32(0.22) * grain
     peat_tone += f32(1.0)
     np.clip(peat_tone, 0.35, 1.8, out=peat_tone)
-    specks = fractal_noise(
-        rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2
-    )
+    specks = textures.specks[rows]
     perlite = ramp(specks[..., 0], _quantile(look.perlite_cover), _quantile(look.perlite_cover) + 0.45)
     vermiculite = ramp(specks[..., 1], _quantile(look.vermiculite_cover), _quantile(look.vermiculite_cover) + 0.45)
-    bare = np.add(perlite, vermiculite, out=specks[..., 0])
+    bare = np.add(perlite, vermiculite, out=shade)
     np.subtract(f32(1.0), bare, out=bare)
     np.maximum(bare, f32(0.0), out=bare)
     peat_tone *= bare
     w_peat = np.multiply(peat_tone, w_sub, out=peat_tone)
-    grain *= f32(0.12)
-    grain += f32(0.85)
-    grain *= w_sub
-    perlite *= grain
+    body = grain * f32(0.12)
+    body += f32(0.85)
+    body *= w_sub
+    perlite *= body
     perlite *= f32(np.mean(s.perlite_bgr))
     neutral += perlite
-    w_verm = np.multiply(vermiculite, grain, out=vermiculite)
+    w_verm = np.multiply(vermiculite, body, out=vermiculite)
 
     channels = []
-    for c in range(3):  # colour = weights x colours, one channel at a time (cheaper than merge + transform)
-        acc = cv2.scaleAdd(w_material, float(look.top_bgr[c]), neutral, dst=grain if c == 0 else None)
+    for c in range(3):  # colour = weights x colours, one channel at a time
+        acc = cv2.scaleAdd(w_material, float(look.top_bgr[c]), neutral, dst=occlusion if c == 0 else None)
         cv2.scaleAdd(w_peat, float(look.peat_bgr[c]), acc, dst=acc)
         cv2.scaleAdd(w_verm, float(s.vermiculite_bgr[c]), acc, dst=acc)
         channels.append(cv2.convertScaleAbs(acc))
-    return cv2.merge(channels), _outline_alpha(grid, width, height, px_per_mm)
+    return cv2.merge(channels)
 
 
 def _outline_alpha(grid: CellGrid, width: int, height: int, px_per_mm: float) -> np.ndarray:
@@ -218,80 +304,6 @@ def _outline_alpha(grid: CellGrid, width: int, height: int, px_per_mm: float) ->
         d = grid.outline_sdf(xs[cols], ys[rows])
         np.minimum(alpha[rows, cols], _coverage(d, 0.0, px_per_mm), out=alpha[rows, cols])
     return alpha
-
-
-def _smooth_shading(
-    grid: CellGrid,
-    material: Material,
-    look: TrayLook,
-    canvas_size: tuple[int, int],
-    px_per_mm: float,
-    light_dir_deg: float,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(substrate shade, slope tone, added light) at full size, computed at half resolution.
-
-    Shade: the wall's shadow where the way towards the light runs into it, and occlusion against
-    every wall. Slope: darker further down, brighter where it faces the light. Light: the tray's
-    broad sheen, highlights along the ridges and on slopes facing the light (plastic).
-    """
-    f32 = np.float32
-    width, height = canvas_size
-    factor = 2 if min(width, height) >= 256 else 1
-    low_w, low_h = -(-width // factor), -(-height // factor)
-    low_scale = px_per_mm / factor
-    # sample where cv2.resize will take the samples from: low pixel j covers (j + 0.5) * (size / low size)
-    xs = (np.arange(low_w) + 0.5) * (width / low_w) / px_per_mm
-    ys = (np.arange(low_h) + 0.5) * (height / low_h) / px_per_mm
-    angle = math.radians(light_dir_deg)
-    shadow_mm = material.shadow_frac * min(grid.pitch_mm)
-    inner = grid.inner_mm
-    d = grid.opening_sdf(xs, ys)
-    d_lit = grid.opening_sdf(xs + math.cos(angle) * shadow_mm, ys + math.sin(angle) * shadow_mm)
-
-    shade = ramp(d_lit, -inner - 0.35 * shadow_mm, -inner + 0.35 * shadow_mm)
-    shade *= f32(-0.45)
-    shade += f32(1.0)
-    occlusion = d + f32(inner)
-    occlusion *= f32(1.0 / (0.12 * min(grid.pitch_mm)))
-    occlusion += f32(1.0)
-    np.clip(occlusion, 0.0, 1.0, out=occlusion)
-    occlusion *= occlusion
-    occlusion *= f32(-material.ambient_occlusion)
-    occlusion += f32(1.0)
-    shade *= occlusion
-
-    facing = d - d_lit
-    facing *= f32(1.0 / shadow_mm)
-    np.clip(facing, -1.0, 1.0, out=facing)
-    deep = d * f32(-1.0 / max(inner, 1.0 / px_per_mm))
-    np.clip(deep, 0.0, 1.0, out=deep)
-    slope_tone = facing * f32(0.2)
-    slope_tone += f32(1.0)
-    slope_tone *= f32(1.0) - f32(material.slope_darkening) * deep
-    slope_tone *= f32(material.inner_tone)
-
-    light = cv2.resize(smooth_noise(rng, low_w // 4 + 2, low_h // 4 + 2, 40.0 * low_scale / 4), (low_w, low_h))
-    light *= f32(0.2 * look.sheen)
-    light += f32(look.sheen)
-    if material.gloss > 0:
-        ridge_mm = (min(grid.pitch_mm) - 2 * max(grid.half_open_mm)) / 2
-        half_mm = max(0.25 * ridge_mm, 1.5 / px_per_mm)
-        bump = d - f32(ridge_mm)
-        bump *= f32(1.0 / half_mm)
-        bump *= bump
-        np.subtract(f32(1.0), bump, out=bump)
-        np.clip(bump, 0.0, 1.0, out=bump)
-        bump *= bump
-        bump *= f32(material.gloss * (15.0 + 0.3 * look.sheen))
-        light += bump
-        glint = np.clip(facing, 0.0, 1.0)
-        glint *= f32(1.0) - deep
-        glint *= f32(material.gloss * (30.0 + 0.5 * look.sheen))
-        light += glint
-    if factor == 1:
-        return shade, slope_tone, light
-    return tuple(cv2.resize(f, (width, height), interpolation=cv2.INTER_LINEAR) for f in (shade, slope_tone, light))
 
 
 def _quantile(cover: float) -> float:
