@@ -100,7 +100,7 @@ class Emulator:
             log.warning("bench camera / lab server not built yet: running without it")
             return
         host, port = self.plan.lab_http
-        self.lab = LabServer(self.world, host=host, port=port).start()
+        self.lab = LabServer(self.world, host=host, port=port, speed=self.runtime).start()
         self._started.append(self.lab.stop)
 
     def describe(self) -> list[str]:

@@ -154,3 +154,15 @@ def test_the_bench_camera_image_classifies_as_the_truth():
     finally:
         server.stop()
     assert matches / cells >= 0.99, (matches, cells)
+
+
+def test_the_lab_sets_the_plc_runtimes_speed_factor():
+    from plc_emulator.runtime import PlcRuntime
+
+    world = world_with(0)
+    runtime = PlcRuntime(world.config, world, seed=0)
+    with LabServer(world, port=0, speed=runtime) as server:
+        status, _, body = get(f"{server.url}/lab/speed", json.dumps({"speed_factor": 5}).encode())
+        assert status == 200 and json.loads(body) == {"speed_factor": 5.0} and runtime.clock.speed_factor == 5.0
+        status, _, body = get(f"{server.url}/lab/speed", json.dumps({"speed_factor": -1}).encode())
+        assert status == 400 and "0 .. 1000" in json.loads(body)["error"]
