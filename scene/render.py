@@ -11,10 +11,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from core.tray import TraySpec
-from scene.camera import make_view
+from scene.camera import canvas_to_tray, make_view
 from scene.materials import MATERIAL_TABLE
 from scene.optics import background, expose, project
 from scene.params import SceneError, SceneParams
@@ -63,10 +64,18 @@ class RenderedScene:
         """(width, height) of the rectified top view the areas refer to."""
         return (int(math.ceil(self.spec.outer_x_mm * self.px_per_mm)), int(math.ceil(self.spec.outer_y_mm * self.px_per_mm)))
 
-    def cell_box_px(self, index: int) -> tuple[int, int, int, int]:
+    def cell_box_px(self, index: int, px_per_mm: float | None = None) -> tuple[int, int, int, int]:
         """A cell's pitch box in the rectified top view: (x0, y0, x1, y1), pixel ends exclusive."""
         row0, col0 = divmod(index, self.spec.cols)
-        return cell_window_px(_grid_of(self.spec, self.params), row0, col0, self.px_per_mm)
+        return cell_window_px(_grid_of(self.spec, self.params), row0, col0, px_per_mm or self.px_per_mm)
+
+    def rectified(self, px_per_mm: float | None = None) -> np.ndarray:
+        """The photograph warped back to the top view by the true homography (what a perfect `roi`
+        step would give), at `px_per_mm` (default: the truth's scale), origin at the tray's outer corner."""
+        scale = px_per_mm or self.px_per_mm
+        size = (int(math.ceil(self.spec.outer_x_mm * scale)), int(math.ceil(self.spec.outer_y_mm * scale)))
+        matrix = self.tray_to_image @ canvas_to_tray(scale)
+        return cv2.warpPerspective(self.image, matrix, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
 
     def to_dict(self) -> dict:
         """The truth as JSON-ready data (the image itself excluded)."""

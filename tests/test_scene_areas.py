@@ -89,3 +89,20 @@ def test_moss_and_plant_labels_are_visible_but_not_leaf():
     x, y = scene.cell_centres_px[labelled].round().astype(int)
     half = int(0.45 * spec.pitch_x_mm * scene.px_per_mm)
     assert (grey[y - half : y + half, x - half : x + half] > 200).sum() > 0.03 * (2 * half) ** 2  # the white label
+
+
+def test_the_photograph_warped_back_by_the_truth_puts_every_leaf_in_its_box():
+    """Rotated and tilted, then rectified with the true homography: the ExG area per cell box is the truth's."""
+    spec = parse_tray_spec("32")
+    truth = random_truth(spec, np.random.default_rng(8), crossing_rate=0.2)
+    params = SceneParams.clean(tray_px=1200.0, rotation_deg=6.0, tilt_x_deg=4.0, tilt_y_deg=-3.0)
+    scene = render_tray(spec, truth, params, seed=8)
+    top = scene.rectified()
+    height, width = top.shape[:2]
+    assert (width, height) == scene.rectified_size
+    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
+    mask = _exg_leaf_mask(top, corners)
+    for index in range(spec.cell_count):
+        x0, y0, x1, y1 = scene.cell_box_px(index)
+        measured, expected = mask[y0:y1, x0:x1].sum(), scene.green_in_box_px[index]
+        assert measured == pytest.approx(expected, rel=0.15 + 2.5 / np.sqrt(max(expected, 1)), abs=12), f"cell {index}"
