@@ -7,6 +7,7 @@
 - an e-stop at any step stops all motion within one scan.
 """
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from plc_rig import BAD, EMPTY, FALLEN, REPLANTED, Rig, ScriptedPlant, fast_config
@@ -15,6 +16,7 @@ from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
 from plc_emulator.sequencer import CYCLE
 
+pytestmark = pytest.mark.slow  # about 15 s: hypothesis drives ~90 jobs
 CONFIG = fast_config()
 SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 NEAR_HOME = {"x": 30.0, "y": 20.0, "z": 10.0}
