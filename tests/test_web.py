@@ -369,3 +369,11 @@ def test_csv_export_is_a_download(viewer):
     assert answer.status_code == 200 and answer.mimetype == "text/csv"
     assert answer.headers["Content-Disposition"].startswith("attachment;")
     assert answer.get_data(as_text=True).splitlines()[0].startswith("tray_id,spec,cells")
+
+
+def test_docs_api_md_documents_every_api_route(app):
+    documented = set(re.findall(r"^### (GET|POST) (/api/\S+)", (ROOT / "docs" / "api.md").read_text(), re.M))
+    documented = {(m, p.replace("&lt;", "<").replace("&gt;", ">")) for m, p in documented}
+    served = {(method, str(rule).replace("<path:", "<")) for rule, method, _url, _level in routes(app)
+              if str(rule).startswith("/api/")}
+    assert served == documented

@@ -106,7 +106,7 @@ def snapshot(state, *, plc_ok=True, tray=None):
 def test_buttons_follow_the_machine_state_and_say_why():
     boot = controls(snapshot("BOOT"))
     assert boot["home"]["enabled"] and not boot["auto_on"]["enabled"]
-    assert boot["auto_on"]["why"] == "the machine is not homed: press Home first"
+    assert boot["auto_on"]["why"] == "not homed: press Home first"
     idle = controls(snapshot("IDLE"))
     assert idle["auto_on"]["enabled"] and idle["manual_on"]["enabled"] and not idle["jog"]["enabled"]
     assert idle["pause"]["why"] == "only when running"
@@ -114,9 +114,9 @@ def test_buttons_follow_the_machine_state_and_say_why():
     assert working["pause"]["enabled"] and working["stop"]["enabled"] and not working["home"]["enabled"]
     estop = controls(snapshot("ESTOP"))
     assert estop["reset_alarm"]["enabled"] and not estop["supply_replaced"]["enabled"]
-    assert "e-stop is active" in estop["home"]["why"]
+    assert estop["home"]["why"] == estop["supply_replaced"]["why"] == "e-stop is active"
     alarm = controls(snapshot("ALARM"))
-    assert alarm["supply_replaced"]["enabled"] and "alarm is active" in alarm["auto_off"]["why"]
+    assert alarm["supply_replaced"]["enabled"] and alarm["auto_off"]["why"] == "an alarm is active"
 
 
 def test_send_job_again_only_when_the_host_holds_a_job_back():

@@ -88,18 +88,19 @@ def controls(snapshot: dict) -> dict[str, dict]:
 
 
 def _why_not(control: Control, state: str | None, plc_ok: bool, tray: dict) -> str:
+    """Short, so it fits under a button; the state line above the buttons says what to do in full."""
     if not plc_ok or state is None:
         return "no connection to the machine's controller (PLC)"
     if state in control.states:
         if control.command == "start_job" and tray.get("phase") != "starting":
-            return "no job is waiting to be sent: the host sends each tray's job by itself"
+            return "no job is waiting: the host sends each tray's job by itself"
         return ""
-    if state == "ESTOP" and not control.in_alarm:
-        return "the e-stop is active: release it, press Reset alarm, then Home"
-    if state == "ALARM" and not control.in_alarm:
-        return "an alarm is active: see Alarms, fix the cause, press Reset alarm"
+    if state == "ESTOP":
+        return "e-stop is active"
+    if state == "ALARM":
+        return "an alarm is active"
     if control.needs_homed and state in ("BOOT", "HOMING"):
-        return "the machine is not homed: press Home first"
+        return "not homed: press Home first"
     states = control.states - AUTO if AUTO <= control.states else control.states
     allowed = sorted({SHORT_WORDS[s] for s in states} | ({"running"} if AUTO <= control.states else set()))
     return f"only when {_or(allowed)}"

@@ -34,11 +34,11 @@ class QuietRequestHandler(WSGIRequestHandler):
 
 class DashboardServer:
     def __init__(self, service, config: MachineConfig, *, bind: str | None = None, port: int | None = None,
-                 passwords: Passwords | None = None, announce=None):
+                 passwords: Passwords | None = None, secret_key: bytes | None = None, announce=None):
         self.bind = bind or config.web.bind
         self.port = config.web.port if port is None else port
         self.passwords = passwords or Passwords.from_file(config.web.password_file)
-        self.app = create_app(service, config, passwords=self.passwords)
+        self.app = create_app(service, config, passwords=self.passwords, secret_key=secret_key)
         self._announce = announce if announce is not None else (lambda line: print(line, file=sys.stderr, flush=True))
         self._server = None
         self._thread: threading.Thread | None = None

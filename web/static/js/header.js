@@ -8,12 +8,13 @@ export function render(snapshot) {
   const links = snapshot.links || {};
   setLink("#link-plc", links.plc, "PLC");
   setLink("#link-camera", links.camera, "Camera");
-  const alarms = snapshot.alarms || [];
+  const alarms = snapshot.alarms || []; // the active ones
+  const unseen = alarms.filter((a) => !a.acknowledged_t_s); // acknowledged ones stay listed under Alarms
   const banner = $("#alarm-banner");
-  banner.hidden = alarms.length === 0;
-  if (alarms.length) {
-    const first = alarms[0];
-    banner.textContent = `Alarm: ${first.text || first.name}. ${first.clear || ""}` + (alarms.length > 1 ? ` (+${alarms.length - 1} more: see Alarms)` : "");
+  banner.hidden = unseen.length === 0;
+  if (unseen.length) {
+    const first = unseen[0];
+    banner.textContent = `Alarm: ${first.text || first.name}. ${first.clear || ""}` + (unseen.length > 1 ? ` (+${unseen.length - 1} more: see Alarms)` : "");
   }
   const count = $("#alarm-count");
   count.hidden = alarms.length === 0;

@@ -79,7 +79,7 @@ async function showLatest() {
   showingTest = false;
   const { analysis } = await get("/api/analysis/latest");
   latestId = analysis ? analysis.image_id : null;
-  draw(analysis, analysis ? `Latest tray${analysis.tray_id ? ` #${analysis.tray_id}` : ""}` : "Latest tray");
+  draw(analysis, analysis ? `Latest picture${analysis.tray_id ? `: tray #${analysis.tray_id}` : ""}` : "Latest picture");
 }
 
 async function runTest(promise, title) {

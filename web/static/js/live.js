@@ -19,7 +19,8 @@ export function subscribe(fn) { listeners.add(fn); if (snapshot) fn(snapshot, Ob
 export function onConnection(fn) { connectionListeners.add(fn); fn(online, attempts); }
 
 function publish(changedKeys) {
-  window.__liveVersion = snapshot.version;
+  window.__liveVersion = snapshot.version; // for tests and bench/bench_web.py
+  window.__liveUpdates = (window.__liveUpdates || 0) + 1;
   for (const fn of listeners) {
     try { fn(snapshot, changedKeys); } catch (err) { console.error(err); }
   }
