@@ -15,7 +15,7 @@ function health(snapshot) {
     el("tr", {}, ["Connection", "State", "Since", "Address", "Last error"].map((h) => el("th", { text: h }))),
     ...rows.map(([name, link]) => el("tr", { "data-link": name },
       el("td", { text: name }),
-      el("td", { text: !link ? "unknown" : link.ok ? "connected" : "DOWN" }),
+      el("td", { text: !link ? "unknown" : link.ok ? "connected" : link.failures === 0 ? "not used yet" : "DOWN" }),
       el("td", { text: link && link.since_t_s ? clock(link.since_t_s) : "–" }),
       el("td", { text: link ? link.target || "" : "" }),
       el("td", { text: link && !link.ok ? link.last_error || "" : link && link.reads_per_s ? `${link.reads_per_s} readings/s` : "" }))));

@@ -24,6 +24,11 @@ export function render(snapshot) {
 function setLink(selector, link, name) {
   const node = $(selector);
   if (!link) { node.dataset.ok = "unknown"; return; }
+  if (!link.ok && !link.failures) { // never tried yet (e.g. no tray pictured since the start): not a fault
+    node.dataset.ok = "unknown";
+    node.title = `${name}: not used yet`;
+    return;
+  }
   node.dataset.ok = String(Boolean(link.ok));
   node.title = link.ok ? `${name}: connected since ${clock(link.since_t_s)}` : `${name}: down since ${clock(link.since_t_s)}: ${link.last_error}`;
 }
