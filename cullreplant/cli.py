@@ -25,7 +25,7 @@ class Command:
 
 
 COMMANDS: tuple[Command, ...] = (
-    Command("demo", "run emulator, host and dashboard together on embedded defaults", None, 8),
+    Command("demo", "run emulator, host and dashboard together on embedded defaults", "cullreplant.commands.demo", 8),
     Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", "cullreplant.commands.emulator", 6),
     Command("host", "run the host: camera, classifier, job over the bus, records", "cullreplant.commands.host", 8),
     Command("web", "run the host with the operator's dashboard (browser)", "cullreplant.commands.web", 9),

@@ -31,6 +31,16 @@ class CameraLink:
         self._source_text = ""
         self._retry_at = 0.0
 
+    def retarget(self, source: str) -> None:
+        """Use another source from the next grab on (the operator changed camera.source)."""
+        with self._lock:
+            if source != self.text:
+                self._close()
+                self.text = source
+                self.health = LinkHealth(self.health.name, source)
+                self._retry_at = 0.0
+                self._backoff.reset()
+
     @property
     def per_capture(self) -> bool:
         return "{capture_seq}" in self.text

@@ -20,6 +20,7 @@ Per tray:
 
 from __future__ import annotations
 
+import collections
 import queue
 import threading
 import time
@@ -43,9 +44,11 @@ from host.verify import PlcCellResults, TrayLedger
 
 # What the contract offers beyond the paper's row-major order (see docs/host.md): checked once, by name.
 ORDER_SUPPORTED = "cull_order" in contract.BY_NAME
+REPLANT_ONLY_SUPPORTED = "replant_mask" in contract.BY_NAME
 RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
                CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
 JOB_RETRY_S = 1.0
+PARK_TOLERANCE_MM = 0.6
 WATCHDOG_CODE = ALARM_BY_NAME["HOST_WATCHDOG"].code
 WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
 
@@ -71,6 +74,7 @@ class Work:
     job_row: int | None = None
     job_id: int = 0
     order: list[int] = field(default_factory=list)
+    replant_only: frozenset[int] = frozenset()  # cells of the job whose plug is gone: replant without a cull
     phase: str = "starting"  # starting | running | done
     recorded: set[int] = field(default_factory=set)
     started_plc_s: float | None = None
@@ -100,6 +104,9 @@ class Line:
         self._lock = threading.RLock()
         self._pending: dict[int, Pending] = {}
         self._failed_captures: dict[int, str] = {}
+        self._in_flight: set[int] = set()  # captures queued or being analysed
+        self._handled: collections.deque[int] = collections.deque(maxlen=64)  # captures whose tray was worked
+        self._fresh_epoch = 0
         self.work: Work | None = None
         self.latest: dict | None = None  # latest analysis dict for the dashboard
         self.trays_done = 0
@@ -108,6 +115,9 @@ class Line:
         self._last_alarm = 0
         self._refused_parameters: dict | None = None
         self._watchdog_reset_t = 0.0
+        self._run_state = State.BOOT  # the last state seen outside ALARM and ESTOP
+        self._restore_auto = False
+        self._release_retry_t = 0.0
         self._captures: queue.Queue[int | None] = queue.Queue()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -161,6 +171,8 @@ class Line:
         if restarted and not first:
             reason = f"the PLC restarted (state {_name(status.state)}) while the tray was in hand; its job was lost"
             self._close_everything(reason, view)
+        if restarted or (first and status.state == State.BOOT):
+            self._handled.clear()  # a fresh PLC numbers its captures from 1 again
         if restarted or self._last_capture is None:
             # captures before this connection were never ours to take
             self._last_capture = status.capture_seq
@@ -177,9 +189,19 @@ class Line:
 
     def _mirror_alarm(self, view: PlcView) -> None:
         code = view.status.alarm_code
+        state = view.status.state
+        if state not in (State.ALARM, State.ESTOP):
+            if self._restore_auto and state == State.IDLE and view.epoch >= self.plc.epoch:
+                self._restore_auto = False
+                self.plc.call("AUTO_ON", lambda c: c.send_command(Command.AUTO_ON))
+            elif state != State.IDLE:
+                self._restore_auto = False
+            self._run_state = state
         if code == WATCHDOG_CODE and self.params.config.host.reset_watchdog and time.monotonic() > self._watchdog_reset_t:
-            # the host's own heartbeat was missing (it was down or cut off) and beats again: the PLC may resume
+            # the host's own heartbeat was missing (it was down, cut off or starved) and beats again: the PLC may
+            # go on; a PLC that was in auto without a job in hand goes back to IDLE on the reset, so auto is restored
             self._watchdog_reset_t = time.monotonic() + 1.0
+            self._restore_auto = self._run_state.is_auto
             self.plc.call("RESET_ALARM", lambda c: c.send_command(Command.RESET_ALARM))
         if code == self._last_alarm:
             return
@@ -227,6 +249,7 @@ class Line:
         while self._last_capture != seq:
             self._last_capture = (self._last_capture + 1) & 0xFFFF
             if self._last_capture:
+                self._in_flight.add(self._last_capture)
                 self._captures.put(self._last_capture)
 
     def _capture_loop(self) -> None:
@@ -234,11 +257,16 @@ class Line:
             seq = self._captures.get()
             if seq is None:
                 return
-            self._capture(seq)
+            try:
+                self._capture(seq)
+            finally:
+                self._in_flight.discard(seq)
+                self.on_change()
 
     def _capture(self, capture_seq: int) -> None:
         config = self.params.config
         spec = config.tray.tray_spec()
+        self.camera.retarget(config.camera.source)
         try:
             frame = self.camera.grab(capture_seq)
         except UserError as exc:
@@ -248,7 +276,8 @@ class Line:
             return
         self.records.clear_alarms("host", host_alarm("CAMERA_LOST").code)
         try:
-            classified = self.analyser.classify(frame.image_bgr, spec, config.cull, source=frame.source)
+            classified = self.analyser.classify(frame.image_bgr, spec, config.cull, source=frame.source,
+                                                roi=config.camera.roi)
         except UserError as exc:
             info = host_alarm("ANALYSIS_FAILED")
             self.records.raise_alarm("host", info.code, info.name, info.text.format(capture=capture_seq, error=exc))
@@ -282,10 +311,20 @@ class Line:
 
     def _arrive(self, view: PlcView) -> None:
         seq = view.status.station_capture_seq
+        if view.epoch < self._fresh_epoch:
+            return  # a reading older than the last tray's release
+        if seq in self._handled:
+            # a tray whose work is finished stands at the station waiting for a job: its release was lost
+            # (an alarm during AUTO_RELEASE sends the PLC back to IDLE, and auto on brings the tray back)
+            if time.monotonic() > self._release_retry_t and self._head_parked(view):
+                self._release_retry_t = time.monotonic() + JOB_RETRY_S
+                self._send_empty_job(self.params.config.tray.tray_spec())
+            return
+        if seq in self._in_flight:
+            return  # the picture is still being taken or analysed: the tray waits for it
+        self._close_passed(seq)
         pending = self._pending.pop(seq, None)
         if pending is None:
-            if seq in self._captures.queue or self._capture_in_progress(seq):
-                return  # the picture is still being analysed: wait for it
             reason = self._failed_captures.pop(seq, "no picture of this tray (taken before the host started?)")
             info = host_alarm("NO_PICTURE")
             self.records.raise_alarm("host", info.code, info.name, info.text.format(capture=seq))
@@ -293,16 +332,20 @@ class Line:
             tray_id = self.records.new_tray(spec_name=spec.name, rows=spec.rows, cols=spec.cols, capture_seq=seq,
                                             captured_t_s=time.time(), method="none", path_order="none")
             pending = Pending(tray_id, seq, spec, [])
+            self._handled.append(seq)
             self.work = Work(pending, TrayLedger([]), note=reason, close_reason=reason)
             self._start_round(self.work, view, cells=[])
             return
+        self._handled.append(seq)
         self.work = Work(pending, TrayLedger(pending.decisions))
         self._start_round(self.work, view, cells=sorted(self.work.ledger.targets))
 
-    def _capture_in_progress(self, seq: int) -> bool:
-        return self._last_capture is not None and seq == self._last_capture and seq not in self._failed_captures
+    def _close_passed(self, seq: int) -> None:
+        """Trays pictured before the one now at the station never reached it (lifted off the belt, say)."""
+        for other in [s for s in self._pending if 0 < (seq - s) & 0xFFFF < 0x8000]:
+            self._close_pending(self._pending.pop(other), f"never reached the work station (capture {seq} came first)")
 
-    def _start_round(self, work: Work, view: PlcView, *, cells: list[int]) -> None:
+    def _start_round(self, work: Work, view: PlcView, *, cells: list[int], replant_only: frozenset[int] = frozenset()) -> None:
         config = self.params.config
         spec = work.pending.spec
         order_kind = config.cull.path_order if ORDER_SUPPORTED else "row-major"
@@ -319,21 +362,26 @@ class Line:
         work.job_row = self.records.stage_job(work.pending.tray_id, work.round_no, job_id=work.job_id, cells=work.order)
         work.phase = "starting"
         work.recorded = set()
+        work.replant_only = frozenset(replant_only)
         self._send_job(work, view)
 
     def _send_job(self, work: Work, view: PlcView) -> None:
         if view.status.job_id_active == work.job_id:
             self._accepted(work, view)  # the PLC already holds it: never send it twice
             return
-        if time.monotonic() < work.next_try_t:
+        if time.monotonic() < work.next_try_t or not self._head_parked(view):
             return
         work.next_try_t = time.monotonic() + JOB_RETRY_S
         spec = work.pending.spec
 
         def send(client) -> CommandResult:
+            if REPLANT_ONLY_SUPPORTED:
+                client.io.write({"replant_mask": frozenset()})
             client.write_job(work.job_id, spec.rows, spec.cols, work.order)
             if ORDER_SUPPORTED:
                 client.write_order(work.order)
+            if REPLANT_ONLY_SUPPORTED and work.replant_only:
+                client.io.write({"replant_mask": frozenset(work.replant_only)})
             return client.send_command(Command.START_JOB)
 
         result = self.plc.call("START_JOB", send)
@@ -347,6 +395,16 @@ class Line:
         info = host_alarm("JOB_REFUSED")
         self.records.raise_alarm("host", info.code, info.name, info.text.format(tray=work.pending.tray_id, result=_name(result)))
         self._close_work(work, f"the PLC refused the job: {_name(result)}")
+
+    def _head_parked(self, view: PlcView) -> bool:
+        """The head stands at its park position: the emulated PLC refuses none of a job's first moves then.
+
+        (Its sequencer, started while the head still parks after a held job, can meet a Z still moving; waiting
+        for the park costs a fraction of a second and keeps the bench running.)"""
+        axes = self.params.config.axes
+        status = view.status
+        return (abs(status.z_mm) < PARK_TOLERANCE_MM and abs(status.x_mm - axes.park_x_mm) < PARK_TOLERANCE_MM
+                and abs(status.y_mm - axes.park_y_mm) < PARK_TOLERANCE_MM)
 
     def _verifying(self) -> bool:
         return self.params.config.cull.verify_rounds > 0
@@ -372,6 +430,13 @@ class Line:
             return
         if view.epoch < work.fresh_epoch:
             return  # taken before the job was started
+        if work.phase == "releasing":
+            still_held = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
+            if still_held:
+                self._release(work, view)
+            else:
+                self._finish(work)
+            return
         ours = status.job_id_active == work.job_id
         if ours:
             if view.cells is not None:
@@ -422,8 +487,9 @@ class Line:
         work.ledger.record_check(None)
         self._notify_round(work)
         if holding:
-            self._release(work)
-        self._finish(work)
+            self._release(work, view)
+        else:
+            self._finish(work)
 
     # --- verification ---------------------------------------------------------------------
     def _verify(self, work: Work, view: PlcView) -> None:
@@ -446,12 +512,13 @@ class Line:
                                         tray_id=work.pending.tray_id, round_no=work.round_no + 1, t_s=time.time())
         self._notify_round(work)
         if more:
+            holes = work.ledger.holes() & set(retry)
             work.ledger.start_retry(retry)
             work.round_no += 1
-            self._start_round(work, self.plc.view or view, cells=retry)
+            self._start_round(work, self.plc.view or view, cells=retry,
+                              replant_only=holes if REPLANT_ONLY_SUPPORTED else frozenset())
             return
-        self._release(work)
-        self._finish(work)
+        self._release(work, self.plc.view or view)
 
     def _check_picture(self, work: Work) -> tuple[list[CellDecision] | None, Classified | None]:
         camera = self.verify_camera
@@ -474,31 +541,48 @@ class Line:
             return None, None
         return classified.decisions, classified
 
-    def _release(self, work: Work) -> None:
-        """An empty job lets a held tray go (the PLC's hold_tray_after_job contract)."""
-        spec = work.pending.spec
+    def _release(self, work: Work, view: PlcView | None = None) -> None:
+        """Let a held tray go with an empty job (the PLC's hold_tray_after_job contract), then close its record.
+        Until the PLC accepts, the tray stays in hand in phase 'releasing' and the release is sent again."""
+        work.phase = "releasing"
+        view = view or self.plc.view
+        if view is None or time.monotonic() < work.next_try_t or not self._head_parked(view):
+            return
+        work.next_try_t = time.monotonic() + JOB_RETRY_S
+        try:
+            result = self._send_empty_job(work.pending.spec)
+        except UserError as exc:
+            work.note = f"release of tray {work.pending.tray_id} failed: {exc}; retrying"
+            return
+        if result == CommandResult.ACCEPTED:
+            self._finish(work)
+        else:
+            work.note = f"the PLC refused to release tray {work.pending.tray_id}: {_name(result)}; retrying"
+
+    def _send_empty_job(self, spec: TraySpec) -> CommandResult:
         job_id = self.records.next_counter("job_id", modulo=2**32)
 
         def send(client) -> CommandResult:
+            if REPLANT_ONLY_SUPPORTED:
+                client.io.write({"replant_mask": frozenset()})
             client.write_job(job_id, spec.rows, spec.cols, [])
             return client.send_command(Command.START_JOB)
 
-        try:
-            result = self.plc.call("release", send)
-        except UserError as exc:
-            self._note(f"release of tray {work.pending.tray_id} failed: {exc}")
-            return
-        if result != CommandResult.ACCEPTED:
-            self._note(f"the PLC refused to release tray {work.pending.tray_id}: {_name(result)}")
+        return self.plc.call("release", send)
 
     def _notify_round(self, work: Work) -> None:
+        """Tell an observer (the demo's scorer) that a round ended; whatever it does never disturbs the line."""
         if self.on_round is None:
             return
-        self.on_round({
+        info = {
             "tray_id": work.pending.tray_id, "capture_seq": work.pending.capture_seq, "round": work.round_no,
             "job_id": work.job_id, "targets": sorted(work.ledger.targets),
             "outcomes": work.ledger.outcomes(work.round_no),
-        })
+        }
+        try:
+            self.on_round(info)
+        except Exception as exc:  # noqa: BLE001 - an observer's failure is its own
+            self._note(f"round observer failed: {exc}")
 
     # --- closing a tray ---------------------------------------------------------------------
     def _summary(self, work: Work) -> TraySummary:
@@ -518,6 +602,7 @@ class Line:
             self.records.close_tray(work.pending.tray_id, self._summary(work))
         work.phase = "done"
         self.work = None
+        self._fresh_epoch = self.plc.epoch
         self.trays_done += 1
         self.on_change()
 
@@ -528,6 +613,7 @@ class Line:
         self.records.close_tray(work.pending.tray_id, self._summary(work), status="closed", reason=reason)
         work.phase = "done"
         self.work = None
+        self._fresh_epoch = self.plc.epoch
         self.on_change()
 
     def _close_pending(self, pending: Pending, reason: str) -> None:
@@ -540,6 +626,9 @@ class Line:
     # --- restart ------------------------------------------------------------------------------
     def _restore(self) -> None:
         """Open trays from the records: pictured ones wait for the station; one with a job is followed."""
+        for tray in reversed(self.records.recent_trays(self._handled.maxlen)):
+            if tray["status"] != "open" and tray["capture_seq"]:
+                self._handled.append(tray["capture_seq"])
         for tray in self.records.open_trays():
             spec = parse_tray_spec(f"{tray['rows']}x{tray['cols']}").replace(name=tray["spec"])
             decisions = [
@@ -554,6 +643,7 @@ class Line:
                 self._close_pending(pending, "another tray was in hand when the host stopped")
                 continue
             work = Work(pending, TrayLedger(decisions))
+            self._handled.append(pending.capture_seq)
             for job in jobs[:-1]:
                 done = {op["idx"] for op in self.records.operations(tray["id"]) if op["round"] == job["round"]}
                 work.ledger.record_job(PlcCellResults(frozenset(done), frozenset(), frozenset()))

@@ -8,8 +8,9 @@ exponential backoff; the PLC's state after the reconnect is the truth the line r
 A PLC whose heartbeat stops changing (stopped scanning, frozen adapter) counts as down too.
 
 Commands go through the bus client's sequence-number handshake (a write is never repeated).
-The e-stop has its own connection where the transport allows one (Modbus TCP), so it goes
-out at once even while another command waits for its acknowledgement.
+Where the transport allows a second connection (Modbus TCP), the heartbeat and the e-stop use
+it, from their own thread: a command waiting for its acknowledgement, or a busy host CPU
+stalling the reading loop, then never starves the PLC's watchdog, and an e-stop goes out at once.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from host.links import Backoff, LinkHealth
 from host.records import Records
 
 PLC_STALL_S = 2.0  # no plc_heartbeat change for this long: the PLC is not scanning
+SIDE_BEAT_S = 0.02  # heartbeat period on the side connection (an emulator at factor N counts N x faster)
 
 
 class PlcUnavailable(UserError):
@@ -71,7 +73,7 @@ class PlcLink:
         self._heartbeat_every_s = heartbeat_every_s
         self._backoff = Backoff(first_s=0.1, max_s=reconnect_max_s)
         self._client = None
-        self._estop_client = None
+        self._side = None
         self._client_lock = threading.RLock()
         self._view: PlcView | None = None
         self._changed = threading.Condition()
@@ -80,6 +82,8 @@ class PlcLink:
         self._epoch = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._beater: threading.Thread | None = None
+        self._side_lock = threading.Lock()
         self._last_beat = 0.0
         self._slow_due = 0.0
         self._estop_pending = False
@@ -91,12 +95,15 @@ class PlcLink:
             self._stop.clear()
             self._thread = threading.Thread(target=self._run, name="plc-link", daemon=True)
             self._thread.start()
+            self._beater = threading.Thread(target=self._beat_loop, name="plc-heartbeat", daemon=True)
+            self._beater.start()
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5)
-            self._thread = None
+        for thread in (self._thread, self._beater):
+            if thread is not None:
+                thread.join(5)
+        self._thread = self._beater = None
         with self._client_lock:
             self._drop_client()
 
@@ -164,14 +171,15 @@ class PlcLink:
         from host.bus import BusError
 
         self._estop_pending = True
-        client = self._estop_client
-        if client is not None:
-            try:
-                client.set_estop(True)
-                self._estop_pending = False
-                return
-            except BusError:
-                pass
+        with self._side_lock:
+            client = self._side
+            if client is not None:
+                try:
+                    client.set_estop(True)
+                    self._estop_pending = False
+                    return
+                except BusError:
+                    pass
         self.call("ESTOP", lambda c: c.set_estop(True))
         self._estop_pending = False
 
@@ -209,14 +217,14 @@ class PlcLink:
             self._mark_down(str(exc))
             self._stop.wait(self._backoff.next_delay_s())
             return False
-        estop_client = None
+        side = None
         if self.url.startswith("modbus-tcp://"):
             try:
-                estop_client = self._connect(self.url, check=False)
+                side = self._connect(self.url, check=False)
             except (UserError, TypeError):
-                estop_client = None
-        with self._client_lock:
-            self._client, self._estop_client = client, estop_client
+                side = None
+        with self._client_lock, self._side_lock:
+            self._client, self._side = client, side
             self._connections += 1
             self._last_beat = 0.0
             self._slow_due = 0.0
@@ -236,7 +244,7 @@ class PlcLink:
             client = self._client
             if client is None:
                 return
-            if now - self._last_beat >= self._heartbeat_every_s:
+            if self._side is None and now - self._last_beat >= self._heartbeat_every_s:
                 client.heartbeat()
                 self._last_beat = now
             status = client.read_status()
@@ -260,6 +268,24 @@ class PlcLink:
             self._readings += 1
             self._changed.notify_all()
 
+    def _beat_loop(self) -> None:
+        """The heartbeat over the side connection; without one the reading loop beats instead."""
+        from host.bus import BusError
+
+        while not self._stop.wait(SIDE_BEAT_S):
+            with self._side_lock:
+                side = self._side
+                if side is None:
+                    continue
+                try:
+                    side.heartbeat()
+                except BusError:
+                    self._side = None  # the reading loop beats until the next reconnection
+                    try:
+                        side.close()
+                    except Exception:  # noqa: BLE001 - a dead link may fail to close
+                        pass
+
     def _lost(self, error: str) -> None:
         with self._client_lock:
             self._drop_client()
@@ -274,13 +300,14 @@ class PlcLink:
             self._changed.notify_all()
 
     def _drop_client(self) -> None:
-        for client in (self._client, self._estop_client):
-            if client is not None:
-                try:
-                    client.close()
-                except Exception:  # noqa: BLE001 - a dead link may fail to close; it is dropped either way
-                    pass
-        self._client = self._estop_client = None
+        with self._side_lock:
+            for client in (self._client, self._side):
+                if client is not None:
+                    try:
+                        client.close()
+                    except Exception:  # noqa: BLE001 - a dead link may fail to close; it is dropped either way
+                        pass
+            self._client = self._side = None
 
 
 def _is_link_failure(exc: Exception) -> bool:

@@ -301,6 +301,9 @@ class Records:
             raise RecordsError(f"no tray {tray_id} in the records")
         return rows[0]
 
+    def recent_trays(self, limit: int = 64) -> list[dict]:
+        return self._query("SELECT * FROM trays ORDER BY id DESC LIMIT ?", (limit,))
+
     def open_trays(self) -> list[dict]:
         """Trays whose work was not finished or closed: a restarted host resumes or closes these."""
         return self._query("SELECT * FROM trays WHERE status = 'open' ORDER BY id")
@@ -621,6 +624,7 @@ def _tray_figures(tray: dict, class_counts: dict[str, int]) -> dict:
     tray_s = (tray["work_s"] or 0.0) + (tray["verify_s"] or 0.0) if tray["work_s"] is not None else None
     return {
         "tray_id": tray["id"],
+        "capture_seq": tray["capture_seq"],
         "spec": tray["spec"],
         "cells": cells,
         "status": tray["status"],

@@ -53,10 +53,14 @@ class HostService:
     def __init__(self, config: MachineConfig, *, plc_url: str, camera_source: str | None = None,
                  model_path: str | None = None, db_path: str | None = None, verify_camera_source: str | None = None,
                  image_dir: str | None = None, on_round=None):
-        self.base_config = config
-        self.plc_url = plc_url
+        from core.typedconfig import build
+
+        # what the service was started with is what the operator sees as configured (and may change)
         self.camera_source = camera_source or config.camera.source
         self.verify_camera_source = config.host.verify_camera if verify_camera_source is None else verify_camera_source
+        self.base_config = build(MachineConfig, {"camera": {"source": self.camera_source},
+                                                 "host": {"verify_camera": self.verify_camera_source}}, base=config)
+        self.plc_url = plc_url
         self.model_path = model_path
         self.db_path = db_path or config.host.db_path
         self.image_dir = image_dir or config.host.image_dir
@@ -299,6 +303,8 @@ def _machine(view) -> dict:
     return {
         "state": getattr(status.state, "name", str(status.state)),
         "auto": isinstance(status.state, State) and status.state.is_auto,
+        # the bus has no homed flag: BOOT and HOMING are unhomed, and so is an alarm that lost the position
+        "homed": status.state not in (State.BOOT, State.HOMING, State.ESTOP) and (alarm is None or alarm.position_trusted),
         "alarm": {"code": status.alarm_code, "name": alarm.name if alarm else f"UNKNOWN_{status.alarm_code}",
                   "text": alarm.text if alarm else "", "clear": alarm.clear if alarm else ""},
         "x_mm": round(status.x_mm, 2), "y_mm": round(status.y_mm, 2), "z_mm": round(status.z_mm, 2),

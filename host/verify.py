@@ -44,6 +44,7 @@ class PlcCellResults:
 class _Round:
     targets: frozenset[int]
     outcomes: dict[int, str] = field(default_factory=dict)
+    plc_replant_failed: frozenset[int] = frozenset()
     check: frozenset[int] | None = None  # cells the re-image after this round finds unqualified; None: no picture
 
 
@@ -67,6 +68,7 @@ class TrayLedger:
         """The PLC's results for the current round's job; returns each target's outcome."""
         current = self.rounds[-1]
         current.outcomes = {i: results.outcome(i) for i in sorted(current.targets)}
+        current.plc_replant_failed = frozenset(i for i, o in current.outcomes.items() if o == "replant_failed")
         return dict(current.outcomes)
 
     def record_check(self, decisions: Iterable[CellDecision] | None) -> dict[int, str]:
@@ -93,6 +95,12 @@ class TrayLedger:
         if current.check is not None:
             return current.check
         return frozenset(i for i, o in current.outcomes.items() if o != "ok")
+
+    def holes(self) -> frozenset[int]:
+        """Cells whose plug the last job pulled but which got no seedling (the PLC's REPLANT_FAILED: lost on the
+        way): an empty cavity, to be replanted without a cull. A seedling only the camera saw fall stays a cull."""
+        current = self.rounds[-1]
+        return frozenset(i for i in current.plc_replant_failed if current.outcomes.get(i) == "replant_failed")
 
     def start_retry(self, targets: Iterable[int]) -> None:
         self.rounds.append(_Round(frozenset(targets)))

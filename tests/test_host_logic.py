@@ -138,3 +138,12 @@ def test_a_tray_with_nothing_to_cull_scores_none():
     ledger.record_job(_results(set()))
     ledger.record_check(_decisions(set()))
     assert ledger.first_pass().q_pct is None and ledger.retry_targets() == set()
+
+
+def test_holes_are_plc_replant_failures_not_camera_ones():
+    ledger = TrayLedger(_decisions({1, 2, 3}))
+    ledger.record_job(_results({1, 2, 3}, replant_failed={2}))
+    # the camera finds 2 (empty cavity) and 3 (a seedling fallen over) unqualified
+    ledger.record_check(_decisions({2, 3}))
+    assert ledger.retry_targets() == {2, 3}
+    assert ledger.holes() == {2}  # only the PLC's lost replant left an empty cavity; 3 still holds a plug

@@ -1,0 +1,400 @@
+"""`cullreplant demo`: the emulator (Modbus TCP + bench camera on 127.0.0.1), the host and the dashboard together.
+
+The emulator runs as its own process, exactly as `cullreplant emulator` would, so the host
+shares nothing with it but the bus and the camera; the demo only adds the scoring: it reads
+the bench world's truth through the lab HTTP interface (never used by the host) to say how
+well the line did, per tray and in total.
+
+    cullreplant demo                                   # trays keep flowing until Ctrl-C
+    cullreplant demo --headless --trays 10 --tray 50 --speed-factor 0 --seed 1 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+from core.errors import UserError
+from cullreplant.commands.common import add_config_option
+
+CLASS_NAMES = ("empty", "weak", "healthy")
+READY_TIMEOUT_S = 90.0
+
+
+class DemoError(UserError):
+    """The demo could not run; the message says which part failed."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--headless", action="store_true", help="no dashboard; with --trays, exit after the summary")
+    parser.add_argument("--trays", type=int, default=0, metavar="N", help="run N trays, then stop (0: until Ctrl-C)")
+    parser.add_argument("--tray", metavar="SPEC", help="tray spec (preset hole count or ROWSxCOLS; default tray.spec)")
+    parser.add_argument("--speed-factor", type=float, metavar="F",
+                        help="emulated time: 1 real time, N faster, 0 as fast as possible (default: 1, headless 0)")
+    parser.add_argument("--seed", type=int, default=1, metavar="S", help="seed of the bench world and pick physics")
+    parser.add_argument("--path-order", choices=("row-major", "optimized"), help="job order (default cull.path_order)")
+    parser.add_argument("--verify-rounds", type=int, metavar="N", help="re-image and retry rounds (default cull.verify_rounds)")
+    parser.add_argument("--workdir", metavar="DIR", help="keep records, images and logs here (default: a temporary folder)")
+    parser.add_argument("--timeout-s", type=float, default=1800.0, metavar="S", help="give up after S seconds of wall time")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_config_option(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from core.config import load_config
+
+    if args.trays < 0:
+        raise DemoError(f"--trays {args.trays}: give 0 (until stopped) or a number of trays")
+    if args.headless and not args.trays:
+        raise DemoError("--headless needs --trays N (there is no dashboard to stop it from)")
+    speed = args.speed_factor if args.speed_factor is not None else (0.0 if args.headless else 1.0)
+    base = load_config(args.config)
+    overrides: dict = {"plc": {"speed_factor": speed, "seed": args.seed}, "cull": {}}
+    if args.tray:
+        overrides["tray"] = {"spec": args.tray}
+    if args.path_order:
+        overrides["cull"]["path_order"] = args.path_order
+    if args.verify_rounds is not None:
+        overrides["cull"]["verify_rounds"] = args.verify_rounds
+    config = load_config(args.config, overrides=overrides)
+    # closed-loop verification needs the PLC to keep the tray at the station after each job
+    config = load_config(args.config, overrides=overrides | {
+        "plc": overrides["plc"] | {"hold_tray_after_job": config.cull.verify_rounds > 0 or base.plc.hold_tray_after_job}})
+    workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="cullreplant-demo-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    demo = Demo(config, workdir, trays=args.trays, speed=speed, seed=args.seed, headless=args.headless,
+                quiet=args.json)
+    stopping = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.set())
+    try:
+        demo.start()
+        demo.run(stopping, timeout_s=args.timeout_s)
+        summary = demo.summary()
+    finally:
+        demo.stop()
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        print(summary_text(summary))
+    return 0
+
+
+class Demo:
+    def __init__(self, config, workdir: Path, *, trays: int, speed: float, seed: int, headless: bool, quiet: bool):
+        self.config = config
+        self.workdir = workdir
+        self.trays = trays
+        self.speed = speed
+        self.seed = seed
+        self.headless = headless
+        self.quiet = quiet
+        self.emulator: subprocess.Popen | None = None
+        self.service = None
+        self.dashboard = None
+        self.lab: LabClient | None = None
+        self.rounds: dict[int, dict] = {}  # capture_seq -> truth after the first job (for first-pass scoring)
+        self._supply_next_t = 0.0
+        self._log = None
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            print(f"demo: {text}", flush=True)
+
+    # --- start and stop ---------------------------------------------------------------------
+    def start(self) -> None:
+        from cullreplant.commands.host import start_dashboard
+        from host.service import HostService
+
+        config_path = self.workdir / "machine.toml"
+        config_path.write_text(self.config.to_toml())
+        modbus_port, lab_port = free_port(), free_port()
+        command = [sys.executable, "-m", "cullreplant", "emulator", "--config", str(config_path),
+                   "--modbus-tcp", f"127.0.0.1:{modbus_port}", "--lab-http", f"127.0.0.1:{lab_port}",
+                   "--speed-factor", f"{self.speed:g}", "--seed", str(self.seed)]
+        if self.trays:
+            command += ["--trays", str(self.trays)]
+        self._log = (self.workdir / "emulator.log").open("w")
+        self.emulator = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=self._log, text=True,
+                                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        self._wait_ready()
+        self.lab = LabClient(f"http://127.0.0.1:{lab_port}")
+        capture = f"snapshot+http://127.0.0.1:{lab_port}/captures/{{capture_seq}}.jpg"
+        verify = self.lab.work_station_source()
+        if not verify and self.config.cull.verify_rounds:
+            self.say("the bench camera has no work-station view yet: verification uses the PLC's per-cell results only")
+        self.service = HostService(
+            self.config, plc_url=f"modbus-tcp://127.0.0.1:{modbus_port}", camera_source=capture,
+            verify_camera_source=verify, db_path=str(self.workdir / "records.db"), image_dir=str(self.workdir / "images"),
+            on_round=self._on_round,
+        ).start()
+        self.say(f"emulator on modbus-tcp://127.0.0.1:{modbus_port} and {self.lab.url} (speed factor {self.speed:g}); "
+                 f"host records in {self.workdir}; classifier: {self.service.analyser.note}")
+        if not self.headless:
+            self.dashboard = start_dashboard(self.service, self.config)
+
+    def _wait_ready(self) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        lines = []
+        while time.monotonic() < deadline:
+            line = self.emulator.stdout.readline()
+            if not line:
+                break
+            lines.append(line.rstrip())
+            if line.strip() == "ready":
+                threading.Thread(target=self._drain, daemon=True).start()
+                return
+        self.emulator.kill()
+        log = (self.workdir / "emulator.log").read_text()[-2000:]
+        raise DemoError(f"the emulator did not start: {' / '.join(lines[-5:])} {log.strip()}".strip())
+
+    def _drain(self) -> None:
+        for _ in self.emulator.stdout:
+            pass
+
+    def stop(self) -> None:
+        if self.dashboard is not None:
+            self.dashboard.stop()
+        if self.service is not None:
+            self.service.stop()
+        if self.emulator is not None and self.emulator.poll() is None:
+            self.emulator.send_signal(signal.SIGTERM)
+            try:
+                self.emulator.wait(20)
+            except subprocess.TimeoutExpired:
+                self.emulator.kill()
+                self.emulator.wait(5)
+        if self._log is not None:
+            self._log.close()
+
+    # --- running ------------------------------------------------------------------------------
+    def run(self, stopping: threading.Event, *, timeout_s: float) -> None:
+        service = self.service
+        deadline = time.monotonic() + timeout_s
+        self._wait(lambda: service.plc.health.ok, 30, "the host could not reach the emulator's PLC")
+        self._command("home")
+        self._wait(lambda: _state(service) == "IDLE", 120, "the machine did not finish homing")
+        self._command("auto_on")
+        self.say("homed; auto on: trays flowing" + (f" ({self.trays})" if self.trays else " (Ctrl-C to stop)"))
+        reported = 0
+        while not stopping.is_set():
+            if self.emulator.poll() is not None:
+                raise DemoError(f"the emulator stopped (exit {self.emulator.returncode}); see {self.workdir / 'emulator.log'}")
+            self._operator()
+            done = service.line.trays_done
+            if done > reported:
+                reported = done
+                self.say(f"tray {done}{'/' + str(self.trays) if self.trays else ''} done")
+            if self.trays and done >= self.trays and self._all_left():
+                break
+            if time.monotonic() > deadline:
+                raise DemoError(f"{done} of {self.trays} trays done after {timeout_s:g} s; see {self.workdir}")
+            stopping.wait(0.2)
+        try:
+            service.command("auto_off", user="demo")
+        except UserError:
+            pass
+
+    def _operator(self) -> None:
+        """What the operator by the machine does in the demo: put a fresh supply tray in place when asked."""
+        view = self.service.plc.view
+        if view is None or view.status.alarm_name not in ("SUPPLY_EXHAUSTED", "SUPPLY_WRONG_SIZE"):
+            return
+        if time.monotonic() < self._supply_next_t:
+            return
+        self._supply_next_t = time.monotonic() + 2.0
+        self.lab.post("/lab/supply/replace", {})
+        answer = self.service.command("supply_replaced", user="demo operator")
+        self.say(f"supply tray replaced ({answer['result']})")
+
+    def _all_left(self) -> bool:
+        return len(self.lab.get("/lab/score")["trays"]) >= self.trays
+
+    def _command(self, name: str) -> None:
+        answer = self.service.command(name, user="demo")
+        if not answer["ok"]:
+            raise DemoError(f"{name}: {answer['message']}")
+
+    def _wait(self, predicate, timeout_s: float, message: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise DemoError(message)
+            time.sleep(0.05)
+
+    def _on_round(self, info: dict) -> None:
+        """After each job round: keep the truth after the first job (the paper's open-loop result)."""
+        if info["round"] != 0 or self.lab is None:
+            return
+        tray_id = self.lab.tray_of_capture(info["capture_seq"])
+        if tray_id is not None:
+            self.rounds[info["capture_seq"]] = self.lab.get(f"/lab/trays/{tray_id}")
+
+    # --- the summary --------------------------------------------------------------------------
+    def summary(self) -> dict:
+        return build_summary(self.service.records, self.lab, self.rounds, self.config.cull.classes)
+
+
+def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> dict:
+    """Per tray and in total: truth vs predictions, first-pass and verified Q (truth-scored), H, times."""
+    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] in ("done", "closed")}
+    captures = {c["number"]: c["tray_id"] for c in lab.get("/captures")}
+    predictions: dict[int, list[str]] = {}
+    world_of: dict[int, int] = {}
+    for seq, tray in host_trays.items():
+        world_id = captures.get(seq)
+        cells = records.cells(tray["tray_id"], 0)
+        if world_id is None or not cells:
+            continue
+        world_of[seq] = world_id
+        predictions[world_id] = [c["cls"] for c in cells]
+    scored = {s["tray_id"]: s for s in lab.post("/lab/score", {"predictions": predictions})["trays"]}
+    rows = []
+    for seq, world_id in sorted(world_of.items()):
+        if world_id not in scored:
+            continue
+        truth = lab.get(f"/lab/trays/{world_id}")
+        rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id], predictions[world_id],
+                              cull_classes))
+    return {"trays": rows, "totals": _totals(rows)}
+
+
+def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicted: list[str], cull_classes) -> dict:
+    from core.metrics import CullCounts
+
+    intake = [c["intake"] for c in truth["cells"]]
+    counts = _first_pass(first or truth, cull_classes)
+    return {
+        "tray": host["tray_id"],
+        "world_tray": truth["tray_id"],
+        "spec": host["spec"],
+        "cells": len(intake),
+        "truth": {k: intake.count(k) for k in CLASS_NAMES},
+        "predicted": {k: predicted.count(k) for k in CLASS_NAMES},
+        "classification_accuracy_pct": score["accuracy_pct"],
+        "culled": counts.failed_cells - counts.not_culled,
+        "replanted": counts.failed_cells - counts.not_culled - counts.replant_failed,
+        "not_culled": counts.not_culled,
+        "replant_failed": counts.replant_failed,
+        "Q1_pct": counts.q1_pct,
+        "Q2_pct": counts.q2_pct,
+        "Q_pct": counts.q_pct,
+        "Q_verified_pct": CullCounts(score["failed_cells"], score["not_culled"], score["replant_failed"]).q_pct,
+        "H_pct": score["h_pct"],
+        "cycle_s_mean": host["cycle_s_mean"],
+        "tray_s_mean": host["tray_s"],
+        "rounds": host["rounds"],
+        "status": host["status"],
+    }
+
+
+def _first_pass(truth: dict, cull_classes):
+    """The paper's counts from the world's truth right after the first job (before any retry)."""
+    from core.metrics import CullCounts
+
+    failed = not_culled = replant_failed = 0
+    for cell in truth["cells"]:
+        if cell["intake"] not in cull_classes:
+            continue
+        failed += 1
+        if cell["original_plug"]:
+            not_culled += 1
+        elif cell["now"] != "healthy":
+            replant_failed += 1
+    return CullCounts(failed, not_culled, replant_failed)
+
+
+def _totals(rows: list[dict]) -> dict:
+    """Counts summed; percentages and times as the paper's 'Average' (mean of per-tray values)."""
+    from core.metrics import accuracy_pct, mean_pct
+
+    cells = sum(r["cells"] for r in rows)
+    correct = sum(r["classification_accuracy_pct"] * r["cells"] / 100 for r in rows if r["classification_accuracy_pct"] is not None)
+    totals = {"trays": len(rows), "cells": cells}
+    for key in ("truth", "predicted"):
+        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASS_NAMES}
+    totals["classification_accuracy_pct"] = accuracy_pct(round(correct), cells)
+    for key in ("culled", "replanted", "not_culled", "replant_failed"):
+        totals[key] = sum(r[key] for r in rows)
+    for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"):
+        totals[key] = mean_pct(r[key] for r in rows)
+    return totals
+
+
+def summary_text(summary: dict) -> str:
+    t = summary["totals"]
+    lines = [f"{'tray':>5} {'cells':>5} {'acc%':>6} {'S':>3} {'S1':>3} {'S2':>3} {'Q1%':>6} {'Q2%':>6} {'Q%':>6} "
+             f"{'Qver%':>6} {'H%':>6} {'cycle_s':>7} {'tray_s':>7}"]
+    for r in summary["trays"]:
+        s = r["culled"] + r["not_culled"]
+        lines.append(f"{r['tray']:>5} {r['cells']:>5} {_f(r['classification_accuracy_pct'])} {s:>3} {r['not_culled']:>3} "
+                     f"{r['replant_failed']:>3} {_f(r['Q1_pct'])} {_f(r['Q2_pct'])} {_f(r['Q_pct'])} {_f(r['Q_verified_pct'])} "
+                     f"{_f(r['H_pct'])} {_f(r['cycle_s_mean'], 7)} {_f(r['tray_s_mean'], 7)}")
+    lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} %, "
+                 f"Q1 {_f(t['Q1_pct'], 0)} %, Q2 {_f(t['Q2_pct'], 0)} %, Q {_f(t['Q_pct'], 0)} %, "
+                 f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
+    return "\n".join(lines)
+
+
+def _f(value, width: int = 6) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:>{width}.2f}"
+
+
+def _state(service) -> str | None:
+    view = service.plc.view
+    return getattr(view.status.state, "name", None) if view is not None else None
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class LabClient:
+    """The bench's lab interface (JSON over HTTP): truth and scores, for the demo's summary only."""
+
+    def __init__(self, url: str, timeout_s: float = 30.0):
+        self.url = url
+        self.timeout_s = timeout_s
+
+    def get(self, path: str):
+        return self._call(urllib.request.Request(self.url + path))
+
+    def post(self, path: str, body: dict):
+        request = urllib.request.Request(self.url + path, data=json.dumps(body).encode(), method="POST",
+                                         headers={"Content-Type": "application/json"})
+        return self._call(request)
+
+    def _call(self, request):
+        try:
+            with urllib.request.urlopen(request, timeout=self.timeout_s) as response:
+                return json.loads(response.read())
+        except urllib.error.HTTPError as exc:
+            raise DemoError(f"lab interface {request.full_url}: HTTP {exc.code} {exc.read()[:200]!r}") from None
+        except (urllib.error.URLError, OSError) as exc:
+            raise DemoError(f"lab interface {request.full_url}: {exc}") from None
+
+    def tray_of_capture(self, capture_seq: int) -> int | None:
+        for capture in self.get("/captures"):
+            if capture["number"] == capture_seq:
+                return capture["tray_id"] or None
+        return None
+
+    def work_station_source(self) -> str:
+        """The bench camera's view of the work station ({capture_seq}: that tray), if it has one."""
+        if "/station.jpg" in self.get("/").get("camera", {}):
+            return f"snapshot+{self.url}/station.jpg?capture={{capture_seq}}"
+        return ""

@@ -1,0 +1,51 @@
+"""`cullreplant demo` as a user runs it: the emulator as its own process, the host, the summary scripts read."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+TOTAL_KEYS = {"trays", "cells", "truth", "predicted", "classification_accuracy_pct", "culled", "replanted", "not_culled",
+              "replant_failed", "Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"}
+CLASSES = {"empty", "weak", "healthy"}
+
+
+@pytest.mark.slow
+def test_headless_demo_prints_the_documented_summary(cli, tmp_path):
+    result = cli("demo", "--headless", "--trays", "2", "--tray", "21", "--speed-factor", "10", "--seed", "3", "--json",
+                 "--workdir", str(tmp_path), timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(result.stdout)
+    totals = summary["totals"]
+    assert set(totals) == TOTAL_KEYS
+    assert totals["trays"] == 2 and len(summary["trays"]) == 2 and totals["cells"] == 42
+    for tray in summary["trays"]:
+        assert TOTAL_KEYS - {"trays"} <= set(tray)
+        assert set(tray["truth"]) == CLASSES and sum(tray["truth"].values()) == tray["cells"] == 21
+        assert sum(tray["predicted"].values()) == 21
+        # the paper's counts hold together: S = culled + not culled, replanted = culled - replant failures
+        assert tray["replanted"] == tray["culled"] - tray["replant_failed"]
+        s = tray["culled"] + tray["not_culled"]
+        assert s == tray["truth"]["empty"] + tray["truth"]["weak"]
+        if s:
+            assert tray["Q_pct"] == pytest.approx(100 * (s - tray["not_culled"] - tray["replant_failed"]) / s)
+            assert tray["Q_verified_pct"] >= tray["Q_pct"] - 1e-9 or tray["rounds"] > 1
+    assert totals["truth"] == {k: sum(t["truth"][k] for t in summary["trays"]) for k in CLASSES}
+    assert totals["classification_accuracy_pct"] >= 90
+    # the host's own records of the run are in the work folder
+    assert (tmp_path / "records.db").exists() and (tmp_path / "emulator.log").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--trays", "-1"], "--trays -1"),
+        (["--headless"], "--headless needs --trays N"),
+        (["--headless", "--trays", "1", "--tray", "51"], "no preset with 51 holes"),
+    ],
+)
+def test_demo_refuses_bad_input_in_one_line(cli, args, message):
+    result = cli("demo", *args, timeout=120)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
