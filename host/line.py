@@ -609,7 +609,7 @@ class Line:
     def _close_work(self, work: Work, reason: str) -> None:
         if work.job_row is not None and work.phase != "done":
             self.records.update_job(work.job_row, status="abandoned", result=reason[:200])
-        work.ledger.record_job(PlcCellResults(frozenset(work.recorded), frozenset(), frozenset()))
+        work.ledger.record_job(_results_of(self.records.operations(work.pending.tray_id), work.round_no))
         self.records.close_tray(work.pending.tray_id, self._summary(work), status="closed", reason=reason)
         work.phase = "done"
         self.work = None
@@ -644,14 +644,16 @@ class Line:
                 continue
             work = Work(pending, TrayLedger(decisions))
             self._handled.append(pending.capture_seq)
+            operations = self.records.operations(tray["id"])
             for job in jobs[:-1]:
-                done = {op["idx"] for op in self.records.operations(tray["id"]) if op["round"] == job["round"]}
-                work.ledger.record_job(PlcCellResults(frozenset(done), frozenset(), frozenset()))
-                work.ledger.record_check(None)
-                work.ledger.start_retry(jobs[job["round"] + 1]["cells"])
+                following = jobs[job["round"] + 1]["cells"]
+                work.ledger.record_job(_results_of(operations, job["round"]))
+                stored = {c["idx"]: c["outcome"] for c in self.records.cells(tray["id"], job["round"]) if c["outcome"]}
+                work.ledger.restore(stored, following)
+                work.ledger.start_retry(following)
             last = jobs[-1]
             work.round_no, work.job_row, work.job_id, work.order = last["round"], last["id"], last["job_id"], last["cells"]
-            work.recorded = {op["idx"] for op in self.records.operations(tray["id"]) if op["round"] == last["round"]}
+            work.recorded = set(_results_of(operations, last["round"]).done)
             work.phase = "running" if last["status"] == "accepted" else "starting"
             if last["status"] in ("done", "stopped", "abandoned", "refused"):
                 work.phase = "running"
@@ -697,6 +699,16 @@ class Line:
         with self._lock:
             return [{"tray_id": p.tray_id, "capture_seq": p.capture_seq, "cull": len([d for d in p.decisions if d.cull])}
                     for p in self._pending.values()]
+
+
+def _results_of(operations: list[dict], round_no: int) -> PlcCellResults:
+    """The PLC's per-cell results of one round as the records kept them (one operation per cell worked)."""
+    ops = [op for op in operations if op["round"] == round_no]
+    return PlcCellResults(
+        frozenset(op["idx"] for op in ops),
+        frozenset(op["idx"] for op in ops if op["cull_ok"] == 0),
+        frozenset(op["idx"] for op in ops if op["cull_ok"] == 1 and op["replant_ok"] == 0),
+    )
 
 
 def _plc_seconds(view: PlcView) -> float:

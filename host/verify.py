@@ -89,6 +89,12 @@ class TrayLedger:
                 current.outcomes[index] = "replant_failed"
         return dict(current.outcomes)
 
+    def restore(self, outcomes: Mapping[int, str], check: Iterable[int] | None) -> None:
+        """A past round as the records hold it (a restarted host rebuilding its ledger)."""
+        current = self.rounds[-1]
+        current.outcomes.update({i: o for i, o in outcomes.items() if i in current.targets})
+        current.check = None if check is None else frozenset(check)
+
     def retry_targets(self) -> frozenset[int]:
         """What the next round must work: what the last check found, or without a check the PLC's failures."""
         current = self.rounds[-1]
