@@ -1,16 +1,27 @@
-"""Bus figures on loopback: Modbus TCP round trip, job hand-over, status polling rate, CANopen SDO latency.
+"""Bus figures against `cullreplant emulator` as its own process (the real PlcRuntime over the bench world):
+Modbus TCP round trip, job hand-over to acceptance, status polling rate, CANopen SDO latency.
 
-The servers, binding and host clients are the real ones; behind the binding stands the real
-PlcRuntime when it is built, else the tests' runtime facade (tests/plc_double.py), which is named
-in the figures ("backend") so they are never mistaken for each other.
+The emulator runs at speed factor 20 to home and bring a tray to the work station and for the job hand-overs
+(each hand-over is stopped with STOP, which leaves the tray at the work station for the next one), then at
+factor 1 (real time, as on the line) for the latency and polling figures. CANopen runs over python-can's
+`serial` interface through a socat pseudo-terminal pair, across the two processes (a pty does not simulate the
+baud rate). The speed factor and the transports are named in the figures.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import queue
+import shutil
+import socket
 import statistics
+import subprocess
 import sys
+import tempfile
+import threading
 import time
-import uuid
+import urllib.request
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,14 +30,15 @@ if str(ROOT) not in sys.path:
 
 from pymodbus.client import ModbusTcpClient  # noqa: E402
 
-from core.contract.vocabulary import Command, State  # noqa: E402
-from host.bus.canopen_master import CanopenIO  # noqa: E402
-from host.bus.client import PlcClient  # noqa: E402
-from host.bus.modbus import tcp_io  # noqa: E402
-from plc_emulator.binding import RuntimeBinding  # noqa: E402
-from plc_emulator.canopen_slave import CanopenSlave  # noqa: E402
-from plc_emulator.modbus_server import ModbusService  # noqa: E402
-from tests.plc_double import PlcDouble  # noqa: E402
+from core.config import load_config  # noqa: E402
+from core.contract.vocabulary import Command, CommandResult, State  # noqa: E402
+from host.bus import connect  # noqa: E402
+
+FAST = 20.0
+_AXES = load_config().axes
+PARK_MM = {"x": _AXES.park_x_mm, "y": _AXES.park_y_mm, "z": 0.0}
+# the CANopen master's heartbeat (wall time) arms the PLC's watchdog; at 20x its default 2 s would be 0.1 s
+CONFIG = "[bus]\nhost_heartbeat_timeout_s = 60.0\n"
 
 
 def _ms(samples: list[float]) -> dict:
@@ -43,38 +55,111 @@ def _timed(action, repeats: int) -> list[float]:
     return out
 
 
+def _port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class _Rig:
+    """socat pty pair + the emulator process; closed in reverse."""
+
+    def __init__(self, folder: Path):
+        self.modbus_port, self.lab_port = _port(), _port()
+        self.procs: list[subprocess.Popen] = []
+        self.can_end = ""
+        args = ["--modbus-tcp", f"127.0.0.1:{self.modbus_port}", "--lab-http", f"127.0.0.1:{self.lab_port}",
+                "--speed-factor", str(FAST)]
+        if shutil.which("socat"):
+            slave, self.can_end = str(folder / "can-slave"), str(folder / "can-master")
+            self.procs.append(subprocess.Popen(["socat", f"pty,raw,echo=0,link={slave}", f"pty,raw,echo=0,link={self.can_end}"],
+                                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            while not (os.path.exists(slave) and os.path.exists(self.can_end)):
+                time.sleep(0.02)
+            args += ["--canopen", f"serial:{slave},5"]
+        (folder / "bench.toml").write_text(CONFIG)
+        self.errors = folder / "emulator.err"
+        with self.errors.open("w") as errors:
+            emulator = subprocess.Popen([sys.executable, "-m", "cullreplant", "emulator", *args, "--config",
+                                         str(folder / "bench.toml")], cwd=ROOT, stdout=subprocess.PIPE, stderr=errors, text=True)
+        self.procs.append(emulator)
+        lines: queue.Queue = queue.Queue()
+        threading.Thread(target=lambda: [lines.put(line) for line in emulator.stdout], daemon=True).start()
+        try:
+            while lines.get(timeout=60).strip() != "ready":
+                pass
+        except queue.Empty:
+            self.close()
+            raise RuntimeError(f"the emulator did not start: {self.errors.read_text()[-2000:]}") from None
+
+    def speed(self, factor: float) -> None:
+        request = urllib.request.Request(f"http://127.0.0.1:{self.lab_port}/lab/speed", method="POST",
+                                         data=json.dumps({"speed_factor": factor}).encode(),
+                                         headers={"Content-Type": "application/json"})
+        urllib.request.urlopen(request, timeout=10).read()
+
+    def close(self) -> None:
+        for proc in reversed(self.procs):
+            proc.terminate()
+            proc.wait(10)
+
+
+def _parked(status) -> bool:
+    axes = PARK_MM
+    return status.state == State.AUTO_WAIT_JOB and all(abs(getattr(status, f"{a}_mm") - axes[a]) < 0.5 for a in axes)
+
+
+def _hand_overs(client, repeats: int) -> list[float]:
+    """Stage a job on the bench world's 5 x 10 tray (every third cell; the whole 64-register mask is written) and
+    start it, timed to the PLC's ACCEPTED; then STOP it (the tray stays at the work station for the next).
+
+    The next job waits until the head is parked: a START_JOB while it parks after a stopped job makes the
+    runtime's scan thread die (InterlockRefused from the sequencer's first XY move; reported to the PLC part)."""
+    times = []
+    for job_id in range(1, repeats + 1):
+        client.wait_for(_parked, timeout_s=60)
+        started = time.perf_counter()
+        result = client.submit_job(job_id, 5, 10, range(0, 50, 3))
+        times.append(time.perf_counter() - started)
+        if result != CommandResult.ACCEPTED:
+            raise RuntimeError(f"job {job_id} refused: {result!r}")
+        client.send_command(Command.STOP)
+    return times
+
+
 def run(quick: bool = False) -> dict:
     n = 200 if quick else 2000
-    plc = PlcDouble()
-    figures: dict = {"backend": "tests/plc_double.py (runtime facade)"}
-    with ModbusService(RuntimeBinding(plc), tcp=("127.0.0.1", 0)) as service:
-        host, port = service.tcp_address
-        raw = ModbusTcpClient(host, port=port, timeout=1, retries=0)
-        raw.connect()
-        read = _ms(_timed(lambda: raw.read_holding_registers(0, count=10, device_id=1), n))
-        figures["modbus_tcp_read10_median_ms"], figures["modbus_tcp_read10_p99_ms"] = read["median"], read["p99"]
-        raw.close()
-        client = PlcClient(tcp_io(f"{host}:{port}"))
-        client.send_command(Command.HOME)
-        client.send_command(Command.AUTO_ON)
-
-        def hand_over():
-            plc._set(state=State.AUTO_WAIT_JOB)
-            client.submit_job(7, 8, 16, range(0, 128, 3))
-
-        job = _ms(_timed(hand_over, max(20, n // 20)))
-        figures["job_submit_to_ack_median_ms"], figures["job_submit_to_ack_p99_ms"] = job["median"], job["p99"]
-        started, polls = time.perf_counter(), 0
-        while time.perf_counter() - started < (0.5 if quick else 2.0):
-            client.read_status()
-            polls += 1
-        figures["status_polls_per_s"] = round(polls / (time.perf_counter() - started))
-        client.close()
-    channel = f"bench-{uuid.uuid4().hex[:6]}"
-    with CanopenSlave(RuntimeBinding(PlcDouble()), interface="virtual", channel=channel, node_id=5):
-        io = CanopenIO("virtual", channel, node=5)
-        sdo = _ms(_timed(lambda: io.node.sdo.upload(0x2103, 0), n // 4))
-        figures["canopen_sdo_read_median_ms"], figures["canopen_sdo_read_p99_ms"] = sdo["median"], sdo["p99"]
-        io.close()
-    figures["canopen_transport"] = "python-can virtual (in-process)"
+    figures: dict = {"backend": "cullreplant emulator process (PlcRuntime + BenchWorld)", "latency_speed_factor": 1.0,
+                     "handover_speed_factor": FAST}
+    with tempfile.TemporaryDirectory() as folder:
+        rig = _Rig(Path(folder))
+        try:
+            url = f"modbus-tcp://127.0.0.1:{rig.modbus_port}"
+            with connect(url) as client:
+                client.send_command(Command.HOME)
+                client.wait_for(lambda s: s.state == State.IDLE, timeout_s=60)
+                client.send_command(Command.AUTO_ON)
+                job = _ms(_hand_overs(client, 10 if quick else 40))
+                figures["job_submit_to_ack_median_ms"], figures["job_submit_to_ack_p99_ms"] = job["median"], job["p99"]
+                client.wait_for(lambda s: s.state == State.AUTO_WAIT_JOB, timeout_s=60)
+                rig.speed(1.0)
+                raw = ModbusTcpClient("127.0.0.1", port=rig.modbus_port, timeout=1, retries=0)
+                raw.connect()
+                read = _ms(_timed(lambda: raw.read_holding_registers(0, count=10, device_id=1), n))
+                figures["modbus_tcp_read10_median_ms"], figures["modbus_tcp_read10_p99_ms"] = read["median"], read["p99"]
+                raw.close()
+                started, polls = time.perf_counter(), 0
+                while time.perf_counter() - started < (0.5 if quick else 2.0):
+                    client.read_status()
+                    polls += 1
+                figures["status_polls_per_s"] = round(polls / (time.perf_counter() - started))
+            if rig.can_end:
+                with connect(f"canopen://serial/{rig.can_end}?node=5") as master:
+                    sdo = _ms(_timed(lambda: master.io.node.sdo.upload(0x2103, 0), n // 4))
+                    figures["canopen_sdo_read_median_ms"], figures["canopen_sdo_read_p99_ms"] = sdo["median"], sdo["p99"]
+                figures["canopen_transport"] = "python-can serial over a socat pty pair (two processes)"
+        except Exception as exc:
+            raise RuntimeError(f"{exc}; emulator stderr: {rig.errors.read_text()[-2000:]}") from exc
+        finally:
+            rig.close()
     return figures

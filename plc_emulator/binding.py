@@ -1,15 +1,19 @@
 """The point map bound onto PlcRuntime: raw point values in and out, the same for Modbus and CANopen.
 
-Everything a bus adapter needs goes through here: reads come from one runtime status
-snapshot, writes are checked against the map's ranges first and then handed to the runtime
-in one go, so a refused request changes nothing. Which status field or runtime call serves
-which point is data (the tables below), not code per point.
+Everything a bus adapter needs goes through here. Reads come from one PlcStatus snapshot;
+writes are checked against the map's ranges first and then handed to the runtime
+(set_parameter, stage_job, command, ...) so that a refused request changes nothing: the
+parameters of a request are put back if a later part of it is refused. Which status field
+or runtime call serves which point is data (READERS and PARAMETERS below), and every point
+of the map must have a source here or the module refuses to load.
 """
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Mapping
+from dataclasses import fields
+from operator import attrgetter
 
 from core.contract.points import (
     BITMAP_REGISTERS,
@@ -23,20 +27,15 @@ from core.contract.points import (
     registers_to_raw,
     table_size,
 )
-from core.contract.vocabulary import Command, CommandResult
+from core.contract.vocabulary import CellResult
+from plc_emulator.runtime import PARAMETERS as RUNTIME_PARAMETERS
+from plc_emulator.runtime import PlcRuntime, Refused
+from plc_emulator.status import PlcInputs, PlcStatus
 
 RawValue = int | frozenset  # a scalar's raw integer, or a bitmap's set of cell indices
+Refusal = Refused  # one refusal type for the map's own checks and the runtime's: kind -> Modbus 02/03/06, SDO aborts
 
-
-class Refusal(Exception):
-    """A write (or read) the PLC refuses; kind is illegal_address | illegal_value | busy (-> Modbus 02/03/06, SDO aborts)."""
-
-    def __init__(self, kind: str, message: str):
-        super().__init__(message)
-        self.kind = kind
-
-
-# holding point -> runtime parameter (set_parameter name); engineering units = raw x scale
+# holding point -> runtime parameter (PlcRuntime.set_parameter name, PlcStatus.parameters key)
 PARAMETERS = {
     "x_speed": "x_speed_mm_s",
     "y_speed": "y_speed_mm_s",
@@ -47,142 +46,148 @@ PARAMETERS = {
     "jog_axis": "jog_axis",
     "jog_distance": "jog_distance_mm",
 }
-JOB_FIELDS = {"job_id": "job_id", "tray_rows": "tray_rows", "tray_cols": "tray_cols", "cull_mask": "cull_mask"}
+JOB_FIELDS = ("job_id", "tray_rows", "tray_cols", "cull_mask")  # PlcRuntime.stage_job keywords
+HELD = ("command", "command_seq", "host_heartbeat", *JOB_FIELDS)  # written values the binding keeps for read-back
 
 
-def _mm(name: str) -> Callable:
-    return lambda s: round(getattr(s, name) / 0.01)
+def _cells_with(result: CellResult) -> Callable[[PlcStatus], frozenset[int]]:
+    return lambda s: frozenset(i for i, r in enumerate(s.cell_results) if r == result)
 
 
-def _cells(status, wanted: tuple[str, ...]) -> frozenset[int]:
-    return frozenset(i for i, result in enumerate(getattr(status, "cell_results", ()) or ()) if _result_name(result) in wanted)
+def _input(name: str) -> Callable[[PlcStatus], bool]:
+    return lambda s: getattr(s.inputs, name)
 
 
-def _result_name(result) -> str:
-    return getattr(result, "name", str(result)).lower()
-
-
-# input point / discrete input -> status field
-STATUS = {
-    "state": lambda s: int(s.state),
-    "alarm_code": lambda s: int(s.alarm_code),
-    "command_ack_seq": lambda s: int(s.command_ack_seq),
-    "command_result": lambda s: int(s.command_result),
-    "plc_heartbeat": lambda s: int(s.plc_heartbeat) & 0xFFFF,
-    "job_id_active": lambda s: int(s.job_id_active or 0),
-    "cells_done": lambda s: int(s.cells_done),
-    "culled_ok": lambda s: int(s.culled_ok),
-    "cull_failed": lambda s: int(s.cull_failed),
-    "replanted_ok": lambda s: int(s.replanted_ok),
-    "replant_failed": lambda s: int(s.replant_failed),
-    "supply_remaining": lambda s: int(s.supply_remaining),
-    "x_pos": _mm("x_mm"),
-    "y_pos": _mm("y_mm"),
-    "z_pos": _mm("z_mm"),
-    "capture_seq": lambda s: int(s.capture_seq) & 0xFFFF,
-    "station_capture_seq": lambda s: int(getattr(s, "station_capture_seq", 0) or 0) & 0xFFFF,
-    "cell_done_mask": lambda s: frozenset(getattr(s, "cells_done_set", None) or _cells(s, ("ok", "cull_failed", "replant_failed",
-                                                                                             "dropped", "fell", "done"))),
-    "cell_cull_failed_mask": lambda s: _cells(s, ("cull_failed",)),
-    "cell_replant_failed_mask": lambda s: _cells(s, ("replant_failed", "dropped", "fell")),
-    "estop": lambda s: int(bool(getattr(s, "estop_coil", False))),
+# input register / coil / discrete input -> its value in engineering units from the status snapshot
+READERS: dict[str, Callable[[PlcStatus], float | int | bool | frozenset]] = {
+    **{name: attrgetter(name) for name in (
+        "state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
+        "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "capture_seq",
+        "station_capture_seq")},
+    "x_pos": attrgetter("x_mm"),
+    "y_pos": attrgetter("y_mm"),
+    "z_pos": attrgetter("z_mm"),
+    "cell_done_mask": attrgetter("cells_done_set"),
+    "cell_cull_failed_mask": _cells_with(CellResult.CULL_FAILED),
+    "cell_replant_failed_mask": _cells_with(CellResult.REPLANT_FAILED),
+    "estop": attrgetter("estop_coil"),
+    **{p.name: _input(p.name) for p in POINTS if p.table == "discrete_input"},
 }
-INPUTS = ("sensor1", "sensor2", "estop_input", "x_home", "y_home", "z_home", "jaw_gripping", "supply_present", "belt_moving")
+
+
+def _unserved() -> list[str]:
+    """Points the binding has no source for, or that name a status input or runtime parameter that does not exist."""
+    inputs = {f.name for f in fields(PlcInputs)}
+    problems = [f"{p.name}: no source" for p in POINTS
+                if p.constant is None and p.name not in READERS and p.name not in PARAMETERS and p.name not in HELD]
+    problems += [f"{p.name}: PlcInputs has no field {p.name!r}" for p in POINTS
+                 if p.table == "discrete_input" and p.name not in inputs]
+    problems += [f"{name}: the runtime has no parameter {param!r}" for name, param in PARAMETERS.items()
+                 if param not in RUNTIME_PARAMETERS]
+    return problems
+
+
+if _unserved():
+    raise RuntimeError("the point map and the runtime binding disagree: " + "; ".join(_unserved()))
+
+
+def _fit(p: Point, raw: int) -> int:
+    """Counters wrap like a PLC's (u16/u32); signed values are what they are."""
+    if p.type == "u16":
+        return raw & 0xFFFF
+    if p.type == "u32":
+        return raw & 0xFFFFFFFF
+    return raw
 
 
 class RuntimeBinding:
     """Protocol-neutral point access over a PlcRuntime (thread-safe: servers call from their own threads)."""
 
-    def __init__(self, runtime, word_order: str = "big"):
+    def __init__(self, runtime: PlcRuntime, word_order: str = "big"):
         self.runtime = runtime
         self.word_order = word_order
         self._lock = threading.Lock()
-        self._held: dict[str, RawValue] = {p.name: (frozenset() if p.type == "bitmap" else 0) for p in POINTS if p.writable}
-        status = runtime.status()
-        for name, param in PARAMETERS.items():
-            value = _parameter(status, param)
-            if value is not None:
-                self._held[name] = point(name).to_raw(value)
+        self._held: dict[str, RawValue] = {name: (frozenset() if point(name).type == "bitmap" else 0) for name in HELD}
 
     # ---- points ------------------------------------------------------------------------
+    def _raw(self, p: Point, status: PlcStatus) -> RawValue:
+        if p.constant is not None:
+            return p.constant
+        if p.name in PARAMETERS:
+            return _fit(p, p.to_raw(status.parameters[PARAMETERS[p.name]]))
+        if p.name in self._held:
+            return self._held[p.name]
+        value = READERS[p.name](status)
+        if p.type == "bitmap":
+            return frozenset(value)
+        return _fit(p, p.to_raw(value))
+
     def snapshot(self) -> dict[str, RawValue]:
         """Every point's raw value from one status snapshot."""
         status = self.runtime.status()
-        values: dict[str, RawValue] = {}
-        inputs = getattr(status, "inputs", None)
-        for p in POINTS:
-            if p.constant is not None:
-                values[p.name] = p.constant
-            elif p.name in STATUS:
-                values[p.name] = STATUS[p.name](status)
-            elif p.table == "discrete_input":
-                values[p.name] = int(bool(_field(inputs, p.name)))
-            elif p.name in PARAMETERS and _parameter(status, PARAMETERS[p.name]) is not None:
-                values[p.name] = p.to_raw(_parameter(status, PARAMETERS[p.name]))
-            else:
-                values[p.name] = self._held.get(p.name, 0)
-        return values
+        return {p.name: self._raw(p, status) for p in POINTS}
 
     def read_point(self, name: str) -> RawValue:
-        return self.snapshot()[name]
+        return self._raw(point(name), self.runtime.status())
 
     def write_points(self, values: Mapping[str, RawValue]) -> None:
         """Check every value, then apply them all (command_seq last); raises Refusal and then nothing has changed."""
         with self._lock:
             for name, raw in values.items():
                 check(point(name), raw)
-            job = {JOB_FIELDS[n]: (raw if n == "cull_mask" else int(raw)) for n, raw in values.items() if n in JOB_FIELDS}
-            params = {n: raw for n, raw in values.items() if n in PARAMETERS}
+            status = self.runtime.status()
+            job = {name: values[name] for name in JOB_FIELDS if name in values}
+            if job and status.job_id_active:
+                raise Refusal("busy", f"{', '.join(job)}: job {status.job_id_active} is in hand; stage the next job "
+                                      "when it has ended (job_id_active 0)")
+            undo = self._set_parameters({PARAMETERS[n]: point(n).from_raw(int(raw)) for n, raw in values.items()
+                                         if n in PARAMETERS}, status.parameters)
             if job:
-                self._call(lambda: self.runtime.stage_job(**job))
-            self._set_parameters(params)
-            for name, raw in values.items():
-                self._held[name] = raw
+                try:
+                    self.runtime.stage_job(**{name: frozenset(raw) if name == "cull_mask" else int(raw)
+                                              for name, raw in job.items()})
+                except Refused:
+                    undo()
+                    raise
+            self._held.update({name: raw for name, raw in values.items() if name in self._held})
             if "estop" in values:
                 self.runtime.set_estop_coil(bool(values["estop"]))
             if "host_heartbeat" in values:
                 self.runtime.host_heartbeat(int(values["host_heartbeat"]))
             if "command_seq" in values:
-                self.runtime.command(int(values["command_seq"]), Command(int(self._held["command"])))
+                self.runtime.command(int(values["command_seq"]), int(self._held["command"]))
 
-    def _set_parameters(self, params: Mapping[str, int]) -> None:
-        done: list[tuple[str, int]] = []
+    def _set_parameters(self, params: Mapping[str, float], before: Mapping[str, float]) -> Callable[[], None]:
+        """Set them in order; if one is refused put back the ones already set and re-raise. Returns the undo."""
+        done: list[str] = []
+
+        def undo() -> None:
+            for name in reversed(done):
+                self.runtime.set_parameter(name, before[name])
+
         try:
-            for name, raw in params.items():
-                self._call(lambda name=name, raw=raw: self.runtime.set_parameter(PARAMETERS[name], point(name).from_raw(raw)))
-                done.append((name, int(self._held[name])))
-        except Refusal:
-            for name, old in reversed(done):  # put back what this request already changed
-                self.runtime.set_parameter(PARAMETERS[name], point(name).from_raw(old))
+            for name, value in params.items():
+                self.runtime.set_parameter(name, value)
+                done.append(name)
+        except Refused:
+            undo()
             raise
+        return undo
 
-    def _call(self, action: Callable) -> None:
-        try:
-            action()
-        except Exception as exc:
-            kind = getattr(exc, "kind", None)
-            if kind not in ("illegal_address", "illegal_value", "busy"):
-                raise
-            raise Refusal(kind, str(exc)) from None
-
-    # ---- Modbus registers ----------------------------------------------------------------
-    def read_table(self, table: str, address: int, count: int) -> list[int]:
+    # ---- Modbus registers (the RegisterBank the servers serve) -------------------------------
+    def read(self, table: str, address: int, count: int) -> list[int]:
         """Registers (or 0/1 bits) [address, address + count) of a table; gaps read 0."""
         if address < 0 or count < 1 or address + count > table_size(table):
             raise Refusal("illegal_address", f"{table} {address}+{count} is outside the map (0..{table_size(table) - 1})")
         out = [0] * count
-        values = self.snapshot()
+        status = self.runtime.status()
         for p in points_at(table, address, count):
-            words = self._encode(p, values[p.name])
-            for k, word in enumerate(words):
+            for k, word in enumerate(self._encode(p, self._raw(p, status))):
                 if address <= p.address + k < address + count:
                     out[p.address + k - address] = word
         return out
 
     def write(self, table: str, address: int, registers: list[int]) -> None:
-        self.write_table(table, address, registers)
-
-    def write_table(self, table: str, address: int, registers: list[int]) -> None:
         end = address + len(registers)
         covered = points_at(table, address, len(registers))
         if table in ("input_register", "discrete_input") or not covered:
@@ -190,10 +195,9 @@ class RuntimeBinding:
         if any(not any(p.address <= a < p.end for p in covered) for a in range(address, end)):
             raise Refusal("illegal_address", f"{table} {address}+{len(registers)} writes an unmapped address")
         values: dict[str, RawValue] = {}
-        held = self.snapshot()
         for p in covered:
-            if p.type == "bitmap":
-                words = cells_to_registers(held[p.name], BITMAP_REGISTERS)
+            if p.type == "bitmap":  # a partial bitmap write keeps the other registers' bits
+                words = cells_to_registers(self.read_point(p.name), BITMAP_REGISTERS)
                 for k in range(p.count):
                     if address <= p.address + k < end:
                         words[k] = registers[p.address + k - address]
@@ -211,13 +215,9 @@ class RuntimeBinding:
             return cells_to_registers(raw, p.count)
         return raw_to_registers(p, int(raw), self.word_order)
 
-    # the RegisterBank the Modbus servers serve
-    def read(self, table: str, address: int, count: int) -> list[int]:
-        return self.read_table(table, address, count)
-
 
 def check(p: Point, raw: RawValue) -> None:
-    """The map's own limits: type, range, writability (the runtime adds its state-dependent checks)."""
+    """The map's own limits: type, range, writability (the runtime adds its own, state-dependent checks)."""
     if not p.writable:
         raise Refusal("illegal_address", f"{p.name} is read-only")
     if p.type == "bitmap":
@@ -227,22 +227,7 @@ def check(p: Point, raw: RawValue) -> None:
     low, high = p.raw_range
     if not low <= int(raw) <= high:
         raise Refusal("illegal_value", f"{p.name} = {p.from_raw(int(raw))} {p.unit} is out of range "
-                                       f"{p.from_raw(low)} .. {p.from_raw(high)}")
+                                       f"{p.from_raw(low)} .. {p.from_raw(high)}".replace("  ", " "))
 
 
-def _field(obj, name: str):
-    if obj is None:
-        return 0
-    if isinstance(obj, Mapping):
-        return obj.get(name, 0)
-    return getattr(obj, name, 0)
-
-
-def _parameter(status, name: str):
-    params = getattr(status, "parameters", None)
-    if params is None:
-        return None
-    return params.get(name) if isinstance(params, Mapping) else getattr(params, name, None)
-
-
-__all__ = ["CommandResult", "JOB_FIELDS", "PARAMETERS", "Refusal", "RuntimeBinding", "check"]
+__all__ = ["HELD", "JOB_FIELDS", "PARAMETERS", "READERS", "Refusal", "RuntimeBinding", "check"]

@@ -43,6 +43,7 @@ NMT_BOOT, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 
 NMT_COMMANDS = {0x01: NMT_OPERATIONAL, 0x02: NMT_STOPPED, 0x80: NMT_PRE_OPERATIONAL, 0x81: NMT_BOOT, 0x82: NMT_BOOT}
 POINT_BY_INDEX = {p.canopen_index: p for p in POINTS}
 TICK_S = 0.005
+NOTIFIER_CYCLE_S = 0.1  # python-can's receive wait: stop() returns within it (canopen's default 1 s)
 
 
 def parse_canopen_target(text: str) -> tuple[str, str, int]:
@@ -81,6 +82,7 @@ class CanopenSlave:
     # ---- lifetime ---------------------------------------------------------------------
     def start(self) -> CanopenSlave:
         network = canopen.Network()
+        network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         try:
             network.connect(interface=self.interface, channel=self.channel, **self.bus_options)
         except Exception as exc:  # python-can raises many kinds; all mean "this bus cannot be opened"

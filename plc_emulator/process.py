@@ -13,11 +13,13 @@ import signal
 import threading
 from dataclasses import dataclass, field
 
+from conveyor.world import BenchWorld
 from core.config import MachineConfig
 from core.errors import UserError
 from plc_emulator.binding import RuntimeBinding
 from plc_emulator.canopen_slave import CanopenSlave
 from plc_emulator.modbus_server import ModbusService, RtuLine
+from plc_emulator.runtime import PlcRuntime
 
 log = logging.getLogger(__name__)
 
@@ -44,14 +46,8 @@ def parse_host_port(text: str, what: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
-def _build_runtime(config: MachineConfig, seed: int):
-    """The real controller over the real bench world (both owned by other parts of the suite)."""
-    try:
-        from conveyor.world import BenchWorld
-
-        from plc_emulator.runtime import PlcRuntime
-    except ImportError as exc:
-        raise UserError(f"the emulator needs the PLC runtime and the bench world, not built yet here ({exc.name})") from None
+def _build_runtime(config: MachineConfig, seed: int) -> tuple[PlcRuntime, BenchWorld]:
+    """The controller over the bench world it controls; they share nothing but the plant I/O image."""
     world = BenchWorld(config, None, seed=seed)
     return PlcRuntime(config, world, seed=seed), world
 
@@ -59,7 +55,8 @@ def _build_runtime(config: MachineConfig, seed: int):
 class Emulator:
     """Start everything in order, stop it in reverse; `ports` tells where each server really listens."""
 
-    def __init__(self, config: MachineConfig, plan: EmulatorPlan, *, runtime=None, world=None):
+    def __init__(self, config: MachineConfig, plan: EmulatorPlan, *, runtime: PlcRuntime | None = None,
+                 world: BenchWorld | None = None):
         self.config, self.plan = config, plan
         self.runtime, self.world = runtime, world
         self.binding: RuntimeBinding | None = None
@@ -72,8 +69,7 @@ class Emulator:
         try:
             if self.runtime is None:
                 self.runtime, self.world = _build_runtime(self.config, self.plan.seed)
-            if hasattr(self.runtime, "set_speed_factor"):
-                self.runtime.set_speed_factor(self.plan.speed_factor)
+            self.runtime.set_speed_factor(self.plan.speed_factor)
             self.runtime.start()
             self._started.append(self.runtime.stop)
             self.binding = RuntimeBinding(self.runtime, word_order=self.config.bus.word_order)
@@ -94,11 +90,8 @@ class Emulator:
         return self
 
     def _start_lab(self) -> None:
-        try:
-            from conveyor.lab_server import LabServer
-        except ImportError:
-            log.warning("bench camera / lab server not built yet: running without it")
-            return
+        from conveyor.lab_server import LabServer  # Flask: only when the lab interface is asked for
+
         host, port = self.plan.lab_http
         self.lab = LabServer(self.world, host=host, port=port, speed=self.runtime).start()
         self._started.append(self.lab.stop)

@@ -1,15 +1,106 @@
-"""Real transports for the bus tests: pseudo-terminal pairs through socat, free TCP ports."""
+"""Real machines and transports for the bus tests: the PLC runtime over the bench world, the emulator as a
+process, pseudo-terminal pairs through socat, free TCP ports.
+
+What stands in for the outside world here is a test instrument (the bench world feeds trays, socat is the
+serial cable); the PLC behind every bus test is the product's own PlcRuntime.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import shutil
+import signal
 import socket
 import subprocess
+import sys
+import tempfile
+import threading
 import time
+from pathlib import Path
 
 import pytest
+from plc_rig import fast_config
+
+from core.contract.vocabulary import State
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAY_AT_STATION_S = 120.0  # emulated seconds: home, then the bench world's first tray reaches the work station
+
+
+def bench_plc(seed: int = 0, **overrides):
+    """The real PlcRuntime over the real bench world at speed factor 0, not scanning: the test steps it
+    (runtime.run_until) between bus requests, so every check is deterministic. Returns (runtime, world)."""
+    from conveyor.world import BenchWorld
+    from plc_emulator.runtime import PlcRuntime
+
+    config = fast_config(**overrides)
+    world = BenchWorld(config, None, seed=seed)
+    return PlcRuntime(config, world, seed=seed), world
+
+
+def until_state(runtime, *states: State, timeout_s: float = TRAY_AT_STATION_S) -> None:
+    """Scan until the runtime is in one of `states` (emulated time), or fail naming where it is."""
+    assert runtime.run_until(lambda r: r.state in states, timeout_s), (runtime.state, runtime.status().alarm_name,
+                                                                         runtime.status().command_message)
+
+
+@contextlib.contextmanager
+def emulator_process(*args: str, folder: Path, config_toml: str = "", ready_s: float = 60.0):
+    """`cullreplant emulator ARGS` as its own process (no lab server unless asked); yields the banner lines once it
+    prints "ready", and stops it (SIGTERM) at the end."""
+    command = [sys.executable, "-m", "cullreplant", "emulator", "--lab-http", "", *args]
+    if config_toml:
+        path = folder / "emulator.toml"
+        path.write_text(config_toml)
+        command += ["--config", str(path)]
+    errors = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a chatty emulator must never block on it
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=errors, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    lines: queue.Queue = queue.Queue()
+
+    def read_stdout() -> None:
+        for line in proc.stdout:
+            lines.put(line)
+        lines.put(None)  # the emulator has exited
+
+    threading.Thread(target=read_stdout, daemon=True).start()
+    try:
+        banner: list[str] = []
+        deadline = time.monotonic() + ready_s
+        while not banner or banner[-1].strip() != "ready":
+            try:
+                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                line = None
+            if line is not None:
+                banner.append(line)
+            else:
+                proc.kill()
+                proc.wait(5)
+                errors.seek(0)
+                raise AssertionError(f"emulator did not start: {banner} {errors.read()[-2000:]}") from None
+        yield banner
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        errors.close()
+
+
+def eventually(predicate, timeout_s: float = 5.0, poll_s: float = 0.01) -> bool:
+    """Wall-clock wait for something another thread or process does (never a timing assertion)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()
 
 
 @contextlib.contextmanager

@@ -1,123 +1,145 @@
-"""The CANopen slave and master over python-can's in-process `virtual` bus: NMT, SDO aborts, PDOs, EMCY, heartbeats.
+"""The CANopen slave and master over python-can's in-process `virtual` bus, serving the real PlcRuntime over the
+real bench world: a job by SDO, NMT, SDO aborts, PDOs, EMCY, heartbeats both ways.
 
-Behind the binding is tests/plc_double.py; the emulator-process test runs a job across processes.
+The runtime is stepped by the test (emulated time); the CANopen threads run in wall time. The emulator-process
+test runs a job with master and slave in different processes over a serial line.
 """
 
 import struct
-import time
 import uuid
 
 import can
 import pytest
+from bus_helpers import bench_plc, eventually, until_state
 
 from core.contract.eds import EMCY_ESTOP, SDO_ABORT
-from core.contract.vocabulary import Command, CommandResult, State
+from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from host.bus import BusRefused
 from host.bus.canopen_master import CanopenIO
 from host.bus.client import PlcClient
 from plc_emulator.binding import RuntimeBinding
 from plc_emulator.canopen_slave import CanopenSlave, parse_canopen_target
-from tests.plc_double import PlcDouble
+
+# The master's heartbeat arms the PLC's watchdog, and a stepped runtime runs many times faster than wall time:
+# the longest watchdog the configuration allows keeps its emulated timeout out of the way of the wall-time beats.
+WATCHDOG = {"bus": {"host_heartbeat_timeout_s": 60.0}}
 
 
-def eventually(predicate, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+class Bus:
+    def __init__(self):
+        self.channel = f"t-{uuid.uuid4().hex[:8]}"
+        self.rt, self.world = bench_plc(**WATCHDOG)
+        self.slave = CanopenSlave(RuntimeBinding(self.rt), interface="virtual", channel=self.channel, node_id=5).start()
+        self.io = CanopenIO("virtual", self.channel, node=5, heartbeat_s=0.05)
+        self.client = PlcClient(self.io)
+
+    def close(self):
+        self.client.close()
+        self.slave.stop()
 
 
 @pytest.fixture
 def bus():
-    channel = f"t-{uuid.uuid4().hex[:8]}"
-    plc = PlcDouble()
-    slave = CanopenSlave(RuntimeBinding(plc), interface="virtual", channel=channel, node_id=5).start()
-    io = CanopenIO("virtual", channel, node=5, heartbeat_s=0.05)
-    client = PlcClient(io)
-    yield plc, slave, io, client, channel
-    client.close()
-    slave.stop()
+    b = Bus()
+    yield b
+    b.close()
 
 
-def test_job_by_sdo_with_the_host_client(bus):
-    plc, _, _, client, _ = bus
+def _at_work_station(b):
+    assert b.client.send_command(Command.HOME) == CommandResult.ACCEPTED
+    until_state(b.rt, State.IDLE)
+    assert b.client.send_command(Command.AUTO_ON) == CommandResult.ACCEPTED
+    until_state(b.rt, State.AUTO_WAIT_JOB)
+
+
+def test_whole_job_by_sdo_with_progress_in_the_tpdos(bus):
+    client, rt, io = bus.client, bus.rt, bus.io
+    cells = frozenset({0, 12, 49})
     client.check_contract()
-    assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
-    assert client.send_command(Command.AUTO_ON) == CommandResult.ACCEPTED
-    assert client.submit_job(7, 5, 10, {0, 12, 49}) == CommandResult.ACCEPTED
+    assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_NOT_HOMED
+    _at_work_station(bus)
+    assert client.submit_job(7, 5, 10, cells) == CommandResult.ACCEPTED
     assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_BUSY
-    plc.finish(failed_cull={12})
-    status = client.read_status()
-    assert (status.state, status.job_id_active, status.cells_done) == (State.AUTO_RELEASE, 7, 3)
-    assert client.read_cell_results().ok == {0, 49}
-    assert plc.job["cull_mask"] == {0, 12, 49}
+    assert rt.run_until(lambda r: 1 <= r.status().cells_done < len(cells), 300)
+    done = rt.status().cells_done
+    assert eventually(lambda: io.pdo_status().get("cells_done") == done and io.pdo_status().get("job_id_active") == 7)
+    assert io.pdo_status()["state"] == State.AUTO_WORKING
+    assert rt.run_until(lambda r: r.sequencer is None, 600)
+    status, results, plc = client.read_status(), client.read_cell_results(), rt.status()
+    assert (status.job_id_active, status.cells_done, results.done) == (0, 3, cells)
+    assert status.cells_done == status.replanted_ok + status.cull_failed + status.replant_failed
+    assert results.ok == {i for i in cells if plc.cell_results[i] == CellResult.OK}
+    assert results.cull_failed == {i for i in cells if plc.cell_results[i] == CellResult.CULL_FAILED}
 
 
 @pytest.mark.parametrize("name, raw, abort", [
     ("tray_rows", 41, "too_high"), ("tray_rows", 0, "too_low"), ("jog_distance", -500001, "too_low"),
-    ("state", 3, "illegal_address"),
+    ("x_speed", 30001, "too_high"), ("state", 3, "illegal_address"),
 ])
 def test_refused_sdo_writes_abort_with_the_cia301_code_and_change_nothing(bus, name, raw, abort):
-    plc, _, io, _, _ = bus
-    before = io.read([name])[name]
+    io, rt = bus.io, bus.rt
+    before, parameters = io.read([name])[name], rt.status().parameters
     with pytest.raises(BusRefused) as refused:
         io.write({name: raw})
     assert refused.value.code == SDO_ABORT[abort]
-    assert io.read([name])[name] == before and not plc.calls
+    assert io.read([name])[name] == before and rt.status().parameters == parameters
 
 
 def test_mask_past_the_tray_is_an_invalid_value_and_busy_is_busy(bus):
-    plc, _, io, client, _ = bus
+    client = bus.client
     with pytest.raises(BusRefused) as refused:
         client.write_job(3, 5, 10, {50})
     assert refused.value.code == SDO_ABORT["illegal_value"]
-    client.send_command(Command.HOME)
-    client.send_command(Command.AUTO_ON)
-    client.submit_job(3, 5, 10, {1})
-    with pytest.raises(BusRefused) as busy:
-        client.set_parameters(x_speed=100)
-    assert busy.value.code == SDO_ABORT["busy"]
+    _at_work_station(bus)
+    assert client.submit_job(3, 5, 10, {1}) == CommandResult.ACCEPTED
+    for change in (lambda: client.set_parameters(x_speed=100), lambda: client.write_job(4, 5, 10, {2})):
+        with pytest.raises(BusRefused) as busy:
+            change()
+        assert busy.value.code == SDO_ABORT["busy"]
 
 
 def test_nmt_boot_up_after_reset_and_pdos_only_in_operational(bus):
-    plc, slave, io, _, channel = bus
+    io, rt = bus.io, bus.rt
     assert eventually(lambda: "TPDO1" in io.pdo_cache)
     boots = io.boot_ups
     io.nmt(0x81)  # reset node
     assert eventually(lambda: io.boot_ups == boots + 1 and io.slave_state == 0x7F)
-    time.sleep(0.1)
     stamp = io.pdo_cache["TPDO1"][0]
-    with can.Bus(interface="virtual", channel=channel) as raw:
-        raw.send(can.Message(arbitration_id=0x205, data=struct.pack("<HHH", Command.HOME, 9, 0), is_extended_id=False))
-        time.sleep(0.2)
-        assert io.pdo_cache["TPDO1"][0] == stamp  # PRE-OPERATIONAL: no TPDOs
-        assert not any(c[0] == "command" for c in plc.calls)  # ... and RPDOs ignored
+    home = can.Message(arbitration_id=0x205, data=struct.pack("<HHH", Command.HOME, 9, 0), is_extended_id=False)
+    with can.Bus(interface="virtual", channel=bus.channel) as raw:
+        raw.send(home)
+        assert not eventually(lambda: io.pdo_cache["TPDO1"][0] != stamp, timeout_s=0.3)  # PRE-OPERATIONAL: no TPDOs
+        assert rt.status().command_ack_seq == 0 and rt.state == State.BOOT  # ... and the RPDO was ignored
         io.nmt(0x01)
         assert eventually(lambda: io.pdo_cache["TPDO1"][0] > stamp)
-        raw.send(can.Message(arbitration_id=0x205, data=struct.pack("<HHH", Command.HOME, 9, 0), is_extended_id=False))
-        assert eventually(lambda: ("command", 9, Command.HOME) in plc.calls)
+        raw.send(home)
+        assert eventually(lambda: rt.status().command_ack_seq == 9)
+        assert rt.state == State.HOMING
         assert eventually(lambda: io.pdo_status().get("command_ack_seq") == 9)
 
 
 def test_emcy_on_estop_and_when_cleared(bus):
-    _, _, io, client, _ = bus
+    io, client, rt = bus.io, bus.client, bus.rt
     client.set_estop(True)
+    rt.scan()
     assert eventually(lambda: any(code == EMCY_ESTOP for _, code, _ in io.emcy))
     _, _, data = [e for e in io.emcy if e[1] == EMCY_ESTOP][-1]
     assert struct.unpack_from("<HH", data, 3) == (1, State.ESTOP)
     client.set_estop(False)
-    client.send_command(Command.RESET_ALARM)
+    assert client.send_command(Command.RESET_ALARM) == CommandResult.ACCEPTED
     assert eventually(lambda: io.emcy[-1][1] == 0)
 
 
 def test_heartbeats_both_ways_and_their_loss(bus):
-    plc, slave, io, _, _ = bus
-    assert eventually(lambda: len(plc.heartbeats) >= 3)  # every host heartbeat frame counts as a change
+    io, slave, rt = bus.io, bus.slave, bus.rt
+    first = io.read(["host_heartbeat"])["host_heartbeat"]
+    assert eventually(lambda: io.read(["host_heartbeat"])["host_heartbeat"] >= first + 3)  # each host heartbeat frame
     io.node.sdo.download(0x1016, 1, struct.pack("<I", 0x7F << 16 | 200))
-    io._beat.stop()
+    io.stop_heartbeat()
     assert eventually(lambda: slave.host_lost)
+    assert rt.status().alarm_code == 0
+    rt.run_for(rt.config.bus.host_heartbeat_timeout_s + 0.1)
+    assert rt.status().alarm_name == "HOST_WATCHDOG"  # the PLC's watchdog, fed only by the master's heartbeat
     assert io.heartbeat_age_s() < 0.5
     slave.stop()
     assert eventually(lambda: io.heartbeat_age_s() > 0.5)

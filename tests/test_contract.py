@@ -11,7 +11,7 @@ from core.contract import eds, points
 from core.contract.docs import render_markdown
 from core.contract.points import BY_NAME, PDOS, POINTS, point
 from core.contract.vocabulary import Command, State
-from tests.conftest import ROOT
+from bus_helpers import ROOT
 
 REQUIRED = {
     "holding_register": ["job_id", "tray_rows", "tray_cols", "cull_mask", "command", "command_seq", "host_heartbeat",

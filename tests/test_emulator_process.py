@@ -1,36 +1,79 @@
-"""The emulator as a process and over transports that cross processes.
-
-The CANopen test runs slave and master on the two ends of a socat pseudo-terminal pair with
-python-can's `serial` interface, the transport `cullreplant emulator --canopen serial:...` uses
-without kernel CAN. The full emulator process needs the PLC runtime and bench world.
+"""`cullreplant emulator` as its own process, with the host's bus clients in this one: a whole job over Modbus TCP
+and over CANopen (python-can `serial` through a socat pty pair, the transport for machines without kernel CAN),
+and heartbeat loss noticed on both sides.
 """
 
-import importlib.util
-import time
-
 import pytest
+from bus_helpers import emulator_process, eventually, free_port, pty_pair
 
 from core.contract.vocabulary import Command, CommandResult, State
 from host.bus import connect
-from plc_emulator.binding import RuntimeBinding
-from plc_emulator.canopen_slave import CanopenSlave
-from tests.bus_helpers import free_port, pty_pair
-from tests.plc_double import PlcDouble
+
+SPEED = "20"  # emulated seconds per wall second
+# the host beats in wall time: at 20x the default 2 s watchdog would be 0.1 s of wall time; 20 s is 1 s
+WATCHDOG_TOML = "[bus]\nhost_heartbeat_timeout_s = 20.0\n"
+JOB = (31, 5, 10, frozenset({4, 15, 26, 37}))
 
 
-def test_canopen_job_over_a_serial_line_pair(tmp_path):
+def _whole_job(client):
+    """home, auto on, the bench world's tray at the work station, the job, progress until done; the last status."""
+    job_id, rows, cols, cells = JOB
+    assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
+    client.wait_for(lambda s: s.state == State.IDLE, timeout_s=60)
+    assert client.send_command(Command.AUTO_ON) == CommandResult.ACCEPTED
+    at_station = client.wait_for(lambda s: s.state == State.AUTO_WAIT_JOB, timeout_s=60)
+    assert at_station.station_capture_seq >= 1
+    assert client.submit_job(job_id, rows, cols, cells) == CommandResult.ACCEPTED
+    assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_BUSY
+    seen = []
+
+    def done(status):
+        seen.append(status.cells_done)
+        assert status.cells_done == status.replanted_ok + status.cull_failed + status.replant_failed
+        return status.job_id_active != job_id
+
+    final = client.wait_for(done, timeout_s=60)
+    results = client.read_cell_results()
+    assert seen == sorted(seen) and final.cells_done == len(cells) and results.done == cells
+    assert final.state != State.AUTO_WORKING and final.alarm_code == 0
+    return final
+
+
+@pytest.mark.slow
+def test_host_client_runs_a_whole_job_over_modbus_tcp_and_the_plc_notices_a_silent_host(tmp_path):
+    port = free_port()
+    with emulator_process("--modbus-tcp", f"127.0.0.1:{port}", "--speed-factor", SPEED, folder=tmp_path,
+                          config_toml=WATCHDOG_TOML) as banner:
+        assert f"modbus-tcp://127.0.0.1:{port}" in banner[0]
+        with connect(f"modbus-tcp://127.0.0.1:{port}") as client:
+            client.start_heartbeat(0.1)
+            _whole_job(client)
+            assert client.plc_heartbeat_age_s() < 1.0
+            client.stop_heartbeat()
+            status = client.wait_for(lambda s: s.alarm_code != 0, timeout_s=30)
+            assert (status.state, status.alarm_name) == (State.ALARM, "HOST_WATCHDOG")
+
+
+@pytest.mark.slow
+def test_canopen_master_runs_a_whole_job_and_both_sides_notice_heartbeat_loss(tmp_path):
     with pty_pair(tmp_path) as (slave_end, master_end):
-        plc = PlcDouble()
-        with CanopenSlave(RuntimeBinding(plc), interface="serial", channel=slave_end, node_id=9):
-            with connect(f"canopen://serial/{master_end}?node=9&heartbeat_s=0.05") as client:
-                assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
-                assert client.send_command(Command.AUTO_ON) == CommandResult.ACCEPTED
-                assert client.submit_job(11, 5, 10, {3, 4}) == CommandResult.ACCEPTED
-                plc.finish()
-                assert client.read_cell_results().ok == {3, 4}
-                assert client.read_status().state == State.AUTO_RELEASE
+        client = None
+        try:
+            with emulator_process("--no-modbus-tcp", "--canopen", f"serial:{slave_end},9", "--speed-factor", SPEED,
+                                  folder=tmp_path, config_toml=WATCHDOG_TOML) as banner:
+                assert f"serial:{slave_end} node 9" in banner[0]
+                client = connect(f"canopen://serial/{master_end}?node=9&heartbeat_s=0.05")
+                final = _whole_job(client)
+                assert eventually(lambda: client.io.pdo_status().get("cells_done") == final.cells_done)  # TPDO2 too
                 assert client.plc_heartbeat_age_s() < 0.5
-                assert plc.heartbeats  # the master's NMT heartbeat reached the PLC's watchdog
+                client.io.stop_heartbeat()  # the host master falls silent
+                status = client.wait_for(lambda s: s.alarm_code != 0, timeout_s=30)
+                assert (status.state, status.alarm_name) == (State.ALARM, "HOST_WATCHDOG")
+            # the emulator process is gone: the master sees the slave's heartbeat stop
+            assert eventually(lambda: client.plc_heartbeat_age_s() > 0.5)
+        finally:
+            if client is not None:
+                client.close()
 
 
 def test_emulator_bad_flags_are_one_clear_line(cli):
@@ -41,37 +84,13 @@ def test_emulator_bad_flags_are_one_clear_line(cli):
     assert "Traceback" not in result.stderr
 
 
-needs_runtime = pytest.mark.skipif(
-    importlib.util.find_spec("plc_emulator.runtime") is None or importlib.util.find_spec("conveyor.world") is None,
-    reason="the emulator process needs plc_emulator.runtime and conveyor.world (not built yet)")
+def test_emulator_on_a_taken_port_is_one_clear_line(cli):
+    import socket
 
-
-@needs_runtime
-@pytest.mark.slow
-def test_emulator_process_serves_a_job_and_notices_a_silent_host(tmp_path):
-    import subprocess
-    import sys
-
-    from tests.conftest import ROOT
-
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "cullreplant", "emulator", "--modbus-tcp", f"127.0.0.1:{port}",
-                             "--lab-http", "", "--speed-factor", "0"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    try:
-        banner = [proc.stdout.readline()]
-        while "ready" not in banner[-1] and banner[-1] and len(banner) < 10:  # one line per server, then "ready"
-            banner.append(proc.stdout.readline())
-        assert "ready" in banner[-1], banner
-        with connect(f"modbus-tcp://127.0.0.1:{port}") as client:
-            client.start_heartbeat(0.2)
-            assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
-            client.wait_for(lambda s: s.state == State.IDLE, timeout_s=30)
-            assert client.send_command(Command.AUTO_ON) == CommandResult.ACCEPTED  # IDLE is not watched; auto is
-            client.stop_heartbeat()
-            client.heartbeat()
-            status = client.wait_for(lambda s: s.alarm_code == 2, timeout_s=30)
-            assert status.alarm_name == "HOST_WATCHDOG"
-        time.sleep(0.1)
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = cli("emulator", "--modbus-tcp", f"127.0.0.1:{port}", "--lab-http", "")
+    assert result.returncode == 2 and f"127.0.0.1:{port}: cannot listen: port already in use" in result.stderr
+    assert "Traceback" not in result.stderr

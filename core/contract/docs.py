@@ -102,6 +102,37 @@ COMMAND_NOTES = {
 }
 
 
+STATE_NOTES = {
+    State.BOOT: "powered up (or after an e-stop): the axes are not homed; send HOME",
+    State.HOMING: "homing, Z first",
+    State.IDLE: "homed, belt stopped; AUTO_ON or MANUAL_ON",
+    State.MANUAL: "JOG and the jaw by command",
+    State.AUTO_WAIT_TRAY: "the belt runs; no tray at the work station yet",
+    State.AUTO_WAIT_JOB: "a tray stands at the work station: send its job (an empty cull_mask lets it go)",
+    State.AUTO_WORKING: "culling and replanting the job's cells, row by row",
+    State.AUTO_RELEASE: "job done: the belt runs until the tray has left the work station",
+    State.PAUSED: "a job or the line paused; RESUME continues",
+    State.ALARM: "an alarm stopped the machine (alarm_code says which); RESET_ALARM once its cause is gone",
+    State.ESTOP: "e-stop (button, coil or command): release it, RESET_ALARM, HOME",
+}
+RESULT_NOTES = {
+    CommandResult.NONE: "no command handled yet",
+    CommandResult.ACCEPTED: "the command runs",
+    CommandResult.REFUSED_STATE: "not allowed in the present state",
+    CommandResult.REFUSED_NOT_HOMED: "the axes are not homed: HOME first",
+    CommandResult.REFUSED_BUSY: "a job (or homing) is in progress",
+    CommandResult.REFUSED_INVALID_JOB: "no job_id or tray staged, or a cull_mask bit past rows x cols",
+    CommandResult.REFUSED_NO_SUPPLY: "no supply tray on the supply table (supply_present 0)",
+    CommandResult.REFUSED_ALARM: "an alarm is active: clear it first",
+    CommandResult.REFUSED_ESTOP: "e-stop active (or still held by the button or the coil)",
+    CommandResult.REFUSED_UNKNOWN_COMMAND: "no such command code",
+    CommandResult.REFUSED_BAD_ARGUMENT: "a parameter for the command is out of range (e.g. a jog past the stroke)",
+    CommandResult.REFUSED_TRAY_DOES_NOT_FIT: "the staged tray cannot be worked here (cells outside the strokes, or cells "
+                                             "shallower than picking_depth)",
+    CommandResult.REFUSED_NO_TRAY: "no tray stands at the work station yet",
+}
+
+
 def _pdo_rows() -> list[str]:
     lines = ["| PDO | COB-ID | bytes | content (little-endian, in this order) |", "|---|---|---|---|"]
     for n, (name, members) in enumerate(PDOS.items()):
@@ -166,8 +197,9 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "",
         "## Codes",
         *_codes("Commands (`command`)", "commands", [(int(c), c.name, COMMAND_NOTES.get(c, "")) for c in Command]),
-        *_codes("States (`state`)", "states", [(int(s), s.name, "") for s in State]),
-        *_codes("Command results (`command_result`)", "results", [(int(r), r.name, "") for r in CommandResult]),
+        *_codes("States (`state`)", "states", [(int(s), s.name, STATE_NOTES.get(s, "")) for s in State]),
+        *_codes("Command results (`command_result`)", "results",
+                [(int(r), r.name, RESULT_NOTES.get(r, "")) for r in CommandResult]),
         *_codes("Alarms (`alarm_code`)", "alarms", [(a.code, a.name, f"{a.text}. Clear: {a.clear or '-'}") for a in ALARMS]),
         *_codes("Axes (`jog_axis`)", "axes", [(int(a), a.name, "") for a in Axis]),
         "",
@@ -189,16 +221,22 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "`station_capture_seq` (input 23) tells",
         "   which picture it is (the `capture_seq` it had at the camera).",
         "4. Write the job: `tray_rows`, `tray_cols` (holding 6-7) first, then the `cull_mask` (holding 32 on, one bit per",
-        "   cell), then `job_id` (holding 4-5, a u32, never 0).",
+        "   cell; clear the bits of an earlier, larger job), then `job_id` (holding 4-5, a u32, never 0). While a job is",
+        "   in hand (`job_id_active` not 0) these registers refuse writes with exception 06.",
         f"5. Write `command` = START_JOB ({cmd['START_JOB']}) and a new `command_seq`. The PLC checks the job "
-        "(the tray fits the work",
-        "   station, the mask lies within the tray, the axes are homed, supply is available) and acknowledges with",
-        "   ACCEPTED or a refusal code. A second START_JOB while a job runs is refused (REFUSED_BUSY).",
+        "(a tray stands at the work",
+        "   station, the staged tray fits it, the mask lies within the tray, the axes are homed, supply is available) and",
+        "   acknowledges with ACCEPTED or a refusal code (REFUSED_NO_TRAY, REFUSED_INVALID_JOB, REFUSED_TRAY_DOES_NOT_FIT,",
+        "   REFUSED_NOT_HOMED, REFUSED_NO_SUPPLY); a refused start changes nothing. A second START_JOB while a job runs",
+        "   is refused (REFUSED_BUSY).",
         f"6. While it runs (`state` = AUTO_WORKING, {int(State.AUTO_WORKING)}): `job_id_active`, `cells_done`, "
         "the counters and the per-cell bitmaps",
         "   `cell_done_mask`, `cell_cull_failed_mask`, `cell_replant_failed_mask` (input 64, 128, 192) show progress.",
-        f"7. When every masked cell is done the PLC releases the tray (AUTO_RELEASE, {int(State.AUTO_RELEASE)}) "
-        "and waits for the next one.",
+        "   At every read `cells_done` = `replanted_ok` + `cull_failed` + `replant_failed`.",
+        "7. The job has ended when `job_id_active` returns to 0; the counters and bitmaps keep its results until the next",
+        f"   job is accepted. The PLC then releases the tray (AUTO_RELEASE, {int(State.AUTO_RELEASE)}, then AUTO_WAIT_TRAY,",
+        f"   {int(State.AUTO_WAIT_TRAY)}). A job ended by STOP, or any job with `plc.hold_tray_after_job` set, leaves the",
+        "   tray standing (AUTO_WAIT_JOB) for a further job; a job with an empty `cull_mask` lets it go.",
         "   A cell is done well when its bit is set in `cell_done_mask` and in neither failure bitmap.",
         "",
         "Example with mbpoll (TCP; 5×10 tray, cull cells (1,1) and (2,3) = indices 0 and 12, job 7, sequence 1):",
@@ -214,9 +252,10 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "## Heartbeats",
         "",
         f"- Host → PLC: change `host_heartbeat` (holding {point('host_heartbeat').address}) at least every",
-        "  `bus.host_heartbeat_timeout_s` (default 2 s; e.g. write a counter every 0.5 s). The watchdog runs while the",
-        "  machine works or a host has written the heartbeat since the last reset: when it stops changing the PLC lifts the",
-        "  jaw to the safe height, stops and raises alarm HOST_WATCHDOG (2); clear it with RESET_ALARM.",
+        "  `bus.host_heartbeat_timeout_s` (default 2 s; e.g. write a counter every 0.5 s). Once a host has written it, the",
+        "  watchdog runs in every state but ALARM and ESTOP: when it stops changing the PLC lifts the jaw to the safe",
+        "  height, stops and raises alarm HOST_WATCHDOG (2); clear it with RESET_ALARM. A peer that never writes",
+        "  `host_heartbeat` (a commissioning tool) is not watched.",
         f"- PLC → host: `plc_heartbeat` (input {point('plc_heartbeat').address}) changes every scan; a host that sees it "
         "stall, or its requests time out, has lost the PLC.",
         "",

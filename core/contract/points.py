@@ -163,7 +163,8 @@ POINTS: tuple[Point, ...] = (
     _h("substrate_moisture", 15, "u16", scale=0.1, unit="%", min=0, max=100, doc="substrate water content (pick model)"),
     _h("cull_mask", 32, "bitmap",
        doc="cells to cull and replant: one bit per cell, row-major, bit 0 of the first register = cell (1,1); "
-           "bits past rows x cols are refused (03)"),
+           "bits past rows x cols are refused (03); job_id, tray_rows, tray_cols and cull_mask refuse writes (06) "
+           "while a job is in hand"),
     # ---- input registers: what the PLC reports ---------------------------------------------
     _i("word_order_probe", 0, "u32", constant=WORD_ORDER_PROBE,
        doc="always 0x12345678: reads 0x1234, 0x5678 when high word first (big), 0x5678, 0x1234 when low word first"),
@@ -173,12 +174,17 @@ POINTS: tuple[Point, ...] = (
     _i("command_ack_seq", 5, "u16", pdo="TPDO1", doc="command_seq of the last command handled (accepted or refused)"),
     _i("command_result", 6, "u16", enum="results", pdo="TPDO1", doc="result of that command"),
     _i("plc_heartbeat", 7, "u16", pdo="TPDO2", doc="changes every scan; stalled = PLC stopped"),
-    _i("job_id_active", 8, "u32", pdo="TPDO2", doc="job_id of the job in hand (0 none)"),
-    _i("cells_done", 10, "u16", pdo="TPDO2", doc="cells of the job worked so far"),
-    _i("culled_ok", 11, "u16", doc="plugs pulled out and dropped in the discard box"),
-    _i("cull_failed", 12, "u16", doc="cells whose plug could not be pulled"),
-    _i("replanted_ok", 13, "u16", doc="healthy seedlings planted"),
-    _i("replant_failed", 14, "u16", doc="replants dropped on the way or fallen over"),
+    _i("job_id_active", 8, "u32", pdo="TPDO2",
+       doc="job_id of the job in hand; 0 once it has ended (or before the first): the counters and cell bitmaps "
+           "then stay those of the last job until the next START_JOB is accepted"),
+    _i("cells_done", 10, "u16", pdo="TPDO2",
+       doc="cells of the job worked so far; always replanted_ok + cull_failed + replant_failed"),
+    _i("culled_ok", 11, "u16", doc="plugs lifted out of their cells (the closed jaw felt them)"),
+    _i("cull_failed", 12, "u16", doc="cells whose plug could not be pulled (left as they were, not replanted)"),
+    _i("replanted_ok", 13, "u16", doc="cells culled and replanted with a seedling from the supply tray"),
+    _i("replant_failed", 14, "u16",
+       doc="cells culled whose replant was lost on the way (the cell is empty); a seedling that falls over after "
+           "planting looks planted to the PLC, the host's re-image finds it"),
     _i("supply_remaining", 15, "u16", doc="seedlings left in the supply tray"),
     _i("x_pos", 16, "i32", scale=0.01, unit="mm", pdo="TPDO3", doc="X position"),
     _i("y_pos", 18, "i32", scale=0.01, unit="mm", pdo="TPDO3", doc="Y position"),
@@ -189,7 +195,7 @@ POINTS: tuple[Point, ...] = (
        doc="capture_seq of the tray now at the work station (0 none): send the job classified from that picture"),
     _cell_bitmap("cell_done_mask", 64, "cells of the job worked so far"),
     _cell_bitmap("cell_cull_failed_mask", 128, "cells whose plug could not be pulled"),
-    _cell_bitmap("cell_replant_failed_mask", 192, "cells whose replant was dropped or fell over"),
+    _cell_bitmap("cell_replant_failed_mask", 192, "cells whose replant was lost on the way (left empty)"),
     # ---- coils and discrete inputs ---------------------------------------------------------------
     Point("estop", "coil", 0, "bool", doc="software e-stop: 1 stops everything at once (as the mushroom button); "
                                           "0 releases it, then RESET_ALARM and HOME"),
@@ -221,18 +227,23 @@ def point(name: str) -> Point:
         raise KeyError(f"no point named {name!r}") from None
 
 
+_BY_TABLE: dict[str, tuple[Point, ...]] = {t: tuple(sorted((p for p in POINTS if p.table == t), key=lambda p: p.address))
+                                           for t in TABLES}
+_TABLE_SIZE = {t: max(p.end for p in pts) for t, pts in _BY_TABLE.items()}
+
+
 def points_in(table: str) -> list[Point]:
-    return sorted((p for p in POINTS if p.table == table), key=lambda p: p.address)
+    return list(_BY_TABLE[table])
 
 
 def table_size(table: str) -> int:
     """One past the highest mapped address of a table."""
-    return max(p.end for p in POINTS if p.table == table)
+    return _TABLE_SIZE[table]
 
 
 def points_at(table: str, address: int, count: int) -> list[Point]:
     """Points overlapping [address, address + count); unmapped gaps are simply not in the list."""
-    return [p for p in points_in(table) if p.address < address + count and address < p.end]
+    return [p for p in _BY_TABLE[table] if p.address < address + count and address < p.end]
 
 
 # ---- encoding: one place for word order and bitmaps, used by servers and clients -------------

@@ -22,6 +22,7 @@ from host.bus.errors import BusRefused, BusTimeout, LinkLost
 
 log = logging.getLogger(__name__)
 ABORT_KIND = {code: kind for kind, code in SDO_ABORT.items()}
+NOTIFIER_CYCLE_S = 0.1  # python-can's receive wait: close() returns within it (canopen's default 1 s)
 NMT_STATE = {0x00: "BOOT", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
 
 
@@ -33,6 +34,7 @@ class CanopenIO:
         self.description = f"canopen://{interface}/{channel}?node={node}"
         self.retries = retries
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         try:
             self.network.connect(interface=interface, channel=channel, **(bus_options or {}))
         except Exception as exc:  # python-can raises many kinds; all mean "cannot open this bus"
@@ -61,6 +63,10 @@ class CanopenIO:
         if not self._seen.wait(timeout_s):
             raise LinkLost(f"{self.description}: no heartbeat from node {self.node.id} in {timeout_s:g} s")
         self.nmt(0x01)
+
+    def stop_heartbeat(self) -> None:
+        """Stop producing the host's NMT heartbeat (the PLC then raises HOST_WATCHDOG, as for a dead host)."""
+        self._beat.stop()
 
     def nmt(self, command: int) -> None:
         """Send an NMT command to the slave (0x01 start, 0x02 stop, 0x80 pre-operational, 0x81 reset node)."""
