@@ -10,6 +10,7 @@ of the map must have a source here or the module refuses to load.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import fields
@@ -173,6 +174,16 @@ class RuntimeBinding:
             undo()
             raise
         return undo
+
+    def raw_range(self, p: Point) -> tuple[int, int] | None:
+        """The raw values this machine accepts: the map's range, narrowed for a working parameter by the runtime's
+        limit from the configuration (e.g. an axis' max_speed_mm_s below the map's 3000 mm/s)."""
+        if p.raw_range is None or p.name not in PARAMETERS:
+            return p.raw_range
+        limits, config = RUNTIME_PARAMETERS[PARAMETERS[p.name]], self.runtime.config
+        low = math.ceil(limits.low(config) / p.scale - 1e-9)
+        high = math.floor(limits.high(config) / p.scale + 1e-9)
+        return max(p.raw_range[0], low), min(p.raw_range[1], high)
 
     # ---- Modbus registers (the RegisterBank the servers serve) -------------------------------
     def read(self, table: str, address: int, count: int) -> list[int]:

@@ -32,7 +32,7 @@ from core.contract.eds import (
     pdo_struct,
     pdo_values,
 )
-from core.contract.points import HOST_NODE_ID, PDOS, POINTS, TPDO_EVENT_TIMER_MS, Point, cells_to_bytes
+from core.contract.points import HOST_NODE_ID, PDOS, POINTS, TPDO_EVENT_TIMER_MS, cells_to_bytes
 from core.contract.vocabulary import State
 from core.errors import UserError
 from plc_emulator.binding import Refusal, RuntimeBinding
@@ -173,7 +173,7 @@ class CanopenSlave:
         try:
             self.binding.write_points({p.name: raw})
         except Refusal as refusal:
-            raise SdoAbortedError(abort_code(p, raw, refusal)) from None
+            raise SdoAbortedError(abort_code(raw, refusal, self.binding.raw_range(p))) from None
 
     # ---- PDOs -------------------------------------------------------------------------
     def _on_rpdo(self, can_id, data, timestamp) -> None:
@@ -236,9 +236,10 @@ class CanopenSlave:
             self._network.send_message(can_id, data)
 
 
-def abort_code(p: Point, raw, refusal: Refusal) -> int:
-    if refusal.kind == "illegal_value" and p.raw_range is not None and not isinstance(raw, frozenset):
-        low, high = p.raw_range
+def abort_code(raw, refusal: Refusal, raw_range: tuple[int, int] | None) -> int:
+    """CiA 301 abort for a refused write: too high / too low against the range the machine accepts, else by kind."""
+    if refusal.kind == "illegal_value" and raw_range is not None and not isinstance(raw, frozenset):
+        low, high = raw_range
         if raw > high:
             return SDO_ABORT["too_high"]
         if raw < low:

@@ -74,7 +74,8 @@ def test_whole_job_by_sdo_with_progress_in_the_tpdos(bus):
 
 @pytest.mark.parametrize("name, raw, abort", [
     ("tray_rows", 41, "too_high"), ("tray_rows", 0, "too_low"), ("jog_distance", -500001, "too_low"),
-    ("x_speed", 30001, "too_high"), ("state", 3, "illegal_address"),
+    ("x_speed", 30001, "too_high"), ("jog_distance", 170001, "too_high"),  # within the map, past this machine's X stroke
+    ("state", 3, "illegal_address"),
 ])
 def test_refused_sdo_writes_abort_with_the_cia301_code_and_change_nothing(bus, name, raw, abort):
     io, rt = bus.io, bus.rt

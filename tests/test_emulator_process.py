@@ -15,8 +15,11 @@ WATCHDOG_TOML = "[bus]\nhost_heartbeat_timeout_s = 20.0\n"
 JOB = (31, 5, 10, frozenset({4, 15, 26, 37}))
 
 
-def _whole_job(client):
-    """home, auto on, the bench world's tray at the work station, the job, progress until done; the last status."""
+def _whole_job(client, *, one_request: bool):
+    """home, auto on, the bench world's tray at the work station, the job, progress until done; the last status.
+
+    one_request: the status comes from one PLC scan (Modbus: one read); over CANopen each SDO reads one object,
+    so the counters may straddle a scan and only the final ones must add up."""
     job_id, rows, cols, cells = JOB
     assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
     client.wait_for(lambda s: s.state == State.IDLE, timeout_s=60)
@@ -29,11 +32,12 @@ def _whole_job(client):
 
     def done(status):
         seen.append(status.cells_done)
-        assert status.cells_done == status.replanted_ok + status.cull_failed + status.replant_failed
+        assert not one_request or status.cells_done == status.replanted_ok + status.cull_failed + status.replant_failed
         return status.job_id_active != job_id
 
-    final = client.wait_for(done, timeout_s=60)
-    results = client.read_cell_results()
+    client.wait_for(done, timeout_s=60)
+    final, results = client.read_status(), client.read_cell_results()
+    assert final.cells_done == final.replanted_ok + final.cull_failed + final.replant_failed
     assert seen == sorted(seen) and final.cells_done == len(cells) and results.done == cells
     assert final.state != State.AUTO_WORKING and final.alarm_code == 0
     return final
@@ -47,7 +51,7 @@ def test_host_client_runs_a_whole_job_over_modbus_tcp_and_the_plc_notices_a_sile
         assert f"modbus-tcp://127.0.0.1:{port}" in banner[0]
         with connect(f"modbus-tcp://127.0.0.1:{port}") as client:
             client.start_heartbeat(0.1)
-            _whole_job(client)
+            _whole_job(client, one_request=True)
             assert client.plc_heartbeat_age_s() < 1.0
             client.stop_heartbeat()
             status = client.wait_for(lambda s: s.alarm_code != 0, timeout_s=30)
@@ -63,12 +67,12 @@ def test_canopen_master_runs_a_whole_job_and_both_sides_notice_heartbeat_loss(tm
                                   folder=tmp_path, config_toml=WATCHDOG_TOML) as banner:
                 assert f"serial:{slave_end} node 9" in banner[0]
                 client = connect(f"canopen://serial/{master_end}?node=9&heartbeat_s=0.05")
-                final = _whole_job(client)
+                final = _whole_job(client, one_request=False)
                 assert eventually(lambda: client.io.pdo_status().get("cells_done") == final.cells_done)  # TPDO2 too
                 assert client.plc_heartbeat_age_s() < 0.5
                 client.io.stop_heartbeat()  # the host master falls silent
-                status = client.wait_for(lambda s: s.alarm_code != 0, timeout_s=30)
-                assert (status.state, status.alarm_name) == (State.ALARM, "HOST_WATCHDOG")
+                status = client.wait_for(lambda s: s.state == State.ALARM and s.alarm_code != 0, timeout_s=30)
+                assert status.alarm_name == "HOST_WATCHDOG"
             # the emulator process is gone: the master sees the slave's heartbeat stop
             assert eventually(lambda: client.plc_heartbeat_age_s() > 0.5)
         finally:

@@ -207,7 +207,7 @@ def test_umodbus_python_client_runs_a_whole_job(tmp_path):
 def test_mbpoll_runs_a_whole_job_over_rtu_through_a_pty_pair_while_tcp_serves_the_same_plc(tmp_path):
     from host.bus import connect
 
-    port, cells = free_port(), frozenset({3, 9, 30})
+    port, cells = free_port(), frozenset({3, 9, 21, 30, 38, 44})
     with pty_pair(tmp_path) as (server_end, client_end):
         with emulator_process("--modbus-tcp", f"127.0.0.1:{port}", "--modbus-rtu", f"{server_end},19200,N",
                               "--speed-factor", SPEED, folder=tmp_path):
@@ -215,7 +215,7 @@ def test_mbpoll_runs_a_whole_job_over_rtu_through_a_pty_pair_while_tcp_serves_th
             assert peer.read_input(MANUAL.address("word_order_probe"), 2) == [0x1234, 0x5678]
             final = Integrator(peer).whole_job(5, 5, 10, cells)
             with connect(f"modbus-tcp://127.0.0.1:{port}") as tcp:
-                assert tcp.read_status().cells_done == final["cells_done"] == 3
+                assert tcp.read_status().cells_done == final["cells_done"] == 6
                 assert tcp.read_cell_results().done == cells
 
 

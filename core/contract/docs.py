@@ -277,6 +277,8 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         *_pdo_rows(),
         "",
         "- Commands by SDO: write `command` (0x2000), then `command_seq` (0x2001); read the ack at 0x2105 / 0x2106.",
+        "- An SDO reads one object: values read one after another may come from different PLC scans (a cell may finish",
+        "  between `cells_done` and `replanted_ok`); the points of one TPDO, and of one Modbus read, are from one scan.",
         "- Refused SDO writes abort with 0x06010002 (read-only), 0x06090031 (value too high), 0x06090032 (value too low),",
         "  0x06090030 (invalid value, e.g. mask bits past the tray), 0x08000022 (busy: not in the present state).",
         f"- EMCY (0x80 + node): 0x{eds.EMCY_ESTOP:04X} on e-stop, 0x{eds.EMCY_ALARM_BASE:04X} + alarm code on any other alarm,",
