@@ -396,6 +396,9 @@ class Line:
         self.records.raise_alarm("host", info.code, info.name, info.text.format(tray=work.pending.tray_id, result=_name(result)))
         self._close_work(work, f"the PLC refused the job: {_name(result)}")
 
+    def _plc_s(self, view: PlcView) -> float:
+        return _plc_seconds(view, self.params.config.plc.scan_s)
+
     def _head_parked(self, view: PlcView) -> bool:
         """The head stands at its park position: the emulated PLC refuses none of a job's first moves then.
 
@@ -412,8 +415,8 @@ class Line:
     def _accepted(self, work: Work, view: PlcView) -> None:
         work.phase = "running"
         work.fresh_epoch = self.plc.epoch
-        work.started_plc_s = _plc_seconds(view)
-        work.last_cell_plc_s = work.started_plc_s
+        work.started_plc_s = None  # taken from the first reading after the start (the PLC waited until then)
+        work.last_cell_plc_s = None
         self.records.update_job(work.job_row, status="accepted", result="ACCEPTED",
                                 command_seq=view.status.command_ack_seq)
         self.on_change()
@@ -430,6 +433,8 @@ class Line:
             return
         if view.epoch < work.fresh_epoch:
             return  # taken before the job was started
+        if work.started_plc_s is None:
+            work.started_plc_s = work.last_cell_plc_s = self._plc_s(view)
         if work.phase == "releasing":
             still_held = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
             if still_held:
@@ -449,7 +454,7 @@ class Line:
 
     def _record_cells(self, work: Work, view: PlcView) -> None:
         cells = view.cells
-        now_plc = _plc_seconds(view)
+        now_plc = self._plc_s(view)
         new = sorted(set(cells.done) & set(work.order) - work.recorded)
         if not new:
             return
@@ -472,7 +477,8 @@ class Line:
         results = PlcCellResults(frozenset(cells.done), frozenset(cells.cull_failed), frozenset(cells.replant_failed))
         self._record_cells(work, view)
         outcomes = work.ledger.record_job(results)
-        job_s = max(0.0, _plc_seconds(view) - (work.started_plc_s or _plc_seconds(view)))
+        now_s = self._plc_s(view)
+        job_s = max(0.0, now_s - (work.started_plc_s if work.started_plc_s is not None else now_s))
         work.work_s += job_s
         complete = set(work.order) <= set(results.done)
         self.records.update_job(work.job_row, status="done" if complete else "stopped", plc_s=job_s)
@@ -711,10 +717,10 @@ def _results_of(operations: list[dict], round_no: int) -> PlcCellResults:
     )
 
 
-def _plc_seconds(view: PlcView) -> float:
-    """The PLC's own clock where the contract gives one (emulated seconds at any speed factor), else the host's."""
-    plc_s = getattr(view.status, "plc_time_s", None)
-    return float(plc_s) if plc_s is not None else view.t_s
+def _plc_seconds(view: PlcView, scan_s: float) -> float:
+    """The PLC's own clock: its scans (plc_heartbeat, +1 per scan) times the scan cycle, so job and cycle times are
+    emulated seconds at any speed factor; the resolution is one reading (the PLC keeps working between two)."""
+    return view.plc_scans * scan_s
 
 
 def _name(value) -> str:

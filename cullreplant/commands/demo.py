@@ -29,6 +29,8 @@ from cullreplant.commands.common import add_config_option
 
 CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
+WATCHDOG_FAST_S = 60.0  # the configuration's largest
+FAST_STATUS_HZ = 100.0
 
 
 class DemoError(UserError):
@@ -60,6 +62,13 @@ def run(args: argparse.Namespace) -> int:
     speed = args.speed_factor if args.speed_factor is not None else (0.0 if args.headless else 1.0)
     base = load_config(args.config)
     overrides: dict = {"plc": {"speed_factor": speed, "seed": args.seed}, "cull": {}}
+    if speed != 1.0:
+        # the PLC's watchdog counts emulated time, the host beats in wall time (every 20 ms): at factor N (0: as
+        # fast as the scans run) its timeout must cover N x the host's worst pause
+        overrides["bus"] = {"host_heartbeat_timeout_s": WATCHDOG_FAST_S}
+    if speed == 0.0:
+        # the host times the PLC's work by its scan count as it reads it: read often where time runs fastest
+        overrides["bus"]["status_rate_hz"] = FAST_STATUS_HZ
     if args.tray:
         overrides["tray"] = {"spec": args.tray}
     if args.path_order:
