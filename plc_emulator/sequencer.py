@@ -177,9 +177,11 @@ class Sequencer:
         if self.waiting_for is not None or self._suspended_phase is not None:
             return None
         for _ in range(len(CYCLE) + 2):  # steps that finish at once (a move to where the axis is) chain in one scan
+            if self.gantry.busy:
+                # our own step still moving, or the head still parking from before this job: never
+                # issue a move over a moving gantry (the interlock would refuse it)
+                return None
             if self._step is not None:
-                if self.gantry.busy:
-                    return None
                 self._finish_step(now_s, gripping)
             if self.pause_requested:
                 return None

@@ -14,7 +14,6 @@ from core.contract.points import POINTS, point, raw_to_registers
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from host.bus import BusError, BusRefused, connect
 from plc_emulator.binding import PARAMETERS, RuntimeBinding
-from plc_emulator.gantry import InterlockRefused
 from plc_emulator.modbus_server import ModbusService
 from plc_emulator.runtime import PARAMETERS as RUNTIME_PARAMETERS
 
@@ -275,9 +274,6 @@ def test_little_word_order_is_served_and_a_mismatched_host_is_told():
         s.close()
 
 
-@pytest.mark.xfail(strict=True, raises=InterlockRefused,
-                   reason="PLC runtime: a START_JOB while the head parks after a stopped job makes the sequencer's first "
-                          "XY move raise InterlockRefused out of scan() (in the emulator the scan thread dies)")
 def test_a_job_started_while_the_head_parks_after_a_stopped_job_runs_or_waits(served):
     rt = served.rt
     with connect(served.url) as client:
