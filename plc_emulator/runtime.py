@@ -13,6 +13,7 @@ following scans.
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 import threading
@@ -32,6 +33,8 @@ from plc_emulator.layout import Layout, LayoutError
 from plc_emulator.sequencer import Sequencer, SequencerOptions, SupplyTray
 from plc_emulator.states import check_command
 from plc_emulator.status import PlcInputs, PlcStatus, StepTiming
+
+_log = logging.getLogger(__name__)
 
 WATCHED_STATES = frozenset(State) - {State.ALARM, State.ESTOP}  # once armed, a lost host is an alarm wherever it happens
 PARK_TOLERANCE_MM = 0.5
@@ -220,7 +223,11 @@ class PlcRuntime:
             now = self.clock.begin_scan()
             inputs = self.faults.apply(self._plant_inputs)
             self._seen = inputs
-            self._logic(now, inputs)
+            try:
+                self._logic(now, inputs)
+            except Exception:  # a program fault must stop the machine, not the scan (the bus keeps answering)
+                _log.exception("PLC program fault at t=%.3f s in state %s: motion halted", now, self.state.name)
+                self._program_fault(now)
             self._plant_inputs = self.plant.exchange(self._outputs(), self.clock.scan_s)
             self.clock.end_scan()
 
@@ -428,6 +435,14 @@ class PlcRuntime:
         if limit and self.clock.speed_factor == 1.0 and self.clock.consecutive_overruns >= limit and self.state != State.ALARM:
             self.clock.consecutive_overruns = 0
             self._raise("SCAN_OVERRUN", now)
+
+    def _program_fault(self, now: float) -> None:
+        """What a PLC does on a CPU fault: every axis and the jaw stop where they are, the job is
+        abandoned, and the alarm says the position can no longer be trusted."""
+        self.gantry.halt()
+        if self.sequencer is not None:
+            self.sequencer.abandon()
+        self._raise("PLC_FAULT", now)
 
     def _raise(self, name: str, now: float, *, lift: bool = False) -> None:
         info = ALARM_BY_NAME[name]

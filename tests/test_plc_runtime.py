@@ -449,3 +449,25 @@ def test_holding_the_tray_for_verification_until_an_empty_job_releases_it():
     assert rig.finish_job() and rig.rt.state == State.AUTO_WAIT_JOB and rig.plant.work[8] == REPLANTED
     assert rig.start_job([], job_id=3) == R.ACCEPTED
     assert rig.rt.run_until(lambda r: r.state == State.AUTO_WAIT_TRAY, 30) and rig.conveyor.released == 1
+
+
+def test_a_program_fault_halts_the_machine_but_the_scan_goes_on(caplog):
+    rig = working_rig()
+    rt = rig.rt
+    assert rig.start_job([0, 5, 17]) == R.ACCEPTED
+    rt.run_for(1.0)
+    assert rt.status().state == State.AUTO_WORKING
+
+    def broken_handler(runtime, now, inputs):
+        raise RuntimeError("bug in a handler")
+
+    rt._HANDLERS = {**rt._HANDLERS, State.AUTO_WORKING: broken_handler}
+    heartbeat = rt.status().plc_heartbeat
+    rt.scan()  # must not raise
+    status = rt.status()
+    assert status.state == State.ALARM and status.alarm_code == 91
+    assert not any(axis.busy for axis in rt.gantry.axes.values())
+    assert not rt.gantry.homed  # position no longer trusted: re-home before moving
+    assert "bug in a handler" in caplog.text
+    rt.run_for(0.5)
+    assert rt.status().plc_heartbeat > heartbeat

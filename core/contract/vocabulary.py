@@ -134,6 +134,8 @@ ALARMS: tuple[AlarmInfo, ...] = tuple(
             AlarmInfo(81, "SENSOR1_STUCK", "camera-station sensor stuck on or dead", "sensor1", True, "check sensor 1, reset alarm"),
             AlarmInfo(82, "SENSOR2_STUCK", "work-station sensor stuck on or dead", "sensor2", True, "check sensor 2, reset alarm"),
             AlarmInfo(90, "SCAN_OVERRUN", "PLC scan took longer than its cycle repeatedly", "plc", True, "reset alarm"),
+            AlarmInfo(91, "PLC_FAULT", "controller program fault: motion halted (see the emulator log)", "plc", False,
+                      "reset alarm, then home; report the log"),
         ]
         + _axis_alarms(),
         key=lambda a: a.code,
