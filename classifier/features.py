@@ -23,6 +23,9 @@ _EXG_WEIGHTS = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # B, G, R
 # Gaussian kernel side: 1 mm (5 px at the IEEE Access camera's 0.21 mm/px), so a 2 mm cotyledon
 # keeps its colour at any resolution.
 _BLUR_MM = 1.0
+# Least mean hue (OpenCV 0..180, yellow 30) of a second-look blob: chlorotic leaves are yellow,
+# vermiculite and peat fibres orange to brown.
+_LEAF_HUE_MIN = 22.0
 
 
 @dataclass(frozen=True)
@@ -69,13 +72,15 @@ def add_pale_leaves(
     level: float,
     green_min: float,
     min_area_px: float,
+    grow: bool,
 ) -> int:
     """A second look at one cell with little leaf: pale or small seedlings sit below Otsu's
     level, which the tray's healthy plants set. Blobs above the lower `level` that survive the
-    opening join the cell's leaf mask if they are clearly green rather than yellow (G above
-    both R and B by `green_min` on average: vermiculite specks are yellow, the substrate brown)
-    or, a chlorotic seedling being yellow too, at least `min_area_px` (bigger than a speck).
-    Returns the px added."""
+    opening join the cell's leaf mask if their hue is leaf-like (not the orange of vermiculite)
+    and they are clearly green (G above both R and B by `green_min` on average) or, a chlorotic
+    seedling being yellow, at least `min_area_px` (bigger than a speck). Blobs that hold leaf
+    already are that leaf's blurred rim and stay out, unless `grow` (the cell has next to no
+    leaf: what was found is the greenest bit of a pale seedling). Returns the px added."""
     x0, y0, x1, y1 = box
     exg = leaf.exg[y0:y1, x0:x1]
     if exg.size == 0 or float(exg.max()) < level:
@@ -87,17 +92,21 @@ def add_pale_leaves(
     count, labels = cv2.connectedComponents(low, connectivity=8)
     if count <= 1:
         return 0
-    # blobs that hold leaf already are that leaf's blurred rim, not another plant
-    touching = np.bincount(labels[mask > 0], minlength=count) > 0
-    blue, green, red = (channel.astype(np.int16) for channel in cv2.split(image_bgr[y0:y1, x0:x1]))
+    crop = image_bgr[y0:y1, x0:x1]
+    flat = labels.ravel()
+    sizes = np.bincount(flat, minlength=count)
+    blue, green, red = (channel.astype(np.int16) for channel in cv2.split(crop))
     greener = (green - np.maximum(red, blue)).astype(np.float64)
-    sizes = np.bincount(labels.ravel(), minlength=count)
-    mean_green = np.bincount(labels.ravel(), weights=greener.ravel(), minlength=count) / np.maximum(sizes, 1)
-    keep = ((mean_green >= green_min) | (sizes >= min_area_px)) & ~touching
+    mean_green = np.bincount(flat, weights=greener.ravel(), minlength=count) / np.maximum(sizes, 1)
+    hue = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)[..., 0].astype(np.float64)
+    mean_hue = np.bincount(flat, weights=hue.ravel(), minlength=count) / np.maximum(sizes, 1)
+    keep = (mean_hue >= _LEAF_HUE_MIN) & ((mean_green >= green_min) | (sizes >= min_area_px))
+    if not grow:
+        keep &= ~(np.bincount(labels[mask > 0], minlength=count) > 0)
     keep[0] = False
     if not keep.any():
         return 0
-    added = keep[labels]
+    added = keep[labels] & (mask == 0)
     mask[added] = 255
     return int(added.sum())
 

@@ -13,7 +13,7 @@ material that is not substrate, in straight bands between the cells. So:
    and cell openings where it is low, over the whole tray;
 3. the same fit per row band (column walls) and per column band (row walls), which takes
    in rotation and bowing left over by the region;
-4. a shift per cell (up to 0.08 pitch) from its own two walls on each axis, kept only where
+4. a shift per cell (up to 0.05 pitch) from its own two walls on each axis, kept only where
    the walls say so.
 
 The contrast of the final fit (walls minus openings, in substrate standard deviations) is the
@@ -36,6 +36,7 @@ _GREEN_EXG = 25.0
 _MIN_GAIN = 0.3
 _CELL_GAIN = 0.8  # a single cell moves on its own walls only when they are this clear
 _MAX_SAMPLES = 6000
+_MAX_WALLNESS = 12.0
 
 
 def work_px_per_mm(spec: TraySpec) -> float:
@@ -98,6 +99,7 @@ def fit_grid(
     max_shift_pitch: float = 0.3,
     max_stretch: float = 0.08,
     origin_px: tuple[float, float] = (0.0, 0.0),
+    off_tray: np.ndarray | None = None,
 ) -> CellGrid:
     """Cell boxes fitted to the walls of `view_bgr`, a top view of the tray at `px_per_mm`
     (best at `work_px_per_mm(spec)`: the fit's cost grows with the view's size).
@@ -106,9 +108,12 @@ def fit_grid(
     cut by the image border from reading as walls. `max_shift_pitch` bounds how far the grid
     may move from nominal, as a fraction of the pitch (0 keeps the nominal grid), and
     `max_stretch` how much its pitch may differ from the spec's. `origin_px` is where the
-    tray's outer top-left corner lies in the view (a view with a margin around the tray)."""
+    tray's outer top-left corner lies in the view (a view with a margin around the tray);
+    `off_tray` (bool, same size) marks pixels known not to be tray, which count as wall."""
     nominal = nominal_boxes(spec, px_per_mm) + np.array([origin_px[0], origin_px[1], origin_px[0], origin_px[1]])
     features, valid = _features(view_bgr, coverage)
+    if off_tray is not None:
+        valid = valid | (off_tray & (coverage > 250 if coverage is not None else True))
     origin_x, origin_y = (v * px_per_mm + o for v, o in zip(spec.grid_origin_mm, origin_px, strict=True))
     half_wall_x = max(1.0, (spec.pitch_x_mm - spec.cell_top_x_mm) * px_per_mm / 2)
     half_wall_y = max(1.0, (spec.pitch_y_mm - spec.cell_top_y_mm) * px_per_mm / 2)
@@ -125,8 +130,11 @@ def fit_grid(
     #      finds no grid (centres under leaves, region far off) the darkest or the lightest third
     #      of the tray is taken for substrate instead, whichever shows the grid better.
     best = None
+    off = off_tray if off_tray is not None else np.zeros_like(valid)
     for strategy in _STRATEGIES:
-        wall = _distance(features, _substrate_samples(features, valid, spec, px_per_mm, strategy, origin_px))
+        wall = _distance(features, _substrate_samples(features, valid & ~off, spec, px_per_mm, strategy, origin_px))
+        if off_tray is not None:
+            wall[off_tray] = _MAX_WALLNESS
         profile_x, profile_y = _profile(wall, valid, 0), _profile(wall, valid, 1)
         lat_x, hw_x = _centre_on_openings(profile_x, _fit_lattice(profile_x, nominal_x, half_wall_x, max_shift_pitch, max_stretch), half_wall_x)
         lat_y, hw_y = _centre_on_openings(profile_y, _fit_lattice(profile_y, nominal_y, half_wall_y, max_shift_pitch, max_stretch), half_wall_y)
@@ -141,16 +149,33 @@ def fit_grid(
     row_walls_x = _band_walls(wall, valid, 0, lat_x, lat_y, half_wall_x)
     col_walls_y = _band_walls(wall, valid, 1, lat_y, lat_x, half_wall_y)
 
-    # boxes: the spec's cell top, centred between the cell's two walls on each axis
-    boxes = np.empty_like(nominal)
-    half_x, half_y = spec.cell_top_x_mm * px_per_mm / 2, spec.cell_top_y_mm * px_per_mm / 2
+    # boxes: the spec's cell top, centred between the cell's two walls on each axis, then held
+    # to the tray's plane where single cells disagree with their neighbours
+    centres = np.empty((spec.cell_count, 2))
     for cell in spec.cells():
         r, c = cell.row - 1, cell.col - 1
-        cx = (row_walls_x[r, 2 * c] + row_walls_x[r, 2 * c + 1]) / 2
-        cy = (col_walls_y[c, 2 * r] + col_walls_y[c, 2 * r + 1]) / 2
-        boxes[cell.index] = (cx - half_x, cy - half_y, cx + half_x, cy + half_y)
+        centres[cell.index] = ((row_walls_x[r, 2 * c] + row_walls_x[r, 2 * c + 1]) / 2, (col_walls_y[c, 2 * r] + col_walls_y[c, 2 * r + 1]) / 2)
+    centres = _planar_with_coherent_drift(spec, _centres(nominal), centres)
+    half_x, half_y = spec.cell_top_x_mm * px_per_mm / 2, spec.cell_top_y_mm * px_per_mm / 2
+    boxes = np.column_stack((centres[:, 0] - half_x, centres[:, 1] - half_y, centres[:, 0] + half_x, centres[:, 1] + half_y))
     contrast = _grid_contrast(wall, valid, lat_x, lat_y, half_wall_x, half_wall_y)
     return CellGrid(boxes, nominal, contrast)
+
+
+def _planar_with_coherent_drift(spec: TraySpec, nominal: np.ndarray, found: np.ndarray) -> np.ndarray:
+    """The tray's plane fitted to all cells (a homography from the nominal centres), plus what
+    each cell's walls say beyond it where its neighbours agree (a 3x3 median of the residuals):
+    a bowed tray keeps its drift, a label or a leaf over one wall does not move its cell."""
+    if spec.rows < 3 or spec.cols < 3:
+        return found
+    homography, _ = cv2.findHomography(nominal, found, 0)
+    if homography is None:
+        return found
+    planar = cv2.perspectiveTransform(nominal.reshape(-1, 1, 2), homography).reshape(-1, 2)
+    residual = (found - planar).reshape(spec.rows, spec.cols, 2)
+    padded = np.pad(residual, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    stack = np.stack([padded[i : i + spec.rows, j : j + spec.cols] for i in range(3) for j in range(3)])
+    return planar + np.median(stack, axis=0).reshape(-1, 2)
 
 
 def wallness(
@@ -174,7 +199,9 @@ def _features(view_bgr: np.ndarray, coverage: np.ndarray | None) -> tuple[np.nda
     lightness = np.ascontiguousarray(lab[..., 0])
     mean = cv2.blur(lightness, (5, 5))
     texture = cv2.sqrt(cv2.max(cv2.blur(lightness * lightness, (5, 5)) - mean * mean, 0.0))
-    features = cv2.merge((*cv2.split(lab), texture))
+    features = np.empty((*lightness.shape, 4), dtype=np.float32)
+    features[..., :3] = lab
+    features[..., 3] = texture
     exg = cv2.transform(small, np.array([[-1.0, 2.0, -1.0]], dtype=np.float32))
     plant = cv2.dilate((exg > _GREEN_EXG).astype(np.uint8), np.ones((3, 3), np.uint8))
     valid = plant == 0
@@ -221,7 +248,7 @@ def _distance(features: np.ndarray, samples: np.ndarray) -> np.ndarray:
     offset = -(whitening @ centre.astype(np.float32)).reshape(4, 1)
     z = cv2.transform(features, np.hstack((whitening, offset)))
     distance = cv2.sqrt(cv2.transform(z * z, np.ones((1, 4), dtype=np.float32)))
-    return cv2.min(distance, 12.0)
+    return cv2.min(distance, _MAX_WALLNESS)
 
 
 def _centre_mask(spec: TraySpec, px_per_mm: float, shape: tuple[int, int], origin_px=(0.0, 0.0)) -> np.ndarray:
@@ -270,16 +297,18 @@ def _interval_means(cumulative: np.ndarray, starts: np.ndarray, ends: np.ndarray
     return np.where(span >= 1.0, total / np.maximum(span, 1e-9), np.nan), span
 
 
-def _wall_responses(profile: np.ndarray, half_wall: float, opening: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _wall_responses(profile: np.ndarray, half_wall: float, opening: float) -> tuple[np.ndarray, ...]:
     """At every position x: mean wallness on a wall band centred there minus the mean over the
-    openings on both sides (inner walls), on the right only (first wall), on the left only (last)."""
+    openings on both sides (inner walls), on the right only (first wall), on the left only (last);
+    and the mean over an opening's middle centred there."""
     cumulative = np.concatenate(([0.0], np.cumsum(profile)))
     x = np.arange(len(profile), dtype=np.float64) + 0.5
     wall, _ = _interval_means(cumulative, x - half_wall, x + half_wall)
     right, _ = _interval_means(cumulative, x + half_wall, x + half_wall + opening)
     left, _ = _interval_means(cumulative, x - half_wall - opening, x - half_wall)
     middle = wall - np.where(np.isnan(left), right, np.where(np.isnan(right), left, (left + right) / 2))
-    return middle, wall - right, wall - left
+    inside, _ = _interval_means(cumulative, x - opening / 2, x + opening / 2)
+    return middle, wall - right, wall - left, inside
 
 
 def _sample(response: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -294,8 +323,12 @@ def _sample(response: np.ndarray, positions: np.ndarray) -> np.ndarray:
 
 
 def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int) -> np.ndarray:
-    """Mean wall response over the n+1 walls of every (offset, pitch) lattice."""
-    middle, first, last = responses
+    """Mean wall response over the n+1 walls of every (offset, pitch) lattice, less half the
+    amount by which its most wall-like opening stands out from its median opening.
+
+    The penalty tells a grid from the same grid one cell off: that one has all but one wall
+    right too, but one of its openings lies on the tray's rim or the belt."""
+    middle, first, last, opening = responses
     k = np.arange(n + 1)
     walls = offsets[:, None, None] + pitches[None, :, None] * k[None, None, :]
     values = np.empty(walls.shape)
@@ -303,7 +336,11 @@ def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int)
     values[..., -1] = _sample(last, walls[..., -1])
     if n > 1:
         values[..., 1:-1] = _sample(middle, walls[..., 1:-1])
-    return np.nan_to_num(_nan_mean(values), nan=-np.inf)
+    score = _nan_mean(values)
+    if n > 2:
+        openings = np.nan_to_num(_sample(opening, walls[..., :-1] + pitches[None, :, None] / 2), nan=0.0)
+        score = score - 0.5 * (openings.max(axis=-1) - np.median(openings, axis=-1))
+    return np.nan_to_num(score, nan=-np.inf)
 
 
 def _nan_mean(values: np.ndarray) -> np.ndarray:
@@ -399,10 +436,10 @@ def _robust_trend(x: np.ndarray, y: np.ndarray, tolerance: float) -> np.ndarray:
 
 def _cell_shifts(profile: np.ndarray, lattice: Lattice, half_wall: float) -> np.ndarray:
     """Left and right wall of every cell along the band: the lattice's, each cell then moved
-    by up to 0.08 pitch to where its own two walls are, when that clearly fits better."""
+    by up to 0.05 pitch to where its own two walls are, when that clearly fits better."""
     walls = lattice.walls()
     cumulative = np.concatenate(([0.0], np.cumsum(profile)))
-    limit = 0.08 * lattice.pitch
+    limit = 0.05 * lattice.pitch
     shifts = np.linspace(-limit, limit, max(3, int(2 * limit / 0.25) | 1))
     left = walls[:-1][:, None] + shifts[None, :]
     right = walls[1:][:, None] + shifts[None, :]
@@ -430,24 +467,23 @@ def _grid_contrast(wall: np.ndarray, valid: np.ndarray, lat_x: Lattice, lat_y: L
     Only the middle half of each opening counts: trays with thick walls (foam) have openings
     smaller than the spec's cell top, and their rims must not count as substrate."""
     height, width = wall.shape
-    on_wall = np.zeros((height, width), dtype=bool)
-    for x in lat_x.walls():
-        on_wall[:, max(0, round(x - half_x)) : max(0, round(x + half_x))] = True
-    for y in lat_y.walls():
-        on_wall[max(0, round(y - half_y)) : max(0, round(y + half_y)), :] = True
-    middle = np.zeros_like(on_wall)
-    for x0 in lat_x.walls()[:-1]:
-        for y0 in lat_y.walls()[:-1]:
-            xa, xb = round(x0 + 0.25 * lat_x.pitch), round(x0 + 0.75 * lat_x.pitch)
-            ya, yb = round(y0 + 0.25 * lat_y.pitch), round(y0 + 0.75 * lat_y.pitch)
-            middle[max(0, ya) : max(0, yb), max(0, xa) : max(0, xb)] = True
-    x0, x1 = lat_x.walls()[[0, -1]]
-    y0, y1 = lat_y.walls()[[0, -1]]
-    inside = np.zeros_like(on_wall)
-    inside[max(0, round(y0)) : max(0, round(y1)), max(0, round(x0)) : max(0, round(x1))] = True
+
+    def bands(lattice: Lattice, half: float, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        position = np.arange(size) + 0.5
+        walls = lattice.walls()
+        on_wall = (np.abs(position[:, None] - walls[None, :]) <= half).any(axis=1)
+        phase = (position - lattice.offset) / lattice.pitch
+        inside = (phase >= 0) & (phase <= lattice.n)
+        middle = inside & (np.abs(np.mod(phase, 1.0) - 0.5) <= 0.25)
+        return on_wall, middle, inside
+
+    wall_x, middle_x, inside_x = bands(lat_x, half_x, width)
+    wall_y, middle_y, inside_y = bands(lat_y, half_y, height)
     good = valid > 0
-    walls = wall[on_wall & inside & good]
-    openings = wall[middle & ~on_wall & good]
+    on_walls = (wall_y[:, None] | wall_x[None, :]) & (inside_y[:, None] & inside_x[None, :]) & good
+    middles = (middle_y[:, None] & middle_x[None, :]) & ~(wall_y[:, None] | wall_x[None, :]) & good
+    walls = wall[on_walls]
+    openings = wall[middles]
     if len(walls) < 20 or len(openings) < 20:
         return 0.0
     return float((np.median(walls) - np.median(openings)) / (np.std(openings) + 0.1))

@@ -13,11 +13,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from classifier.errors import ImageError, MethodUnavailable, RoiError
 from classifier.features import add_pale_leaves, cell_features, leaf_mask, moss_fractions, opening_kernel_px
-from classifier.grid import CellGrid, fit_grid, work_px_per_mm
+from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify
 from classifier.threshold import ThresholdStandard
@@ -125,10 +126,12 @@ def analyse_tray(
     image = check_image(image_bgr, source)
     photo = SourceImage(image)
     request = parse_roi(roi)
+    location = None
     if request.mode == "auto":
-        from classifier.tray_finder import find_tray
+        from classifier.tray_finder import GOOD_LOCK, locate_tray
 
-        corners = find_tray(photo, spec, source=source)
+        location = locate_tray(photo, spec, source=source)
+        corners = location.corners_px
     elif request.mode == "full":
         corners = full_corners(image)
     else:
@@ -142,7 +145,12 @@ def analyse_tray(
     work = rectify(photo, corners, spec, work_scale, coverage=True)
     clock.lap("warp")
 
-    work_grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
+    if location is not None and config.grid_refine_pitch > 0 and location.contrast >= GOOD_LOCK:
+        # the tray finder fitted the grid clearly already: its cells, seen from the final top view
+        work_grid = _grid_from_centres(spec, work_scale, cv2.perspectiveTransform(
+            location.centres_px.reshape(-1, 1, 2), work.homography).reshape(-1, 2), location.contrast)
+    else:
+        work_grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
     if work_grid.contrast < config.min_grid_contrast:
         raise RoiError(
             f"{source}: no {spec.rows}x{spec.cols} tray grid in the region {request.text()} "
@@ -163,7 +171,7 @@ def analyse_tray(
         for index, box in enumerate(boxes):
             if features[index]["leaf_area_mm2"] < standard.healthy_mm2 and add_pale_leaves(
                 view.image, leaf, tuple(box), opening_px=opening_px, level=level, green_min=config.pale_leaf_green_min,
-                min_area_px=config.pale_leaf_min_mm2 * px_per_mm**2,
+                min_area_px=config.pale_leaf_min_mm2 * px_per_mm**2, grow=features[index]["leaf_area_mm2"] < 4 * standard.weak_mm2,
             ):
                 features[index] = cell_features(leaf, tuple(box), mm_per_px)
     moss = moss_fractions(work.image, work_grid.boxes_px, leaf.threshold, config.moss_green_min)
@@ -228,6 +236,12 @@ def _check_cell_size(spec: TraySpec, px_per_mm: float, source: str) -> None:
             f"{source}: the tray's cells would be {smallest:.0f} px across in this image; "
             f"at least {MIN_CELL_PX} px are needed (a larger image, or a tray with fewer cells)"
         )
+
+
+def _grid_from_centres(spec: TraySpec, px_per_mm: float, centres: np.ndarray, contrast: float) -> CellGrid:
+    half_x, half_y = spec.cell_top_x_mm * px_per_mm / 2, spec.cell_top_y_mm * px_per_mm / 2
+    boxes = np.column_stack((centres[:, 0] - half_x, centres[:, 1] - half_y, centres[:, 0] + half_x, centres[:, 1] + half_y))
+    return CellGrid(boxes, nominal_boxes(spec, px_per_mm), contrast)
 
 
 def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:

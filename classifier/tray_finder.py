@@ -16,6 +16,8 @@ Two steps, because an outline alone is not good enough on every tray:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -30,18 +32,35 @@ _MIN_DISTANCE = 6.0  # robust z from the background below which a pixel is backg
 _MIN_GRID_CONTRAST = 0.8
 # (margin of the view around the first region as a share of the tray, shift in pitches, stretch)
 _LOCK_ATTEMPTS = ((0.0, 0.45, 0.08), (0.1, 0.8, 0.15))
-_GOOD_LOCK = 3.0
+GOOD_LOCK = 3.0  # wall contrast of a clear fit
+
+
+@dataclass(frozen=True)
+class TrayLocation:
+    corners_px: np.ndarray  # (4, 2) outer TL, TR, BR, BL in image px (may lie outside the image)
+    centres_px: np.ndarray  # (cells, 2) the fitted cell centres in image px, row-major
+    contrast: float  # wall evidence of the fit
 
 
 def find_tray(image: np.ndarray | SourceImage, spec: TraySpec, *, source: str = "image") -> np.ndarray:
     """Outer corners TL, TR, BR, BL of the tray in image px (may lie outside the image)."""
+    return locate_tray(image, spec, source=source).corners_px
+
+
+def locate_tray(image: np.ndarray | SourceImage, spec: TraySpec, *, source: str = "image") -> TrayLocation:
+    """The tray's corners and its fitted cell centres (the pipeline reuses them instead of fitting again)."""
     photo = image if isinstance(image, SourceImage) else SourceImage(image)
-    outline = outline_corners(photo, spec, source=source)
-    return grid_corners(photo, spec, outline, source=source)
+    corners, blob_mask, scale = _outline(photo, spec, source=source)
+    return grid_corners(photo, spec, corners, source=source, tray_mask=(blob_mask, scale))
 
 
 def outline_corners(photo: SourceImage, spec: TraySpec, *, source: str = "image") -> np.ndarray:
     """First region: four corners of the blob that differs from the background."""
+    return _outline(photo, spec, source=source)[0]
+
+
+def _outline(photo: SourceImage, spec: TraySpec, *, source: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """(corners in image px, the blob as a filled uint8 mask at the working scale, that scale)."""
     height, width = photo.image.shape[:2]
     base, _ = photo.shrunk(min(1.0, 2 * _WORK_LONG_SIDE_PX / max(height, width)))
     scale = min(1.0, _WORK_LONG_SIDE_PX / max(height, width))
@@ -72,23 +91,29 @@ def outline_corners(photo: SourceImage, spec: TraySpec, *, source: str = "image"
     problem = corner_problem(corners)
     if problem:
         raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (outline: {problem})")
-    return corners
+    blob_mask = np.zeros(foreground.shape, dtype=np.uint8)
+    cv2.drawContours(blob_mask, [blob], -1, 1, thickness=-1)
+    return corners, blob_mask, scale
 
 
-def grid_corners(photo: SourceImage, spec: TraySpec, outline: np.ndarray, *, source: str = "image") -> np.ndarray:
-    """The tray's outer corners from the cell grid fitted inside the first region.
+def grid_corners(
+    photo: SourceImage, spec: TraySpec, outline: np.ndarray, *, source: str = "image", tray_mask: tuple[np.ndarray, float] | None = None
+) -> TrayLocation:
+    """The tray's outer corners (and cell centres) from the cell grid fitted inside the first region.
 
     Where the grid is not clearly found inside the region, a wider view is tried, with a margin
     around the region, the grid free to move by most of a pitch and to stretch by 15 %: a region
     that lost a foam rim to a white belt, or took in a shadow, is still found by its walls. The
-    narrow fit comes first because the wide one can mistake a textured belt for a row of cells."""
+    narrow fit comes first because the wide one can mistake a textured belt for a row of cells;
+    `tray_mask` (the first step's blob and its scale) marks what is surely not tray, which reads
+    as wall, so that no row of cells is placed on the belt."""
     px_per_mm = work_px_per_mm(spec)
     best = None
     for margin, shift, stretch in _LOCK_ATTEMPTS:
-        attempt = _lock(photo, spec, outline, px_per_mm, margin, shift, stretch)
+        attempt = _lock(photo, spec, outline, px_per_mm, margin, shift, stretch, tray_mask)
         if best is None or attempt[0].contrast > 1.5 * best[0].contrast:
             best = attempt
-        if best[0].contrast >= _GOOD_LOCK:
+        if best[0].contrast >= GOOD_LOCK:
             break
     grid, view, origin = best
     if grid.contrast < _MIN_GRID_CONTRAST:
@@ -117,10 +142,11 @@ def grid_corners(photo: SourceImage, spec: TraySpec, outline: np.ndarray, *, sou
     problem = corner_problem(corners)
     if problem:
         raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (grid: {problem})")
-    return corners
+    return TrayLocation(corners, view.to_source(found), grid.contrast)
 
 
-def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: float, margin: float, shift: float, stretch: float):
+def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: float, margin: float, shift: float, stretch: float,
+          tray_mask: tuple[np.ndarray, float] | None):
     """(grid, view, origin of the tray in the view) for one attempt of `grid_corners`."""
     margin_x, margin_y = margin * spec.outer_x_mm, margin * spec.outer_y_mm
     outer_mm = np.array([[0, 0], [spec.outer_x_mm, 0], [spec.outer_x_mm, spec.outer_y_mm], [0, spec.outer_y_mm]], dtype=np.float64)
@@ -130,7 +156,14 @@ def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: fl
     wide_spec = spec.replace(outer_x_mm=spec.outer_x_mm + 2 * margin_x, outer_y_mm=spec.outer_y_mm + 2 * margin_y)
     view = rectify(photo, wide, wide_spec, px_per_mm, coverage=True)
     origin = (margin_x * px_per_mm, margin_y * px_per_mm)
-    grid = fit_grid(view.image, spec, px_per_mm, coverage=view.coverage, max_shift_pitch=shift, max_stretch=stretch, origin_px=origin)
+    off_tray = None
+    if tray_mask is not None:
+        mask, scale = tray_mask
+        to_view = view.homography @ np.diag([1.0 / scale, 1.0 / scale, 1.0])
+        height, width = view.image.shape[:2]
+        off_tray = cv2.warpPerspective(mask, to_view, (width, height), flags=cv2.INTER_NEAREST, borderValue=0) == 0
+    grid = fit_grid(view.image, spec, px_per_mm, coverage=view.coverage, max_shift_pitch=shift, max_stretch=stretch,
+                    origin_px=origin, off_tray=off_tray)
     return grid, view, origin
 
 
@@ -153,6 +186,9 @@ def _distance_from_border(small_bgr: np.ndarray) -> np.ndarray:
     median = np.median(medians, axis=0)
     spread = np.maximum(np.median(spreads, axis=0), np.array([4.0, 2.0, 2.0, 1.5], dtype=np.float32))
     z = (features - median) / spread
+    # darker than the background counts a third: a shadow is the belt, darker; a black tray still
+    # differs by its cells' substrate (colour, texture), and the grid lock finds its rim
+    z[..., 0] = np.where(z[..., 0] < 0, z[..., 0] / 3.0, z[..., 0])
     return np.sqrt((z * z).sum(axis=2))
 
 
@@ -187,8 +223,8 @@ def _four_corners(contour: np.ndarray, image_shape: tuple[int, ...]) -> np.ndarr
             line = (a, (b - a) / max(np.linalg.norm(b - a), 1e-9))
         lines.append(line)
     corners = [_intersect(lines[i - 1], lines[i]) for i in range(4)]
-    if any(c is None for c in corners):
-        return rect
+    if any(c is None for c in corners) or corner_problem(np.array(corners)):
+        return rect  # the lines did not make a tray: the rectangle is a region the grid lock can still correct
     return np.array(corners)
 
 

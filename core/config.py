@@ -366,6 +366,11 @@ class ClassifierConfig:
     cell_margin_pct: float = opt(0.0, min=-20, max=40, unit="%", doc="crop margin of each cell image")
     confidence_softness: float = opt(0.35, min=0.01, max=5, doc="threshold method: uncertain band around a standard (ln area)")
     leaf_exg_min: float = opt(30.0, min=0, max=255, doc="least excess green (2G-R-B) a leaf pixel has, floor under Otsu")
+    pale_leaf_level: float = opt(
+        0.5, min=0, max=1, doc="second look at cells below the healthy standard: ExG level as a share of Otsu's (1 = off)"
+    )
+    pale_leaf_green_min: float = opt(8.0, min=0, max=255, doc="a second-look blob is leaf if G exceeds R and B by this much")
+    pale_leaf_min_mm2: float = opt(2.5, min=0, max=1e4, unit="mm^2", doc="... or if it is at least this large (not a speck)")
     moss_green_min: float = opt(10.0, min=0, max=255, doc="non-leaf pixels whose G exceeds R and B by this much are moss")
     opening_mm: float = opt(1.0, min=0, max=20, unit="mm", doc="side of the speck-removing opening (Agronomy 2022: 5x5 px)")
     rectified_px_per_mm: float = opt(0.0, min=0, max=50, unit="px/mm", doc="scale of the top view (0 = the photograph's own)")
