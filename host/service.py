@@ -76,6 +76,9 @@ class HostService:
 
     # --- lifetime ---------------------------------------------------------------------------
     def start(self) -> HostService:
+        from host.bus import parse_url
+
+        parse_url(self.plc_url)  # a URL no transport speaks is the user's to fix now, not a link that never comes up
         self.records = Records(self.db_path)
         self.params = Parameters(self.base_config, self.records)
         config = self.params.config

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from core.errors import UserError
 from cullreplant.commands.common import add_config_option
+from cullreplant.commands.host import quiet_bus_logs
 
 CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
@@ -55,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from core.config import load_config
 
+    quiet_bus_logs()
     if args.trays < 0:
         raise DemoError(f"--trays {args.trays}: give 0 (until stopped) or a number of trays")
     if args.headless and not args.trays:

@@ -25,6 +25,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_option(parser)
 
 
+def quiet_bus_logs() -> None:
+    """pymodbus logs every lost request on the console; the host reports link trouble as alarms instead."""
+    import logging
+
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+
+
 def default_plc_url(config) -> str:
     return f"modbus-tcp://{config.bus.modbus_tcp}?unit={config.bus.unit_id}&word_order={config.bus.word_order}"
 
@@ -33,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from host.service import HostService
 
     config = config_from(args)
+    quiet_bus_logs()
     service = HostService(
         config, plc_url=args.plc or default_plc_url(config), camera_source=args.camera, model_path=args.model,
         db_path=args.db, verify_camera_source=args.verify_camera,
@@ -73,10 +81,16 @@ def status_line(snapshot: dict) -> str:
     totals = snapshot["totals"]
     alarms = ", ".join(a["name"] for a in snapshot["alarms"]) or "none"
     return (
-        f"{time.strftime('%H:%M:%S')} PLC {'up' if links['plc']['ok'] else 'DOWN'} "
-        f"state {machine.get('state', '?')} | camera {'up' if links['camera']['ok'] else 'down'} | "
+        f"{time.strftime('%H:%M:%S')} PLC {_link(links['plc'])} state {machine.get('state', '?')} | "
+        f"camera {_link(links['camera'])} | "
         f"trays {totals['trays']} Q {_pct(totals['Q_pct'])} verified {_pct(totals['Q_verified_pct'])} | alarms {alarms}"
     )
+
+
+def _link(link: dict) -> str:
+    if link["ok"]:
+        return "up"
+    return "DOWN" if link["failures"] else "not used yet"
 
 
 def _pct(value) -> str:
