@@ -48,7 +48,6 @@ REPLANT_ONLY_SUPPORTED = "replant_mask" in contract.BY_NAME
 RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
                CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
 JOB_RETRY_S = 1.0
-PARK_TOLERANCE_MM = 0.6
 WATCHDOG_CODE = ALARM_BY_NAME["HOST_WATCHDOG"].code
 WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
 
@@ -316,7 +315,7 @@ class Line:
         if seq in self._handled:
             # a tray whose work is finished stands at the station waiting for a job: its release was lost
             # (an alarm during AUTO_RELEASE sends the PLC back to IDLE, and auto on brings the tray back)
-            if time.monotonic() > self._release_retry_t and self._head_parked(view):
+            if time.monotonic() > self._release_retry_t:
                 self._release_retry_t = time.monotonic() + JOB_RETRY_S
                 self._send_empty_job(self.params.config.tray.tray_spec())
             return
@@ -369,7 +368,7 @@ class Line:
         if view.status.job_id_active == work.job_id:
             self._accepted(work, view)  # the PLC already holds it: never send it twice
             return
-        if time.monotonic() < work.next_try_t or not self._head_parked(view):
+        if time.monotonic() < work.next_try_t:
             return
         work.next_try_t = time.monotonic() + JOB_RETRY_S
         spec = work.pending.spec
@@ -399,21 +398,12 @@ class Line:
     def _plc_s(self, view: PlcView) -> float:
         return _plc_seconds(view, self.params.config.plc.scan_s)
 
-    def _head_parked(self, view: PlcView) -> bool:
-        """The head stands at its park position: the emulated PLC refuses none of a job's first moves then.
-
-        (Its sequencer, started while the head still parks after a held job, can meet a Z still moving; waiting
-        for the park costs a fraction of a second and keeps the bench running.)"""
-        axes = self.params.config.axes
-        status = view.status
-        return (abs(status.z_mm) < PARK_TOLERANCE_MM and abs(status.x_mm - axes.park_x_mm) < PARK_TOLERANCE_MM
-                and abs(status.y_mm - axes.park_y_mm) < PARK_TOLERANCE_MM)
-
     def _verifying(self) -> bool:
         return self.params.config.cull.verify_rounds > 0
 
     def _accepted(self, work: Work, view: PlcView) -> None:
         work.phase = "running"
+        work.next_try_t = 0.0  # the retry delay is for refusals; the release may follow at once
         work.fresh_epoch = self.plc.epoch
         work.started_plc_s = None  # taken from the first reading after the start (the PLC waited until then)
         work.last_cell_plc_s = None
@@ -552,7 +542,7 @@ class Line:
         Until the PLC accepts, the tray stays in hand in phase 'releasing' and the release is sent again."""
         work.phase = "releasing"
         view = view or self.plc.view
-        if view is None or time.monotonic() < work.next_try_t or not self._head_parked(view):
+        if view is None or time.monotonic() < work.next_try_t:
             return
         work.next_try_t = time.monotonic() + JOB_RETRY_S
         try:
