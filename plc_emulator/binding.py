@@ -47,7 +47,7 @@ PARAMETERS = {
     "jog_axis": "jog_axis",
     "jog_distance": "jog_distance_mm",
 }
-JOB_FIELDS = ("job_id", "tray_rows", "tray_cols", "cull_mask")  # PlcRuntime.stage_job keywords
+JOB_FIELDS = ("job_id", "tray_rows", "tray_cols", "cull_mask", "replant_mask")  # PlcRuntime.stage_job keywords
 HELD = ("command", "command_seq", "host_heartbeat", *JOB_FIELDS)  # written values the binding keeps for read-back
 
 
@@ -145,12 +145,14 @@ class RuntimeBinding:
                                          if n in PARAMETERS}, status.parameters)
             if job:
                 try:
-                    self.runtime.stage_job(**{name: frozenset(raw) if name == "cull_mask" else int(raw)
+                    self.runtime.stage_job(**{name: frozenset(raw) if point(name).type == "bitmap" else int(raw)
                                               for name, raw in job.items()})
                 except Refused:
                     undo()
                     raise
             self._held.update({name: raw for name, raw in values.items() if name in self._held})
+            if "cull_mask" in values and "replant_mask" not in values:
+                self._held["replant_mask"] = frozenset()  # the runtime clears it with a new cull mask
             if "estop" in values:
                 self.runtime.set_estop_coil(bool(values["estop"]))
             if "host_heartbeat" in values:

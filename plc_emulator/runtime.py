@@ -111,7 +111,8 @@ class PlcRuntime:
         self.state = State.BOOT
         self.alarm: AlarmInfo = NO_ALARM
         self._params = {name: float(p.default(config)) for name, p in PARAMETERS.items()}
-        self._staged: dict = {"job_id": 0, "tray_rows": 0, "tray_cols": 0, "cull_mask": frozenset()}
+        self._staged: dict = {"job_id": 0, "tray_rows": 0, "tray_cols": 0, "cull_mask": frozenset(),
+                              "replant_mask": frozenset()}
         self.sequencer: Sequencer | None = None
         self.last_job: Sequencer | None = None
         self.supply = SupplyTray(config.tray.tray_spec())
@@ -165,8 +166,11 @@ class PlcRuntime:
         return self._execute(command, args)
 
     def stage_job(self, *, job_id: int | None = None, tray_rows: int | None = None, tray_cols: int | None = None,
-                  cull_mask: frozenset[int] | None = None) -> None:
-        """Update part of the staged job; START_JOB checks it as a whole."""
+                  cull_mask: frozenset[int] | None = None, replant_mask: frozenset[int] | None = None) -> None:
+        """Update part of the staged job; START_JOB checks it as a whole.
+
+        replant_mask: cells of the cull mask to replant without a cull (their plug is known gone); a new
+        cull_mask clears it unless given in the same call, so a host that never uses it is never surprised."""
         with self._lock:
             staged = dict(self._staged)
             if job_id is not None:
@@ -188,6 +192,15 @@ class PlcRuntime:
                     raise Refused("illegal_value", f"cull_mask cell {outside[0]} is outside the staged "
                                                    f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
                 staged["cull_mask"] = cells
+                staged["replant_mask"] = frozenset()
+            if replant_mask is not None:
+                cells = frozenset(int(i) for i in replant_mask)
+                limit = staged["tray_rows"] * staged["tray_cols"]
+                outside = sorted(i for i in cells if not 0 <= i < limit)
+                if outside:
+                    raise Refused("illegal_value", f"replant_mask cell {outside[0]} is outside the staged "
+                                                   f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
+                staged["replant_mask"] = cells
             self._staged = staged
 
     def set_parameter(self, name: str, value: float) -> None:
@@ -531,6 +544,9 @@ class PlcRuntime:
         outside = sorted(i for i in staged["cull_mask"] if i >= spec.cell_count)
         if outside:
             return CommandResult.REFUSED_INVALID_JOB, f"START_JOB refused: cull_mask cell {outside[0]} is outside tray {spec.name}"
+        stray = sorted(staged["replant_mask"] - staged["cull_mask"])
+        if stray:
+            return CommandResult.REFUSED_INVALID_JOB, f"START_JOB refused: replant_mask cell {stray[0]} is not in cull_mask"
         try:
             layout = self._layout(spec)
         except LayoutError as exc:
@@ -546,7 +562,8 @@ class PlcRuntime:
             cull_retries=pick.cull_retries,
             replant_retries=pick.replant_retries,
         )
-        self.sequencer = Sequencer(staged["job_id"], layout, list(staged["cull_mask"]), self.gantry, self.supply, options)
+        self.sequencer = Sequencer(staged["job_id"], layout, list(staged["cull_mask"]), self.gantry, self.supply, options,
+                                   replant_only=staged["replant_mask"])
         self.state = State.AUTO_WORKING
         return CommandResult.ACCEPTED, ""
 

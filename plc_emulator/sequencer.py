@@ -16,6 +16,9 @@ An exhausted supply tray (or one of another size) stops the job with an alarm un
 operator puts a fresh one in place. Pause holds after the current step; stop finishes the
 current cell and abandons the rest. An alarm suspends the job; after a reset it resumes
 from the start of the interrupted phase, chosen by what the jaw then holds.
+
+A cell of the job's replant mask has no plug left (a replant lost on the way left it empty,
+and the host retries it): its cycle starts at the supply, with no cull and no discard.
 """
 
 from __future__ import annotations
@@ -119,11 +122,12 @@ class Sequencer:
     """Works one job; `scan()` once per PLC scan returns None, "done" or an alarm name."""
 
     def __init__(self, job_id: int, layout: Layout, cells: list[int], gantry: Gantry, supply: SupplyTray,
-                 options: SequencerOptions) -> None:
+                 options: SequencerOptions, *, replant_only: frozenset[int] = frozenset()) -> None:
         self.job_id = job_id
         self.layout = layout
         self.spec = layout.spec
         self.cells = sorted(cells)  # row-major index order is the paper's order
+        self.replant_only = frozenset(replant_only)  # empty cavities (plug known gone): the cycle starts at the supply
         self.gantry = gantry
         self.supply = supply
         self.options = options
@@ -250,6 +254,8 @@ class Sequencer:
             if self._k >= len(self.cells) or self.stop_requested:
                 self.abandon()
                 return "done"
+            if self.cells[self._k] in self.replant_only:
+                self._next = STEP_INDEX["to_supply"]
         step = CYCLE[self._next]
         if step.name == "to_supply":
             problem = self._supply_problem(supply_present)

@@ -10,7 +10,7 @@ import pytest
 from bus_helpers import bench_plc, until_state
 from pymodbus.client import ModbusTcpClient
 
-from core.contract.points import POINTS, point, raw_to_registers
+from core.contract.points import POINTS, point, raw_to_registers, table_size
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from host.bus import BusError, BusRefused, connect
 from plc_emulator.binding import PARAMETERS, RuntimeBinding
@@ -122,7 +122,7 @@ def test_writes_to_gaps_half_32_bit_values_read_only_tables_and_past_the_map_are
     raw = served.raw
     assert raw.write_register(20, 1, device_id=1).exception_code == 2  # gap between parameters and mask
     assert raw.write_register(point("job_id").address, 1, device_id=1).exception_code == 2  # half of a u32
-    assert raw.read_holding_registers(96, count=1, device_id=1).exception_code == 2
+    assert raw.read_holding_registers(table_size("holding_register"), count=1, device_id=1).exception_code == 2
     assert raw.write_coil(3, True, device_id=1).exception_code == 2
     assert raw.read_input_registers(250, count=10, device_id=1).exception_code == 2
 

@@ -22,7 +22,7 @@ from enum import IntEnum
 from core.contract.vocabulary import ALARMS, Command, CommandResult, State
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS
 
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2  # 2: replant_mask
 WORD_ORDER_PROBE = 0x12345678  # input registers 0-1: 0x1234 then 0x5678 when the word order is "big"
 WORD_ORDERS = ("big", "little")
 TABLES = ("coil", "discrete_input", "input_register", "holding_register")
@@ -165,6 +165,11 @@ POINTS: tuple[Point, ...] = (
        doc="cells to cull and replant: one bit per cell, row-major, bit 0 of the first register = cell (1,1); "
            "bits past rows x cols are refused (03); job_id, tray_rows, tray_cols and cull_mask refuse writes (06) "
            "while a job is in hand"),
+    _h("replant_mask", 96, "bitmap",
+       doc="cells of cull_mask to replant WITHOUT a cull, because their plug is known gone (a replant lost on the way "
+           "left the cavity empty; the host retries it): the cycle starts at the supply. Writing cull_mask clears it, "
+           "so write it after cull_mask; bits outside cull_mask make START_JOB refuse the job (INVALID_JOB); refuses "
+           "writes (06) while a job is in hand"),
     # ---- input registers: what the PLC reports ---------------------------------------------
     _i("word_order_probe", 0, "u32", constant=WORD_ORDER_PROBE,
        doc="always 0x12345678: reads 0x1234, 0x5678 when high word first (big), 0x5678, 0x1234 when low word first"),
