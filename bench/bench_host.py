@@ -2,8 +2,10 @@
 
 - planner: for seeded cull sets (15 % of the cells, as the paper's trays had) per tray spec, the
   optimized order's X/Y travel time against row-major under the axes' profiles (host/path.py's
-  model), and the planning time. Measured on the emulator too once the PLC takes a cull order
-  (the contract has none yet: the figure says so).
+  model), the planning time, and the same jobs run both ways on the emulated PLC (PlcRuntime with
+  the scripted plant of tests/plc_rig.py, discrete time, the same pick-physics seed for both
+  orders): the job time it saves. The PLC runtime takes an order (stage_job(cull_order=)); the
+  bus contract does not carry one yet, so over the bus the host still sends row-major.
 - line: the emulator in this process (PlcRuntime + BenchWorld + Modbus TCP + bench camera, speed
   factor 20) and a HostService against it over Modbus TCP; the bench plays the operator (supply
   trays). Per tray: the cells worked in the first job and in retries, the PLC's emulated job
@@ -14,15 +16,17 @@
 from __future__ import annotations
 
 import statistics
+import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
 from core.config import load_config
+from core.contract.vocabulary import Command, CommandResult
 from core.tray import parse_tray_spec
-from host.line import ORDER_SUPPORTED
 from host.path import Layout, Motion, plan, tour_s
 
 SPECS = ("21", "32", "50", "72", "128", "200")
@@ -36,24 +40,48 @@ def planner(quick: bool) -> dict:
     for name in SPECS[:3] if quick else SPECS:
         spec = parse_tray_spec(name)
         rng = np.random.default_rng(7)
-        saved, shares, plan_ms = [], [], []
-        for _ in range(5 if quick else 40):
+        saved, shares, plan_ms, job_saved, job_shares = [], [], [], [], []
+        for k in range(3 if quick else 12):
             cells = sorted(rng.choice(spec.cell_count, max(2, round(0.15 * spec.cell_count)), replace=False).tolist())
-            layout = Layout.from_config(config, spec, supply_next=int(rng.integers(0, spec.cell_count)),
-                                        start_xy=(config.axes.park_x_mm, config.axes.park_y_mm))
+            layout = Layout.from_config(config, spec, start_xy=(config.axes.park_x_mm, config.axes.park_y_mm))
             started = time.perf_counter()
             order = plan(cells, "optimized", layout, motion)
             plan_ms.append((time.perf_counter() - started) * 1000)
             base, best = tour_s(cells, layout, motion), tour_s(order, layout, motion)
             saved.append(base - best)
             shares.append(100 * (base - best) / base)
-        out[f"path_{name}_xy_saving_s_per_tray"] = round(statistics.fmean(saved), 2)
-        out[f"path_{name}_xy_saving_pct"] = round(statistics.fmean(shares), 2)
+            row_major_s, optimized_s = (emulated_job_s(spec, cells, o, seed=k) for o in (cells, order))
+            job_saved.append(row_major_s - optimized_s)
+            job_shares.append(100 * (row_major_s - optimized_s) / row_major_s)
+        out[f"path_{name}_xy_model_saving_s"] = round(statistics.fmean(saved), 2)
+        out[f"path_{name}_xy_model_saving_pct"] = round(statistics.fmean(shares), 2)
+        out[f"path_{name}_emulated_job_saving_s"] = round(statistics.fmean(job_saved), 2)
+        out[f"path_{name}_emulated_job_saving_pct"] = round(statistics.fmean(job_shares), 2)
         out[f"path_{name}_plan_ms"] = round(statistics.median(plan_ms), 2)
-    out["path_measured_on_emulator"] = (
-        "see line figures" if ORDER_SUPPORTED else "not measurable yet: the PLC contract carries no cull order"
-    )
     return out
+
+
+def emulated_job_s(spec, cells: list[int], order: list[int], *, seed: int) -> float:
+    """One job on the emulated PLC, in that order: emulated seconds from START_JOB to its end."""
+    tests = str(Path(__file__).resolve().parents[1] / "tests")
+    if tests not in sys.path:
+        sys.path.insert(0, tests)
+    from plc_rig import Rig, fast_config
+
+    from core.pick_model import PickPhysics
+
+    rig = Rig(spec, cells, config=fast_config(tray={"spec": f"{spec.rows}x{spec.cols}"}), physics=PickPhysics(seed),
+              start_mm={"x": 400.0, "y": 200.0, "z": 100.0})
+    rig.home()
+    rig.to_wait_job()
+    rig.rt.stage_job(job_id=1, tray_rows=spec.rows, tray_cols=spec.cols, cull_mask=frozenset(cells),
+                     cull_order=tuple(order))
+    started = rig.rt.now_s
+    if rig.send(Command.START_JOB) != CommandResult.ACCEPTED:
+        raise RuntimeError(rig.rt.status().command_message)
+    if not rig.finish_job():
+        raise RuntimeError(f"job on tray {spec.name} did not finish: {rig.rt.status().alarm_name}")
+    return rig.rt.now_s - started
 
 
 class JobClock:

@@ -112,7 +112,7 @@ class PlcRuntime:
         self.alarm: AlarmInfo = NO_ALARM
         self._params = {name: float(p.default(config)) for name, p in PARAMETERS.items()}
         self._staged: dict = {"job_id": 0, "tray_rows": 0, "tray_cols": 0, "cull_mask": frozenset(),
-                              "replant_mask": frozenset()}
+                              "replant_mask": frozenset(), "cull_order": ()}
         self.sequencer: Sequencer | None = None
         self.last_job: Sequencer | None = None
         self.supply = SupplyTray(config.tray.tray_spec())
@@ -166,11 +166,14 @@ class PlcRuntime:
         return self._execute(command, args)
 
     def stage_job(self, *, job_id: int | None = None, tray_rows: int | None = None, tray_cols: int | None = None,
-                  cull_mask: frozenset[int] | None = None, replant_mask: frozenset[int] | None = None) -> None:
+                  cull_mask: frozenset[int] | None = None, replant_mask: frozenset[int] | None = None,
+                  cull_order: tuple[int, ...] | None = None) -> None:
         """Update part of the staged job; START_JOB checks it as a whole.
 
-        replant_mask: cells of the cull mask to replant without a cull (their plug is known gone); a new
-        cull_mask clears it unless given in the same call, so a host that never uses it is never surprised."""
+        replant_mask: cells of the cull mask to replant without a cull (their plug is known gone);
+        cull_order: the cull mask's cells in the order to work them (empty: row-major, the paper's).
+        A new cull_mask clears both unless given in the same call, so a host that never uses them is
+        never surprised."""
         with self._lock:
             staged = dict(self._staged)
             if job_id is not None:
@@ -193,6 +196,7 @@ class PlcRuntime:
                                                    f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
                 staged["cull_mask"] = cells
                 staged["replant_mask"] = frozenset()
+                staged["cull_order"] = ()
             if replant_mask is not None:
                 cells = frozenset(int(i) for i in replant_mask)
                 limit = staged["tray_rows"] * staged["tray_cols"]
@@ -201,6 +205,14 @@ class PlcRuntime:
                     raise Refused("illegal_value", f"replant_mask cell {outside[0]} is outside the staged "
                                                    f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
                 staged["replant_mask"] = cells
+            if cull_order is not None:
+                order = tuple(int(i) for i in cull_order)
+                limit = staged["tray_rows"] * staged["tray_cols"]
+                outside = sorted(i for i in order if not 0 <= i < limit)
+                if outside or len(set(order)) != len(order):
+                    what = f"cell {outside[0]} is outside the staged tray" if outside else "lists a cell twice"
+                    raise Refused("illegal_value", f"cull_order {what}")
+                staged["cull_order"] = order
             self._staged = staged
 
     def set_parameter(self, name: str, value: float) -> None:
@@ -547,6 +559,8 @@ class PlcRuntime:
         stray = sorted(staged["replant_mask"] - staged["cull_mask"])
         if stray:
             return CommandResult.REFUSED_INVALID_JOB, f"START_JOB refused: replant_mask cell {stray[0]} is not in cull_mask"
+        if staged["cull_order"] and frozenset(staged["cull_order"]) != staged["cull_mask"]:
+            return CommandResult.REFUSED_INVALID_JOB, "START_JOB refused: cull_order must list exactly the cull_mask's cells"
         try:
             layout = self._layout(spec)
         except LayoutError as exc:
@@ -563,7 +577,7 @@ class PlcRuntime:
             replant_retries=pick.replant_retries,
         )
         self.sequencer = Sequencer(staged["job_id"], layout, list(staged["cull_mask"]), self.gantry, self.supply, options,
-                                   replant_only=staged["replant_mask"])
+                                   replant_only=staged["replant_mask"], order=staged["cull_order"] or None)
         self.state = State.AUTO_WORKING
         return CommandResult.ACCEPTED, ""
 

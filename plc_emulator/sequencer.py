@@ -17,7 +17,8 @@ operator puts a fresh one in place. Pause holds after the current step; stop fin
 current cell and abandons the rest. An alarm suspends the job; after a reset it resumes
 from the start of the interrupted phase, chosen by what the jaw then holds.
 
-A cell of the job's replant mask has no plug left (a replant lost on the way left it empty,
+A job may name its own order of the cells (the host's optimized path); the paper's row-major
+order is the default. A cell of the job's replant mask has no plug left (a replant lost on the way left it empty,
 and the host retries it): its cycle starts at the supply, with no cull and no discard.
 """
 
@@ -122,11 +123,13 @@ class Sequencer:
     """Works one job; `scan()` once per PLC scan returns None, "done" or an alarm name."""
 
     def __init__(self, job_id: int, layout: Layout, cells: list[int], gantry: Gantry, supply: SupplyTray,
-                 options: SequencerOptions, *, replant_only: frozenset[int] = frozenset()) -> None:
+                 options: SequencerOptions, *, replant_only: frozenset[int] = frozenset(),
+                 order: tuple[int, ...] | None = None) -> None:
         self.job_id = job_id
         self.layout = layout
         self.spec = layout.spec
-        self.cells = sorted(cells)  # row-major index order is the paper's order
+        # row-major index order is the paper's; a host may give another (its optimized path), of the same cells
+        self.cells = list(order) if order else sorted(cells)
         self.replant_only = frozenset(replant_only)  # empty cavities (plug known gone): the cycle starts at the supply
         self.gantry = gantry
         self.supply = supply

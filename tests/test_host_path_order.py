@@ -1,0 +1,45 @@
+"""The emulated PLC works a job in the order the host gives (its optimized path), or refuses it clearly."""
+
+from __future__ import annotations
+
+from plc_rig import Rig, fast_config
+
+from core.contract.vocabulary import CellResult, Command, CommandResult
+from core.pick_model import PickPhysics
+from core.tray import parse_tray_spec
+
+
+def _rig(bad):
+    spec = parse_tray_spec("21")
+    rig = Rig(spec, bad, config=fast_config(tray={"spec": "21"}), physics=PickPhysics(1))
+    rig.home()
+    rig.to_wait_job()
+    return rig
+
+
+def _cells_in_work_order(rig) -> list[int]:
+    seen = []
+    for cell, step, *_ in rig.rt.last_job.timings:
+        if step == "to_cell" and cell not in seen:
+            seen.append(cell)
+    return seen
+
+
+def test_the_job_is_worked_in_the_given_order():
+    rig = _rig([2, 9, 16])
+    rig.rt.stage_job(job_id=4, tray_rows=3, tray_cols=7, cull_mask=frozenset({2, 9, 16}), cull_order=(16, 2, 9))
+    assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
+    assert rig.finish_job()
+    assert _cells_in_work_order(rig) == [16, 2, 9]
+    assert all(rig.rt.status().cell_results[i] != CellResult.PENDING for i in (2, 9, 16))
+
+
+def test_an_order_that_is_not_the_masks_cells_is_refused_and_a_new_mask_clears_it():
+    rig = _rig([2, 9])
+    rig.rt.stage_job(job_id=4, tray_rows=3, tray_cols=7, cull_mask=frozenset({2, 9}), cull_order=(9,))
+    assert rig.send(Command.START_JOB) == CommandResult.REFUSED_INVALID_JOB
+    assert "cull_order must list exactly the cull_mask's cells" in rig.rt.status().command_message
+    rig.rt.stage_job(cull_mask=frozenset({9, 2}))  # clears the order: row-major again
+    assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
+    assert rig.finish_job()
+    assert _cells_in_work_order(rig) == [2, 9]
