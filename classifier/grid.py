@@ -322,7 +322,7 @@ def _sample(response: np.ndarray, positions: np.ndarray) -> np.ndarray:
     return np.where(inside, values, np.nan)
 
 
-def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int) -> np.ndarray:
+def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int, penalty: bool = True) -> np.ndarray:
     """Mean wall response over the n+1 walls of every (offset, pitch) lattice, less half the
     amount by which its most wall-like opening stands out from its median opening.
 
@@ -337,7 +337,7 @@ def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int)
     if n > 1:
         values[..., 1:-1] = _sample(middle, walls[..., 1:-1])
     score = _nan_mean(values)
-    if n > 2:
+    if penalty and n > 2:
         openings = np.nan_to_num(_sample(opening, walls[..., :-1] + pitches[None, :, None] / 2), nan=0.0)
         score = score - 0.5 * (openings.max(axis=-1) - np.median(openings, axis=-1))
     return np.nan_to_num(score, nan=-np.inf)
@@ -379,21 +379,27 @@ def _centre_on_openings(profile: np.ndarray, lattice: Lattice, half_wall: float)
     return moved, max(1.0, (lattice.pitch - width) / 2)
 
 
-def _fit_lattice(profile: np.ndarray, start: Lattice, half_wall: float, shift_pitch: float, stretch: float) -> Lattice:
+def _fit_lattice(
+    profile: np.ndarray, start: Lattice, half_wall: float, shift_pitch: float, stretch: float, *, anchored: bool = False
+) -> Lattice:
     """The best lattice within offset +- shift_pitch pitches and pitch within +- stretch of `start`
-    (coarse then fine); `start` itself where the walls give no clear answer (cut off, hidden by leaves)."""
+    (coarse then fine); `start` itself where the walls give no clear answer (cut off, hidden by leaves).
+    `anchored` (a band's fit around the tray's lattice, which cannot be a cell off) searches
+    coarser and leaves out the one-cell-off penalty."""
     responses = _wall_responses(profile, half_wall, max(1.0, 0.4 * start.pitch - half_wall))
     n = max(1, start.n)
     best_offset, best_pitch = start.offset, start.pitch
     offset_span, pitch_span = shift_pitch * start.pitch, stretch * start.pitch
-    for offset_step, pitch_step in ((1.0, 1.0 / n), (0.2, 0.2 / n)):
+    steps = ((1.0, 2.0 / n), (0.25, 0.25 / n)) if anchored else ((1.0, 1.0 / n), (0.2, 0.2 / n))
+    penalty = not anchored
+    for offset_step, pitch_step in steps:
         offsets = best_offset + np.arange(-offset_span, offset_span + 1e-9, offset_step)
         pitches = best_pitch + np.arange(-pitch_span, pitch_span + 1e-9, pitch_step)
-        scores = _lattice_scores(responses, offsets, pitches, start.n)
+        scores = _lattice_scores(responses, offsets, pitches, start.n, penalty)
         i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
         best_offset, best_pitch, best_score = float(offsets[i]), float(pitches[j]), float(scores[i, j])
         offset_span, pitch_span = 2 * offset_step, 2 * pitch_step
-    start_score = float(_lattice_scores(responses, np.array([start.offset]), np.array([start.pitch]), start.n)[0, 0])
+    start_score = float(_lattice_scores(responses, np.array([start.offset]), np.array([start.pitch]), start.n, penalty)[0, 0])
     if best_score - start_score < _MIN_GAIN:
         return start
     return Lattice(best_offset, best_pitch, start.n)
@@ -407,7 +413,7 @@ def _band_walls(wall, valid, axis: int, lattice: Lattice, across: Lattice, half_
     by leaves, or read off a speck, takes the trend's lattice instead."""
     bands = range(across.n)
     profiles = [_profile(wall, valid, axis, _band(across, b)) for b in bands]
-    fitted = [_fit_lattice(p, lattice, half_wall, 0.15, 0.03) for p in profiles]
+    fitted = [_fit_lattice(p, lattice, half_wall, 0.15, 0.03, anchored=True) for p in profiles]
     offsets = np.array([f.offset for f in fitted])
     pitches = np.array([f.pitch for f in fitted])
     if across.n >= 3:

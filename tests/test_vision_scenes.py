@@ -10,6 +10,7 @@ crosses into (left out of the accuracy, as the issue says).
 
 from __future__ import annotations
 
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -81,7 +82,9 @@ def _one_tray(job: tuple[str, int]) -> dict:
 @pytest.fixture(scope="module")
 def analysed() -> dict[str, list[dict]]:
     jobs = [(preset, number) for preset in TRAY_PX for number in range(TRAYS_PER_PRESET)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    # spawned, not forked: other tests leave threads behind (HTTP servers, an abandoned camera
+    # read), and a fork of a threaded process can deadlock in the child
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
         results = list(pool.map(_one_tray, jobs, chunksize=4))
     by_preset: dict[str, list[dict]] = {preset: [] for preset in TRAY_PX}
     for (preset, _), result in zip(jobs, results, strict=True):

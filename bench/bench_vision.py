@@ -1,0 +1,62 @@
+"""Whole vision pipeline per tray (region, warp, split, features, classes) on one core.
+
+Trays of 50 and 200 cells rendered at the IEEE Access camera's 2548 x 1277 tray image
+(`scene`, a seeded black-plastic and a white-foam tray, slightly turned and tilted), analysed
+with `roi="auto"` and the threshold method. Target: <= 100 ms per tray on one core (the
+AgriEngineering 2024 pipeline took 1.22 s per 72-cell tray).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from classifier.pipeline import analyse_tray
+from core.tray import parse_tray_spec
+from scene import SceneParams, random_truth, render_tray
+
+IMAGE_SIZE = (2548, 1277)
+STAGES = ("region", "warp", "split", "features", "classes")
+
+
+def _scene(preset: str, material: str, seed: int):
+    spec = parse_tray_spec(preset)
+    truth = random_truth(spec, np.random.default_rng(seed))
+    params = SceneParams(
+        material=material, tray_px=2380.0, image_size=IMAGE_SIZE, rotation_deg=1.5, tilt_x_deg=2.0, tilt_y_deg=-1.5,
+        background="belt_grey",
+    )
+    return spec, render_tray(spec, truth, params, seed=seed)
+
+
+def run(quick: bool = False) -> dict:
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    repeats = 3 if quick else 15
+    figures: dict = {"image_px": f"{IMAGE_SIZE[0]}x{IMAGE_SIZE[1]}", "threads": 1, "repeats": repeats}
+    try:
+        for preset in ("50", "200"):
+            totals, stages, right, cells = [], {s: [] for s in STAGES}, 0, 0
+            for number, material in enumerate(("black_plastic", "white_foam")):
+                spec, scene = _scene(preset, material, seed=int(preset) + number)
+                analyse_tray(scene.image, spec)  # warm-up: first-call allocations
+                for _ in range(repeats):
+                    started = time.perf_counter()
+                    analysis = analyse_tray(scene.image, spec)
+                    totals.append((time.perf_counter() - started) * 1000)
+                    for stage in STAGES:
+                        stages[stage].append(analysis.timing_ms[stage])
+                truth = [t.cls for t in scene.truth]
+                right += sum(c.cls == t for c, t in zip(analysis.cells, truth, strict=True))
+                cells += len(truth)
+            figures[f"tray_{preset}_ms_median"] = round(statistics.median(totals), 1)
+            figures[f"tray_{preset}_ms_min"] = round(min(totals), 1)
+            for stage in STAGES:
+                figures[f"tray_{preset}_{stage}_ms"] = round(statistics.median(stages[stage]), 1)
+            figures[f"tray_{preset}_cells_right_pct"] = round(100 * right / cells, 1)
+    finally:
+        cv2.setNumThreads(threads)
+    return figures
