@@ -2,7 +2,8 @@
 
 Each figure is taken with 1 and with 2 torch threads: on the 2 shared cores here two OpenMP
 threads stall each other whenever another process runs, so 1 thread is often the faster. The
-load average at the start is reported with the figures.
+load average at the start is reported with the figures, and for the trays the process CPU time
+beside the wall time: with 1 thread it is what the call takes on an idle machine.
 
 Tray figures are one `CellClassifier.predict` call (resize every crop, one batched forward pass,
 softmax), with crops the size a 2548 px tray photograph gives (50 cells: about 230 px, 200
@@ -53,14 +54,16 @@ def run(quick: bool = False) -> dict:
         classifier = CellClassifier.load(DEFAULT_MODEL)
         config = classifier.checkpoint.model_config
         figures["default_model"] = f"{config.name} {config.resolution}px cbam={','.join(config.cbam) or 'none'}"
-        figures["default_model_params"] = parameter_count(classifier.model)
+        figures["default_model_params"] = parameter_count(build_model(config))  # before batch-norm folding
         figures["default_model_file_mb"] = round(DEFAULT_MODEL.stat().st_size / 2**20, 2)
         figures["tray_50_target_ms"] = 150
         trays = {50: _crops(50, 10, rng), 200: _crops(200, 20, rng)}
         for n in threads:
             torch.set_num_threads(n)
             for cells, crops in trays.items():
-                figures[f"tray_{cells}_ms_{n}thread"] = tray_latency_ms(classifier, crops, 3 if quick else 10)
+                wall_ms, cpu_ms = tray_latency_ms(classifier, crops, 3 if quick else 10)
+                figures[f"tray_{cells}_ms_{n}thread"] = wall_ms
+                figures[f"tray_{cells}_cpu_ms_{n}thread"] = cpu_ms
     else:
         figures["default_model"] = f"missing: {DEFAULT_MODEL}"
     for n in threads:

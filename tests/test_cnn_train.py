@@ -30,6 +30,7 @@ def _train(seed=0, epochs=2, n=12, n_val=4, lr=3e-3):
     )
 
 
+@pytest.mark.slow
 def test_training_is_reproducible_from_its_seed():
     a, b, c = _train(seed=3), _train(seed=3), _train(seed=4)
     state_a, state_b, state_c = a.checkpoint.state_dict, b.checkpoint.state_dict, c.checkpoint.state_dict
@@ -161,6 +162,7 @@ def test_train_and_eval_commands_end_to_end(cli, tmp_path):
     assert (tmp_path / "ev" / "confusion.png").is_file() and (tmp_path / "ev" / "metrics.json").is_file()
 
 
+@pytest.mark.slow
 def test_commands_refuse_bad_input_in_one_line(cli, tmp_path):
     missing = cli("train", str(tmp_path / "nope"), "--out", str(tmp_path / "m.pt"))
     assert missing.returncode == 2 and "not a folder" in missing.stderr and "Traceback" not in missing.stderr

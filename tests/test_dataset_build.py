@@ -97,6 +97,7 @@ def test_labels_files_of_the_real_photographs_name_their_trays():
     assert all(t.image_path.is_file() and len(t.truth) == t.spec.rows * t.spec.cols for t in trays)
 
 
+@pytest.mark.slow
 def test_dataset_command_refuses_bad_input_in_one_line(cli, tmp_path):
     (tmp_path / "used").mkdir()
     (tmp_path / "used" / "x.txt").write_text("x")

@@ -57,3 +57,11 @@ def test_unusable_folders_are_named(tmp_path):
         split_by_tray(scan_image_folder(tmp_path), 0.2, 0)
     with pytest.raises(DatasetError, match="not a readable image"):
         load_images(scan_image_folder(tmp_path), 16)
+
+
+def test_a_built_set_is_found_by_its_split_folders(tmp_path):
+    from classifier.cnn.data import split_roots
+
+    assert split_roots(write_folder(tmp_path / "plain", trays=1, cells_per_tray=3)) is None
+    write_folder(tmp_path / "built" / "test", trays=1, cells_per_tray=3)
+    assert split_roots(tmp_path / "built") == {"test": tmp_path / "built" / "test"}

@@ -58,10 +58,10 @@ def scan_image_folder(root: str | Path, class_names: tuple[str, ...] = CLASSES) 
 
 
 def split_roots(root: str | Path) -> dict[str, Path] | None:
-    """The train/val/test roots of a built data set, or None for a plain image folder."""
+    """The train/val/test roots of a built data set (those present), or None for a plain image folder."""
     root = Path(root)
     found = {s: root / s for s in SPLITS if (root / s).is_dir()}
-    return found if "train" in found else None
+    return found or None
 
 
 def split_by_tray(samples: list[Sample], val_fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:

@@ -98,6 +98,8 @@ class SceneRecipe:
     stage_days: tuple[float, float] = (8.0, 35.0)  # cotyledons .. 4-5 true leaves
     unqualified_fraction: tuple[float, float] = (0.3, 0.6)  # more bad cells than a nursery has: class balance
     crossing_rate: tuple[float, float] = (0.05, 0.35)
+    label_rate: tuple[float, float] = (0.0, 0.08)  # white plant labels stuck in cells: distractors
+    weak_size_frac: tuple[float, float] = (0.0015, 0.02)  # down to the tiniest weak seedlings of the real photos
 
     def tray(self, index: int, seed: int) -> dict:
         """The i-th tray: presets in turn, materials in turn per round of presets, the rest drawn from the seed."""
@@ -118,6 +120,7 @@ class SceneRecipe:
             "stage_days": (max(1.0, stage - 3.0), stage + 3.0),
             "unqualified_fraction": float(rng.uniform(*self.unqualified_fraction)),
             "crossing_rate": float(rng.uniform(*self.crossing_rate)),
+            "label_rate": float(rng.uniform(*self.label_rate)),
             "rng": rng,
         }
 
@@ -130,7 +133,7 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
     plan = recipe.tray(index, seed)
     spec, rng = plan["spec"], plan["rng"]
     truth = random_truth(spec, rng, unqualified_fraction=plan["unqualified_fraction"], stage_days=plan["stage_days"],
-                         crossing_rate=plan["crossing_rate"])
+                         crossing_rate=plan["crossing_rate"], label_rate=plan["label_rate"], weak_size_frac=recipe.weak_size_frac)
     params = random_params(rng, material=plan["material"], tray_px=plan["tray_px"])
     render_seed = int(rng.integers(2**31))
     scene = render_tray(spec, truth, params, seed=render_seed)

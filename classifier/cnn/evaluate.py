@@ -116,12 +116,14 @@ def subset_report(samples, predicted: np.ndarray, manifest: dict, class_names: t
     return report
 
 
-def tray_latency_ms(classifier, cells_bgr: list[np.ndarray], repeats: int = 5) -> float:
-    """Median wall time of one `predict` over a tray's cells (resize + forward + softmax)."""
+def tray_latency_ms(classifier, cells_bgr: list[np.ndarray], repeats: int = 5) -> tuple[float, float]:
+    """Median wall time and median process CPU time (ms) of one `predict` over a tray's cells (resize + forward +
+    softmax). On cores shared with other work the CPU time is what the same call takes on an idle machine."""
     classifier.predict(cells_bgr)
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        started = time.perf_counter()
+        started, started_cpu = time.perf_counter(), time.process_time()
         classifier.predict(cells_bgr)
-        times.append(time.perf_counter() - started)
-    return round(1000 * float(np.median(times)), 2)
+        wall.append(time.perf_counter() - started)
+        cpu.append(time.process_time() - started_cpu)
+    return round(1000 * float(np.median(wall)), 2), round(1000 * float(np.median(cpu)), 2)

@@ -11,7 +11,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", metavar="MODEL.pt", help="checkpoint from `cullreplant train`")
     parser.add_argument("data", metavar="DATA", help="ROOT/<class>/*.png, or a built data set (its test/ split is used)")
     parser.add_argument("--out", metavar="DIR", help="write metrics.json and confusion.png here (default: print only)")
-    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on shared cores 2 threads stall)")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 

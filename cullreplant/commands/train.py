@@ -55,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
     model_config = variant(args.variant, **overrides)
     roots = split_roots(args.data)
     if roots is not None:
-        if "val" not in roots:
-            raise UserError(f"data set {args.data}: has train/ but no val/")
+        if "train" not in roots or "val" not in roots:
+            raise UserError(f"data set {args.data}: a built data set needs train/ and val/ (found {', '.join(roots)})")
         train_samples, val_samples = scan_image_folder(roots["train"]), scan_image_folder(roots["val"])
         hashed = train_samples + val_samples
     else:
