@@ -70,7 +70,9 @@ def emulated_job_s(spec, cells: list[int], order: list[int], *, seed: int) -> fl
 
     from core.pick_model import PickPhysics
 
-    rig = Rig(spec, cells, config=fast_config(tray={"spec": f"{spec.rows}x{spec.cols}"}), physics=PickPhysics(seed),
+    # deep enough to pull the plug, never into the bottom of a shallow tray (200 and 288 holes: 35 and 28 mm)
+    config = fast_config(tray={"spec": f"{spec.rows}x{spec.cols}"}, pick={"picking_depth_mm": min(40.0, spec.depth_mm - 5)})
+    rig = Rig(spec, cells, config=config, physics=PickPhysics(seed),
               start_mm={"x": 400.0, "y": 200.0, "z": 100.0})
     rig.home()
     rig.to_wait_job()
