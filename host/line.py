@@ -48,6 +48,7 @@ REPLANT_ONLY_SUPPORTED = "replant_mask" in contract.BY_NAME
 RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
                CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
 JOB_RETRY_S = 1.0
+GRAB_ATTEMPTS = 4  # a triggered capture is asked for again (with the camera's backoff) before the tray goes unseen
 WATCHDOG_CODE = ALARM_BY_NAME["HOST_WATCHDOG"].code
 WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
 
@@ -267,7 +268,7 @@ class Line:
         spec = config.tray.tray_spec()
         self.camera.retarget(config.camera.source)
         try:
-            frame = self.camera.grab(capture_seq)
+            frame = _grab(self.camera, capture_seq, self._stop)
         except UserError as exc:
             info = host_alarm("CAMERA_LOST")
             self.records.raise_alarm("host", info.code, info.name, info.text.format(source=self.camera.text, error=exc))
@@ -522,7 +523,7 @@ class Line:
             return None, None
         config = self.params.config
         try:
-            frame = camera.grab(work.pending.capture_seq)
+            frame = _grab(camera, work.pending.capture_seq, self._stop)
         except UserError as exc:
             info = host_alarm("VERIFY_CAMERA_LOST")
             self.records.raise_alarm("host", info.code, info.name, info.text.format(source=camera.text, error=exc))
@@ -695,6 +696,18 @@ class Line:
         with self._lock:
             return [{"tray_id": p.tray_id, "capture_seq": p.capture_seq, "cull": len([d for d in p.decisions if d.cull])}
                     for p in self._pending.values()]
+
+
+def _grab(camera: CameraLink, capture_seq: int, stop: threading.Event):
+    """A frame of this capture. A camera that holds its triggered frames (a {capture_seq} source) is asked again
+    after a failure - the tray waits at the station for its picture - a live one is not: later it shows another scene."""
+    for _ in range((GRAB_ATTEMPTS if camera.per_capture else 1) - 1):
+        try:
+            return camera.grab(capture_seq)
+        except UserError:
+            if stop.is_set():
+                raise
+    return camera.grab(capture_seq)
 
 
 def _results_of(operations: list[dict], round_no: int) -> PlcCellResults:

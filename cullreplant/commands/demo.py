@@ -32,6 +32,7 @@ CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
 WATCHDOG_FAST_S = 60.0  # the configuration's largest
 FAST_STATUS_HZ = 100.0
+BENCH_CAMERA_TIMEOUT_S = 20.0
 
 
 class DemoError(UserError):
@@ -63,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
         raise DemoError("--headless needs --trays N (there is no dashboard to stop it from)")
     speed = args.speed_factor if args.speed_factor is not None else (0.0 if args.headless else 1.0)
     base = load_config(args.config)
-    overrides: dict = {"plc": {"speed_factor": speed, "seed": args.seed}, "cull": {}}
+    # the bench camera renders each picture (about a second at 2548 px, more on a busy CPU): give it time
+    overrides: dict = {"plc": {"speed_factor": speed, "seed": args.seed}, "cull": {},
+                       "camera": {"timeout_s": max(base.camera.timeout_s, BENCH_CAMERA_TIMEOUT_S)}}
     if speed != 1.0:
         # the PLC's watchdog counts emulated time, the host beats in wall time (every 20 ms): at factor N (0: as
         # fast as the scans run) its timeout must cover N x the host's worst pause
@@ -257,26 +260,28 @@ class Demo:
 
 
 def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> dict:
-    """Per tray and in total: truth vs predictions, first-pass and verified Q (truth-scored), H, times."""
+    """Per tray and in total: truth vs predictions, first-pass and verified Q (truth-scored), H, times.
+    A tray the host could not picture is in the summary too: no predictions, nothing culled."""
     host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] in ("done", "closed")}
     captures = {c["number"]: c["tray_id"] for c in lab.get("/captures")}
     predictions: dict[int, list[str]] = {}
     world_of: dict[int, int] = {}
     for seq, tray in host_trays.items():
         world_id = captures.get(seq)
-        cells = records.cells(tray["tray_id"], 0)
-        if world_id is None or not cells:
+        if not world_id:
             continue
         world_of[seq] = world_id
-        predictions[world_id] = [c["cls"] for c in cells]
+        cells = records.cells(tray["tray_id"], 0)
+        if cells:
+            predictions[world_id] = [c["cls"] for c in cells]
     scored = {s["tray_id"]: s for s in lab.post("/lab/score", {"predictions": predictions})["trays"]}
     rows = []
     for seq, world_id in sorted(world_of.items()):
         if world_id not in scored:
             continue
         truth = lab.get(f"/lab/trays/{world_id}")
-        rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id], predictions[world_id],
-                              cull_classes))
+        rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id],
+                              predictions.get(world_id, []), cull_classes))
     return {"trays": rows, "totals": _totals(rows)}
 
 
@@ -330,11 +335,13 @@ def _totals(rows: list[dict]) -> dict:
     from core.metrics import accuracy_pct, mean_pct
 
     cells = sum(r["cells"] for r in rows)
-    correct = sum(r["classification_accuracy_pct"] * r["cells"] / 100 for r in rows if r["classification_accuracy_pct"] is not None)
+    classified = [r for r in rows if r["classification_accuracy_pct"] is not None]
+    correct = sum(r["classification_accuracy_pct"] * r["cells"] / 100 for r in classified)
     totals = {"trays": len(rows), "cells": cells}
     for key in ("truth", "predicted"):
         totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASS_NAMES}
-    totals["classification_accuracy_pct"] = accuracy_pct(round(correct), cells)
+    # of the cells the host classified (a tray it could not picture has no predictions)
+    totals["classification_accuracy_pct"] = accuracy_pct(round(correct), sum(r["cells"] for r in classified))
     for key in ("culled", "replanted", "not_culled", "replant_failed"):
         totals[key] = sum(r[key] for r in rows)
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"):

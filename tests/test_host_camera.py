@@ -1,0 +1,44 @@
+"""The host's camera link: triggered captures asked again after a failure, live cameras not; health as it happened."""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+from host.camera import CameraLink, CameraUnavailable
+from host.line import _grab
+
+
+def _write_later(path, delay_s):
+    def write():
+        cv2.imwrite(str(path), np.full((64, 96, 3), 120, np.uint8))
+
+    timer = threading.Timer(delay_s, write)
+    timer.start()
+    return timer
+
+
+def test_a_triggered_capture_is_asked_again_until_it_is_there(tmp_path):
+    camera = CameraLink(str(tmp_path / "capture-{capture_seq}.jpg"), reconnect_max_s=0.5)
+    timer = _write_later(tmp_path / "capture-7.jpg", 0.15)
+    frame = _grab(camera, 7, threading.Event())
+    timer.join()
+    assert frame.image_bgr.shape == (64, 96, 3)
+    health = camera.health.to_dict()
+    assert health["ok"] and health["failures"] == 0  # back up: the count restarts
+
+
+def test_a_live_camera_is_not_asked_again_and_the_failure_is_kept(tmp_path):
+    camera = CameraLink(str(tmp_path / "live.jpg"), reconnect_max_s=0.5)
+    timer = _write_later(tmp_path / "live.jpg", 0.15)
+    with pytest.raises(CameraUnavailable, match="no such file"):
+        _grab(camera, 7, threading.Event())
+    timer.join()
+    health = camera.health.to_dict()
+    assert not health["ok"] and health["failures"] == 1 and "no such file" in health["last_error"]
+    camera.retarget(str(tmp_path / "live.jpg"))  # same source: health kept
+    assert camera.grab().image_bgr.shape == (64, 96, 3)
+    assert camera.health.ok
