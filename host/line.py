@@ -13,7 +13,8 @@ Per tray:
   the tray stops at the station   -> plan the order, stage the job (records), write it,
   (AUTO_WAIT_JOB, station seq)       START_JOB with a new sequence number
   AUTO_WORKING                    -> record each cell as the PLC's masks report it
-  job done                        -> re-image at the work station, re-classify, retry the
+  job done                        -> the PLC's job time and cycle times of its cells (its own
+                                     clock, read once), re-image at the work station, re-classify, retry the
                                      cells still unqualified (up to cull.verify_rounds),
                                      then release the tray and close its record
 """
@@ -36,7 +37,7 @@ from host.analysis import Analyser, Classified, analysis_dict, cell_records
 from host.camera import CameraLink
 from host.images import ImageStore
 from host.parameters import Parameters
-from host.path import Layout, Motion, plan
+from host.path import plan_job
 from host.plc_link import PlcLink, PlcView
 from host.policy import CellDecision
 from host.records import Records, TraySummary
@@ -77,11 +78,9 @@ class Work:
     replant_only: frozenset[int] = frozenset()  # cells of the job whose plug is gone: replant without a cull
     phase: str = "starting"  # starting | running | done
     recorded: set[int] = field(default_factory=set)
-    started_plc_s: float | None = None
-    last_cell_plc_s: float | None = None
     work_s: float = 0.0
     verify_s: float = 0.0
-    cycles: list[float] = field(default_factory=list)
+    cycles: list[float] = field(default_factory=list)  # full cull-discard-replant cycles (PLC seconds), every round
     next_try_t: float = 0.0
     fresh_epoch: int = 0  # readings older than the job's START_JOB say nothing about it
     note: str = ""
@@ -349,15 +348,10 @@ class Line:
         config = self.params.config
         spec = work.pending.spec
         order_kind = config.cull.path_order if ORDER_SUPPORTED else "row-major"
-        # the supply tray is of the job's size (the PLC refuses another: SUPPLY_WRONG_SIZE)
-        layout = Layout.from_config(
-            config, spec,
-            supply_next=max(0, spec.cell_count - view.status.supply_remaining),
-            start_xy=(view.status.x_mm, view.status.y_mm),
-        )
-        motion = Motion.from_config(config, x_speed_mm_s=view.parameters.get("x_speed_mm_s"),
-                                    y_speed_mm_s=view.parameters.get("y_speed_mm_s"))
-        work.order = plan(cells, order_kind, layout, motion)
+        work.order = plan_job(config, spec, cells, order_kind, supply_remaining=view.status.supply_remaining,
+                              head_xy=(view.status.x_mm, view.status.y_mm),
+                              x_speed_mm_s=view.parameters.get("x_speed_mm_s"),
+                              y_speed_mm_s=view.parameters.get("y_speed_mm_s"))
         work.job_id = self.records.next_counter("job_id", modulo=2**32)
         work.job_row = self.records.stage_job(work.pending.tray_id, work.round_no, job_id=work.job_id, cells=work.order)
         work.phase = "starting"
@@ -378,8 +372,8 @@ class Line:
             if REPLANT_ONLY_SUPPORTED:
                 client.io.write({"replant_mask": frozenset()})
             client.write_job(work.job_id, spec.rows, spec.cols, work.order)
-            if ORDER_SUPPORTED:
-                client.write_order(work.order)
+            if ORDER_SUPPORTED and work.order != sorted(work.order):
+                client.write_order(work.order)  # after the mask (which resets it to row-major)
             if REPLANT_ONLY_SUPPORTED and work.replant_only:
                 client.io.write({"replant_mask": frozenset(work.replant_only)})
             return client.send_command(Command.START_JOB)
@@ -396,9 +390,6 @@ class Line:
         self.records.raise_alarm("host", info.code, info.name, info.text.format(tray=work.pending.tray_id, result=_name(result)))
         self._close_work(work, f"the PLC refused the job: {_name(result)}")
 
-    def _plc_s(self, view: PlcView) -> float:
-        return _plc_seconds(view, self.params.config.plc.scan_s)
-
     def _verifying(self) -> bool:
         return self.params.config.cull.verify_rounds > 0
 
@@ -406,8 +397,6 @@ class Line:
         work.phase = "running"
         work.next_try_t = 0.0  # the retry delay is for refusals; the release may follow at once
         work.fresh_epoch = self.plc.epoch
-        work.started_plc_s = None  # taken from the first reading after the start (the PLC waited until then)
-        work.last_cell_plc_s = None
         self.records.update_job(work.job_row, status="accepted", result="ACCEPTED",
                                 command_seq=view.status.command_ack_seq)
         self.on_change()
@@ -424,8 +413,6 @@ class Line:
             return
         if view.epoch < work.fresh_epoch:
             return  # taken before the job was started
-        if work.started_plc_s is None:
-            work.started_plc_s = work.last_cell_plc_s = self._plc_s(view)
         if work.phase == "releasing":
             still_held = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
             if still_held:
@@ -444,33 +431,36 @@ class Line:
         self._end_round(work, view)
 
     def _record_cells(self, work: Work, view: PlcView) -> None:
+        """One operation per cell as the masks report it; its cycle time comes with the round's end."""
         cells = view.cells
-        now_plc = self._plc_s(view)
         new = sorted(set(cells.done) & set(work.order) - work.recorded)
-        if not new:
-            return
-        span = now_plc - (work.last_cell_plc_s if work.last_cell_plc_s is not None else now_plc)
-        cycle = span / len(new) if span > 0 else None
         for index in new:
             self.records.record_operation(
                 work.job_row, idx=index, position=work.order.index(index),
                 cull_ok=index not in cells.cull_failed, replant_ok=index not in cells.cull_failed | cells.replant_failed,
-                cycle_s=cycle,
+                cycle_s=None,
             )
             work.recorded.add(index)
-            if cycle is not None:
-                work.cycles.append(cycle)
-        work.last_cell_plc_s = now_plc
-        self.on_change()
+        if new:
+            self.on_change()
+
+    def _plc_times(self, work: Work, view: PlcView) -> tuple[float | None, dict[int, float]]:
+        """The ended job's time and its cells' cycle times by the PLC's clock, if the PLC still shows that job."""
+        if view.status.last_job_id != work.job_id or not work.order:
+            return None, {}
+        cycles = self.plc.call("cycle times", lambda c: c.read_cell_cycles_s(work.order))
+        return view.status.job_time_s, cycles
 
     def _end_round(self, work: Work, view: PlcView) -> None:
         cells = view.cells
         results = PlcCellResults(frozenset(cells.done), frozenset(cells.cull_failed), frozenset(cells.replant_failed))
+        job_s, cycles = self._plc_times(work, view)  # first: a bus error here leaves the round to the next reading
         self._record_cells(work, view)
+        self.records.set_cycle_times(work.job_row, cycles)
+        # the tray's mean cycle: the full cull-discard-replant cycles (culled, discarded, replanted), as bench_plc's
+        work.cycles += [cycles[i] for i in work.order if i in cycles and i in cells.ok and i not in work.replant_only]
         outcomes = work.ledger.record_job(results)
-        now_s = self._plc_s(view)
-        job_s = max(0.0, now_s - (work.started_plc_s if work.started_plc_s is not None else now_s))
-        work.work_s += job_s
+        work.work_s += job_s or 0.0
         complete = set(work.order) <= set(results.done)
         self.records.update_job(work.job_row, status="done" if complete else "stopped", plc_s=job_s)
         self.records.record_outcomes(work.pending.tray_id, work.round_no, outcomes)
@@ -718,12 +708,6 @@ def _results_of(operations: list[dict], round_no: int) -> PlcCellResults:
         frozenset(op["idx"] for op in ops if op["cull_ok"] == 0),
         frozenset(op["idx"] for op in ops if op["cull_ok"] == 1 and op["replant_ok"] == 0),
     )
-
-
-def _plc_seconds(view: PlcView, scan_s: float) -> float:
-    """The PLC's own clock: its scans (plc_heartbeat, +1 per scan) times the scan cycle, so job and cycle times are
-    emulated seconds at any speed factor; the resolution is one reading (the PLC keeps working between two)."""
-    return view.plc_scans * scan_s
 
 
 def _name(value) -> str:

@@ -119,6 +119,15 @@ def plan(cells: Iterable[int], order: str, layout: Layout, motion: Motion) -> li
     return candidate if tour_s(candidate, layout, motion) < tour_s(base, layout, motion) else base
 
 
+def plan_job(config: MachineConfig, spec: TraySpec, cells: Iterable[int], order: str, *, supply_remaining: int,
+             head_xy: Point, x_speed_mm_s: float | None = None, y_speed_mm_s: float | None = None) -> list[int]:
+    """The order for a job as the PLC reports itself: the supply seedlings left (the supply tray is of the job's
+    size, the PLC refuses another), where the head is, the carry speeds in force."""
+    layout = Layout.from_config(config, spec, supply_next=max(0, spec.cell_count - supply_remaining), start_xy=head_xy)
+    motion = Motion.from_config(config, x_speed_mm_s=x_speed_mm_s, y_speed_mm_s=y_speed_mm_s)
+    return plan(cells, order, layout, motion)
+
+
 def tour_s(order: Sequence[int], layout: Layout, motion: Motion) -> float:
     """Estimated X/Y travel time of the whole job in this order (Z moves and jaw times excluded)."""
     total = 0.0

@@ -27,7 +27,7 @@ from host.links import Backoff, LinkHealth
 from host.records import Records
 
 PLC_STALL_S = 2.0  # no plc_heartbeat change for this long: the PLC is not scanning
-SIDE_BEAT_S = 0.02  # heartbeat period on the side connection (an emulator at factor N counts N x faster)
+SIDE_BEAT_S = 0.1  # heartbeat period on the side connection (the PLC's watchdog counts wall-clock time too)
 
 
 class PlcUnavailable(UserError):
@@ -46,7 +46,6 @@ class PlcView:
     connection: int = 0  # increments on every (re)connection: a new connection means re-check everything
     t_s: float = 0.0  # wall clock of the reading
     epoch: int = 0  # commands sent before this reading was taken (a reading older than a command is stale for it)
-    plc_scans: int = 0  # the PLC's scan count, unwrapped from its 16-bit plc_heartbeat (+1 per scan)
 
     @property
     def state(self) -> State:
@@ -81,8 +80,6 @@ class PlcLink:
         self._readings = 0
         self._connections = 0
         self._epoch = 0
-        self._scans = 0
-        self._last_beat_raw: int | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._beater: threading.Thread | None = None
@@ -230,7 +227,6 @@ class PlcLink:
             self._client, self._side = client, side
             self._connections += 1
             self._last_beat = 0.0
-            self._last_beat_raw = None  # a new connection (maybe a restarted PLC): count on from here
             self._slow_due = 0.0
         self._backoff.reset()
         if self.health.up():
@@ -266,19 +262,11 @@ class PlcLink:
             epoch = self._epoch
         if stalled:
             raise PlcUnavailable(f"PLC at {self.url} stopped scanning: plc_heartbeat unchanged for {PLC_STALL_S:g} s")
-        view = PlcView(status, cells, parameters, inputs, estop_coil, self._connections, time.time(), epoch,
-                       self._count_scans(status.plc_heartbeat))
+        view = PlcView(status, cells, parameters, inputs, estop_coil, self._connections, time.time(), epoch)
         with self._changed:
             self._view = view
             self._readings += 1
             self._changed.notify_all()
-
-    def _count_scans(self, beat: int) -> int:
-        """plc_heartbeat counts scans modulo 2^16; between two readings fewer than 2^16 scans pass (655 s at 10 ms)."""
-        if self._last_beat_raw is not None:
-            self._scans += (beat - self._last_beat_raw) & 0xFFFF
-        self._last_beat_raw = beat
-        return self._scans
 
     def _beat_loop(self) -> None:
         """The heartbeat over the side connection; without one the reading loop beats instead."""

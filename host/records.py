@@ -446,6 +446,14 @@ class Records:
             )
             return cur.rowcount == 1
 
+    def set_cycle_times(self, job_row: int, cycles: Mapping[int, float]) -> None:
+        """The PLC's cycle time of each cell of a job (read once the job has ended: only then are they final)."""
+        if not cycles:
+            return
+        with self._transaction() as db:
+            db.executemany("UPDATE operations SET cycle_s = ? WHERE job_row = ? AND idx = ?",
+                           [(float(s), job_row, int(i)) for i, s in cycles.items()])
+
     def operations(self, tray_id: int) -> list[dict]:
         rows = self._query("SELECT * FROM operations WHERE tray_id = ? ORDER BY round, position", (tray_id,))
         for row in rows:
@@ -606,6 +614,9 @@ class _Cursor:
 
     def execute(self, sql: str, params: Sequence = ()):
         return self._db.execute(sql, params)
+
+    def executemany(self, sql: str, rows: Sequence[Sequence]):
+        return self._db.executemany(sql, rows)
 
 
 CSV_COLUMNS = [

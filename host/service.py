@@ -92,8 +92,7 @@ class HostService:
             if self.verify_camera_source else None
         )
         self.plc = PlcLink(self.plc_url, self.records, status_rate_hz=config.bus.status_rate_hz,
-                           reconnect_max_s=config.host.reconnect_max_s,
-                           heartbeat_every_s=0.0)  # every reading: an emulator at speed factor N counts N x faster
+                           reconnect_max_s=config.host.reconnect_max_s)
         self.line = Line(params=self.params, records=self.records, plc=self.plc, camera=self.camera,
                          verify_camera=self.verify_camera, analyser=self.analyser, images=self.images,
                          on_round=self._on_round, on_change=self._poke)

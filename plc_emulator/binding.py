@@ -17,7 +17,7 @@ from dataclasses import fields
 from operator import attrgetter
 
 from core.contract.points import (
-    BITMAP_REGISTERS,
+    ARRAY_REGISTERS,
     POINTS,
     Point,
     cells_to_registers,
@@ -33,7 +33,7 @@ from plc_emulator.runtime import PARAMETERS as RUNTIME_PARAMETERS
 from plc_emulator.runtime import PlcRuntime, Refused
 from plc_emulator.status import PlcInputs, PlcStatus
 
-RawValue = int | frozenset  # a scalar's raw integer, or a bitmap's set of cell indices
+RawValue = int | frozenset | tuple  # a scalar's raw integer, a bitmap's set of cell indices, an array's entries
 Refusal = Refused  # one refusal type for the map's own checks and the runtime's: kind -> Modbus 02/03/06, SDO aborts
 
 # holding point -> runtime parameter (PlcRuntime.set_parameter name, PlcStatus.parameters key)
@@ -48,7 +48,9 @@ PARAMETERS = {
     "jog_distance": "jog_distance_mm",
 }
 JOB_FIELDS = ("job_id", "tray_rows", "tray_cols", "cull_mask", "replant_mask")  # PlcRuntime.stage_job keywords
-HELD = ("command", "command_seq", "host_heartbeat", *JOB_FIELDS)  # written values the binding keeps for read-back
+# the order: its entries are kept here (written in several requests), the length commits them (stage_job(cull_order=))
+ORDER_FIELDS = ("cull_order", "cull_order_length")
+HELD = ("command", "command_seq", "host_heartbeat", *JOB_FIELDS, *ORDER_FIELDS)  # written values kept for read-back
 
 
 def _cells_with(result: CellResult) -> Callable[[PlcStatus], frozenset[int]]:
@@ -59,12 +61,23 @@ def _input(name: str) -> Callable[[PlcStatus], bool]:
     return lambda s: getattr(s.inputs, name)
 
 
+def _cycle_ms(s: PlcStatus) -> tuple[int, ...]:
+    """Per cell index: its cycle in ms (saturating at the register's 65535), 0 for cells not worked."""
+    values = [0] * ARRAY_REGISTERS
+    for index, cycle_s in s.cell_cycle_s.items():
+        values[index] = min(0xFFFF, round(cycle_s * 1000))
+    return tuple(values)
+
+
 # input register / coil / discrete input -> its value in engineering units from the status snapshot
 READERS: dict[str, Callable[[PlcStatus], float | int | bool | frozenset]] = {
     **{name: attrgetter(name) for name in (
         "state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
         "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "capture_seq",
-        "station_capture_seq")},
+        "station_capture_seq", "last_job_id")},
+    "plc_time_ms": lambda s: s.now_s * 1000,
+    "job_time_ms": lambda s: s.job_time_s * 1000,
+    "cell_cycle_ms": _cycle_ms,
     "x_pos": attrgetter("x_mm"),
     "y_pos": attrgetter("y_mm"),
     "z_pos": attrgetter("z_mm"),
@@ -108,7 +121,7 @@ class RuntimeBinding:
         self.runtime = runtime
         self.word_order = word_order
         self._lock = threading.Lock()
-        self._held: dict[str, RawValue] = {name: (frozenset() if point(name).type == "bitmap" else 0) for name in HELD}
+        self._held: dict[str, RawValue] = {name: _empty(point(name)) for name in HELD}
 
     # ---- points ------------------------------------------------------------------------
     def _raw(self, p: Point, status: PlcStatus) -> RawValue:
@@ -121,6 +134,8 @@ class RuntimeBinding:
         value = READERS[p.name](status)
         if p.type == "bitmap":
             return frozenset(value)
+        if p.is_array:
+            return tuple(value)
         return _fit(p, p.to_raw(value))
 
     def snapshot(self) -> dict[str, RawValue]:
@@ -136,29 +151,42 @@ class RuntimeBinding:
         with self._lock:
             for name, raw in values.items():
                 check(point(name), raw)
+            values = {name: self._merged(name, raw) for name, raw in values.items()}
             status = self.runtime.status()
-            job = {name: values[name] for name in JOB_FIELDS if name in values}
-            if job and status.job_id_active:
-                raise Refusal("busy", f"{', '.join(job)}: job {status.job_id_active} is in hand; stage the next job "
+            touched = [name for name in (*JOB_FIELDS, *ORDER_FIELDS) if name in values]
+            if touched and status.job_id_active:
+                raise Refusal("busy", f"{', '.join(touched)}: job {status.job_id_active} is in hand; stage the next job "
                                       "when it has ended (job_id_active 0)")
+            job = {name: frozenset(values[name]) if point(name).type == "bitmap" else int(values[name])
+                   for name in JOB_FIELDS if name in values}
+            if "cull_order_length" in values:  # commit the entries (as written in this request or before)
+                entries = values.get("cull_order", self._held["cull_order"])
+                job["cull_order"] = tuple(int(i) for i in entries[:int(values["cull_order_length"])])
             undo = self._set_parameters({PARAMETERS[n]: point(n).from_raw(int(raw)) for n, raw in values.items()
                                          if n in PARAMETERS}, status.parameters)
             if job:
                 try:
-                    self.runtime.stage_job(**{name: frozenset(raw) if point(name).type == "bitmap" else int(raw)
-                                              for name, raw in job.items()})
+                    self.runtime.stage_job(**job)
                 except Refused:
                     undo()
                     raise
             self._held.update({name: raw for name, raw in values.items() if name in self._held})
-            if "cull_mask" in values and "replant_mask" not in values:
-                self._held["replant_mask"] = frozenset()  # the runtime clears it with a new cull mask
+            if "cull_mask" in values:  # the runtime clears these with a new cull mask
+                for name in ("replant_mask", "cull_order_length"):
+                    if name not in values:
+                        self._held[name] = _empty(point(name))
             if "estop" in values:
                 self.runtime.set_estop_coil(bool(values["estop"]))
             if "host_heartbeat" in values:
                 self.runtime.host_heartbeat(int(values["host_heartbeat"]))
             if "command_seq" in values:
                 self.runtime.command(int(values["command_seq"]), int(self._held["command"]))
+
+    def _merged(self, name: str, raw: RawValue) -> RawValue:
+        """An array written in part (entries 0 .. n-1, as a CANopen download of 2n bytes) keeps its other entries."""
+        if not point(name).is_array:
+            return raw
+        return tuple(int(v) for v in raw) + tuple(self._held[name][len(raw):])
 
     def _set_parameters(self, params: Mapping[str, float], before: Mapping[str, float]) -> Callable[[], None]:
         """Set them in order; if one is refused put back the ones already set and re-raise. Returns the undo."""
@@ -209,12 +237,12 @@ class RuntimeBinding:
             raise Refusal("illegal_address", f"{table} {address}+{len(registers)} writes an unmapped address")
         values: dict[str, RawValue] = {}
         for p in covered:
-            if p.type == "bitmap":  # a partial bitmap write keeps the other registers' bits
-                words = cells_to_registers(self.read_point(p.name), BITMAP_REGISTERS)
+            if p.type == "bitmap" or p.is_array:  # a partial write keeps the other registers
+                words = self._encode(p, self.read_point(p.name))
                 for k in range(p.count):
                     if address <= p.address + k < end:
                         words[k] = registers[p.address + k - address]
-                values[p.name] = registers_to_cells(words)
+                values[p.name] = registers_to_cells(words) if p.type == "bitmap" else tuple(words)
             elif p.address < address or p.end > end:
                 raise Refusal("illegal_address", f"{p.name} is {p.count} registers from {p.address}: write them together")
             else:
@@ -226,7 +254,14 @@ class RuntimeBinding:
             return [int(bool(raw))]
         if p.type == "bitmap":
             return cells_to_registers(raw, p.count)
+        if p.is_array:
+            return list(raw) + [0] * (p.count - len(raw))
         return raw_to_registers(p, int(raw), self.word_order)
+
+
+def _empty(p: Point) -> RawValue:
+    """A held point's power-up value."""
+    return frozenset() if p.type == "bitmap" else (0,) * p.count if p.is_array else 0
 
 
 def check(p: Point, raw: RawValue) -> None:
@@ -238,6 +273,13 @@ def check(p: Point, raw: RawValue) -> None:
             raise Refusal("illegal_value", f"{p.name}: cell index outside 0..{p.count * 16 - 1}")
         return
     low, high = p.raw_range
+    if p.is_array:
+        if len(raw) > p.count:
+            raise Refusal("illegal_address", f"{p.name} has {p.count} entries, not {len(raw)}")
+        bad = [(k, int(v)) for k, v in enumerate(raw) if not low <= int(v) <= high]
+        if bad:
+            raise Refusal("illegal_value", f"{p.name} entry {bad[0][0]} = {bad[0][1]} is out of range {low} .. {high}")
+        return
     if not low <= int(raw) <= high:
         raise Refusal("illegal_value", f"{p.name} = {p.from_raw(int(raw))} {p.unit} is out of range "
                                        f"{p.from_raw(low)} .. {p.from_raw(high)}".replace("  ", " "))

@@ -28,11 +28,12 @@ from core.contract.eds import (
     SDO_ABORT,
     TPDO_COB_BASE,
     decode_value,
+    encode_value,
     object_dictionary,
     pdo_struct,
     pdo_values,
 )
-from core.contract.points import HOST_NODE_ID, PDOS, POINTS, TPDO_EVENT_TIMER_MS, cells_to_bytes
+from core.contract.points import HOST_NODE_ID, PDOS, POINTS, TPDO_EVENT_TIMER_MS
 from core.contract.vocabulary import State
 from core.errors import UserError
 from plc_emulator.binding import Refusal, RuntimeBinding
@@ -152,7 +153,7 @@ class CanopenSlave:
         if self.nmt_state == NMT_STOPPED:
             raise SdoAbortedError(SDO_ABORT["busy"])
         raw = self.binding.read_point(p.name)
-        return cells_to_bytes(raw, p.count * 2) if p.type == "bitmap" else raw
+        return encode_value(p, raw) if p.type == "bitmap" or p.is_array else raw
 
     def _on_sdo_write(self, index, subindex, od, data) -> None:
         if index == 0x1017:
@@ -238,7 +239,7 @@ class CanopenSlave:
 
 def abort_code(raw, refusal: Refusal, raw_range: tuple[int, int] | None) -> int:
     """CiA 301 abort for a refused write: too high / too low against the range the machine accepts, else by kind."""
-    if refusal.kind == "illegal_value" and raw_range is not None and not isinstance(raw, frozenset):
+    if refusal.kind == "illegal_value" and raw_range is not None and isinstance(raw, int):
         low, high = raw_range
         if raw > high:
             return SDO_ABORT["too_high"]

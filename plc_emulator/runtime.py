@@ -17,6 +17,8 @@ import logging
 import math
 import random
 import threading
+import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -124,7 +126,8 @@ class PlcRuntime:
         self._estop_coil = False
         self._estop_command = False
         self._hb_value: int | None = None
-        self._hb_changed_s = 0.0
+        self._hb_changed_s = 0.0  # PLC time of the last change of host_heartbeat
+        self._hb_changed_wall_s = 0.0  # and wall-clock time: the host lives in the real world
         self._homing_phase = ""
         self._resume_state = State.IDLE
         self._auto_off = False
@@ -171,9 +174,9 @@ class PlcRuntime:
         """Update part of the staged job; START_JOB checks it as a whole.
 
         replant_mask: cells of the cull mask to replant without a cull (their plug is known gone);
-        cull_order: the cull mask's cells in the order to work them (empty: row-major, the paper's).
-        A new cull_mask clears both unless given in the same call, so a host that never uses them is
-        never surprised."""
+        cull_order: the staged cull mask's cells, each once, in the order to work them (empty: row-major,
+        the paper's); anything else is refused. A new cull_mask clears both unless given in the same
+        call, so a host that never uses them is never surprised."""
         with self._lock:
             staged = dict(self._staged)
             if job_id is not None:
@@ -206,13 +209,7 @@ class PlcRuntime:
                                                    f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
                 staged["replant_mask"] = cells
             if cull_order is not None:
-                order = tuple(int(i) for i in cull_order)
-                limit = staged["tray_rows"] * staged["tray_cols"]
-                outside = sorted(i for i in order if not 0 <= i < limit)
-                if outside or len(set(order)) != len(order):
-                    what = f"cell {outside[0]} is outside the staged tray" if outside else "lists a cell twice"
-                    raise Refused("illegal_value", f"cull_order {what}")
-                staged["cull_order"] = order
+                staged["cull_order"] = _checked_order(tuple(int(i) for i in cull_order), staged["cull_mask"])
             self._staged = staged
 
     def set_parameter(self, name: str, value: float) -> None:
@@ -235,7 +232,7 @@ class PlcRuntime:
         with self._lock:
             if value != self._hb_value:
                 self._hb_value = value
-                self._hb_changed_s = self.clock.now_s
+                self._heard_host()
 
     def set_estop_coil(self, on: bool) -> None:
         with self._lock:
@@ -376,8 +373,7 @@ class PlcRuntime:
         seq = self.sequencer
         event = seq.scan(now, inputs.jaw_gripping, inputs.supply_present)
         if event == "done":
-            self.last_job = seq
-            self.sequencer = None
+            self._retire_job(now)
             self._parked = False
             # a stopped job leaves its tray for the host to decide; with closed-loop verification a finished one
             # waits for the host's re-image and retry job too. An empty job releases it.
@@ -440,8 +436,7 @@ class PlcRuntime:
         self.gantry.halt()
         if self.sequencer is not None:
             self.sequencer.abandon()
-            self.last_job = self.sequencer
-            self.sequencer = None
+            self._retire_job(self.clock.now_s)
         for axis in self.gantry.axes.values():
             axis.homed = False
         self._homing_phase = ""
@@ -449,10 +444,18 @@ class PlcRuntime:
         self.alarm = ALARM_BY_NAME["ESTOP"]
         self.state = State.ESTOP
 
+    def _heard_host(self) -> None:
+        self._hb_changed_s = self.clock.now_s
+        self._hb_changed_wall_s = wall_clock_s()
+
     def _check_watchdog(self, now: float) -> None:
+        """The host is silent once the timeout has passed in PLC time AND in wall-clock time. At speed factor 1 the
+        two agree; faster (or 0) a healthy host beating in real time would look silent by PLC time alone, slower
+        the PLC's own time is what it waits for."""
         if self._hb_value is None or self.state not in WATCHED_STATES:
             return
-        if now - self._hb_changed_s > self.config.bus.host_heartbeat_timeout_s:
+        timeout = self.config.bus.host_heartbeat_timeout_s
+        if now - self._hb_changed_s > timeout and wall_clock_s() - self._hb_changed_wall_s > timeout:
             self._raise("HOST_WATCHDOG", now, lift=True)
 
     def _check_overruns(self, now: float) -> None:
@@ -467,6 +470,7 @@ class PlcRuntime:
         self.gantry.halt()
         if self.sequencer is not None:
             self.sequencer.abandon()
+            self.sequencer.ended_s = now  # retired at the reset (the position must be found again first)
         self._raise("PLC_FAULT", now)
 
     def _raise(self, name: str, now: float, *, lift: bool = False) -> None:
@@ -559,8 +563,6 @@ class PlcRuntime:
         stray = sorted(staged["replant_mask"] - staged["cull_mask"])
         if stray:
             return CommandResult.REFUSED_INVALID_JOB, f"START_JOB refused: replant_mask cell {stray[0]} is not in cull_mask"
-        if staged["cull_order"] and frozenset(staged["cull_order"]) != staged["cull_mask"]:
-            return CommandResult.REFUSED_INVALID_JOB, "START_JOB refused: cull_order must list exactly the cull_mask's cells"
         try:
             layout = self._layout(spec)
         except LayoutError as exc:
@@ -578,6 +580,7 @@ class PlcRuntime:
         )
         self.sequencer = Sequencer(staged["job_id"], layout, list(staged["cull_mask"]), self.gantry, self.supply, options,
                                    replant_only=staged["replant_mask"], order=staged["cull_order"] or None)
+        self.sequencer.started_s = self.clock.now_s
         self.state = State.AUTO_WORKING
         return CommandResult.ACCEPTED, ""
 
@@ -617,7 +620,7 @@ class PlcRuntime:
             return CommandResult.REFUSED_ALARM, f"RESET_ALARM refused: {self.alarm.name}: {self.alarm.clear}"
         self._reset_devices()
         self.alarm = NO_ALARM
-        self._hb_changed_s = self.clock.now_s
+        self._heard_host()
         if not self.gantry.homed:
             self._end_job_abandoned()
             self.state = State.BOOT
@@ -641,8 +644,15 @@ class PlcRuntime:
     def _end_job_abandoned(self) -> None:
         if self.sequencer is not None:
             self.sequencer.abandon()
-            self.last_job = self.sequencer
-            self.sequencer = None
+            self._retire_job(self.clock.now_s)
+
+    def _retire_job(self, now: float) -> None:
+        """The job in hand has ended: it becomes the last job, whose results the status keeps."""
+        seq = self.sequencer
+        if seq.ended_s is None:
+            seq.ended_s = now
+        self.last_job = seq
+        self.sequencer = None
 
     def _cmd_jog(self, args) -> tuple[CommandResult, str]:
         axis = AXIS_NAMES[int(self._params["jog_axis"])]
@@ -747,6 +757,8 @@ class PlcRuntime:
                 alarm_text=self.alarm.text,
                 homed=g.homed,
                 job_id_active=self.sequencer.job_id if self.sequencer is not None else 0,
+                last_job_id=job.job_id if job is not None else 0,
+                job_time_s=job.elapsed_s(self.clock.now_s) if job is not None else 0.0,
                 job_tray=f"{job.spec.rows}x{job.spec.cols}" if job is not None else "",
                 cells_done=job.cells_done if job is not None else 0,
                 culled_ok=counts.get("culled_ok", 0),
@@ -792,3 +804,23 @@ class PlcRuntime:
         timings = tuple(StepTiming(*t) for t in job.timings)
         self._timings_cache = (id(job), len(job.timings), timings)
         return timings
+
+
+def wall_clock_s() -> float:
+    """Real time for the host watchdog (the host beats in the real world whatever the speed factor)."""
+    return time.monotonic()
+
+
+def _checked_order(order: tuple[int, ...], cull_mask: frozenset[int]) -> tuple[int, ...]:
+    """An order to work a job in: the cull mask's cells, each once (empty: row-major)."""
+    if not order:
+        return order
+    twice = sorted(i for i, n in Counter(order).items() if n > 1)
+    stray = sorted(set(order) - cull_mask)
+    missing = sorted(cull_mask - set(order))
+    if twice or stray or missing:
+        what = (f"lists cell {twice[0]} twice" if twice else f"cell {stray[0]} is not in the staged cull_mask" if stray
+                else f"leaves out cell {missing[0]} of the cull_mask")
+        raise Refused("illegal_value", f"cull_order {what}: give the cull_mask's {len(cull_mask)} cells, each once "
+                                       "(or none: row-major)")
+    return order

@@ -140,6 +140,8 @@ class Sequencer:
         self.counts = {"culled_ok": 0, "cull_failed": 0, "replanted_ok": 0, "replant_failed": 0, "supply_empty_cells": 0}
         self.timings: list[tuple[int, str, float, float]] = []  # (cell index, step, start s, duration s)
         self.cycle_s: dict[int, float] = {}
+        self.started_s = 0.0  # PLC time of its START_JOB (set by the runtime)
+        self.ended_s: float | None = None  # and of its end, once it has ended
         self.done = False
         self.pause_requested = False
         self.stop_requested = False
@@ -164,6 +166,10 @@ class Sequencer:
     @property
     def cells_done(self) -> int:
         return sum(1 for i in self.cells if self.results[i] not in (CellResult.PENDING, CellResult.ABANDONED))
+
+    def elapsed_s(self, now_s: float) -> float:
+        """PLC time from START_JOB to the end (so far, while it runs), waits included."""
+        return (self.ended_s if self.ended_s is not None else now_s) - self.started_s
 
     @property
     def paused(self) -> bool:

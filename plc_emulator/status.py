@@ -40,6 +40,8 @@ class PlcStatus:
     alarm_text: str
     homed: bool
     job_id_active: int  # 0: no job in hand
+    last_job_id: int  # the job in hand, or the last one: whose counters, results and times these are (0: none yet)
+    job_time_s: float  # PLC time that job took from START_JOB to its end (so far, while it runs)
     job_tray: str  # "ROWSxCOLS" of the job in hand or the last job
     cells_done: int
     culled_ok: int

@@ -6,6 +6,7 @@ test runs a job with master and slave in different processes over a serial line.
 """
 
 import struct
+import time
 import uuid
 
 import can
@@ -20,15 +21,14 @@ from host.bus.client import PlcClient
 from plc_emulator.binding import RuntimeBinding
 from plc_emulator.canopen_slave import CanopenSlave, parse_canopen_target
 
-# The master's heartbeat arms the PLC's watchdog, and a stepped runtime runs many times faster than wall time:
-# the longest watchdog the configuration allows keeps its emulated timeout out of the way of the wall-time beats.
-WATCHDOG = {"bus": {"host_heartbeat_timeout_s": 60.0}}
+# The master's heartbeat arms the PLC's watchdog. A stepped runtime runs many times faster than wall time, which
+# the watchdog allows for: it waits for the timeout in wall-clock time too, so the default 2 s needs no override.
 
 
 class Bus:
-    def __init__(self):
+    def __init__(self, **overrides):
         self.channel = f"t-{uuid.uuid4().hex[:8]}"
-        self.rt, self.world = bench_plc(**WATCHDOG)
+        self.rt, self.world = bench_plc(**overrides)
         self.slave = CanopenSlave(RuntimeBinding(self.rt), interface="virtual", channel=self.channel, node_id=5).start()
         self.io = CanopenIO("virtual", self.channel, node=5, heartbeat_s=0.05)
         self.client = PlcClient(self.io)
@@ -131,7 +131,34 @@ def test_emcy_on_estop_and_when_cleared(bus):
     assert eventually(lambda: io.emcy[-1][1] == 0)
 
 
-def test_heartbeats_both_ways_and_their_loss(bus):
+def test_the_cull_order_by_segmented_sdo_and_the_cycle_times_after_the_job(bus):
+    client, rt, io = bus.client, bus.rt, bus.io
+    _at_work_station(bus)
+    client.write_job(9, 5, 10, {3, 30, 47})
+    with pytest.raises(BusRefused) as refused:  # the entries land, the length's check refuses: not the mask's cells
+        client.write_order([47, 30, 3, 4])
+    assert refused.value.code == SDO_ABORT["illegal_value"]
+    client.write_order([47, 3, 30])  # 6 bytes in one segmented download, then the length
+    assert io.read(["cull_order_length"])["cull_order_length"] == 3
+    assert io.read(["cull_order"])["cull_order"][:4] == (47, 3, 30, 4)  # the whole array comes back; past 3: ignored
+    assert client.send_command(Command.START_JOB) == CommandResult.ACCEPTED
+    assert rt.run_until(lambda r: r.sequencer is None, 600)
+    worked = [cell for cell, step, *_ in rt.last_job.timings if step == "to_cell"]
+    assert list(dict.fromkeys(worked)) == [47, 3, 30]
+    status, cycles, plc = client.read_status(), client.read_cell_cycles_s([3, 30, 47]), rt.status()
+    assert (status.job_id_active, status.last_job_id) == (0, 9)
+    assert cycles == {i: pytest.approx(plc.cell_cycle_s[i], abs=0.001) for i in (3, 30, 47)}
+
+
+def test_heartbeats_both_ways_and_their_loss():
+    bus = Bus(bus={"host_heartbeat_timeout_s": 0.3})  # the PLC's watchdog waits for the wall clock too: keep it short
+    try:
+        _heartbeats_both_ways_and_their_loss(bus)
+    finally:
+        bus.close()
+
+
+def _heartbeats_both_ways_and_their_loss(bus):
     io, slave, rt = bus.io, bus.slave, bus.rt
     first = io.read(["host_heartbeat"])["host_heartbeat"]
     assert eventually(lambda: io.read(["host_heartbeat"])["host_heartbeat"] >= first + 3)  # each host heartbeat frame
@@ -139,6 +166,7 @@ def test_heartbeats_both_ways_and_their_loss(bus):
     io.stop_heartbeat()
     assert eventually(lambda: slave.host_lost)
     assert rt.status().alarm_code == 0
+    time.sleep(rt.config.bus.host_heartbeat_timeout_s)
     rt.run_for(rt.config.bus.host_heartbeat_timeout_s + 0.1)
     assert rt.status().alarm_name == "HOST_WATCHDOG"  # the PLC's watchdog, fed only by the master's heartbeat
     assert io.heartbeat_age_s() < 0.5

@@ -4,6 +4,7 @@ import json
 from collections import Counter
 
 import canopen
+from bus_helpers import ROOT
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -11,7 +12,6 @@ from core.contract import eds, points
 from core.contract.docs import render_markdown
 from core.contract.points import BY_NAME, PDOS, POINTS, point
 from core.contract.vocabulary import Command, State
-from bus_helpers import ROOT
 
 REQUIRED = {
     "holding_register": ["job_id", "tray_rows", "tray_cols", "cull_mask", "command", "command_seq", "host_heartbeat",

@@ -9,9 +9,7 @@ from bus_helpers import emulator_process, eventually, free_port, pty_pair
 from core.contract.vocabulary import Command, CommandResult, State
 from host.bus import connect
 
-SPEED = "20"  # emulated seconds per wall second
-# the host beats in wall time: at 20x the default 2 s watchdog would be 0.1 s of wall time; 20 s is 1 s
-WATCHDOG_TOML = "[bus]\nhost_heartbeat_timeout_s = 20.0\n"
+SPEED = "20"  # emulated seconds per wall second; the PLC's watchdog (default 2 s) waits for the wall clock too
 JOB = (31, 5, 10, frozenset({4, 15, 26, 37}))
 
 
@@ -46,8 +44,7 @@ def _whole_job(client, *, one_request: bool):
 @pytest.mark.slow
 def test_host_client_runs_a_whole_job_over_modbus_tcp_and_the_plc_notices_a_silent_host(tmp_path):
     port = free_port()
-    with emulator_process("--modbus-tcp", f"127.0.0.1:{port}", "--speed-factor", SPEED, folder=tmp_path,
-                          config_toml=WATCHDOG_TOML) as banner:
+    with emulator_process("--modbus-tcp", f"127.0.0.1:{port}", "--speed-factor", SPEED, folder=tmp_path) as banner:
         assert f"modbus-tcp://127.0.0.1:{port}" in banner[0]
         with connect(f"modbus-tcp://127.0.0.1:{port}") as client:
             client.start_heartbeat(0.1)
@@ -64,7 +61,7 @@ def test_canopen_master_runs_a_whole_job_and_both_sides_notice_heartbeat_loss(tm
         client = None
         try:
             with emulator_process("--no-modbus-tcp", "--canopen", f"serial:{slave_end},9", "--speed-factor", SPEED,
-                                  folder=tmp_path, config_toml=WATCHDOG_TOML) as banner:
+                                  folder=tmp_path) as banner:
                 assert f"serial:{slave_end} node 9" in banner[0]
                 client = connect(f"canopen://serial/{master_end}?node=9&heartbeat_s=0.05")
                 final = _whole_job(client, one_request=False)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 from plc_rig import Rig, fast_config
 
 from core.contract.vocabulary import CellResult, Command, CommandResult
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
+from plc_emulator.runtime import Refused
 
 
 def _rig(bad):
@@ -34,11 +36,15 @@ def test_the_job_is_worked_in_the_given_order():
     assert all(rig.rt.status().cell_results[i] != CellResult.PENDING for i in (2, 9, 16))
 
 
-def test_an_order_that_is_not_the_masks_cells_is_refused_and_a_new_mask_clears_it():
+@pytest.mark.parametrize("order, why", [((9,), "leaves out cell 2"), ((2, 9, 9), "lists cell 9 twice"),
+                                        ((2, 9, 16), "cell 16 is not in the staged cull_mask")])
+def test_an_order_that_is_not_the_masks_cells_is_refused_at_staging_and_a_new_mask_clears_it(order, why):
     rig = _rig([2, 9])
-    rig.rt.stage_job(job_id=4, tray_rows=3, tray_cols=7, cull_mask=frozenset({2, 9}), cull_order=(9,))
-    assert rig.send(Command.START_JOB) == CommandResult.REFUSED_INVALID_JOB
-    assert "cull_order must list exactly the cull_mask's cells" in rig.rt.status().command_message
+    rig.rt.stage_job(job_id=4, tray_rows=3, tray_cols=7, cull_mask=frozenset({2, 9}), cull_order=(9, 2))
+    with pytest.raises(Refused, match=why) as refused:
+        rig.rt.stage_job(cull_order=order)
+    assert refused.value.kind == "illegal_value"  # Modbus exception 03
+    assert rig.rt._staged["cull_order"] == (9, 2)  # a refused order changes nothing
     rig.rt.stage_job(cull_mask=frozenset({9, 2}))  # clears the order: row-major again
     assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
     assert rig.finish_job()

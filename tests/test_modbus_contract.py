@@ -6,11 +6,13 @@ progress mid-job, refusals and the watchdog are checked deterministically. The e
 peer tests run the same contract with the scan loop in its own process.
 """
 
+import time
+
 import pytest
 from bus_helpers import bench_plc, until_state
 from pymodbus.client import ModbusTcpClient
 
-from core.contract.points import POINTS, point, raw_to_registers, table_size
+from core.contract.points import MAX_READ_REGISTERS, MAX_WRITE_REGISTERS, POINTS, point, raw_to_registers, table_size
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from host.bus import BusError, BusRefused, connect
 from plc_emulator.binding import PARAMETERS, RuntimeBinding
@@ -34,9 +36,10 @@ class Served:
         self.service.stop()
 
     def read(self, p):
+        """A point's registers (an array's first request's worth: it takes several)."""
         method = {"coil": self.raw.read_coils, "discrete_input": self.raw.read_discrete_inputs,
                   "input_register": self.raw.read_input_registers, "holding_register": self.raw.read_holding_registers}
-        return method[p.table](p.address, count=p.count, device_id=1)
+        return method[p.table](p.address, count=min(p.count, MAX_READ_REGISTERS), device_id=1)
 
     def at_work_station(self, client):
         """HOME, AUTO_ON and let the bench world bring a tray to the work station."""
@@ -68,7 +71,7 @@ def test_parameters_read_what_the_runtime_has_in_force(served):
     assert read and all(read[name] == pytest.approx(in_force[PARAMETERS[name]]) for name in read)
 
 
-LIMITED = [p for p in POINTS if p.writable and p.raw_range and p.type != "bool"]
+LIMITED = [p for p in POINTS if p.writable and p.raw_range and p.type != "bool" and not p.is_array]
 
 
 def _out_of_range(p):
@@ -124,7 +127,7 @@ def test_writes_to_gaps_half_32_bit_values_read_only_tables_and_past_the_map_are
     assert raw.write_register(point("job_id").address, 1, device_id=1).exception_code == 2  # half of a u32
     assert raw.read_holding_registers(table_size("holding_register"), count=1, device_id=1).exception_code == 2
     assert raw.write_coil(3, True, device_id=1).exception_code == 2
-    assert raw.read_input_registers(250, count=10, device_id=1).exception_code == 2
+    assert raw.read_input_registers(table_size("input_register") - 6, count=10, device_id=1).exception_code == 2
 
 
 def test_a_request_refused_part_way_changes_nothing(served):
@@ -157,9 +160,19 @@ def _counters_add_up(status, results, cells):
     assert results.done <= cells
 
 
+def _work_order(rt) -> list[int]:
+    """The cells of the last job in the order the sequencer went to them."""
+    seen = []
+    for cell, step, *_ in rt.last_job.timings:
+        if step == "to_cell" and cell not in seen:
+            seen.append(cell)
+    return seen
+
+
 def test_whole_job_over_modbus_tcp_with_the_host_client(served):
     rt, world = served.rt, served.world
     cells = frozenset({0, 12, 23, 49})
+    order = [49, 12, 23, 0]
     with connect(served.url) as client:
         assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_NOT_HOMED
         served.at_work_station(client)
@@ -170,17 +183,28 @@ def test_whole_job_over_modbus_tcp_with_the_host_client(served):
         with pytest.raises(BusRefused) as refused:
             client.write_job(7, 5, 10, {0, 12, 50})  # cell 50 is past a 5x10 tray
         assert refused.value.code == 3
-        assert client.submit_job(7, 5, 10, cells) == CommandResult.ACCEPTED
+        client.write_job(7, 5, 10, cells)
+        client.write_order(order)
+        started_ms = client.read_status().plc_time_ms
+        assert client.send_command(Command.START_JOB) == CommandResult.ACCEPTED
         assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_BUSY
-        for change in (lambda: client.write_job(8, 5, 10, {1}), lambda: client.set_parameters(x_speed=200)):
+        for change in (lambda: client.write_job(8, 5, 10, {1}), lambda: client.set_parameters(x_speed=200),
+                       lambda: client.write_order(order[::-1])):
             with pytest.raises(BusRefused) as busy:
                 change()
             assert busy.value.code == 6
         progress = _poll_progress(client, rt, cells)
-        assert progress.job_id_active == 7
+        assert progress.job_id_active == progress.last_job_id == 7
         assert rt.run_until(lambda r: r.sequencer is None, 600)
         status, results = client.read_status(), client.read_cell_results()
+        cycles = client.read_cell_cycles_s(range(50))
         plc = rt.status()
+    assert _work_order(rt) == order
+    # the PLC's clock and times over the bus: the kept results belong to job 7
+    assert status.last_job_id == 7 and status.plc_time_ms == round(plc.now_s * 1000)
+    assert status.job_time_s == pytest.approx(plc.job_time_s, abs=0.001) and status.job_time_s > 0
+    assert started_ms + 1000 * status.job_time_s <= status.plc_time_ms
+    assert set(cycles) == cells and all(cycles[i] == pytest.approx(plc.cell_cycle_s[i], abs=0.001) for i in cells)
     assert status.job_id_active == 0 and status.state in (State.AUTO_RELEASE, State.AUTO_WAIT_TRAY)
     assert status.cells_done == len(cells) and results.done == cells
     _counters_add_up(status, results, cells)
@@ -191,6 +215,32 @@ def test_whole_job_over_modbus_tcp_with_the_host_client(served):
         assert getattr(status, f"{axis}_mm") == pytest.approx(getattr(plc, f"{axis}_mm"), abs=0.006)
     assert results.cull_failed == {i for i in cells if plc.cell_results[i] == CellResult.CULL_FAILED}
     assert results.replant_failed == {i for i in cells if plc.cell_results[i] == CellResult.REPLANT_FAILED}
+
+
+def test_a_long_cull_order_takes_several_requests_and_only_the_masks_cells_each_once_commit(served):
+    raw = served.raw
+    order_at, length_at = point("cull_order").address, point("cull_order_length").address
+    with connect(served.url) as client:
+        cells = list(range(0, 640, 3))  # 214 cells of a 16 x 40 tray, worked from the last
+        client.write_job(5, 16, 40, cells)
+        client.write_order(cells[::-1])  # the host client splits it: 123 + 91 registers
+        assert client.read_points(["cull_order_length"])["cull_order_length"] == len(cells)
+        assert list(client.read_points(["cull_order"])["cull_order"][:len(cells)]) == cells[::-1]
+        assert served.rt._staged["cull_order"] == tuple(cells[::-1])
+        # an entry past the map's cells is refused at once, 03
+        assert raw.write_registers(order_at + 5, [1024], device_id=1).exception_code == 3
+        # entries are free until the length commits them: a cell twice or one not in the mask is 03, and nothing changes
+        assert not raw.write_registers(order_at, [cells[1]] * 2, device_id=1).isError()
+        assert raw.write_register(length_at, len(cells), device_id=1).exception_code == 3
+        assert not raw.write_registers(order_at, [cells[-1], 1], device_id=1).isError()
+        assert raw.write_register(length_at, len(cells), device_id=1).exception_code == 3
+        assert raw.read_holding_registers(length_at, count=1, device_id=1).registers == [len(cells)]
+        assert served.rt._staged["cull_order"] == tuple(cells[::-1])
+        assert len(cells[::-1]) > MAX_WRITE_REGISTERS
+        # a new mask puts the order back to row-major
+        client.write_job(6, 16, 40, cells[:3])
+        assert raw.read_holding_registers(length_at, count=1, device_id=1).registers == [0]
+        assert served.rt._staged["cull_order"] == ()
 
 
 def test_start_job_is_checked_and_a_refusal_changes_nothing(served):
@@ -244,19 +294,24 @@ def test_estop_coil_stops_the_runtime_and_holds_until_released(served):
         assert client.read_status().state == State.BOOT and not client.read_estop()
 
 
-def test_host_heartbeat_feeds_the_plc_watchdog(served):
+def test_host_heartbeat_feeds_the_plc_watchdog():
+    served = Served(bus={"host_heartbeat_timeout_s": 0.3})  # the watchdog waits for the wall clock too: keep it short
     rt = served.rt
     timeout_s = rt.config.bus.host_heartbeat_timeout_s
-    with connect(served.url) as client:
-        for _ in range(4):  # beating: no alarm however long it runs
+    try:
+        with connect(served.url) as client:
+            for _ in range(4):  # beating: no alarm however long it runs
+                client.heartbeat()
+                rt.run_for(timeout_s / 2)
+            assert client.read_status().alarm_code == 0
+            time.sleep(timeout_s + 0.05)  # silent host
+            rt.run_for(timeout_s + 0.1)
+            status = client.read_status()
+            assert (status.state, status.alarm_name) == (State.ALARM, "HOST_WATCHDOG")
             client.heartbeat()
-            rt.run_for(timeout_s / 2)
-        assert client.read_status().alarm_code == 0
-        rt.run_for(timeout_s + 0.1)  # silent host
-        status = client.read_status()
-        assert (status.state, status.alarm_name) == (State.ALARM, "HOST_WATCHDOG")
-        client.heartbeat()
-        assert client.send_command(Command.RESET_ALARM) == CommandResult.ACCEPTED
+            assert client.send_command(Command.RESET_ALARM) == CommandResult.ACCEPTED
+    finally:
+        served.close()
 
 
 def test_little_word_order_is_served_and_a_mismatched_host_is_told():

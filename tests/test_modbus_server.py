@@ -12,7 +12,7 @@ from bus_helpers import bench_plc, eventually, pty_pair
 from pymodbus.client import ModbusTcpClient
 from pymodbus.framer import FramerRTU
 
-from core.contract.points import WORD_ORDER_PROBE, point
+from core.contract.points import WORD_ORDER_PROBE, point, table_size
 from plc_emulator.binding import RuntimeBinding
 from plc_emulator.modbus_server import ModbusService, RtuLine, parse_rtu_line
 
@@ -39,7 +39,8 @@ def test_exceptions_02_and_03_and_a_refused_write_changes_nothing(tcp):
     binding, _, client = tcp
     assert not client.write_registers(ROWS, [5, 10], device_id=1).isError()
     assert client.write_registers(ROWS, [9, 65], device_id=1).exception_code == 3  # 65 columns: over the map's 64
-    assert client.read_input_registers(250, count=10, device_id=1).exception_code == 2  # past the map
+    end = table_size("input_register")
+    assert client.read_input_registers(end - 6, count=10, device_id=1).exception_code == 2  # past the map
     assert client.read_holding_registers(ROWS, count=2, device_id=1).registers == [5, 10]
     assert (binding.read_point("tray_rows"), binding.read_point("tray_cols")) == (5, 10)
 

@@ -228,8 +228,15 @@ def test_estop_stops_everything_within_one_scan_and_needs_release_reset_and_homi
     rig.home()
 
 
+SHORT_WATCHDOG_S = 0.3  # the host watchdog counts wall-clock time too: a short one keeps the real waits short
+
+
+def _watchdog_config():
+    return fast_config(bus={"host_heartbeat_timeout_s": SHORT_WATCHDOG_S})
+
+
 def test_host_watchdog_lifts_stops_alarms_and_resumes_after_reset():
-    rig = working_rig(bad=(0, 5))
+    rig = working_rig(bad=(0, 5), config=_watchdog_config())
     rt = rig.rt
     rt.host_heartbeat(1)
     rig.start_job([0, 5])
@@ -238,8 +245,8 @@ def test_host_watchdog_lifts_stops_alarms_and_resumes_after_reset():
         beat += 1
         rt.host_heartbeat(beat)
         rt.scan()
-    timeout = rig.config.bus.host_heartbeat_timeout_s
-    rt.run_until(lambda r: r.state == State.ALARM, timeout + 1)
+    time.sleep(SHORT_WATCHDOG_S + 0.05)  # the host falls silent, in the real world too
+    rt.run_until(lambda r: r.state == State.ALARM, SHORT_WATCHDOG_S + 1)
     s = rt.status()
     assert s.alarm_name == "HOST_WATCHDOG" and not rig.plant.outputs.belt_run
     rt.run_for(3.0)
@@ -259,17 +266,64 @@ def test_host_watchdog_lifts_stops_alarms_and_resumes_after_reset():
 
 
 def test_watchdog_is_armed_only_by_a_first_heartbeat_and_then_watches_every_state():
-    rig = working_rig()
+    rig = working_rig(config=_watchdog_config())
+    time.sleep(SHORT_WATCHDOG_S + 0.05)
     rig.rt.run_for(10.0)
-    assert rig.rt.state == State.AUTO_WAIT_JOB
+    assert rig.rt.state == State.AUTO_WAIT_JOB  # never beaten: not watched
     rig.send(Command.AUTO_OFF)
     rig.rt.host_heartbeat(5)
-    rig.rt.run_for(rig.config.bus.host_heartbeat_timeout_s - 0.1)
+    time.sleep(SHORT_WATCHDOG_S + 0.05)
+    rig.rt.run_for(SHORT_WATCHDOG_S - 0.05)
     assert rig.rt.state == State.IDLE
-    rig.rt.run_for(0.2)
+    rig.rt.run_for(0.1)
     assert rig.rt.status().alarm_name == "HOST_WATCHDOG"
     rig.rt.host_heartbeat(6)
     assert rig.send(Command.RESET_ALARM) == R.ACCEPTED and rig.rt.state == State.IDLE
+
+
+def test_the_watchdog_needs_the_timeout_in_plc_time_and_in_wall_clock_time():
+    rig = working_rig(config=_watchdog_config())
+    rt = rig.rt
+    rig.send(Command.AUTO_OFF)
+    # PLC time far past the timeout (a stepped runtime, as at speed factor 0), wall time not: a healthy host
+    rt.host_heartbeat(1)
+    rt.run_for(10 * SHORT_WATCHDOG_S)
+    assert rt.status().alarm_code == 0
+    # then the wall clock passes it too: the very next scan trips
+    time.sleep(SHORT_WATCHDOG_S + 0.05)
+    assert rt.status().alarm_code == 0
+    rt.scan()
+    assert rt.status().alarm_name == "HOST_WATCHDOG"
+    # the other way round (an emulator slower than real time): wall time past it, PLC time not yet
+    rt.host_heartbeat(2)
+    assert rig.send(Command.RESET_ALARM) == R.ACCEPTED
+    time.sleep(SHORT_WATCHDOG_S + 0.05)
+    rt.run_for(SHORT_WATCHDOG_S - 0.02)
+    assert rt.status().alarm_code == 0
+    rt.run_for(0.02 + 2 * rt.clock.scan_s)  # the timeout and a scan
+    assert rt.status().alarm_name == "HOST_WATCHDOG"
+
+
+@pytest.mark.parametrize("factor", [0.0, 1.0, 20.0])
+def test_a_healthy_host_never_trips_the_watchdog_and_a_silent_one_does_at_any_speed_factor(factor):
+    rig = working_rig(config=_watchdog_config())
+    rt = rig.rt
+    rig.send(Command.AUTO_OFF)
+    rt.set_speed_factor(factor)
+    rt.start()
+    try:
+        beats = 0
+        while beats < 16:  # 0.8 s of real time: at factor 0 or 20 many times the timeout in PLC time
+            beats += 1
+            rt.host_heartbeat(beats)
+            time.sleep(0.05)
+        assert rt.status().alarm_code == 0 and rt.state == State.IDLE
+        deadline = time.monotonic() + 10.0  # the host stops beating: an alarm must follow (generous for a busy CPU)
+        while rt.status().alarm_code == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert rt.status().alarm_name == "HOST_WATCHDOG"
+    finally:
+        rt.stop()
 
 
 def test_parameters_and_job_staging_refuse_with_the_bus_kinds():

@@ -35,6 +35,9 @@ TABLE_TITLES = {
 def _range(p: Point) -> str:
     if p.type == "bitmap":
         return f"{MAX_CELLS} bits"
+    if p.is_array:
+        low, high = p.raw_range
+        return f"{p.count} entries, each {low} .. {high}"
     if p.constant is not None:
         return f"constant 0x{p.constant:X}" if p.constant > 255 else f"constant {p.constant}"
     low, high = p.raw_range
@@ -48,6 +51,8 @@ def _num(value: float | int) -> str:
 def _type(p: Point) -> str:
     if p.type == "bitmap":
         return f"bitmap ({p.count} regs)"
+    if p.is_array:
+        return f"u16 array ({p.count} regs)"
     return p.type
 
 
@@ -171,6 +176,8 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         f"  first and 0x5678, 0x1234 when low word first (the value is always 0x{WORD_ORDER_PROBE:08X}).",
         "- Bitmaps: one bit per cell, row-major (cell index = (row − 1) × cols + (col − 1)); bit 0 (LSB) of the first",
         "  register is cell (1,1), bit 15 of it cell index 15, bit 0 of the second register cell index 16, and so on.",
+        "- u16 arrays (`cull_order`, `cell_cycle_ms`): one u16 per register, entry k at the point's address + k; longer",
+        "  than one request, so read or write them in several (a write of part of an array keeps the other entries).",
         f"- Limits per request: {MAX_READ_REGISTERS} registers read, {MAX_WRITE_REGISTERS} written, {MAX_READ_BITS} bits read,"
         f" {MAX_WRITE_BITS} written. Reads may span gaps between points (unmapped registers inside a read return 0);",
         "  a read or write that starts or ends outside the mapped area, or a write to a gap, is refused with exception 02.",
@@ -221,7 +228,8 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "`station_capture_seq` (input 23) tells",
         "   which picture it is (the `capture_seq` it had at the camera).",
         "4. Write the job: `tray_rows`, `tray_cols` (holding 6-7) first, then the `cull_mask` (holding 32 on, one bit per",
-        "   cell; clear the bits of an earlier, larger job), then `job_id` (holding 4-5, a u32, never 0). While a job is",
+        "   cell; clear the bits of an earlier, larger job), optionally the order to work the cells in (`cull_order`,",
+        "   see [The cull order](#the-cull-order)), then `job_id` (holding 4-5, a u32, never 0). While a job is",
         "   in hand (`job_id_active` not 0) these registers refuse writes with exception 06.",
         f"5. Write `command` = START_JOB ({cmd['START_JOB']}) and a new `command_seq`. The PLC checks the job "
         "(a tray stands at the work",
@@ -233,8 +241,9 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "the counters and the per-cell bitmaps",
         "   `cell_done_mask`, `cell_cull_failed_mask`, `cell_replant_failed_mask` (input 64, 128, 192) show progress.",
         "   At every read `cells_done` = `replanted_ok` + `cull_failed` + `replant_failed`.",
-        "7. The job has ended when `job_id_active` returns to 0; the counters and bitmaps keep its results until the next",
-        f"   job is accepted. The PLC then releases the tray (AUTO_RELEASE, {int(State.AUTO_RELEASE)}, then AUTO_WAIT_TRAY,",
+        "7. The job has ended when `job_id_active` returns to 0; the counters, bitmaps, `job_time_ms` and `cell_cycle_ms`",
+        "   keep its results until the next job is accepted, and `last_job_id` says which job they belong to.",
+        f"   The PLC then releases the tray (AUTO_RELEASE, {int(State.AUTO_RELEASE)}, then AUTO_WAIT_TRAY,",
         f"   {int(State.AUTO_WAIT_TRAY)}). A job ended by STOP, or any job with `plc.hold_tray_after_job` set, leaves the",
         "   tray standing (AUTO_WAIT_JOB) for a further job; a job with an empty `cull_mask` lets it go.",
         "   A cell is done well when its bit is set in `cell_done_mask` and in neither failure bitmap.",
@@ -249,6 +258,44 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "mbpoll -m tcp -p 5020 -a 1 -0 -t 3 -r 3 -c 4 -1 127.0.0.1         # state, alarm_code, command_ack_seq, command_result",
         "```",
         "",
+        "<a id=\"the-cull-order\"></a>",
+        "",
+        "## The cull order",
+        "",
+        "Without an order the PLC works the cells row by row (the paper's order). To give another (a host's optimized",
+        f"path), write the cells' indices in working order to `cull_order` (holding {point('cull_order').address} on, one "
+        "0-based row-major index per register)",
+        f"after `cull_mask`, then their number to `cull_order_length` (holding {point('cull_order_length').address}). "
+        f"One FC16 request carries at most {MAX_WRITE_REGISTERS}",
+        f"registers, so a longer order takes several requests: entries 0-{MAX_WRITE_REGISTERS - 1} at address "
+        f"{point('cull_order').address}, entries {MAX_WRITE_REGISTERS}-{2 * MAX_WRITE_REGISTERS - 1} at "
+        f"{point('cull_order').address + MAX_WRITE_REGISTERS}, and so on. Each",
+        f"entry must lie in 0 .. {MAX_CELLS - 1} (exception 03 otherwise); nothing is checked against the job until "
+        "`cull_order_length` is written:",
+        "that write commits the order and is refused with exception 03 (and nothing changes) unless the first",
+        "`cull_order_length` entries are exactly the cells of `cull_mask`, each once. 0 means row-major. Writing",
+        "`cull_mask` sets `cull_order_length` back to 0, so an integrator who never uses the order is never surprised;",
+        "entries past the length are ignored. All of them refuse writes with exception 06 while a job is in hand.",
+        "",
+        "Example (the job above, cell 12 before cell 0):",
+        "",
+        "```sh",
+        f"mbpoll -m tcp -p 5020 -a 1 -0 -t 4 -r {point('cull_order').address} -1 127.0.0.1 12 0      "
+        "# cull_order entries 0 and 1",
+        f"mbpoll -m tcp -p 5020 -a 1 -0 -t 4 -r {point('cull_order_length').address} -1 127.0.0.1 2          "
+        "# cull_order_length: check and commit",
+        "```",
+        "",
+        "## PLC clock and cycle times",
+        "",
+        f"`plc_time_ms` (input {point('plc_time_ms').address}-{point('plc_time_ms').end - 1}, u32) is the PLC's own "
+        "clock in milliseconds (an emulator's emulated time at any",
+        "speed factor); `job_time_ms` is how long the job of `last_job_id` took from its START_JOB to its end (waits",
+        f"included), and `cell_cycle_ms` (input {point('cell_cycle_ms').address} on, one register per cell index) each "
+        "cell's cycle: the sum of its",
+        "steps from the move over the cell to the lift after replanting, waits for the operator excluded. Cycle times",
+        "are final once the job has ended; a host reads the registers of the job's cells once then.",
+        "",
         "## Heartbeats",
         "",
         f"- Host → PLC: change `host_heartbeat` (holding {point('host_heartbeat').address}) at least every",
@@ -256,6 +303,10 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "  watchdog runs in every state but ALARM and ESTOP: when it stops changing the PLC lifts the jaw to the safe",
         "  height, stops and raises alarm HOST_WATCHDOG (2); clear it with RESET_ALARM. A peer that never writes",
         "  `host_heartbeat` (a commissioning tool) is not watched.",
+        "- The watchdog's timeout runs in two clocks at once: it trips only when the host has been silent for",
+        "  `bus.host_heartbeat_timeout_s` both in PLC time and in wall-clock time. On a real PLC they are the same; an",
+        "  emulator at speed factor 0 or N > 1 (time faster than the host's) waits for the wall clock, one below 1 for",
+        "  its own.",
         f"- PLC → host: `plc_heartbeat` (input {point('plc_heartbeat').address}) changes every scan; a host that sees it "
         "stall, or its requests time out, has lost the PLC.",
         "",
@@ -264,7 +315,12 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "Every point is one object in the manufacturer area (index in the tables above, subindex 0), with the same raw",
         f"integer as on Modbus (little-endian on CAN). Bitmaps are OCTET_STRINGs of {MAX_CELLS // 8} bytes "
         "(segmented SDO): byte k bit b is",
-        "cell index 8k + b.",
+        f"cell index 8k + b. u16 arrays are OCTET_STRINGs of up to {2 * MAX_CELLS} bytes, entry k in bytes 2k, 2k + 1 "
+        "(low byte first): a",
+        "write of 2n bytes (one segmented SDO download) sets entries 0 .. n-1 and keeps the rest; a read gives them all.",
+        f"The cull order takes two SDOs as on Modbus: `cull_order` (0x{point('cull_order').canopen_index:04X}), then "
+        f"`cull_order_length` (0x{point('cull_order_length').canopen_index:04X}), whose",
+        "refusal aborts with 0x06090030. Points past address 255 of their table name their own index (see the tables).",
         "",
         "- NMT: the slave sends its boot-up message (0x700 + node, data 0x00) at start and after every reset command, then",
         "  is PRE-OPERATIONAL; PDOs are sent and received only in OPERATIONAL (NMT start, 0x01); SDO works in both.",

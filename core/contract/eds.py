@@ -22,6 +22,8 @@ from core.contract.points import (
     POINTS,
     TPDO_EVENT_TIMER_MS,
     Point,
+    array_to_bytes,
+    bytes_to_array,
     bytes_to_cells,
     cells_to_bytes,
 )
@@ -68,10 +70,11 @@ def _record(name: str, index: int, members: list[tuple[str, int, str, object]]) 
 
 def _point_object(p: Point) -> ODVariable:
     access = "rw" if p.writable else "ro"
-    default = b"" if p.type == "bitmap" else (p.constant or 0)
+    octets = p.type == "bitmap" or p.is_array
+    default = b"" if octets else (p.constant or 0)
     var = _var(p.name, p.canopen_index, 0, CANOPEN_TYPE[p.type], access, default, mappable=p.pdo is not None)
     raw = p.raw_range
-    if raw is not None and p.writable and raw != _full_range(p):
+    if raw is not None and not octets and p.writable and raw != _full_range(p):
         var.min, var.max = raw
     var.description = p.doc
     if p.scale != 1:
@@ -186,8 +189,11 @@ def pdo_struct(points) -> struct.Struct:
 
 
 def encode_value(p: Point, raw) -> bytes:
+    """A bitmap in full; an array's entries as given (a prefix writes entries 0 .. n-1)."""
     if p.type == "bitmap":
         return cells_to_bytes(raw, p.count * 2)
+    if p.is_array:
+        return array_to_bytes(raw)
     return struct.pack("<" + _STRUCT[p.type], int(raw))
 
 
@@ -197,6 +203,10 @@ def decode_value(p: Point, data: bytes):
         if len(data) > p.count * 2:
             raise ValueError(f"{p.name}: {len(data)} bytes, at most {p.count * 2}")
         return bytes_to_cells(data)
+    if p.is_array:
+        if len(data) > p.count * 2:
+            raise ValueError(f"{p.name}: {len(data)} bytes, at most {p.count * 2}")
+        return bytes_to_array(data)
     size = struct.calcsize(_STRUCT[p.type])
     if len(data) != size:
         raise ValueError(f"{p.name}: {len(data)} bytes, expected {size}")

@@ -10,11 +10,14 @@ addresses never move: add points in free space and bump CONTRACT_VERSION.
 
 CANopen: every point is one object in the manufacturer area, index = table base + address
 (holding 0x2000, input 0x2100, coil 0x2200, discrete input 0x2300), subindex 0, carrying the
-same raw integer as the Modbus registers; bitmaps are OCTET_STRINGs (byte 0 bit 0 = cell 1).
+same raw integer as the Modbus registers; bitmaps are OCTET_STRINGs (byte 0 bit 0 = cell 1),
+u16 arrays OCTET_STRINGs of little-endian u16 entries. A point past address 255 of its table
+(where the next table's base begins) names its own index from 0x2400 on.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -22,12 +25,13 @@ from enum import IntEnum
 from core.contract.vocabulary import ALARMS, Command, CommandResult, State
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS
 
-CONTRACT_VERSION = 2  # 2: replant_mask
+CONTRACT_VERSION = 3  # 2: replant_mask; 3: cull order, PLC clock and cycle times, last_job_id
 WORD_ORDER_PROBE = 0x12345678  # input registers 0-1: 0x1234 then 0x5678 when the word order is "big"
 WORD_ORDERS = ("big", "little")
 TABLES = ("coil", "discrete_input", "input_register", "holding_register")
-TYPES = ("bool", "u16", "i16", "u32", "i32", "bitmap")
+TYPES = ("bool", "u16", "i16", "u32", "i32", "bitmap", "u16_array")
 BITMAP_REGISTERS = MAX_CELLS // 16
+ARRAY_REGISTERS = MAX_CELLS  # u16 arrays: one register per cell (or per list entry)
 MAX_STROKE_MM = 5000.0  # the configuration's largest stroke: jog distances beyond it are never valid
 
 # Modbus per-request limits (Modbus application protocol v1.1b3, 6.3 / 6.12 / 6.1 / 6.11)
@@ -37,7 +41,8 @@ MAX_READ_BITS = 2000
 MAX_WRITE_BITS = 1968
 
 CANOPEN_BASE = {"holding_register": 0x2000, "input_register": 0x2100, "coil": 0x2200, "discrete_input": 0x2300}
-CANOPEN_TYPE = {"bool": 0x0001, "i16": 0x0003, "i32": 0x0004, "u16": 0x0006, "u32": 0x0007, "bitmap": 0x000A}
+CANOPEN_TYPE = {"bool": 0x0001, "i16": 0x0003, "i32": 0x0004, "u16": 0x0006, "u32": 0x0007, "bitmap": 0x000A,
+                "u16_array": 0x000A}
 _TYPE_RANGE = {"bool": (0, 1), "u16": (0, 0xFFFF), "i16": (-0x8000, 0x7FFF), "u32": (0, 0xFFFFFFFF), "i32": (-0x80000000, 0x7FFFFFFF)}
 
 
@@ -65,17 +70,24 @@ class Point:
     pdo: str | None = None  # "TPDO1".."TPDO4" or "RPDO1": carried in that PDO, in map order
     enum: str | None = None  # vocabulary table whose codes this point carries
     constant: int | None = None  # a fixed raw value (the word-order probe, the contract version)
-    count: int = field(default=0)  # registers (1 or 2) or bits (1); bitmaps: BITMAP_REGISTERS
+    count: int = field(default=0)  # registers (1 or 2) or bits (1); bitmaps: BITMAP_REGISTERS; arrays: ARRAY_REGISTERS
+    canopen: int | None = None  # own CANopen index (points past address 255); None: table base + address
 
     def __post_init__(self) -> None:
         if self.table not in TABLES or self.type not in TYPES:
             raise ValueError(f"point {self.name}: bad table {self.table!r} or type {self.type!r}")
         if not self.count:
-            object.__setattr__(self, "count", {"u32": 2, "i32": 2, "bitmap": BITMAP_REGISTERS}.get(self.type, 1))
+            count = {"u32": 2, "i32": 2, "bitmap": BITMAP_REGISTERS, "u16_array": ARRAY_REGISTERS}.get(self.type, 1)
+            object.__setattr__(self, "count", count)
         if self.is_bit != (self.type == "bool"):
             raise ValueError(f"point {self.name}: bool points live in the bit tables and only there")
         if self.count == 2 and self.address % 2:
             raise ValueError(f"point {self.name}: 32-bit values sit on even addresses")
+
+    @property
+    def is_array(self) -> bool:
+        """A u16 array: one register per entry; its min/max bound each entry."""
+        return self.type == "u16_array"
 
     @property
     def is_bit(self) -> bool:
@@ -101,14 +113,14 @@ class Point:
 
     @property
     def canopen_index(self) -> int:
-        return CANOPEN_BASE[self.table] + self.address
+        return self.canopen if self.canopen is not None else CANOPEN_BASE[self.table] + self.address
 
     @property
     def raw_range(self) -> tuple[int, int] | None:
-        """Smallest and largest raw value accepted (None for bitmaps, whose limit is the tray)."""
+        """Smallest and largest raw value accepted (None for bitmaps, whose limit is the tray; an array's entries)."""
         if self.type == "bitmap":
             return None
-        low, high = _TYPE_RANGE[self.type]
+        low, high = _TYPE_RANGE["u16" if self.is_array else self.type]
         if self.min is not None:
             low = max(low, round(self.min / self.scale))
         if self.max is not None:
@@ -161,6 +173,10 @@ POINTS: tuple[Point, ...] = (
     _h("picking_depth", 13, "u16", scale=0.1, unit="mm", min=5, max=100, doc="jaw insertion below the cell top"),
     _h("safe_height", 14, "u16", scale=0.1, unit="mm", min=0, max=300, doc="jaw tip clearance above the tray tops for XY travel"),
     _h("substrate_moisture", 15, "u16", scale=0.1, unit="%", min=0, max=100, doc="substrate water content (pick model)"),
+    _h("cull_order_length", 16, "u16", min=0, max=MAX_CELLS,
+       doc="cells of cull_order to use: writing it commits the order, whose first cull_order_length entries must be "
+           "the cull_mask's cells, each once (03 otherwise); 0 = row-major (the paper's order). Writing cull_mask "
+           "sets it to 0, so write it after cull_mask; refuses writes (06) while a job is in hand"),
     _h("cull_mask", 32, "bitmap",
        doc="cells to cull and replant: one bit per cell, row-major, bit 0 of the first register = cell (1,1); "
            "bits past rows x cols are refused (03); job_id, tray_rows, tray_cols and cull_mask refuse writes (06) "
@@ -170,6 +186,11 @@ POINTS: tuple[Point, ...] = (
            "left the cavity empty; the host retries it): the cycle starts at the supply. Writing cull_mask clears it, "
            "so write it after cull_mask; bits outside cull_mask make START_JOB refuse the job (INVALID_JOB); refuses "
            "writes (06) while a job is in hand"),
+    _h("cull_order", 256, "u16_array", min=0, max=MAX_CELLS - 1, canopen=0x2400,
+       doc="the job's cells in the order to work them: one row-major cell index (0-based, as the bitmaps) per "
+           "register; longer than one request: write it in several (at most 123 registers each), then "
+           "cull_order_length, which checks and commits it; entries past the length are ignored; refuses writes "
+           "(06) while a job is in hand"),
     # ---- input registers: what the PLC reports ---------------------------------------------
     _i("word_order_probe", 0, "u32", constant=WORD_ORDER_PROBE,
        doc="always 0x12345678: reads 0x1234, 0x5678 when high word first (big), 0x5678, 0x1234 when low word first"),
@@ -198,9 +219,23 @@ POINTS: tuple[Point, ...] = (
        doc="camera trigger: +1 each time a tray reaches the camera station (sensor 1); take a picture when it changes"),
     _i("station_capture_seq", 23, "u16", pdo="TPDO4",
        doc="capture_seq of the tray now at the work station (0 none): send the job classified from that picture"),
+    _i("plc_time_ms", 24, "u32", unit="ms",
+       doc="the PLC's clock: milliseconds since power-up (scans x scan time; at any emulator speed factor the "
+           "emulated time); wraps after 49.7 days, take differences modulo 2^32"),
+    _i("last_job_id", 26, "u32",
+       doc="job_id of the job the counters, cell bitmaps, job_time_ms and cell_cycle_ms show: the job in hand, "
+           "or once job_id_active is back to 0 the last job that ran (0 before the first)"),
+    _i("job_time_ms", 28, "u32", unit="ms",
+       doc="PLC time the job of last_job_id took from its START_JOB to its end (waits for the operator included); "
+           "counting while it runs, then held"),
     _cell_bitmap("cell_done_mask", 64, "cells of the job worked so far"),
     _cell_bitmap("cell_cull_failed_mask", 128, "cells whose plug could not be pulled"),
     _cell_bitmap("cell_replant_failed_mask", 192, "cells whose replant was lost on the way (left empty)"),
+    _i("cell_cycle_ms", 256, "u16_array", unit="ms", canopen=0x2500,
+       doc="per cell (register = cell index) of the job of last_job_id: PLC time of its cycle (cull, discard, "
+           "replant: the sum of its steps, waits excluded; 65535 = that or longer); 0 for a cell not worked. A "
+           "value grows while its cell is worked (the release after a failed grip comes after the cell's result): "
+           "it is final once the next cell has started or the job has ended"),
     # ---- coils and discrete inputs ---------------------------------------------------------------
     Point("estop", "coil", 0, "bool", doc="software e-stop: 1 stops everything at once (as the mushroom button); "
                                           "0 releases it, then RESET_ALARM and HOME"),
@@ -303,6 +338,19 @@ def cells_to_bytes(cells: Iterable[int], size: int = BITMAP_REGISTERS * 2) -> by
 
 def bytes_to_cells(data: bytes) -> frozenset[int]:
     return frozenset(k * 8 + b for k, byte in enumerate(data) for b in range(8) if byte >> b & 1)
+
+
+def array_to_bytes(entries: Iterable[int]) -> bytes:
+    """A u16 array's CANopen OCTET_STRING form: entry k in bytes 2k, 2k + 1, low byte first."""
+    entries = list(entries)
+    return struct.pack(f"<{len(entries)}H", *entries)
+
+
+def bytes_to_array(data: bytes) -> tuple[int, ...]:
+    """Entries 0 .. len/2 - 1 of a u16 array; ValueError for an odd number of bytes."""
+    if len(data) % 2:
+        raise ValueError(f"{len(data)} bytes: a u16 array takes 2 bytes per entry")
+    return struct.unpack(f"<{len(data) // 2}H", bytes(data))
 
 
 # ---- the published contract ----------------------------------------------------------------

@@ -30,8 +30,6 @@ from cullreplant.commands.host import quiet_bus_logs
 
 CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
-WATCHDOG_FAST_S = 60.0  # the configuration's largest
-FAST_STATUS_HZ = 100.0
 BENCH_CAMERA_TIMEOUT_S = 20.0
 
 
@@ -67,13 +65,6 @@ def run(args: argparse.Namespace) -> int:
     # the bench camera renders each picture (about a second at 2548 px, more on a busy CPU): give it time
     overrides: dict = {"plc": {"speed_factor": speed, "seed": args.seed}, "cull": {},
                        "camera": {"timeout_s": max(base.camera.timeout_s, BENCH_CAMERA_TIMEOUT_S)}}
-    if speed != 1.0:
-        # the PLC's watchdog counts emulated time, the host beats in wall time (every 20 ms): at factor N (0: as
-        # fast as the scans run) its timeout must cover N x the host's worst pause
-        overrides["bus"] = {"host_heartbeat_timeout_s": WATCHDOG_FAST_S}
-    if speed == 0.0:
-        # the host times the PLC's work by its scan count as it reads it: read often where time runs fastest
-        overrides["bus"]["status_rate_hz"] = FAST_STATUS_HZ
     if args.tray:
         overrides["tray"] = {"spec": args.tray}
     if args.path_order:

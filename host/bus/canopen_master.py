@@ -116,6 +116,13 @@ class CanopenIO:
                                                      retry=True))
         return values
 
+    def read_area(self, name: str, first: int, count: int) -> list[int]:
+        """Entries first .. first + count - 1 of a u16 array (one segmented SDO upload of the whole object)."""
+        p = point(name)
+        if not p.is_array or first < 0 or count < 0 or first + count > p.count:
+            raise ValueError(f"{name}: entries {first}+{count} are not part of a {p.count}-entry array")
+        return list(self.read([name])[name][first:first + count])
+
     def write(self, values: Mapping) -> None:
         for name, raw in values.items():
             p = point(name)

@@ -19,22 +19,25 @@ from core.contract.points import BY_NAME, CONTRACT_VERSION, WORD_ORDER_PROBE, Ax
 from core.contract.vocabulary import ALARM_BY_CODE, Command, CommandResult, State
 from host.bus.errors import BusError, BusTimeout
 
-RawValue = int | frozenset
+RawValue = int | frozenset | tuple
 
 STATUS_POINTS = ("state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
                  "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos",
-                 "capture_seq", "station_capture_seq")
+                 "capture_seq", "station_capture_seq", "plc_time_ms", "last_job_id", "job_time_ms")
 INPUT_POINTS = tuple(p.name for p in BY_NAME.values() if p.table == "discrete_input")
 PARAMETER_POINTS = ("x_speed", "y_speed", "z_speed", "picking_depth", "safe_height", "substrate_moisture")
 CELL_BITMAPS = ("cell_done_mask", "cell_cull_failed_mask", "cell_replant_failed_mask")
 
 
 class PointIO(Protocol):
-    """A transport: raw values of named points; `write` keeps the order given (one request where it can)."""
+    """A transport: raw values of named points; `write` keeps the order given (one request where it can).
+    An array's raw value is a tuple of entries: a write gives entries 0 .. n-1, `read_area` reads part of one."""
 
     description: str
 
     def read(self, names: Iterable[str]) -> dict[str, RawValue]: ...
+
+    def read_area(self, name: str, first: int, count: int) -> list[int]: ...
 
     def write(self, values: Mapping[str, RawValue]) -> None: ...
 
@@ -63,6 +66,9 @@ class PlcStatus:
     capture_seq: int
     station_capture_seq: int
     t_s: float  # host monotonic time of the read
+    plc_time_ms: int = 0  # the PLC's clock (u32 ms, wraps)
+    last_job_id: int = 0  # the job the counters, bitmaps and times belong to (in hand, or the last one)
+    job_time_s: float = 0.0  # PLC time of that job from START_JOB to its end (so far while it runs)
 
     @property
     def alarm_name(self) -> str:
@@ -108,6 +114,9 @@ def status_from_raw(raw: Mapping[str, RawValue], t_s: float) -> PlcStatus:
         capture_seq=int(raw["capture_seq"]),
         station_capture_seq=int(raw["station_capture_seq"]),
         t_s=t_s,
+        plc_time_ms=int(raw["plc_time_ms"]),
+        last_job_id=int(raw["last_job_id"]),
+        job_time_s=int(raw["job_time_ms"]) / 1000,
     )
 
 
@@ -172,6 +181,16 @@ class PlcClient:
         raw = self._read(CELL_BITMAPS)
         return CellResults(*(frozenset(raw[name]) for name in CELL_BITMAPS))
 
+    def read_cell_cycles_s(self, cells: Iterable[int]) -> dict[int, float]:
+        """The PLC's cycle time (s) of these cells in the job of last_job_id; cells not worked are left out.
+        Only the registers from the lowest to the highest cell are read."""
+        cells = sorted(set(cells))
+        if not cells:
+            return {}
+        with self._lock:
+            entries = self.io.read_area("cell_cycle_ms", cells[0], cells[-1] - cells[0] + 1)
+        return {i: entries[i - cells[0]] / 1000 for i in cells if entries[i - cells[0]]}
+
     def read_points(self, names: Iterable[str]) -> dict[str, RawValue]:
         return self._read(list(names))
 
@@ -188,6 +207,16 @@ class PlcClient:
             self.io.write({"tray_rows": rows, "tray_cols": cols})
             self.io.write({"cull_mask": cells})
             self.io.write({"job_id": job_id})
+
+    def write_order(self, order: Iterable[int]) -> None:
+        """The order to work the staged cull mask in (after write_job, before START_JOB): the entries in as many
+        requests as the transport needs, then the length, which the PLC checks against the mask and commits.
+        An empty order is row-major (as after every write of the mask)."""
+        order = tuple(int(i) for i in order)
+        with self._lock:
+            if order:
+                self.io.write({"cull_order": order})
+            self.io.write({"cull_order_length": len(order)})
 
     def submit_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> CommandResult:
         """Stage the job and start it; returns the PLC's answer (ACCEPTED or why not)."""

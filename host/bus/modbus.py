@@ -2,7 +2,9 @@
 
 Reads are grouped into as few requests as the map allows and retried after a timeout or a
 lost connection (reconnecting with backoff); writes go out once, in the order given, with
-contiguous points in one FC16 so `command` and `command_seq` travel together.
+contiguous points in one FC16 so `command` and `command_seq` travel together. A u16 array
+(the cull order, the cycle times) is longer than one request: it is read and written in
+consecutive requests of at most the protocol's limit.
 """
 
 from __future__ import annotations
@@ -104,7 +106,21 @@ class ModbusIO:
                     values[p.name] = self._decode(p, words[p.address - first: p.end - first])
         return values
 
+    def read_area(self, name: str, first: int, count: int) -> list[int]:
+        """Entries first .. first + count - 1 of a u16 array, in as few requests as the limit allows."""
+        p = point(name)
+        if not p.is_array or first < 0 or count < 0 or first + count > p.count:
+            raise ValueError(f"{name}: entries {first}+{count} are not part of a {p.count}-entry array")
+        return self._read_table(p.table, p.address + first, count) if count else []
+
     def _read_table(self, table: str, address: int, count: int) -> list[int]:
+        limit = 2000 if table in ("coil", "discrete_input") else MAX_READ_REGISTERS
+        words: list[int] = []
+        for start in range(address, address + count, limit):
+            words += self._read_request(table, start, min(limit, address + count - start))
+        return words
+
+    def _read_request(self, table: str, address: int, count: int) -> list[int]:
         c, unit = self.client, self.unit
         method = {"coil": c.read_coils, "discrete_input": c.read_discrete_inputs,
                   "input_register": c.read_input_registers, "holding_register": c.read_holding_registers}[table]
@@ -114,6 +130,8 @@ class ModbusIO:
     def _decode(self, p: Point, words: list[int]) -> int | frozenset:
         if p.type == "bitmap":
             return registers_to_cells(words)
+        if p.is_array:
+            return tuple(words)
         if p.is_bit:
             return int(words[0])
         return registers_to_raw(p, words, self.word_order)
@@ -121,10 +139,13 @@ class ModbusIO:
     def _encode(self, p: Point, raw) -> list[int]:
         if p.type == "bitmap":
             return cells_to_registers(raw, p.count)
+        if p.is_array:
+            return [int(v) for v in raw]  # entries 0 .. n-1; the PLC keeps the others
         return raw_to_registers(p, int(raw), self.word_order)
 
-    def write(self, values: Mapping[str, int | frozenset]) -> None:
-        """In the order given; neighbours in the same table that follow each other go in one request."""
+    def write(self, values: Mapping[str, int | frozenset | tuple]) -> None:
+        """In the order given; neighbours in the same table that follow each other go in one request, an array
+        longer than one request in consecutive ones."""
         groups: list[tuple[str, int, list]] = []
         for name, raw in values.items():
             p = point(name)
@@ -135,6 +156,8 @@ class ModbusIO:
             else:
                 groups.append((p.table, p.address, list(words)))
         c, unit = self.client, self.unit
+        groups = [(table, address + k, words[k:k + MAX_WRITE_REGISTERS]) for table, address, words in groups
+                  for k in range(0, len(words), MAX_WRITE_REGISTERS)]
         for table, address, words in groups:
             if table == "coil":
                 self._call(f"write coil {address}", lambda a=address, w=words: c.write_coils(a, [bool(x) for x in w],
