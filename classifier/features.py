@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-_EXG_WEIGHTS = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # B, G, R
+_EXG_KERNEL = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # B, G, R
 # Gaussian kernel side: 1 mm (5 px at the IEEE Access camera's 0.21 mm/px), so a 2 mm cotyledon
 # keeps its colour at any resolution.
 _BLUR_MM = 1.0
@@ -30,15 +30,35 @@ _LEAF_HUE_MIN = 22.0
 
 @dataclass(frozen=True)
 class LeafMask:
-    mask: np.ndarray  # uint8, 255 = leaf, rectified size
+    """The leaf mask and blurred excess green over a window of the rectified tray (the cell grid
+    and a margin: the margin keeps blur and opening exact inside the grid)."""
+
+    mask: np.ndarray  # uint8, 255 = leaf
     exg: np.ndarray  # uint8 blurred excess green
     threshold: float  # the ExG level used (Otsu, or the floor)
     otsu: float  # Otsu's level before the floor
+    origin: tuple[int, int] = (0, 0)  # x, y of the window in the rectified tray
+
+    def crop(self, array: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        """`array` (mask or exg) under `box` (x0, y0, x1, y1 in the rectified tray): a view."""
+        x0, y0, x1, y1 = box
+        ox, oy = self.origin
+        return array[max(0, y0 - oy) : max(0, y1 - oy), max(0, x0 - ox) : max(0, x1 - ox)]
 
 
 def excess_green(image_bgr: np.ndarray) -> np.ndarray:
-    """2G - R - B, saturated to 0..255 (negative values, i.e. not green, become 0)."""
-    return cv2.transform(image_bgr, _EXG_WEIGHTS)
+    """2G - R - B, saturated to 0..255 (negative values, i.e. not green, become 0).
+
+    Filtered as one channel of interleaved B, G, R bytes with the kernel -1 2 -1, each G then
+    sees its own B and R (the same numbers as cv2.transform, in half the time); a row's ends
+    are B and R bytes, so the border is never read for a G."""
+    height, width = image_bgr.shape[:2]
+    if image_bgr.strides[1:] != (3, 1):
+        image_bgr = np.ascontiguousarray(image_bgr)
+    # rows of 3 * width bytes, `strides[0]` apart: a window of a larger image needs no copy
+    interleaved = np.lib.stride_tricks.as_strided(image_bgr, (height, width * 3), (image_bgr.strides[0], 1))
+    filtered = cv2.filter2D(interleaved, -1, _EXG_KERNEL, borderType=cv2.BORDER_REPLICATE)
+    return cv2.extractChannel(filtered.reshape(height, width, 3), 1)
 
 
 def leaf_mask(
@@ -50,17 +70,25 @@ def leaf_mask(
     region: tuple[int, int, int, int] | None = None,
 ) -> LeafMask:
     """Leaf pixels of the rectified tray; Otsu's level is taken over `region` (x0, y0, x1, y1:
-    the cell grid), so the background beyond the tray does not shift it."""
+    the cell grid), so the background beyond the tray does not shift it. Only `region` and a
+    margin wider than the blur and the opening reach are computed (nothing outside is asked for)."""
     blur = _blur_kernel_px(px_per_mm)
-    exg = cv2.GaussianBlur(excess_green(image_bgr), (blur, blur), 0)
-    sample = exg if region is None else exg[region[1] : region[3], region[0] : region[2]]
+    size = opening_kernel_px(px_per_mm, opening_mm)
+    height, width = image_bgr.shape[:2]
+    if region is None:
+        window = (0, 0, width, height)
+    else:
+        pad = blur + 2 * size + 2
+        window = (max(0, region[0] - pad), max(0, region[1] - pad), min(width, region[2] + pad), min(height, region[3] + pad))
+    wx0, wy0, wx1, wy1 = window
+    exg = cv2.GaussianBlur(excess_green(image_bgr[wy0:wy1, wx0:wx1]), (blur, blur), 0)
+    sample = exg if region is None else exg[region[1] - wy0 : region[3] - wy0, region[0] - wx0 : region[2] - wx0]
     otsu, _ = cv2.threshold(sample if sample.size else exg, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     threshold = max(float(otsu), float(leaf_exg_min))
     _, mask = cv2.threshold(exg, threshold, 255, cv2.THRESH_BINARY)
-    size = opening_kernel_px(px_per_mm, opening_mm)
     if size > 1:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
-    return LeafMask(mask, exg, threshold, float(otsu))
+    return LeafMask(mask, exg, threshold, float(otsu), (wx0, wy0))
 
 
 def add_pale_leaves(
@@ -81,33 +109,36 @@ def add_pale_leaves(
     seedling being yellow, at least `min_area_px` (bigger than a speck). Blobs that hold leaf
     already are that leaf's blurred rim and stay out, unless `grow` (the cell has next to no
     leaf: what was found is the greenest bit of a pale seedling). Returns the px added."""
-    x0, y0, x1, y1 = box
-    exg = leaf.exg[y0:y1, x0:x1]
-    if exg.size == 0 or float(exg.max()) < level:
+    exg = leaf.crop(leaf.exg, box)
+    if exg.size == 0 or cv2.minMaxLoc(exg)[1] < level:
         return 0
     _, low = cv2.threshold(exg, level, 255, cv2.THRESH_BINARY)
     if opening_px > 1:
         low = cv2.morphologyEx(low, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (opening_px, opening_px)))
-    mask = leaf.mask[y0:y1, x0:x1]
     count, labels = cv2.connectedComponents(low, connectivity=8)
     if count <= 1:
         return 0
-    crop = image_bgr[y0:y1, x0:x1]
-    flat = labels.ravel()
-    sizes = np.bincount(flat, minlength=count)
-    blue, green, red = (channel.astype(np.int16) for channel in cv2.split(crop))
-    greener = (green - np.maximum(red, blue)).astype(np.float64)
-    mean_green = np.bincount(flat, weights=greener.ravel(), minlength=count) / np.maximum(sizes, 1)
-    hue = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)[..., 0].astype(np.float64)
-    mean_hue = np.bincount(flat, weights=hue.ravel(), minlength=count) / np.maximum(sizes, 1)
+    # colour statistics over the blobs' own pixels only (a few hundred, not the whole cell)
+    ys, xs = np.nonzero(labels)
+    blob = labels[ys, xs]
+    x0, y0 = box[0], box[1]
+    pixels = image_bgr[ys + y0, xs + x0]
+    sizes = np.bincount(blob, minlength=count)
+    channels = pixels.astype(np.int16)
+    greener = (channels[:, 1] - np.maximum(channels[:, 2], channels[:, 0])).astype(np.float64)
+    mean_green = np.bincount(blob, weights=greener, minlength=count) / np.maximum(sizes, 1)
+    hue = cv2.cvtColor(pixels.reshape(-1, 1, 3), cv2.COLOR_BGR2HSV)[:, 0, 0].astype(np.float64)
+    mean_hue = np.bincount(blob, weights=hue, minlength=count) / np.maximum(sizes, 1)
     keep = (mean_hue >= _LEAF_HUE_MIN) & ((mean_green >= green_min) | (sizes >= min_area_px))
+    mask = leaf.crop(leaf.mask, box)
+    on_leaf = mask[ys, xs] > 0
     if not grow:
-        keep &= ~(np.bincount(labels[mask > 0], minlength=count) > 0)
+        keep &= ~(np.bincount(blob[on_leaf], minlength=count) > 0)
     keep[0] = False
     if not keep.any():
         return 0
-    added = keep[labels] & (mask == 0)
-    mask[added] = 255
+    added = keep[blob] & ~on_leaf
+    mask[ys[added], xs[added]] = 255
     return int(added.sum())
 
 
@@ -125,21 +156,22 @@ def _blur_kernel_px(px_per_mm: float) -> int:
 def cell_features(leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: float) -> dict[str, float]:
     """Leaf area (px, mm^2), leaf fraction, largest component, centroid offset from the box
     centre and green on the box border (a neighbour's leaves reaching in)."""
-    x0, y0, x1, y1 = box
-    mask = leaf.mask[y0:y1, x0:x1]
+    mask = leaf.crop(leaf.mask, box)
     height, width = mask.shape
     area_px = height * width
-    leaf_px = int(cv2.countNonZero(mask)) if area_px else 0
-    largest = 0
+    leaf_px = largest = border_leaf = 0
     offset_mm = 0.0
-    border_leaf = 0
     ring = max(2, round(0.04 * min(height, width)))
     border_px = max(0, 2 * ring * (height + width) - 4 * ring * ring)
-    if leaf_px:
-        count, _labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        largest = int(stats[1:, cv2.CC_STAT_AREA].max()) if count > 1 else 0
-        moments = cv2.moments(mask, binaryImage=True)
-        cx, cy = moments["m10"] / moments["m00"], moments["m01"] / moments["m00"]
+    if area_px and cv2.countNonZero(mask):
+        # one labelling gives the area and the centroid of every component: the cell's leaf
+        # area is their sum, its centroid their area-weighted mean
+        labels_16u = area_px < 4 * 65535  # 8-connected components of a cell: at most a quarter of its px
+        _, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_16U if labels_16u else cv2.CV_32S)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        leaf_px = int(areas.sum())
+        largest = int(areas.max())
+        cx, cy = areas @ centroids[1:] / leaf_px
         offset_mm = float(np.hypot(cx - width / 2, cy - height / 2) * mm_per_px)
         if border_px:
             border_leaf = (
@@ -167,14 +199,12 @@ def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, 
     greener = cv2.min(cv2.subtract(green, red), cv2.subtract(green, blue))
     exg = excess_green(view_bgr)
     leaves = cv2.dilate((exg >= leaf_exg).astype(np.uint8), np.ones((3, 3), np.uint8))
-    moss = ((greener >= green_min) & (leaves == 0)).astype(np.float64)
+    moss = ((greener >= green_min) & (leaves == 0)).astype(np.uint8)
     integral = cv2.integral(moss)
     height, width = moss.shape
-    out = np.zeros(len(boxes_px))
-    for i, (x0, y0, x1, y1) in enumerate(np.rint(boxes_px).astype(int)):
-        x0, x1 = np.clip((x0, x1), 0, width)
-        y0, y1 = np.clip((y0, y1), 0, height)
-        if x1 > x0 and y1 > y0:
-            total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
-            out[i] = total / ((x1 - x0) * (y1 - y0))
-    return out
+    boxes = np.rint(boxes_px).astype(int)
+    x0, x1 = np.clip(boxes[:, 0], 0, width), np.clip(boxes[:, 2], 0, width)
+    y0, y1 = np.clip(boxes[:, 1], 0, height), np.clip(boxes[:, 3], 0, height)
+    total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    area = (x1 - x0) * (y1 - y0)
+    return np.where((x1 > x0) & (y1 > y0), total / np.maximum(area, 1), 0.0)

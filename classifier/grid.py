@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from classifier.features import excess_green
 from core.tray import TraySpec
 
 # Working scale of the fit: walls of 6-12 % of the pitch stay a few pixels wide.
@@ -80,14 +81,19 @@ def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))
 
 
+def nominal_centres_mm(spec: TraySpec) -> np.ndarray:
+    """(cells, 2) centre of every cell's opening in tray mm, row-major (`spec.centre_mm` of them all)."""
+    x0, y0 = spec.grid_origin_mm
+    xs = x0 + (np.arange(spec.cols) + 0.5) * spec.pitch_x_mm
+    ys = y0 + (np.arange(spec.rows) + 0.5) * spec.pitch_y_mm
+    return np.column_stack((np.tile(xs, spec.rows), np.repeat(ys, spec.cols)))
+
+
 def nominal_boxes(spec: TraySpec, px_per_mm: float) -> np.ndarray:
     """Each cell's opening (cell_top) around its nominal centre, in px at `px_per_mm`."""
-    boxes = np.empty((spec.cell_count, 4))
-    half_x, half_y = spec.cell_top_x_mm / 2, spec.cell_top_y_mm / 2
-    for cell in spec.cells():
-        cx, cy = spec.centre_mm(cell.row, cell.col)
-        boxes[cell.index] = ((cx - half_x) * px_per_mm, (cy - half_y) * px_per_mm, (cx + half_x) * px_per_mm, (cy + half_y) * px_per_mm)
-    return boxes
+    centres = nominal_centres_mm(spec)
+    half = np.array([spec.cell_top_x_mm / 2, spec.cell_top_y_mm / 2])
+    return np.hstack((centres - half, centres + half)) * px_per_mm
 
 
 def fit_grid(
@@ -135,30 +141,30 @@ def fit_grid(
         wall = _distance(features, _substrate_samples(features, valid & ~off, spec, px_per_mm, strategy, origin_px))
         if off_tray is not None:
             wall[off_tray] = _MAX_WALLNESS
-        profile_x, profile_y = _profile(wall, valid, 0), _profile(wall, valid, 1)
+        weighted = wall * valid
+        profile_x, profile_y = _profiles(weighted, valid, 0), _profiles(weighted, valid, 1)
         lat_x, hw_x = _centre_on_openings(profile_x, _fit_lattice(profile_x, nominal_x, half_wall_x, max_shift_pitch, max_stretch), half_wall_x)
         lat_y, hw_y = _centre_on_openings(profile_y, _fit_lattice(profile_y, nominal_y, half_wall_y, max_shift_pitch, max_stretch), half_wall_y)
         contrast = _grid_contrast(wall, valid, lat_x, lat_y, hw_x, hw_y)
         if best is None or contrast > best[0]:
-            best = (contrast, wall, lat_x, lat_y, hw_x, hw_y)
+            best = (contrast, weighted, lat_x, lat_y, hw_x, hw_y)
         if contrast >= _GOOD_CONTRAST:
             break
-    _, wall, lat_x, lat_y, half_wall_x, half_wall_y = best
+    contrast, weighted, lat_x, lat_y, half_wall_x, half_wall_y = best
     # 3. per row band (column walls) and per column band (row walls), smoothed across the
     #    bands, 4. per cell
-    row_walls_x = _band_walls(wall, valid, 0, lat_x, lat_y, half_wall_x)
-    col_walls_y = _band_walls(wall, valid, 1, lat_y, lat_x, half_wall_y)
+    row_walls_x = _band_walls(weighted, valid, 0, lat_x, lat_y, half_wall_x)
+    col_walls_y = _band_walls(weighted, valid, 1, lat_y, lat_x, half_wall_y)
 
     # boxes: the spec's cell top, centred between the cell's two walls on each axis, then held
     # to the tray's plane where single cells disagree with their neighbours
-    centres = np.empty((spec.cell_count, 2))
-    for cell in spec.cells():
-        r, c = cell.row - 1, cell.col - 1
-        centres[cell.index] = ((row_walls_x[r, 2 * c] + row_walls_x[r, 2 * c + 1]) / 2, (col_walls_y[c, 2 * r] + col_walls_y[c, 2 * r + 1]) / 2)
+    centres = np.column_stack((
+        ((row_walls_x[:, 0::2] + row_walls_x[:, 1::2]) / 2).ravel(),  # rows x cols
+        ((col_walls_y[:, 0::2] + col_walls_y[:, 1::2]) / 2).T.ravel(),  # cols x rows, turned row-major
+    ))
     centres = _planar_with_coherent_drift(spec, _centres(nominal), centres)
     half_x, half_y = spec.cell_top_x_mm * px_per_mm / 2, spec.cell_top_y_mm * px_per_mm / 2
     boxes = np.column_stack((centres[:, 0] - half_x, centres[:, 1] - half_y, centres[:, 0] + half_x, centres[:, 1] + half_y))
-    contrast = _grid_contrast(wall, valid, lat_x, lat_y, half_wall_x, half_wall_y)
     return CellGrid(boxes, nominal, contrast)
 
 
@@ -196,15 +202,12 @@ def _features(view_bgr: np.ndarray, coverage: np.ndarray | None) -> tuple[np.nda
     """Per pixel Lab colour and local texture (float32, 4 channels), and which pixels count."""
     small = cv2.medianBlur(view_bgr, 3)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB).astype(np.float32)
-    lightness = np.ascontiguousarray(lab[..., 0])
+    lightness = cv2.extractChannel(lab, 0)
     mean = cv2.blur(lightness, (5, 5))
-    texture = cv2.sqrt(cv2.max(cv2.blur(lightness * lightness, (5, 5)) - mean * mean, 0.0))
-    features = np.empty((*lightness.shape, 4), dtype=np.float32)
-    features[..., :3] = lab
-    features[..., 3] = texture
-    exg = cv2.transform(small, np.array([[-1.0, 2.0, -1.0]], dtype=np.float32))
-    plant = cv2.dilate((exg > _GREEN_EXG).astype(np.uint8), np.ones((3, 3), np.uint8))
-    valid = plant == 0
+    texture = cv2.sqrt(cv2.max(cv2.blur(cv2.multiply(lightness, lightness), (5, 5)) - cv2.multiply(mean, mean), 0.0))
+    features = cv2.merge((lab, texture))
+    _, plant = cv2.threshold(excess_green(small), _GREEN_EXG, 1, cv2.THRESH_BINARY)
+    valid = cv2.dilate(plant, np.ones((3, 3), np.uint8)) == 0
     if coverage is not None:
         valid &= coverage > 250
     return features, valid
@@ -252,32 +255,47 @@ def _distance(features: np.ndarray, samples: np.ndarray) -> np.ndarray:
 
 
 def _centre_mask(spec: TraySpec, px_per_mm: float, shape: tuple[int, int], origin_px=(0.0, 0.0)) -> np.ndarray:
-    """The middle 40 % of every nominal cell: substrate even with the grid off by 0.3 pitch."""
-    mask = np.zeros(shape, dtype=bool)
-    half_x, half_y = 0.2 * spec.pitch_x_mm * px_per_mm, 0.2 * spec.pitch_y_mm * px_per_mm
-    for cell in spec.cells():
-        cx, cy = (v * px_per_mm + o for v, o in zip(spec.centre_mm(cell.row, cell.col), origin_px, strict=True))
-        mask[max(0, round(cy - half_y)) : max(0, round(cy + half_y)), max(0, round(cx - half_x)) : max(0, round(cx + half_x))] = True
-    return mask
+    """The middle 40 % of every nominal cell: substrate even with the grid off by 0.3 pitch.
+    Every row meets every column, so the mask is the product of one mask per axis."""
+    x0, y0 = spec.grid_origin_mm
+
+    def axis_mask(size: int, origin_mm: float, pitch_mm: float, count: int, offset_px: float) -> np.ndarray:
+        mask = np.zeros(size, dtype=bool)
+        half = 0.2 * pitch_mm * px_per_mm
+        for k in range(count):
+            centre = (origin_mm + (k + 0.5) * pitch_mm) * px_per_mm + offset_px
+            mask[max(0, round(centre - half)) : max(0, round(centre + half))] = True
+        return mask
+
+    rows = axis_mask(shape[0], y0, spec.pitch_y_mm, spec.rows, origin_px[1])
+    cols = axis_mask(shape[1], x0, spec.pitch_x_mm, spec.cols, origin_px[0])
+    return rows[:, None] & cols[None, :]
 
 
-def _profile(wall: np.ndarray, valid: np.ndarray, axis: int, band: tuple[float, float] | None = None) -> np.ndarray:
-    """Mean wallness of the valid pixels along axis 0 (x profile) or 1 (y profile), over `band`
-    on the other axis; positions with too little evidence read as the profile's median."""
+def _profiles(weighted: np.ndarray, valid: np.ndarray, axis: int, bands: list[tuple[float, float]] | None = None) -> np.ndarray:
+    """Mean wallness of the valid pixels along axis 0 (x profiles) or 1 (y profiles), one row
+    per band on the other axis (None: one row over all of it); positions with too little
+    evidence read as their row's median. `weighted` is wallness times valid (made once)."""
     if axis == 0:
-        w, v = wall, valid
+        w, v = weighted, valid
     else:
-        w, v = wall.T, valid.T
-    if band is not None:
-        lo = int(np.clip(np.floor(band[0]), 0, w.shape[0] - 1))
-        hi = int(np.clip(np.ceil(band[1]), lo + 1, w.shape[0]))
-        w, v = w[lo:hi], v[lo:hi]
-    num = (w * v).sum(axis=0)
-    den = v.sum(axis=0)
-    enough = den >= max(1.0, 0.1 * w.shape[0])
-    profile = np.where(enough, num / np.maximum(den, 1e-6), np.nan)
-    fill = np.nanmedian(profile) if enough.any() else 0.0
-    return np.where(enough, profile, fill).astype(np.float64)
+        w, v = weighted.T, valid.T
+    spans = [(0, w.shape[0])] if bands is None else [_band_rows(band, w.shape[0]) for band in bands]
+    num = np.stack([w[lo:hi].sum(axis=0) for lo, hi in spans])
+    den = np.stack([v[lo:hi].sum(axis=0) for lo, hi in spans])
+    enough = den >= np.array([max(1.0, 0.1 * (hi - lo)) for lo, hi in spans])[:, None]
+    profiles = np.where(enough, num / np.maximum(den, 1e-6), np.nan)
+    if not enough.all():
+        rows = enough.any(axis=1)
+        fill = np.zeros(len(spans))
+        fill[rows] = np.nanmedian(profiles[rows], axis=1)
+        profiles = np.where(enough, profiles, fill[:, None])
+    return profiles.astype(np.float64)
+
+
+def _band_rows(band: tuple[float, float], size: int) -> tuple[int, int]:
+    lo = int(np.clip(np.floor(band[0]), 0, size - 1))
+    return lo, int(np.clip(np.ceil(band[1]), lo + 1, size))
 
 
 def _band(lattice: Lattice, index: int) -> tuple[float, float]:
@@ -286,23 +304,50 @@ def _band(lattice: Lattice, index: int) -> tuple[float, float]:
     return (start + 0.15 * lattice.pitch, start + 0.85 * lattice.pitch)
 
 
+# Profiles are handled in batches: one row per band (or a single row for a whole axis), so a
+# tray's 30 band fits are a few array operations instead of hundreds of small ones.
+
+
+def _cumulative(profiles: np.ndarray) -> np.ndarray:
+    """Running sums of each row, from 0, with the last sum repeated once (see `_at`)."""
+    batch, length = profiles.shape
+    cumulative = np.zeros((batch, length + 2))
+    np.cumsum(profiles, axis=1, out=cumulative[:, 1 : length + 1])
+    cumulative[:, -1] = cumulative[:, -2]
+    return cumulative
+
+
+def _at(cumulative: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Linear interpolation of each row of `cumulative` at positions in [0, length]: shared (1-D)
+    or per row (rows first). The repeated last sum makes the right end exact, as numpy's interp."""
+    lower = positions.astype(np.intp)  # positions are clipped to >= 0: truncation is floor
+    fraction = positions - lower
+    if positions.ndim == 1:
+        below, above = cumulative[:, lower], cumulative[:, lower + 1]
+    else:
+        batch = cumulative.shape[0]
+        flat = lower.reshape(batch, -1)
+        below = np.take_along_axis(cumulative, flat, axis=1).reshape(lower.shape)
+        above = np.take_along_axis(cumulative, flat + 1, axis=1).reshape(lower.shape)
+    return (above - below) * fraction + below
+
+
 def _interval_means(cumulative: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean of the profile over [start, end) (fractional, clipped to the profile) and the clipped length."""
-    length = len(cumulative) - 1
+    """Mean of each row's profile over [start, end) (fractional, clipped to the profile) and the clipped length."""
+    length = cumulative.shape[1] - 2
     s = np.clip(starts, 0, length)
     e = np.clip(ends, 0, length)
-    grid = np.arange(length + 1, dtype=np.float64)
     span = e - s
-    total = np.interp(e, grid, cumulative) - np.interp(s, grid, cumulative)
+    total = _at(cumulative, e) - _at(cumulative, s)
     return np.where(span >= 1.0, total / np.maximum(span, 1e-9), np.nan), span
 
 
-def _wall_responses(profile: np.ndarray, half_wall: float, opening: float) -> tuple[np.ndarray, ...]:
-    """At every position x: mean wallness on a wall band centred there minus the mean over the
-    openings on both sides (inner walls), on the right only (first wall), on the left only (last);
-    and the mean over an opening's middle centred there."""
-    cumulative = np.concatenate(([0.0], np.cumsum(profile)))
-    x = np.arange(len(profile), dtype=np.float64) + 0.5
+def _wall_responses(profiles: np.ndarray, half_wall: float, opening: float) -> tuple[np.ndarray, ...]:
+    """At every position x of every row: mean wallness on a wall band centred there minus the
+    mean over the openings on both sides (inner walls), on the right only (first wall), on the
+    left only (last); and the mean over an opening's middle centred there."""
+    cumulative = _cumulative(profiles)
+    x = np.arange(profiles.shape[1], dtype=np.float64) + 0.5
     wall, _ = _interval_means(cumulative, x - half_wall, x + half_wall)
     right, _ = _interval_means(cumulative, x + half_wall, x + half_wall + opening)
     left, _ = _interval_means(cumulative, x - half_wall - opening, x - half_wall)
@@ -311,26 +356,32 @@ def _wall_responses(profile: np.ndarray, half_wall: float, opening: float) -> tu
     return middle, wall - right, wall - left, inside
 
 
-def _sample(response: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Linear interpolation of a per-pixel response at fractional positions; NaN outside."""
+def _sample(responses: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Linear interpolation of each row's per-pixel response at fractional positions (rows
+    first); NaN outside."""
+    batch, length = responses.shape
     index = positions - 0.5
-    inside = (index >= 0) & (index <= len(response) - 1)
-    lower = np.clip(np.floor(index).astype(np.int64), 0, len(response) - 1)
-    upper = np.minimum(lower + 1, len(response) - 1)
-    fraction = index - lower
-    values = response[lower] * (1 - fraction) + response[upper] * fraction
+    inside = (index >= 0) & (index <= length - 1)
+    clipped = np.clip(index, 0, length - 1)
+    lower = clipped.astype(np.intp)  # >= 0: truncation is floor
+    fraction = clipped - lower
+    lower += (np.arange(batch) * (length + 1)).reshape((batch,) + (1,) * (positions.ndim - 1))
+    # each row's last value repeated once: the right end needs no upper clip
+    flat = np.concatenate((responses, responses[:, -1:]), axis=1).ravel()
+    values = flat[lower] * (1 - fraction) + flat[lower + 1] * fraction
     return np.where(inside, values, np.nan)
 
 
 def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int, penalty: bool = True) -> np.ndarray:
-    """Mean wall response over the n+1 walls of every (offset, pitch) lattice, less half the
-    amount by which its most wall-like opening stands out from its median opening.
+    """Per row, the mean wall response over the n+1 walls of every (offset, pitch) lattice
+    (offsets, pitches: rows first), less half the amount by which its most wall-like opening
+    stands out from its median opening.
 
     The penalty tells a grid from the same grid one cell off: that one has all but one wall
     right too, but one of its openings lies on the tray's rim or the belt."""
     middle, first, last, opening = responses
     k = np.arange(n + 1)
-    walls = offsets[:, None, None] + pitches[None, :, None] * k[None, None, :]
+    walls = offsets[:, :, None, None] + pitches[:, None, :, None] * k
     values = np.empty(walls.shape)
     values[..., 0] = _sample(first, walls[..., 0])
     values[..., -1] = _sample(last, walls[..., -1])
@@ -338,7 +389,7 @@ def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int,
         values[..., 1:-1] = _sample(middle, walls[..., 1:-1])
     score = _nan_mean(values)
     if penalty and n > 2:
-        openings = np.nan_to_num(_sample(opening, walls[..., :-1] + pitches[None, :, None] / 2), nan=0.0)
+        openings = np.nan_to_num(_sample(opening, walls[..., :-1] + pitches[:, None, :, None] / 2), nan=0.0)
         score = score - 0.5 * (openings.max(axis=-1) - np.median(openings, axis=-1))
     return np.nan_to_num(score, nan=-np.inf)
 
@@ -353,12 +404,12 @@ def _nan_mean(values: np.ndarray) -> np.ndarray:
 
 def _centre_on_openings(profile: np.ndarray, lattice: Lattice, half_wall: float) -> tuple[Lattice, float]:
     """The lattice moved so its walls sit midway between the openings, and the walls' half
-    thickness, from the profile folded over one pitch (every cell of the axis averaged)."""
+    thickness, from the profile (one row) folded over one pitch (every cell of the axis averaged)."""
     if lattice.n < 3:
         return lattice, half_wall  # one or two cells: their plants and specks would decide, not the walls
     phase = np.arange(0.0, lattice.pitch, 0.5)
     positions = lattice.offset + lattice.pitch * np.arange(max(1, lattice.n))[:, None] + phase[None, :]
-    folded = _nan_mean(_sample(profile, positions).T)
+    folded = _nan_mean(_sample(profile, positions[None])[0].T)
     if np.isnan(folded).all():
         return lattice, half_wall
     folded = np.convolve(np.nan_to_num(folded, nan=float(np.nanmedian(folded))), np.ones(3) / 3, mode="same")
@@ -379,51 +430,51 @@ def _centre_on_openings(profile: np.ndarray, lattice: Lattice, half_wall: float)
     return moved, max(1.0, (lattice.pitch - width) / 2)
 
 
-def _fit_lattice(
-    profile: np.ndarray, start: Lattice, half_wall: float, shift_pitch: float, stretch: float, *, anchored: bool = False
-) -> Lattice:
-    """The best lattice within offset +- shift_pitch pitches and pitch within +- stretch of `start`
-    (coarse then fine); `start` itself where the walls give no clear answer (cut off, hidden by leaves).
-    `anchored` (a band's fit around the tray's lattice, which cannot be a cell off) searches
-    coarser and leaves out the one-cell-off penalty."""
-    responses = _wall_responses(profile, half_wall, max(1.0, 0.4 * start.pitch - half_wall))
+def _fit_lattice(profile: np.ndarray, start: Lattice, half_wall: float, shift_pitch: float, stretch: float) -> Lattice:
+    """The best lattice for one profile (one row): see `_fit_lattices`."""
+    offsets, pitches = _fit_lattices(profile, start, half_wall, shift_pitch, stretch)
+    return Lattice(float(offsets[0]), float(pitches[0]), start.n)
+
+
+def _fit_lattices(
+    profiles: np.ndarray, start: Lattice, half_wall: float, shift_pitch: float, stretch: float, *, anchored: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the best lattice's (offset, pitch) within offset +- shift_pitch pitches and pitch
+    within +- stretch of `start` (coarse then fine); `start`'s where the walls give no clear
+    answer (cut off, hidden by leaves). `anchored` (band fits around the tray's lattice, which
+    cannot be a cell off) searches coarser and leaves out the one-cell-off penalty."""
+    responses = _wall_responses(profiles, half_wall, max(1.0, 0.4 * start.pitch - half_wall))
+    batch, rows = len(profiles), np.arange(len(profiles))
     n = max(1, start.n)
-    best_offset, best_pitch = start.offset, start.pitch
+    best_offset, best_pitch = np.full(batch, start.offset), np.full(batch, start.pitch)
     offset_span, pitch_span = shift_pitch * start.pitch, stretch * start.pitch
     steps = ((1.0, 2.0 / n), (0.25, 0.25 / n)) if anchored else ((1.0, 1.0 / n), (0.2, 0.2 / n))
     penalty = not anchored
     for offset_step, pitch_step in steps:
-        offsets = best_offset + np.arange(-offset_span, offset_span + 1e-9, offset_step)
-        pitches = best_pitch + np.arange(-pitch_span, pitch_span + 1e-9, pitch_step)
+        offsets = best_offset[:, None] + np.arange(-offset_span, offset_span + 1e-9, offset_step)
+        pitches = best_pitch[:, None] + np.arange(-pitch_span, pitch_span + 1e-9, pitch_step)
         scores = _lattice_scores(responses, offsets, pitches, start.n, penalty)
-        i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
-        best_offset, best_pitch, best_score = float(offsets[i]), float(pitches[j]), float(scores[i, j])
+        i, j = np.unravel_index(scores.reshape(batch, -1).argmax(axis=1), scores.shape[1:])
+        best_offset, best_pitch, best_score = offsets[rows, i], pitches[rows, j], scores[rows, i, j]
         offset_span, pitch_span = 2 * offset_step, 2 * pitch_step
-    start_score = float(_lattice_scores(responses, np.array([start.offset]), np.array([start.pitch]), start.n, penalty)[0, 0])
-    if best_score - start_score < _MIN_GAIN:
-        return start
-    return Lattice(best_offset, best_pitch, start.n)
+    start_score = _lattice_scores(responses, np.full((batch, 1), start.offset), np.full((batch, 1), start.pitch), start.n, penalty)[:, 0, 0]
+    keep = best_score - start_score < _MIN_GAIN
+    return np.where(keep, start.offset, best_offset), np.where(keep, start.pitch, best_pitch)
 
 
-def _band_walls(wall, valid, axis: int, lattice: Lattice, across: Lattice, half_wall: float) -> np.ndarray:
+def _band_walls(weighted, valid, axis: int, lattice: Lattice, across: Lattice, half_wall: float) -> np.ndarray:
     """Left and right wall of every cell, band by band (the rows for axis 0, the columns for 1).
 
     Each band's own lattice is kept only where it agrees with a straight-line trend over all
     bands (a turned or sheared tray shifts the bands linearly): a band whose walls are hidden
     by leaves, or read off a speck, takes the trend's lattice instead."""
-    bands = range(across.n)
-    profiles = [_profile(wall, valid, axis, _band(across, b)) for b in bands]
-    fitted = [_fit_lattice(p, lattice, half_wall, 0.15, 0.03, anchored=True) for p in profiles]
-    offsets = np.array([f.offset for f in fitted])
-    pitches = np.array([f.pitch for f in fitted])
+    profiles = _profiles(weighted, valid, axis, [_band(across, b) for b in range(across.n)])
+    offsets, pitches = _fit_lattices(profiles, lattice, half_wall, 0.15, 0.03, anchored=True)
     if across.n >= 3:
         index = np.arange(across.n, dtype=np.float64)
         offsets = _robust_trend(index, offsets, 0.06 * lattice.pitch)
         pitches = _robust_trend(index, pitches, 0.01 * lattice.pitch)
-    out = np.empty((across.n, 2 * lattice.n))
-    for b in bands:
-        out[b] = _cell_shifts(profiles[b], Lattice(float(offsets[b]), float(pitches[b]), lattice.n), half_wall)
-    return out
+    return _cell_shifts(profiles, offsets, pitches, lattice.n, half_wall)
 
 
 def _robust_trend(x: np.ndarray, y: np.ndarray, tolerance: float) -> np.ndarray:
@@ -440,30 +491,34 @@ def _robust_trend(x: np.ndarray, y: np.ndarray, tolerance: float) -> np.ndarray:
     return np.where(np.abs(y - trend) <= tolerance, y, trend)
 
 
-def _cell_shifts(profile: np.ndarray, lattice: Lattice, half_wall: float) -> np.ndarray:
-    """Left and right wall of every cell along the band: the lattice's, each cell then moved
-    by up to 0.05 pitch to where its own two walls are, when that clearly fits better."""
-    walls = lattice.walls()
-    cumulative = np.concatenate(([0.0], np.cumsum(profile)))
-    limit = 0.05 * lattice.pitch
-    shifts = np.linspace(-limit, limit, max(3, int(2 * limit / 0.25) | 1))
-    left = walls[:-1][:, None] + shifts[None, :]
-    right = walls[1:][:, None] + shifts[None, :]
-    left_means, _ = _interval_means(cumulative, left - half_wall, left + half_wall)
-    right_means, _ = _interval_means(cumulative, right - half_wall, right + half_wall)
-    inner_means, _ = _interval_means(cumulative, left + half_wall, right - half_wall)
-    # a wall band cut off by the region gives no evidence: score the cell on the other one
-    walls_mean = np.where(np.isnan(left_means), right_means, np.where(np.isnan(right_means), left_means, (left_means + right_means) / 2))
-    score = np.nan_to_num(walls_mean - inner_means, nan=-np.inf)
-    best = np.argmax(score, axis=1)
-    zero = len(shifts) // 2
-    rows = np.arange(len(best))
-    gain = score[rows, best] - score[rows, zero]
-    # a small gain is noise (perlite, a leaf edge): keep the band's lattice there
-    chosen = np.where(np.isfinite(gain) & (gain > _CELL_GAIN), shifts[best], 0.0)
-    out = np.empty(2 * lattice.n)
-    out[0::2] = walls[:-1] + chosen
-    out[1::2] = walls[1:] + chosen
+def _cell_shifts(profiles: np.ndarray, offsets: np.ndarray, pitches: np.ndarray, n: int, half_wall: float) -> np.ndarray:
+    """Per band (row of `profiles`, its lattice offset and pitch), the left and right wall of
+    every cell along it: the lattice's, each cell then moved by up to 0.05 pitch to where its
+    own two walls are, when that clearly fits better."""
+    walls = offsets[:, None] + pitches[:, None] * np.arange(n + 1)
+    limits = 0.05 * pitches
+    counts = np.array([max(3, int(2 * limit / 0.25) | 1) for limit in limits])
+    chosen = np.zeros((len(profiles), n))
+    for count in np.unique(counts):  # bands of (nearly) one pitch: one group
+        group = np.flatnonzero(counts == count)
+        shifts = np.linspace(-limits[group], limits[group], count, axis=1)
+        cumulative = _cumulative(profiles[group])
+        left = walls[group, :-1, None] + shifts[:, None, :]
+        right = walls[group, 1:, None] + shifts[:, None, :]
+        left_means, _ = _interval_means(cumulative, left - half_wall, left + half_wall)
+        right_means, _ = _interval_means(cumulative, right - half_wall, right + half_wall)
+        inner_means, _ = _interval_means(cumulative, left + half_wall, right - half_wall)
+        # a wall band cut off by the region gives no evidence: score the cell on the other one
+        walls_mean = np.where(np.isnan(left_means), right_means, np.where(np.isnan(right_means), left_means, (left_means + right_means) / 2))
+        score = np.nan_to_num(walls_mean - inner_means, nan=-np.inf)
+        best = np.argmax(score, axis=2)
+        gain = np.take_along_axis(score, best[..., None], axis=2)[..., 0] - score[..., count // 2]
+        # a small gain is noise (perlite, a leaf edge): keep the band's lattice there
+        picked = np.take_along_axis(shifts, best, axis=1)
+        chosen[group] = np.where(np.isfinite(gain) & (gain > _CELL_GAIN), picked, 0.0)
+    out = np.empty((len(profiles), 2 * n))
+    out[:, 0::2] = walls[:, :-1] + chosen
+    out[:, 1::2] = walls[:, 1:] + chosen
     return out
 
 

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from classifier.errors import RoiError
-from classifier.grid import fit_grid, work_px_per_mm
+from classifier.grid import fit_grid, nominal_centres_mm, work_px_per_mm
 from classifier.roi import SourceImage, corner_problem, rectify
 from core.tray import TraySpec
 
@@ -121,7 +121,7 @@ def grid_corners(
             f"{source}: no {spec.rows}x{spec.cols} tray found (wall contrast {grid.contrast:.2f} where the tray seemed to be)"
         )
     outer_mm = np.array([[0, 0], [spec.outer_x_mm, 0], [spec.outer_x_mm, spec.outer_y_mm], [0, spec.outer_y_mm]], dtype=np.float64)
-    nominal = np.array([spec.centre_mm(c.row, c.col) for c in spec.cells()], dtype=np.float64) * px_per_mm + origin
+    nominal = nominal_centres_mm(spec) * px_per_mm + origin
     found = grid.centres_px
     outer = outer_mm * px_per_mm + origin
     homography = None
@@ -171,25 +171,25 @@ def _distance_from_border(small_bgr: np.ndarray) -> np.ndarray:
     """Per pixel: how far its colour and texture lie from what the image border shows (robust z)."""
     blurred = cv2.GaussianBlur(small_bgr, (3, 3), 0)
     lab = cv2.cvtColor(blurred, cv2.COLOR_BGR2LAB).astype(np.float32)
-    lightness = lab[..., 0]
+    lightness = cv2.extractChannel(lab, 0)
     mean = cv2.blur(lightness, (7, 7))
     texture = np.sqrt(np.maximum(cv2.blur(lightness * lightness, (7, 7)) - mean * mean, 0.0))
-    features = np.dstack((lab, texture))
+    planes = (*cv2.split(lab), texture)  # one contiguous plane per feature: fast elementwise loops
     height, width = lightness.shape
     frame = max(2, round(0.02 * min(height, width)))
     # each side of the frame on its own, then the median over the sides: a side the tray runs
     # across (a cut of up to 3 %) does not move the background model
-    sides = (features[:frame].reshape(-1, 4), features[-frame:].reshape(-1, 4),
-             features[:, :frame].reshape(-1, 4), features[:, -frame:].reshape(-1, 4))
-    medians = np.array([np.median(side, axis=0) for side in sides])
-    spreads = np.array([1.4826 * np.median(np.abs(side - m), axis=0) for side, m in zip(sides, medians, strict=True)])
+    sides = (np.s_[:frame], np.s_[-frame:], np.s_[:, :frame], np.s_[:, -frame:])
+    medians = np.array([[np.median(plane[side]) for plane in planes] for side in sides], dtype=np.float32)
+    spreads = np.array([[1.4826 * np.median(np.abs(plane[side] - m)) for plane, m in zip(planes, centre, strict=True)]
+                        for side, centre in zip(sides, medians, strict=True)], dtype=np.float32)
     median = np.median(medians, axis=0)
     spread = np.maximum(np.median(spreads, axis=0), np.array([4.0, 2.0, 2.0, 1.5], dtype=np.float32))
-    z = (features - median) / spread
+    z = [(plane - m) / s for plane, m, s in zip(planes, median, spread, strict=True)]
     # darker than the background counts a third: a shadow is the belt, darker; a black tray still
     # differs by its cells' substrate (colour, texture), and the grid lock finds its rim
-    z[..., 0] = np.where(z[..., 0] < 0, z[..., 0] / 3.0, z[..., 0])
-    return np.sqrt((z * z).sum(axis=2))
+    z[0] = np.where(z[0] < 0, z[0] / np.float32(3.0), z[0])
+    return np.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3])
 
 
 def _four_corners(contour: np.ndarray, image_shape: tuple[int, ...]) -> np.ndarray:
@@ -232,18 +232,19 @@ def _ransac_line(points: np.ndarray, tolerance: float = 1.5, tries: int = 60):
     """(point, unit direction) of the line most points lie within `tolerance` of, refitted to them."""
     count = len(points)
     rng = np.random.default_rng(count)  # deterministic: the same outline gives the same line
-    best = None
-    for _ in range(tries):
-        i, j = rng.choice(count, size=2, replace=False)
-        direction = points[j] - points[i]
-        norm = np.linalg.norm(direction)
-        if norm < 4:
-            continue
-        normal = np.array([-direction[1], direction[0]]) / norm
-        inliers = np.abs((points - points[i]) @ normal) <= tolerance
-        if best is None or inliers.sum() > best.sum():
-            best = inliers
-    if best is None or best.sum() < 6:
+    pairs = np.array([rng.choice(count, size=2, replace=False) for _ in range(tries)])
+    direction = points[pairs[:, 1]] - points[pairs[:, 0]]
+    norm = np.linalg.norm(direction, axis=1)
+    usable = norm >= 4
+    if not usable.any():
+        return None
+    pairs, direction, norm = pairs[usable], direction[usable], norm[usable]
+    normals = np.column_stack((-direction[:, 1], direction[:, 0])) / norm[:, None]
+    # every candidate at once: distance of every point from every candidate line
+    offsets = (points[None, :, :] - points[pairs[:, 0]][:, None, :]) @ normals[:, :, None]
+    inliers = np.abs(offsets[..., 0]) <= tolerance
+    best = inliers[int(np.argmax(inliers.sum(axis=1)))]  # the first of the most supported, as one by one
+    if best.sum() < 6:
         return None
     vx, vy, x0, y0 = cv2.fitLine(points[best].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
     return np.array([x0, y0], dtype=np.float64), np.array([vx, vy], dtype=np.float64)
