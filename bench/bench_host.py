@@ -1,16 +1,23 @@
-"""The host: path planning per tray spec, and a line of trays through the emulator with verification.
+"""The host: path planning per tray spec, the optimized order's saving end to end over Modbus TCP, and a line of
+trays through the emulator with verification.
 
 - planner: for seeded cull sets (15 % of the cells, as the paper's trays had) per tray spec, the
   optimized order's X/Y travel time against row-major under the axes' profiles (host/path.py's
-  model), the planning time, and the same jobs run both ways on the emulated PLC (PlcRuntime with
-  the scripted plant of tests/plc_rig.py, discrete time, the same pick-physics seed for both
-  orders): the job time it saves. The PLC runtime takes an order (stage_job(cull_order=)); the
-  bus contract does not carry one yet, so over the bus the host still sends row-major.
+  model) and the planning time.
+- over the bus: per tray spec, the same seeded jobs worked twice by the emulated PLC (PlcRuntime
+  with the scripted plant of tests/plc_rig.py, scanning in its thread at speed factor 0, served by
+  the emulator's Modbus TCP server), once row-major and once in the order the host plans from the
+  PLC's status (host.path.plan_job, as the line does); the host's bus client writes each job and its
+  order (cull_order, several requests where needed), starts it, and reads the job time
+  (job_time_ms) and the cells' cycle times (cell_cycle_ms) by the PLC's clock. With the calibrated
+  pick physics both runs draw the same sequence, so the k-th pick of a job fails or succeeds alike
+  in both; a failure still shortens a different cell's cycle in each, so the same jobs are also run
+  with every pick succeeding (the order's own effect).
 - line: the emulator in this process (PlcRuntime + BenchWorld + Modbus TCP + bench camera, speed
   factor 20) and a HostService against it over Modbus TCP; the bench plays the operator (supply
-  trays). Per tray: the cells worked in the first job and in retries, the PLC's emulated job
-  times (sum of its cells' step times, waits excluded, read from the runtime by the bench, not
-  by the host), the host's re-image cost (grab + classify, wall time), status reads per second.
+  trays). Per tray: the cells worked in the first job and in retries, their PLC time (the sum of the
+  cycle times the host read from the PLC, waits excluded), the host's re-image cost (grab + classify,
+  wall time), status reads per second.
 """
 
 from __future__ import annotations
@@ -18,19 +25,26 @@ from __future__ import annotations
 import statistics
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
 from core.config import load_config
-from core.contract.vocabulary import Command, CommandResult
+from core.contract.vocabulary import Command, CommandResult, State
+from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
 from host.path import Layout, Motion, plan, tour_s
 
 SPECS = ("21", "32", "50", "72", "128", "200")
+BUS_SPECS = ("21", "32", "50", "72", "200")
 SPEED = 20.0
+
+
+def _cull_sets(spec, jobs: int, seed: int = 7) -> list[list[int]]:
+    rng = np.random.default_rng(seed)
+    return [sorted(rng.choice(spec.cell_count, max(2, round(0.15 * spec.cell_count)), replace=False).tolist())
+            for _ in range(jobs)]
 
 
 def planner(quick: bool) -> dict:
@@ -39,10 +53,8 @@ def planner(quick: bool) -> dict:
     out = {}
     for name in SPECS[:3] if quick else SPECS:
         spec = parse_tray_spec(name)
-        rng = np.random.default_rng(7)
-        saved, shares, plan_ms, job_saved, job_shares = [], [], [], [], []
-        for k in range(3 if quick else 12):
-            cells = sorted(rng.choice(spec.cell_count, max(2, round(0.15 * spec.cell_count)), replace=False).tolist())
+        saved, shares, plan_ms = [], [], []
+        for cells in _cull_sets(spec, 3 if quick else 12):
             layout = Layout.from_config(config, spec, start_xy=(config.axes.park_x_mm, config.axes.park_y_mm))
             started = time.perf_counter()
             order = plan(cells, "optimized", layout, motion)
@@ -50,65 +62,105 @@ def planner(quick: bool) -> dict:
             base, best = tour_s(cells, layout, motion), tour_s(order, layout, motion)
             saved.append(base - best)
             shares.append(100 * (base - best) / base)
-            row_major_s, optimized_s = (emulated_job_s(spec, cells, o, seed=k) for o in (cells, order))
-            job_saved.append(row_major_s - optimized_s)
-            job_shares.append(100 * (row_major_s - optimized_s) / row_major_s)
         out[f"path_{name}_xy_model_saving_s"] = round(statistics.fmean(saved), 2)
         out[f"path_{name}_xy_model_saving_pct"] = round(statistics.fmean(shares), 2)
-        out[f"path_{name}_emulated_job_saving_s"] = round(statistics.fmean(job_saved), 2)
-        out[f"path_{name}_emulated_job_saving_pct"] = round(statistics.fmean(job_shares), 2)
         out[f"path_{name}_plan_ms"] = round(statistics.median(plan_ms), 2)
     return out
 
 
-def emulated_job_s(spec, cells: list[int], order: list[int], *, seed: int) -> float:
-    """One job on the emulated PLC, in that order: emulated seconds from START_JOB to its end."""
+def over_the_bus(quick: bool) -> dict:
+    out = {}
+    for name in BUS_SPECS[:2] if quick else BUS_SPECS:
+        spec = parse_tray_spec(name)
+        jobs = _cull_sets(spec, 3 if quick else 12)
+        for picks in ("calibrated", "sure"):
+            row_major = bus_jobs(spec, jobs, "row-major", picks=picks)
+            optimized = bus_jobs(spec, jobs, "optimized", picks=picks)
+            saved = [r["job_s"] - o["job_s"] for r, o in zip(row_major, optimized, strict=True)]
+            shares = [100 * d / r["job_s"] for d, r in zip(saved, row_major, strict=True)]
+            key = f"bus_{name}_{picks}"
+            out[f"{key}_row_major_job_s_mean"] = round(statistics.fmean(r["job_s"] for r in row_major), 2)
+            out[f"{key}_saving_s_per_tray"] = round(statistics.fmean(saved), 2)
+            out[f"{key}_saving_pct"] = round(statistics.fmean(shares), 2)
+            out[f"{key}_saving_s_min_max"] = (round(min(saved), 2), round(max(saved), 2))
+            if picks == "calibrated":  # the PLC's mean full cycle for such jobs (the host's cycle_s_mean averages these)
+                out[f"bus_{name}_full_cycle_s_mean"] = round(statistics.fmean(
+                    c for r in row_major for c in r["full_cycles_s"]), 3)
+        out[f"bus_{name}_reordered_jobs"] = f"{sum(o['reordered'] for o in optimized)} of {len(jobs)}"
+        out[f"bus_{name}_order_write_requests_max"] = max(o["order_requests"] for o in optimized)
+    return out
+
+
+def bus_jobs(spec, jobs: list[list[int]], kind: str, *, picks: str = "calibrated", seed: int = 0) -> list[dict]:
+    """The jobs (cells) one after another on an emulated PLC line over Modbus TCP, in `kind` order; per job the
+    PLC's figures. picks: "calibrated" (core.pick_model, seeded) or "sure" (every pick succeeds)."""
     tests = str(Path(__file__).resolve().parents[1] / "tests")
     if tests not in sys.path:
         sys.path.insert(0, tests)
     from plc_rig import Rig, fast_config
 
-    from core.pick_model import PickPhysics
+    from core.contract.points import MAX_WRITE_REGISTERS
+    from host.bus import connect
+    from host.path import plan_job
+    from plc_emulator.process import Emulator, EmulatorPlan
 
-    # deep enough to pull the plug, never into the bottom of a shallow tray (200 and 288 holes: 35 and 28 mm)
+    # deep enough to pull the plug, never into the bottom of a shallow tray (200 holes: 35 mm)
     config = fast_config(tray={"spec": f"{spec.rows}x{spec.cols}"}, pick={"picking_depth_mm": min(40.0, spec.depth_mm - 5)})
-    rig = Rig(spec, cells, config=config, physics=PickPhysics(seed),
-              start_mm={"x": 400.0, "y": 200.0, "z": 100.0})
-    rig.home()
-    rig.to_wait_job()
-    rig.rt.stage_job(job_id=1, tray_rows=spec.rows, tray_cols=spec.cols, cull_mask=frozenset(cells),
-                     cull_order=tuple(order))
-    started = rig.rt.now_s
-    if rig.send(Command.START_JOB) != CommandResult.ACCEPTED:
-        raise RuntimeError(rig.rt.status().command_message)
-    if not rig.finish_job():
-        raise RuntimeError(f"job on tray {spec.name} did not finish: {rig.rt.status().alarm_name}")
-    return rig.rt.now_s - started
+    physics = PickPhysics(seed) if picks == "calibrated" else SurePicks(seed)
+    rig = Rig(spec, (), config=config, physics=physics, start_mm={"x": 400.0, "y": 200.0, "z": 100.0})
+    emulator = Emulator(config, EmulatorPlan(modbus_tcp=("127.0.0.1", 0), speed_factor=0.0), runtime=rig.rt,
+                        world=rig.plant).start()
+    host, port = emulator.modbus.tcp_address
+    results = []
+    try:
+        with connect(f"modbus-tcp://{host}:{port}") as plc:
+            _command(plc, Command.HOME)
+            plc.wait_for(lambda s: s.state == State.IDLE, timeout_s=60, poll_s=0.005)
+            _command(plc, Command.AUTO_ON)
+            speeds = plc.read_parameters()
+            for job_id, cells in enumerate(jobs, start=1):
+                status = plc.wait_for(lambda s: s.state == State.AUTO_WAIT_JOB, timeout_s=60, poll_s=0.005)
+                rig.plant.load_tray(spec, cells)  # the bench's next tray: these cells to cull
+                if status.supply_remaining < len(cells):  # the bench's operator: a fresh supply tray between jobs
+                    rig.plant.load_supply(spec)
+                    _command(plc, Command.SUPPLY_REPLACED)
+                    status = plc.read_status()
+                order = plan_job(config, spec, cells, kind, supply_remaining=status.supply_remaining,
+                                 head_xy=(status.x_mm, status.y_mm), x_speed_mm_s=speeds["x_speed"],
+                                 y_speed_mm_s=speeds["y_speed"])
+                plc.write_job(job_id, spec.rows, spec.cols, cells)
+                reordered = order != sorted(order)
+                if reordered:
+                    plc.write_order(order)
+                _command(plc, Command.START_JOB)
+                end = plc.wait_for(lambda s, j=job_id: s.last_job_id == j and not s.job_id_active, timeout_s=120,
+                                   poll_s=0.005)
+                cycles = plc.read_cell_cycles_s(cells)
+                if len(cycles) != len(cells):
+                    raise RuntimeError(f"bench_host: job {job_id} reports cycle times of {len(cycles)} of {len(cells)} cells")
+                ok = plc.read_cell_results().ok
+                results.append({"job_s": end.job_time_s, "reordered": reordered,
+                                "full_cycles_s": [cycles[i] for i in cells if i in ok],
+                                "order_requests": -(-len(order) // MAX_WRITE_REGISTERS) if reordered else 0})
+    finally:
+        emulator.stop()
+    return results
 
 
-class JobClock:
-    """Samples the runtime's status to keep each job's emulated duration (sum of its cells' step times)."""
+class SurePicks(PickPhysics):
+    """Every pick succeeds: what the order alone changes, with no failure shortening some cell's cycle."""
 
-    def __init__(self, runtime):
-        self.runtime = runtime
-        self.jobs: dict[int, float] = {}
-        self._stop = threading.Event()
-        self._last_job = 0
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+    def cull_succeeds(self, *args) -> bool:
+        return True
 
-    def _run(self) -> None:
-        while not self._stop.wait(0.002):
-            status = self.runtime.status()
-            job = status.job_id_active or self._last_job
-            if status.job_id_active:
-                self._last_job = status.job_id_active
-            if job and status.cell_cycle_s:
-                self.jobs[job] = sum(status.cell_cycle_s.values())
+    def replant_outcome(self, *args) -> str:
+        return "ok"
 
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
+
+def _command(plc, command: Command) -> None:
+    result = plc.send_command(command)
+    if result != CommandResult.ACCEPTED:
+        raise RuntimeError(f"bench_host: {command.name} refused: {result.name}")
 
 
 def line(quick: bool) -> dict:
@@ -124,7 +176,6 @@ def line(quick: bool) -> dict:
     modbus, lab = free_port(), free_port()
     emulator = Emulator(config, EmulatorPlan(modbus_tcp=("127.0.0.1", modbus), lab_http=("127.0.0.1", lab),
                                              speed_factor=SPEED, seed=1)).start()
-    clock = JobClock(emulator.runtime)
     work = tempfile.mkdtemp(prefix="bench-host-")
     service = HostService(config, plc_url=f"modbus-tcp://127.0.0.1:{modbus}",
                           camera_source=f"snapshot+http://127.0.0.1:{lab}/captures/{{capture_seq}}.jpg",
@@ -146,25 +197,30 @@ def line(quick: bool) -> dict:
             time.sleep(0.5)
         wall_s = time.monotonic() - started
         records = service.records
-        first_s, retry_s, retry_cells, verify_wall = [], [], [], []
+        first_s, retry_s, retry_cells, verify_wall, cycle_means = [], [], [], [], []
         for tray in records.tray_rows():
             jobs = records.jobs(tray["tray_id"])
             if not jobs:
                 continue
-            first_s.append(clock.jobs.get(jobs[0]["job_id"], 0.0))
-            retry_s.append(sum(clock.jobs.get(j["job_id"], 0.0) for j in jobs[1:]))
+            plc_s = {}  # round -> the sum of its cells' cycle times, as the host read them from the PLC
+            for op in records.operations(tray["tray_id"]):
+                plc_s[op["round"]] = plc_s.get(op["round"], 0.0) + (op["cycle_s"] or 0.0)
+            first_s.append(plc_s.get(0, 0.0))
+            retry_s.append(sum(v for r, v in plc_s.items() if r > 0))
             retry_cells.append(sum(len(j["cells"]) for j in jobs[1:]))
+            if tray["cycle_s_mean"] is not None:
+                cycle_means.append(tray["cycle_s_mean"])
             verify_wall.append(tray["verify_s"] or 0.0)
         stats = records.statistics()["totals"]
     finally:
         service.stop()
-        clock.stop()
         emulator.stop()
     return {
         "line_trays": len(first_s),
         "line_wall_s": round(wall_s, 1),
         "line_status_reads_per_s": round(statistics.median(r for r in reads if r) if any(reads) else 0.0, 1),
         "first_job_emulated_s_mean": round(statistics.fmean(first_s), 1),
+        "records_cycle_s_mean": round(statistics.fmean(cycle_means), 2) if cycle_means else None,
         "verify_retry_cells_per_tray": round(statistics.fmean(retry_cells), 2),
         "verify_retry_emulated_s_per_tray": round(statistics.fmean(retry_s), 1),
         "verify_reimage_wall_s_per_tray": round(statistics.fmean(verify_wall), 2),
@@ -186,4 +242,4 @@ def _round(value):
 
 
 def run(quick: bool = False) -> dict:
-    return planner(quick) | line(quick)
+    return planner(quick) | over_the_bus(quick) | line(quick)

@@ -80,7 +80,7 @@ class Work:
     recorded: set[int] = field(default_factory=set)
     work_s: float = 0.0
     verify_s: float = 0.0
-    cycles: list[float] = field(default_factory=list)  # full cull-discard-replant cycles (PLC seconds), every round
+    cycles: list[float] = field(default_factory=list)  # the first job's full cycles (culled and replanted), PLC s
     next_try_t: float = 0.0
     fresh_epoch: int = 0  # readings older than the job's START_JOB say nothing about it
     note: str = ""
@@ -457,8 +457,8 @@ class Line:
         job_s, cycles = self._plc_times(work, view)  # first: a bus error here leaves the round to the next reading
         self._record_cells(work, view)
         self.records.set_cycle_times(work.job_row, cycles)
-        # the tray's mean cycle: the full cull-discard-replant cycles (culled, discarded, replanted), as bench_plc's
-        work.cycles += [cycles[i] for i in work.order if i in cycles and i in cells.ok and i not in work.replant_only]
+        if work.round_no == 0:  # the tray's mean cycle: the first job's full cull-discard-replant cycles, as the PLC
+            work.cycles += [cycles[i] for i in work.order if i in cycles and i in cells.ok]  # clocked them
         outcomes = work.ledger.record_job(results)
         work.work_s += job_s or 0.0
         complete = set(work.order) <= set(results.done)

@@ -16,11 +16,11 @@ from core.contract.vocabulary import Command, State
 REQUIRED = {
     "holding_register": ["job_id", "tray_rows", "tray_cols", "cull_mask", "command", "command_seq", "host_heartbeat",
                          "x_speed", "y_speed", "z_speed", "picking_depth", "safe_height", "substrate_moisture",
-                         "jog_axis", "jog_distance"],
+                         "jog_axis", "jog_distance", "cull_order", "cull_order_length"],
     "input_register": ["state", "alarm_code", "job_id_active", "cells_done", "culled_ok", "cull_failed", "replanted_ok",
                        "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos", "plc_heartbeat",
                        "command_ack_seq", "command_result", "word_order_probe", "capture_seq", "station_capture_seq",
-                       "cell_done_mask"],
+                       "cell_done_mask", "plc_time_ms", "last_job_id", "job_time_ms", "cell_cycle_ms"],
     "coil": ["estop"],
     "discrete_input": ["sensor1", "sensor2", "estop_input", "x_home", "y_home", "z_home"],
 }
@@ -64,6 +64,23 @@ def test_bitmap_bit_order_is_cell_1_1_in_bit_0_of_the_first_register():
 def test_bitmaps_round_trip(cells):
     assert points.registers_to_cells(points.cells_to_registers(cells)) == cells
     assert points.bytes_to_cells(points.cells_to_bytes(cells)) == cells
+
+
+@given(st.lists(st.integers(0, 0xFFFF), max_size=points.ARRAY_REGISTERS))
+def test_u16_arrays_round_trip_on_can_and_a_prefix_writes_the_first_entries(entries):
+    p = point("cull_order")
+    data = eds.encode_value(p, entries)
+    assert len(data) == 2 * len(entries) and eds.decode_value(p, data) == tuple(entries)
+    assert data[:2] == (entries[0].to_bytes(2, "little") if entries else b"")
+
+
+def test_arrays_are_longer_than_one_request_and_those_past_address_255_name_their_own_index():
+    for name in ("cull_order", "cell_cycle_ms"):
+        p = point(name)
+        assert p.count == points.MAX_CELLS > points.MAX_WRITE_REGISTERS and p.address > 255
+        assert p.canopen_index >= 0x2400 and p.canopen_index not in {q.canopen_index for q in POINTS if q is not p}
+    assert point("cull_order").raw_range == (0, points.MAX_CELLS - 1)
+    assert point("cull_order_length").raw_range == (0, points.MAX_CELLS)
 
 
 @given(st.sampled_from([p for p in POINTS if p.type in ("i16", "u16", "i32", "u32")]), st.data(), st.sampled_from(["big", "little"]))

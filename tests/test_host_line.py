@@ -21,13 +21,13 @@ import numpy as np
 import pytest
 from plc_rig import Rig, ScriptedConveyor, fast_config
 
-from core.contract.vocabulary import Command, CommandResult, State
+from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.tray import parse_tray_spec
 from host.records import Records
 from host.service import HostService
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SPEED = 10.0  # emulated seconds per wall second (factor 0 would outrun a 20 Hz host heartbeat)
+SPEED = 10.0  # emulated seconds per wall second: fast, and the scan loop (which spins at factor 0) leaves the host CPU
 
 
 def free_port() -> int:
@@ -101,9 +101,18 @@ def _start_line(service: HostService, bench: Bench) -> None:
     assert answer["ok"], answer
 
 
+def _work_order(rt) -> list[int]:
+    seen = []
+    for cell, step, *_ in rt.last_job.timings:
+        if step == "to_cell" and cell not in seen:
+            seen.append(cell)
+    return seen
+
+
 @pytest.mark.slow
-def test_one_tray_open_loop_matches_the_plc(bench, tmp_path):
-    b = bench()
+def test_one_tray_open_loop_in_the_optimized_order_matches_the_plc(bench, tmp_path):
+    # seed 5: three cells the planner orders 15, 12, 6 (row-major would be 6, 12, 15)
+    b = bench(seed=5, cull={"verify_rounds": 0, "path_order": "optimized"})
     service = HostService(b.config, plc_url=b.url, camera_source=str(b.image), verify_camera_source="",
                           db_path=str(tmp_path / "r.db"), image_dir=str(tmp_path / "img")).start()
     try:
@@ -117,7 +126,8 @@ def test_one_tray_open_loop_matches_the_plc(bench, tmp_path):
     (tray,) = records.tray_rows()
     (job,) = records.jobs(tray["tray_id"])
     decided = [c["idx"] for c in records.cells(tray["tray_id"], 0) if c["action"] == "cull"]
-    assert job["cells"] == decided and job["status"] == "done" and len(decided) >= 2
+    assert sorted(job["cells"]) == decided and job["status"] == "done" and len(decided) >= 2
+    assert job["cells"] != decided and _work_order(b.rig.rt) == job["cells"]  # the planned order went over the bus
     assert len(set(decided) ^ set(b.bad)) <= 1  # the threshold method sees the rendered truth
     ops = records.operations(tray["tray_id"])
     assert sorted(op["idx"] for op in ops) == decided  # every cell recorded exactly once
@@ -125,6 +135,11 @@ def test_one_tray_open_loop_matches_the_plc(bench, tmp_path):
     assert tray["failed_cells"] == len(decided)
     assert tray["not_culled"] == plc.cull_failed and tray["replant_failed"] == plc.replant_failed
     assert b.rig.plant.tally.discarded == plc.culled_ok
+    # times by the PLC's clock, read over the bus: the job's, each cell's, and the mean of the full cycles
+    assert job["plc_s"] == pytest.approx(plc.job_time_s, abs=0.001)
+    assert all(op["cycle_s"] == pytest.approx(plc.cell_cycle_s[op["idx"]], abs=0.001) for op in ops)
+    full = [plc.cell_cycle_s[i] for i in decided if plc.cell_results[i] == CellResult.OK]
+    assert tray["cycle_s_mean"] == (pytest.approx(sum(full) / len(full), abs=0.001) if full else None)
     assert tray["status"] == "done" and tray["rounds"] == 1 and tray["Q_pct"] == tray["Q_verified_pct"]
     assert snapshot["links"]["plc"]["ok"] and snapshot["machine"]["state"].startswith("AUTO")
     assert snapshot["version"] > 0 and snapshot["alarms"] == []

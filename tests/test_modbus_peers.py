@@ -57,6 +57,7 @@ def read_manual(text: str) -> Manual:
 
 
 MANUAL = read_manual((ROOT / "docs" / "protocol.md").read_text())
+MAX_WRITE = int(re.search(r"One FC16 request carries at most (\d+)", (ROOT / "docs" / "protocol.md").read_text())[1])
 STATUS_SPAN = ("state", "station_capture_seq")  # one request: every status word, from one PLC scan
 
 
@@ -110,7 +111,9 @@ class Integrator:
         registers = self.peer.read_input(self.m.address(name), words)
         return frozenset(16 * k + b for k, word in enumerate(registers) for b in range(16) if word >> b & 1)
 
-    def whole_job(self, job_id: int, rows: int, cols: int, cells: frozenset[int]) -> dict:
+    def whole_job(self, job_id: int, rows: int, cols: int, cells: frozenset[int], order: list[int] | None = None) -> dict:
+        """order: written as the manual says (entries in requests of at most MAX_WRITE, then the length); the cells
+        must then finish in that order (two finishing between polls may tie)."""
         self.seq = self.status()["command_ack_seq"]
         assert self.command("HOME") == "ACCEPTED"
         self.wait_state("IDLE")
@@ -121,13 +124,21 @@ class Integrator:
         self.peer.write_holding(self.m.address("tray_rows"), [rows])
         self.peer.write_holding(self.m.address("tray_cols"), [cols])
         self.peer.write_holding(self.m.address("cull_mask"), mask)
+        for k in range(0, len(order or []), MAX_WRITE):
+            self.peer.write_holding(self.m.address("cull_order") + k, order[k:k + MAX_WRITE])
+        if order:
+            self.peer.write_holding(self.m.address("cull_order_length"), [len(order)])
         self.peer.write_holding(self.m.address("job_id"), [job_id >> 16, job_id & 0xFFFF])
         assert self.command("START_JOB") == "ACCEPTED"
         assert self.command("START_JOB") == "REFUSED_BUSY"
         deadline = time.monotonic() + JOB_TIMEOUT_S
+        finished_at: dict[int, int] = {}  # cell -> the poll that first saw it done
         while True:
             status = self.status()
             self.polls.append(status)
+            if order:
+                for cell in self.bitmap("cell_done_mask", words) - set(finished_at):
+                    finished_at[cell] = len(self.polls)
             assert status["job_id_active"] in (job_id, 0) and status["cells_done"] <= len(cells), status
             assert status["cells_done"] == status["replanted_ok"] + status["cull_failed"] + status["replant_failed"], status
             if status["job_id_active"] == 0:
@@ -136,6 +147,8 @@ class Integrator:
             time.sleep(0.02)
         done = [p["cells_done"] for p in self.polls]
         assert done == sorted(done) and done[-1] == len(cells)
+        if order:
+            assert [finished_at[c] for c in order] == sorted(finished_at[c] for c in order), (order, finished_at)
         assert self.bitmap("cell_done_mask", words) == cells
         failed = self.bitmap("cell_cull_failed_mask", words) | self.bitmap("cell_replant_failed_mask", words)
         assert failed <= cells and len(failed) == status["cull_failed"] + status["replant_failed"]
@@ -200,7 +213,7 @@ def test_umodbus_python_client_runs_a_whole_job(tmp_path):
     with emulator, socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
         peer = Umodbus(sock)
         assert peer.read_input(MANUAL.address("word_order_probe"), 2) == [0x1234, 0x5678]
-        final = Integrator(peer).whole_job(0x00010002, 5, 10, frozenset({1, 2, 17, 40}))
+        final = Integrator(peer).whole_job(0x00010002, 5, 10, frozenset({1, 2, 17, 40}), order=[40, 2, 17, 1])
     assert final["cells_done"] == 4
 
 
