@@ -196,6 +196,15 @@ class ScriptedPlant:
             self.tally.debris += 1
 
 
+def work_order(rt: PlcRuntime) -> list[int]:
+    """The cells of the runtime's last job in the order the sequencer went to them."""
+    seen: list[int] = []
+    for cell, step, *_ in rt.last_job.timings:
+        if step == "to_cell" and cell not in seen:
+            seen.append(cell)
+    return seen
+
+
 def fast_config(**sections) -> MachineConfig:
     """The default machine at factor 0 (as fast as possible), optionally with overrides."""
     overrides = {"plc": {"speed_factor": 0.0}}

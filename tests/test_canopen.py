@@ -12,6 +12,7 @@ import uuid
 import can
 import pytest
 from bus_helpers import bench_plc, eventually, until_state
+from plc_rig import work_order
 
 from core.contract.eds import EMCY_ESTOP, SDO_ABORT
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
@@ -143,8 +144,7 @@ def test_the_cull_order_by_segmented_sdo_and_the_cycle_times_after_the_job(bus):
     assert io.read(["cull_order"])["cull_order"][:4] == (47, 3, 30, 4)  # the whole array comes back; past 3: ignored
     assert client.send_command(Command.START_JOB) == CommandResult.ACCEPTED
     assert rt.run_until(lambda r: r.sequencer is None, 600)
-    worked = [cell for cell, step, *_ in rt.last_job.timings if step == "to_cell"]
-    assert list(dict.fromkeys(worked)) == [47, 3, 30]
+    assert work_order(rt) == [47, 3, 30]
     status, cycles, plc = client.read_status(), client.read_cell_cycles_s([3, 30, 47]), rt.status()
     assert (status.job_id_active, status.last_job_id) == (0, 9)
     assert cycles == {i: pytest.approx(plc.cell_cycle_s[i], abs=0.001) for i in (3, 30, 47)}

@@ -19,7 +19,7 @@ import time
 import cv2
 import numpy as np
 import pytest
-from plc_rig import Rig, ScriptedConveyor, fast_config
+from plc_rig import Rig, ScriptedConveyor, fast_config, work_order
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.tray import parse_tray_spec
@@ -101,14 +101,6 @@ def _start_line(service: HostService, bench: Bench) -> None:
     assert answer["ok"], answer
 
 
-def _work_order(rt) -> list[int]:
-    seen = []
-    for cell, step, *_ in rt.last_job.timings:
-        if step == "to_cell" and cell not in seen:
-            seen.append(cell)
-    return seen
-
-
 @pytest.mark.slow
 def test_one_tray_open_loop_in_the_optimized_order_matches_the_plc(bench, tmp_path):
     # seed 5: three cells the planner orders 15, 12, 6 (row-major would be 6, 12, 15)
@@ -127,7 +119,7 @@ def test_one_tray_open_loop_in_the_optimized_order_matches_the_plc(bench, tmp_pa
     (job,) = records.jobs(tray["tray_id"])
     decided = [c["idx"] for c in records.cells(tray["tray_id"], 0) if c["action"] == "cull"]
     assert sorted(job["cells"]) == decided and job["status"] == "done" and len(decided) >= 2
-    assert job["cells"] != decided and _work_order(b.rig.rt) == job["cells"]  # the planned order went over the bus
+    assert job["cells"] != decided and work_order(b.rig.rt) == job["cells"]  # the planned order went over the bus
     assert len(set(decided) ^ set(b.bad)) <= 1  # the threshold method sees the rendered truth
     ops = records.operations(tray["tray_id"])
     assert sorted(op["idx"] for op in ops) == decided  # every cell recorded exactly once

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from plc_rig import Rig, fast_config
+from plc_rig import Rig, fast_config, work_order
 
 from core.contract.vocabulary import CellResult, Command, CommandResult
 from core.pick_model import PickPhysics
@@ -19,20 +19,12 @@ def _rig(bad):
     return rig
 
 
-def _cells_in_work_order(rig) -> list[int]:
-    seen = []
-    for cell, step, *_ in rig.rt.last_job.timings:
-        if step == "to_cell" and cell not in seen:
-            seen.append(cell)
-    return seen
-
-
 def test_the_job_is_worked_in_the_given_order():
     rig = _rig([2, 9, 16])
     rig.rt.stage_job(job_id=4, tray_rows=3, tray_cols=7, cull_mask=frozenset({2, 9, 16}), cull_order=(16, 2, 9))
     assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
     assert rig.finish_job()
-    assert _cells_in_work_order(rig) == [16, 2, 9]
+    assert work_order(rig.rt) == [16, 2, 9]
     assert all(rig.rt.status().cell_results[i] != CellResult.PENDING for i in (2, 9, 16))
 
 
@@ -48,4 +40,4 @@ def test_an_order_that_is_not_the_masks_cells_is_refused_at_staging_and_a_new_ma
     rig.rt.stage_job(cull_mask=frozenset({9, 2}))  # clears the order: row-major again
     assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
     assert rig.finish_job()
-    assert _cells_in_work_order(rig) == [2, 9]
+    assert work_order(rig.rt) == [2, 9]

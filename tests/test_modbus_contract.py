@@ -10,6 +10,7 @@ import time
 
 import pytest
 from bus_helpers import bench_plc, until_state
+from plc_rig import work_order
 from pymodbus.client import ModbusTcpClient
 
 from core.contract.points import MAX_READ_REGISTERS, MAX_WRITE_REGISTERS, POINTS, point, raw_to_registers, table_size
@@ -160,15 +161,6 @@ def _counters_add_up(status, results, cells):
     assert results.done <= cells
 
 
-def _work_order(rt) -> list[int]:
-    """The cells of the last job in the order the sequencer went to them."""
-    seen = []
-    for cell, step, *_ in rt.last_job.timings:
-        if step == "to_cell" and cell not in seen:
-            seen.append(cell)
-    return seen
-
-
 def test_whole_job_over_modbus_tcp_with_the_host_client(served):
     rt, world = served.rt, served.world
     cells = frozenset({0, 12, 23, 49})
@@ -199,7 +191,7 @@ def test_whole_job_over_modbus_tcp_with_the_host_client(served):
         status, results = client.read_status(), client.read_cell_results()
         cycles = client.read_cell_cycles_s(range(50))
         plc = rt.status()
-    assert _work_order(rt) == order
+    assert work_order(rt) == order
     # the PLC's clock and times over the bus: the kept results belong to job 7
     assert status.last_job_id == 7 and status.plc_time_ms == round(plc.now_s * 1000)
     assert status.job_time_s == pytest.approx(plc.job_time_s, abs=0.001) and status.job_time_s > 0
