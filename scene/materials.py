@@ -69,12 +69,20 @@ class Substrate:
     peat_wet_bgr: tuple[float, float, float] = (33.0, 40.0, 50.0)
     perlite_bgr: tuple[float, float, float] = (206.0, 212.0, 214.0)
     vermiculite_bgr: tuple[float, float, float] = (92.0, 150.0, 196.0)
+    # weathered vermiculite and sand: pale tan to cream grains (SceneParams.grit_pale mixes them in)
+    grit_pale_bgr: tuple[float, float, float] = (150.0, 178.0, 196.0)
     moss_bgr: tuple[float, float, float] = (48.0, 74.0, 64.0)  # ExG ~ 35: greener than peat, far below a leaf
     algae_bgr: tuple[float, float, float] = (52.0, 108.0, 82.0)
+    dark_algae_bgr: tuple[float, float, float] = (30.0, 48.0, 36.0)  # a wet blackish-green film, ExG ~ 30
+    # moss sprouts and algae colonies: specks as green as a leaf (OpenCV HSV ranges), too small to be one
+    sprout_hsv: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = ((38.0, 62.0), (100.0, 200.0), (80.0, 170.0))
+    sprout_mm: tuple[float, float] = (0.3, 1.4)  # speck diameter: about the classical pipeline's 1 mm opening
     clump_mm: float = 3.5
     grain_mm: float = 0.45
     perlite_mm: float = 1.4
     vermiculite_mm: float = 1.4
+    speck_scale: tuple[float, float] = (0.75, 1.5)  # grade of the mix per tray: fine to coarse grains
+    peat_tone: tuple[float, float] = (0.85, 1.2)  # per-tray brightness of the peat
     perlite_cover: tuple[float, float] = (0.02, 0.09)  # share of the surface, per tray
     vermiculite_cover: tuple[float, float] = (0.02, 0.16)
 

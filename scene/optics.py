@@ -2,7 +2,7 @@
 
 Order follows the light: the tray (already lit by its own shading) casts a shadow on the belt and
 is projected by the homography; the lamp's falloff and the lens's vignetting multiply the scene,
-the optics blur it, the sensor adds shot and read noise (mostly in luminance, some in colour, as a
+stray light (haze) lifts its blacks, the optics blur it, the sensor adds shot and read noise (mostly in luminance, some in colour, as a
 demosaiced sensor does), and the JPEG codec has the last word.
 """
 
@@ -88,6 +88,9 @@ def _noise_table(sigma: float) -> np.ndarray:
 def expose(image: np.ndarray, view: View, params: SceneParams, rng: np.random.Generator) -> tuple[np.ndarray, bytes]:
     """Lighting, optics, sensor and codec on a BGR uint8 image: (BGR uint8 as decoded, JPEG bytes or b"")."""
     image = cv2.multiply(image, lighting(view, params), dtype=cv2.CV_8U)
+    if params.haze > 0:  # veiling glare: stray light lifts the blacks towards the scene's mean colour
+        mean = np.full_like(image, np.round(cv2.mean(image)[:3]).astype(np.uint8))
+        image = cv2.addWeighted(image, 1.0 - params.haze, mean, params.haze, 0.0)
     if params.blur_px > 0.15:
         image = cv2.GaussianBlur(image, (0, 0), params.blur_px)
     if params.noise_sigma > 0:

@@ -56,8 +56,13 @@ class SceneParams:
     exposure: float = 1.0
     white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)  # B, G, R gains
     substrate_moisture_pct: float = 55.0  # wetter peat is darker
+    peat_tone: float = 1.0  # the peat's brightness on top of moisture (0.5: near-black peat)
+    grit_grade: float = 1.0  # size of the perlite and vermiculite grains (factor: < 1 finer, > 1 coarser)
+    grit_cover: float = 1.0  # their share of the surface (factor)
+    grit_pale: float = 0.0  # the vermiculite's colour: 0 golden flakes .. 1 pale tan grains
     blur_px: float = 0.6  # Gaussian sigma of the optics in image px (0: sharp)
     noise_sigma: float = 2.0  # sensor noise, grey levels at mid-grey (0: none)
+    haze: float = 0.0  # veiling glare of flat, diffuse light: share of the picture pulled to its mean (0: none)
     jpeg_quality: int = 90  # 0: no compression
     frame: int = 0  # varies only the sensor noise between captures of the same scene
 
@@ -77,8 +82,13 @@ class SceneParams:
         _range("vignetting", self.vignetting, 0.0, 0.8)
         _range("exposure", self.exposure, 0.2, 3.0)
         _range("substrate_moisture_pct", self.substrate_moisture_pct, 0.0, 100.0)
+        _range("peat_tone", self.peat_tone, 0.3, 2.0)
+        _range("grit_grade", self.grit_grade, 0.2, 4.0)
+        _range("grit_cover", self.grit_cover, 0.0, 4.0)
+        _range("grit_pale", self.grit_pale, 0.0, 1.0)
         _range("blur_px", self.blur_px, 0.0, 20.0)
         _range("noise_sigma", self.noise_sigma, 0.0, 40.0)
+        _range("haze", self.haze, 0.0, 0.6)
         if isinstance(self.jpeg_quality, bool) or not isinstance(self.jpeg_quality, int) or not 0 <= self.jpeg_quality <= 100:
             raise SceneError(f"jpeg_quality must be an integer 0..100 (0: no compression), got {self.jpeg_quality!r}")
         if len(self.white_balance) != 3 or not all(_is_number(g) and 0.3 <= g <= 3.0 for g in self.white_balance):
@@ -108,7 +118,9 @@ def random_params(rng: np.random.Generator, **fixed) -> SceneParams:
     """A plausible photograph drawn at random (domain randomisation); keyword arguments are kept as given.
 
     Rotation and tilt stay within the 8 degrees the vision pipeline is specified for, the cut within 3%,
-    and the belt contrasts with the tray (CONTRASTING_BACKGROUNDS).
+    and the belt contrasts with the tray (CONTRASTING_BACKGROUNDS); two thirds of the draws are
+    hazy, low-contrast photographs (diffuse light, veiling glare), and the substrate ranges from the
+    standard mix to near-black peat with dense, fine, pale grit.
     """
     material = str(fixed.get("material", rng.choice(MATERIALS)))
     draw: dict = {
@@ -130,6 +142,11 @@ def random_params(rng: np.random.Generator, **fixed) -> SceneParams:
         "blur_px": float(rng.choice([0.0, rng.uniform(0.3, 1.0), rng.uniform(0.8, 2.0)])),
         "noise_sigma": float(rng.uniform(0.5, 6.0)),
         "jpeg_quality": int(rng.integers(60, 97)),
+        "haze": float(rng.choice([0.0, rng.uniform(0.0, 0.15), rng.uniform(0.1, 0.35)])),
+        "peat_tone": float(rng.uniform(0.5, 1.15)),
+        "grit_grade": float(rng.uniform(0.55, 1.2)),
+        "grit_cover": float(rng.uniform(0.7, 2.0)),
+        "grit_pale": float(rng.uniform(0.0, 1.0)),
     }
     draw.update(fixed)
     return SceneParams(**draw)

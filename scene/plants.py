@@ -116,12 +116,20 @@ def vary_shape(shape: LeafShape, rng: np.random.Generator) -> LeafShape:
     )
 
 
+def blend_shapes(first: LeafShape, last: LeafShape, t: float) -> LeafShape:
+    """A leaf shape `t` of the way from `first` to `last` (juvenile leaves turning into adult ones)."""
+    mix = {name: (1 - t) * getattr(first, name) + t * getattr(last, name) for name in
+           ("width", "widest_at", "bluntness", "petiole", "petiole_width", "notch", "serration")}
+    return LeafShape(**mix, teeth=round((1 - t) * first.teeth + t * last.teeth))
+
+
 def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
     species = SPECIES[truth.species]
     theta0 = math.radians(truth.rotation_deg)
     colour = PlantColour.draw(truth, rng)
     cotyledon_shape = vary_shape(LEAF_SHAPES[species.cotyledon], rng)
     leaf_shape = vary_shape(LEAF_SHAPES[species.true_leaf], rng)
+    juvenile_shape = vary_shape(LEAF_SHAPES[species.juvenile_leaf], rng) if species.juvenile_leaf else leaf_shape
     leaves: list[Leaf] = []
     cot_age = max(truth.stage_days - EMERGENCE_DAY, 0.5)
     cot_len = species.cotyledon_length * (1.0 - math.exp(-cot_age / COTYLEDON_GROWTH_DAYS))
@@ -147,7 +155,8 @@ def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
                 base=(0.0, 0.0),
                 angle=theta0 + math.pi / 2 + k * GOLDEN_ANGLE + rng.normal(0.0, 0.15),
                 length=(1.0 - math.exp(-age / LEAF_GROWTH_DAYS)) * rng.normal(1.0, 0.07),
-                shape=leaf_shape,
+                shape=blend_shapes(juvenile_shape, leaf_shape, k / species.juvenile_leaves)
+                if k < species.juvenile_leaves else leaf_shape,
                 foreshorten=float(rng.uniform(0.85, 1.0) if rosette else rng.uniform(0.6, 0.95) - 0.15 * youth),
                 bend=float(rng.normal(0.0, 0.08)),
                 hsv=colour.leaf(rng, age_rank=youth, cotyledon=False),

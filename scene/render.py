@@ -21,7 +21,17 @@ from scene.optics import background, expose, project
 from scene.params import SceneError, SceneParams
 from scene.plant_draw import CellSite, draw_label, draw_plant, realise
 from scene.plants import grow
-from scene.tray_body import BodyStyle, CellGrid, TrayLook, cell_window_px, paint_cavity, paint_moss, render_body, render_substrate
+from scene.tray_body import (
+    BodyStyle,
+    CellGrid,
+    SubstrateMix,
+    TrayLook,
+    cell_window_px,
+    paint_cavity,
+    paint_moss,
+    render_body,
+    render_substrate,
+)
 from scene.truth import CellTruth
 
 _TRAY, _CELL, _PLANT, _BELT, _SENSOR, _LABEL = 1, 2, 3, 4, 5, 6
@@ -125,7 +135,8 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
     scale = view.px_per_mm
     grid = _grid_of(spec, params)
     tray_rng = np.random.default_rng([seed, _TRAY])
-    look = TrayLook.draw(material, params.substrate_moisture_pct, tray_rng)
+    mix = SubstrateMix(params.substrate_moisture_pct, params.peat_tone, params.grit_grade, params.grit_cover, params.grit_pale)
+    look = TrayLook.draw(material, mix, tray_rng)
     canvas, alpha = render_body(BodyStyle(grid, material, look, scale, params.light_dir_deg), view.canvas_size, tray_rng)
 
     for index, cell in enumerate(truth):
@@ -134,7 +145,7 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
         if not cell.plug or cell.fallen:
             paint_cavity(canvas, grid, look, row0, col0, scale, cell_rng)
         elif cell.moss > 0:
-            paint_moss(canvas, grid, row0, col0, cell.moss, scale, cell_rng)
+            paint_moss(canvas, grid, row0, col0, cell.moss, scale, cell_rng, cell.sprouts)
 
     count = spec.cell_count
     own = np.zeros(count, np.int64)

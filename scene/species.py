@@ -38,6 +38,7 @@ LEAF_SHAPES: dict[str, LeafShape] = {
     "ovate": LeafShape(width=0.30, widest_at=0.4, bluntness=1.3, petiole=0.12),
     "obovate": LeafShape(width=0.36, widest_at=0.65, bluntness=0.9, petiole=0.10),
     "spatulate": LeafShape(width=0.18, widest_at=0.6, bluntness=1.1, petiole=0.40, petiole_width=0.022),
+    "juvenile": LeafShape(width=0.32, widest_at=0.62, bluntness=0.85, petiole=0.25, petiole_width=0.03),
     "heart": LeafShape(width=0.50, widest_at=0.55, bluntness=0.7, petiole=0.12, notch=0.12),
     "lobed": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.14, serration=0.35, teeth=5),
     "serrate": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.10, serration=0.12, teeth=9),
@@ -59,13 +60,17 @@ class Species:
     max_true_leaves: int
     cotyledon_length: float = 0.30  # at the cotyledon stage, relative to the later plant's leaf length
     stem_visible: float = 0.3  # how much hypocotyl shows from above on a tilted plant (0..1)
+    juvenile_leaf: str | None = None  # the first true leaves' shape (rosettes: round, short-stalked) ...
+    juvenile_leaves: int = 0  # ... blending into `true_leaf` over this many leaves
 
 
 SPECIES: dict[str, Species] = {
     "pepper": Species("upright", "lanceolate", "ovate", (54, 64), (130, 200), (95, 165), 12.0, 4.0, 5, 0.40),
     "tomato": Species("upright", "lanceolate", "lobed", (50, 60), (120, 190), (95, 160), 10.0, 3.5, 5),
-    "lettuce": Species("rosette", "oval", "obovate", (38, 50), (120, 190), (150, 220), 10.0, 3.0, 8, 0.28),
-    "arabidopsis": Species("rosette", "round", "spatulate", (44, 54), (110, 180), (160, 225), 9.0, 2.5, 12, 0.22),
+    "lettuce": Species("rosette", "oval", "obovate", (38, 50), (120, 190), (150, 220), 10.0, 3.0, 8, 0.28,
+                       juvenile_leaf="juvenile", juvenile_leaves=2),
+    "arabidopsis": Species("rosette", "round", "spatulate", (44, 54), (110, 180), (160, 225), 9.0, 2.5, 12, 0.22,
+                           juvenile_leaf="juvenile", juvenile_leaves=2),
     "cabbage": Species("upright", "heart", "serrate", (58, 70), (110, 170), (110, 175), 10.0, 4.0, 5),
     "cucumber": Species("upright", "oval", "heart", (48, 58), (120, 190), (110, 180), 9.0, 4.5, 4),
 }

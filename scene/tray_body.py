@@ -93,6 +93,18 @@ def pixel_axes_mm(x0_px: int, y0_px: int, width: int, height: int, px_per_mm: fl
 
 
 @dataclass(frozen=True)
+class SubstrateMix:
+    """The photograph's substrate (SceneParams): moisture and, as factors on the per-tray draws, the peat's
+    tone and the grit's grade, cover and colour (1, 1, 1, 0: the standard mix)."""
+
+    moisture_pct: float = 55.0
+    peat_tone: float = 1.0
+    grit_grade: float = 1.0
+    grit_cover: float = 1.0
+    grit_pale: float = 0.0
+
+
+@dataclass(frozen=True)
 class TrayLook:
     """Per-tray draws: the same tray model varies in colour and sheen from tray to tray."""
 
@@ -102,22 +114,25 @@ class TrayLook:
     perlite_cover: float
     vermiculite_cover: float
     speck_scale: float  # grade of the mix: fine to coarse perlite and vermiculite
+    grit_bgr: np.ndarray  # this mix's vermiculite: golden flakes to pale tan grains
 
     @classmethod
-    def draw(cls, material: Material, moisture_pct: float, rng: np.random.Generator) -> TrayLook:
+    def draw(cls, material: Material, mix: SubstrateMix, rng: np.random.Generator) -> TrayLook:
         # mostly brightness, a little tint: white foam stays white, black plastic stays grey
+        s = SUBSTRATE
         jitter = (1.0 + rng.normal(0.0, material.colour_jitter)) * (1.0 + rng.normal(0.0, 0.015, 3))
         tint = rng.uniform(0.9, 1.1)
-        wet = float(np.clip((moisture_pct - 30.0) / 50.0, 0.0, 1.0))
-        peat = (1 - wet) * np.array(SUBSTRATE.peat_dry_bgr) + wet * np.array(SUBSTRATE.peat_wet_bgr)
-        peat = peat * rng.uniform(0.85, 1.2) * np.array([1.0, 1.0, tint])
+        wet = float(np.clip((mix.moisture_pct - 30.0) / 50.0, 0.0, 1.0))
+        peat = (1 - wet) * np.array(s.peat_dry_bgr) + wet * np.array(s.peat_wet_bgr)
+        peat = peat * (rng.uniform(*s.peat_tone) * mix.peat_tone) * np.array([1.0, 1.0, tint])
         return cls(
             top_bgr=np.array(material.top_bgr) * jitter,
             sheen=float(rng.uniform(*material.sheen)),
             peat_bgr=peat,
-            perlite_cover=float(rng.uniform(*SUBSTRATE.perlite_cover)),
-            vermiculite_cover=float(rng.uniform(*SUBSTRATE.vermiculite_cover)),
-            speck_scale=float(rng.uniform(0.75, 1.5)),
+            perlite_cover=float(min(0.45, rng.uniform(*s.perlite_cover) * mix.grit_cover)),
+            vermiculite_cover=float(min(0.45, rng.uniform(*s.vermiculite_cover) * mix.grit_cover)),
+            speck_scale=float(rng.uniform(*s.speck_scale) * mix.grit_grade),
+            grit_bgr=(1 - mix.grit_pale) * np.array(s.vermiculite_bgr) + mix.grit_pale * np.array(s.grit_pale_bgr),
         )
 
     @property
@@ -134,6 +149,8 @@ def _coverage(d: np.ndarray, offset_mm: float, px_per_mm: float) -> np.ndarray:
 
 
 STRIP_ROWS = 48  # rows per pass: the temporaries of a strip stay in the CPU's cache
+SHIFT_BITS = 4  # sub-pixel bits of cv2 drawing
+SHIFT = 1 << SHIFT_BITS
 
 
 @dataclass(frozen=True)
@@ -285,7 +302,7 @@ def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.
     for c in range(3):  # colour = weights x colours, one channel at a time
         acc = cv2.scaleAdd(w_material, float(look.top_bgr[c]), neutral, dst=occlusion if c == 0 else None)
         cv2.scaleAdd(w_peat, float(look.peat_bgr[c]), acc, dst=acc)
-        cv2.scaleAdd(w_verm, float(s.vermiculite_bgr[c]), acc, dst=acc)
+        cv2.scaleAdd(w_verm, float(look.grit_bgr[c]), acc, dst=acc)
         channels.append(cv2.convertScaleAbs(acc))
     return cv2.merge(channels)
 
@@ -338,7 +355,7 @@ def render_substrate(look: TrayLook, width: int, height: int, px_per_mm: float, 
     specks = fractal_noise(
         rng, width, height, 1.6 * s.perlite_mm * look.speck_scale * px_per_mm, octaves=2, persistence=0.7, channels=2
     )
-    for channel, cover, colour in ((0, look.perlite_cover, s.perlite_bgr), (1, look.vermiculite_cover, s.vermiculite_bgr)):
+    for channel, cover, colour in ((0, look.perlite_cover, s.perlite_bgr), (1, look.vermiculite_cover, look.grit_bgr)):
         amount = ramp(specks[..., channel], _quantile(cover), _quantile(cover) + 0.45)
         image += (np.asarray(colour, np.float32) - image) * amount[..., None]
     return image
@@ -388,20 +405,61 @@ def paint_moss(
     coverage: float,
     px_per_mm: float,
     rng: np.random.Generator,
+    sprouts_per_mm2: float = 0.0,
 ) -> None:
     """Moss and algae on the substrate, in patches: a fine-grained dull green film, or a scatter of
-    tiny algae dots (too small to survive the classical pipeline's opening), or both."""
+    tiny algae dots (too small to survive the classical pipeline's opening), or both. With sprouts, an
+    algal growth instead: a dark wet film, thin or thick, and bright green specks (moss sprouts, algae
+    colonies) as green as a leaf but each too small to be one: what a tiny seedling has to be told
+    apart from."""
     window, d, width, height = _cell_field(grid, row0, col0, px_per_mm, canvas.shape)
     inside = np.clip(0.5 - (d + grid.inner_mm) * px_per_mm, 0.0, 1.0)
     patches = fractal_noise(rng, width, height, 4.0 * px_per_mm, octaves=3)
     threshold = NormalDist().inv_cdf(1.0 - coverage)
     amount = smoothstep(threshold - 0.3, threshold + 0.3, patches) * inside
     fine = smooth_noise(rng, width, height, 0.3 * px_per_mm)
+    if sprouts_per_mm2 > 0:
+        moss = np.asarray(SUBSTRATE.dark_algae_bgr, np.float32) * (0.8 + 0.18 * fine)[..., None]
+        weight = amount * float(rng.uniform(0.15, 0.85))
+        colour, cover = _sprouts(amount, sprouts_per_mm2, px_per_mm, rng)
+        moss += (colour - moss) * cover[..., None]
+        np.maximum(weight, cover, out=weight)
+        blend_into(canvas, window, moss, weight)
+        return
     film, dots = ((0.9, 0.0), (0.45, 1.0), (0.7, 1.0))[int(rng.integers(0, 3))]
     moss = np.asarray(SUBSTRATE.moss_bgr, np.float32) * (0.8 + 0.18 * fine)[..., None]
     speckle = smoothstep(1.6, 2.0, smooth_noise(rng, width, height, 0.45 * px_per_mm)) * dots
     moss += (np.asarray(SUBSTRATE.algae_bgr, np.float32) - moss) * speckle[..., None]
     blend_into(canvas, window, moss, amount * np.maximum(film, speckle))
+
+
+def _sprouts(
+    amount: np.ndarray, per_mm2: float, px_per_mm: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bright green specks over the patches: (BGR float32 colour, coverage 0..1). One candidate per cell of
+    a jittered grid, kept where the patch is, so specks seldom run together into something leaf-sized."""
+    height, width = amount.shape
+    s = SUBSTRATE
+    spacing = px_per_mm / math.sqrt(per_mm2)
+    nx, ny = int(math.ceil(width / spacing)), int(math.ceil(height / spacing))
+    gx, gy = np.meshgrid(np.arange(nx), np.arange(ny))
+    xs = ((gx + rng.uniform(0.25, 0.75, gx.shape)) * spacing).ravel()
+    ys = ((gy + rng.uniform(0.25, 0.75, gy.shape)) * spacing).ravel()
+    inside = (xs < width) & (ys < height)
+    xs, ys = xs[inside], ys[inside]
+    keep = rng.uniform(size=len(xs)) < amount[ys.astype(int), xs.astype(int)]
+    xs, ys = xs[keep], ys[keep]
+    hue, sat, val = (float(rng.uniform(*band)) for band in s.sprout_hsv)
+    colour = np.zeros((height, width, 3), np.uint8)
+    cover = np.zeros((height, width), np.uint8)
+    for x, y in zip(xs, ys, strict=True):
+        radius = float(rng.uniform(*s.sprout_mm)) * px_per_mm / 2
+        centre = (int(round(x * SHIFT)), int(round(y * SHIFT)))
+        hsv = np.uint8([[[np.clip(hue + rng.normal(0, 3), 0, 179), sat, np.clip(val * rng.normal(1, 0.12), 0, 255)]]])
+        bgr = tuple(int(v) for v in cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0])
+        cv2.circle(colour, centre, int(round((radius + 1.0) * SHIFT)), bgr, -1, cv2.LINE_8, SHIFT_BITS)
+        cv2.circle(cover, centre, max(1, int(round(radius * SHIFT))), 255, -1, cv2.LINE_AA, SHIFT_BITS)
+    return colour.astype(np.float32), cover.astype(np.float32) * np.float32(1.0 / 255.0)
 
 
 def blend_into(canvas: np.ndarray, window: tuple[slice, slice], colour: np.ndarray, amount: np.ndarray) -> None:

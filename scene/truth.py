@@ -23,6 +23,9 @@ CLASSES = ("empty", "weak", "healthy")
 WEAK_AREA_FRACTION = (0.003, 0.02)
 HEALTHY_AREA_FRACTION = (0.04, 0.30)
 WEAK_MAX_AREA_FRACTION = WEAK_AREA_FRACTION[1]
+# a late germinator's age: from cotyledons just open to its first true leaves
+LATE_WEAK_DAYS = (5.0, 15.0)
+SPROUTS_PER_MM2 = (0.02, 0.15)  # density of leaf-green specks in an algal growth (log-uniform)
 HEALTHY_MIN_AREA_FRACTION = HEALTHY_AREA_FRACTION[0]
 
 
@@ -49,6 +52,7 @@ class CellTruth:
     true_leaves: int | None = None  # None: from the species and stage
     cross_dir_deg: float | None = None  # a leaf reaching into the neighbour that way
     moss: float = 0.0  # share of the substrate covered by moss or algae (0..1)
+    sprouts: float = 0.0  # algal growth in the moss patches: dark film with leaf-green specks, per mm^2 (0: plain moss)
     fallen: bool = False
     plug: bool = True
     label: bool = False  # a white plant label stuck in the cell (a distractor: not a leaf)
@@ -65,6 +69,7 @@ class CellTruth:
             ("tilt_deg", 0.0, 80.0),
             ("pale", 0.0, 1.0),
             ("moss", 0.0, 1.0),
+            ("sprouts", 0.0, 5.0),
             ("hue_shift", -30.0, 30.0),
             ("rotation_deg", -720.0, 720.0),
             ("tilt_dir_deg", -720.0, 720.0),
@@ -91,8 +96,10 @@ class CellTruth:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def empty(cls, *, moss: float = 0.0, plug: bool = True, species: str = "pepper", label: bool = False) -> CellTruth:
-        return cls(cls="empty", stage_days=0.0, size_frac=0.0, moss=moss, plug=plug, species=species, label=label)
+    def empty(
+        cls, *, moss: float = 0.0, plug: bool = True, species: str = "pepper", label: bool = False, sprouts: float = 0.0
+    ) -> CellTruth:
+        return cls(cls="empty", stage_days=0.0, size_frac=0.0, moss=moss, plug=plug, species=species, label=label, sprouts=sprouts)
 
 
 def true_leaf_count(truth: CellTruth) -> int:
@@ -125,6 +132,9 @@ def random_truth(
     label_rate: float = 0.01,
     species: str | None = None,
     weak_size_frac: tuple[float, float] = WEAK_AREA_FRACTION,
+    late_weak_share: float = 0.0,
+    weak_offcentre_reach: float = 0.2,
+    sprout_rate: float = 0.0,
 ) -> list[CellTruth]:
     """A tray as a nursery sows it: one crop and age, about `unqualified_fraction` of the cells empty or weak.
 
@@ -133,7 +143,12 @@ def random_truth(
     (small, pale, often a single cotyledon, or a fallen plug at `fallen_rate`) and the rest are empty.
     `crossing_rate` of the healthy seedlings that have true leaves reach into a neighbour cell.
     `weak_size_frac` is the range weak seedlings' areas are drawn from (log-uniform), e.g. lower to
-    include the tiniest (the real photographs have one at 0.2%).
+    include the tiniest (the real photographs have one at 0.2%). `late_weak_share` of the weak
+    seedlings germinated late: a tiny compact rosette of cotyledons and first leaves (LATE_WEAK_DAYS
+    old), not a shrunken copy of its neighbours. Off-centre weak seedlings lie up to
+    `weak_offcentre_reach` pitch out (0.3: by the wall, a seed that rolled to the side; healthy ones
+    0.2). `sprout_rate` of the mossy cells carry an algal growth instead of plain moss (a dark film
+    with leaf-green sprouts, `CellTruth.sprouts`). The defaults (0, 0.2, 0) draw the standard trays.
     """
     for name, value in (
         ("unqualified_fraction", unqualified_fraction),
@@ -144,12 +159,16 @@ def random_truth(
         ("offcentre_rate", offcentre_rate),
         ("tilt_rate", tilt_rate),
         ("label_rate", label_rate),
+        ("late_weak_share", late_weak_share),
+        ("sprout_rate", sprout_rate),
     ):
         if not _is_number(value) or not 0.0 <= value <= 1.0:
             raise SceneError(f"{name} must be a fraction 0..1, got {value!r}")
     weak_low, weak_high = weak_size_frac
     if not (_is_number(weak_low) and _is_number(weak_high) and 0 < weak_low <= weak_high <= HEALTHY_AREA_FRACTION[0]):
         raise SceneError(f"weak_size_frac must be 0 < low <= high <= {HEALTHY_AREA_FRACTION[0]}, got {weak_size_frac!r}")
+    if not _is_number(weak_offcentre_reach) or not 0.08 <= weak_offcentre_reach <= 0.4:
+        raise SceneError(f"weak_offcentre_reach must be a share of the pitch in 0.08..0.4, got {weak_offcentre_reach!r}")
     if species is None:
         species = str(rng.choice(sorted(SPECIES)))
     elif species not in SPECIES:
@@ -182,20 +201,26 @@ def random_truth(
             hue_shift=float(np.clip(tray_hue + rng.normal(0.0, 2.0), -30, 30)),
             moss=float(rng.uniform(0.1, 0.6)) if rng.uniform() < moss_rate else 0.0,
             plant_seed=int(rng.integers(0, 2**31 - 1)),
-            offset_mm=_offset(rng, pitch, offcentre_rate),
+            offset_mm=_offset(rng, pitch, offcentre_rate, weak_offcentre_reach if index in unqualified else 0.2),
             label=bool(rng.uniform() < label_rate),
         )
+        if common["moss"] and sprout_rate > 0 and rng.uniform() < sprout_rate:
+            common["sprouts"] = float(np.exp(rng.uniform(np.log(SPROUTS_PER_MM2[0]), np.log(SPROUTS_PER_MM2[1]))))
         if rng.uniform() < tilt_rate:
             common.update(tilt_deg=float(rng.uniform(8.0, 35.0)), tilt_dir_deg=float(rng.uniform(0.0, 360.0)))
         if index in unqualified:
             if rng.uniform() >= weak_share:
-                cells.append(CellTruth.empty(moss=common["moss"], species=species, label=common["label"]))
+                cells.append(CellTruth.empty(moss=common["moss"], species=species, label=common["label"],
+                                             sprouts=common.get("sprouts", 0.0)))
                 continue
             fallen = rng.uniform() < fallen_rate
+            stage = days - float(rng.uniform(0.0, 8.0))
+            if late_weak_share > 0 and rng.uniform() < late_weak_share:
+                stage = min(days, float(rng.uniform(*LATE_WEAK_DAYS)))
             cells.append(
                 CellTruth(
                     cls="weak",
-                    stage_days=max(1.0, days - float(rng.uniform(0.0, 8.0))),
+                    stage_days=max(1.0, stage),
                     size_frac=float(np.exp(rng.uniform(np.log(weak_low), np.log(weak_high)))),
                     pale=float(rng.uniform(0.3, 1.0)) if rng.uniform() < 0.6 else float(rng.uniform(0.0, 0.3)),
                     single_cotyledon=bool(rng.uniform() < 0.3),
@@ -223,9 +248,10 @@ def random_truth(
     return cells
 
 
-def _offset(rng: np.random.Generator, pitch_mm: float, offcentre_rate: float) -> tuple[float, float]:
+def _offset(rng: np.random.Generator, pitch_mm: float, offcentre_rate: float, reach: float = 0.2) -> tuple[float, float]:
+    """Stem base from the cell centre: mostly near it, `offcentre_rate` of the seedlings 0.08..reach pitch out."""
     if rng.uniform() < offcentre_rate:
-        radius = rng.uniform(0.08, 0.2) * pitch_mm
+        radius = rng.uniform(0.08, reach) * pitch_mm
     else:
         radius = abs(rng.normal(0.0, 0.03)) * pitch_mm
     angle = rng.uniform(0.0, 2 * math.pi)

@@ -10,6 +10,8 @@ import pytest
 from core.tray import PRESETS, parse_tray_spec
 from scene import (
     HEALTHY_AREA_FRACTION,
+    LATE_WEAK_DAYS,
+    SPROUTS_PER_MM2,
     WEAK_AREA_FRACTION,
     CellTruth,
     SceneError,
@@ -142,6 +144,10 @@ def test_bad_input_is_refused_with_the_field_named():
         SceneParams(rotation_deg=float("nan"))
     with pytest.raises(SceneError, match="jpeg_quality"):
         SceneParams(jpeg_quality=101)
+    with pytest.raises(SceneError, match="haze"):
+        SceneParams(haze=0.9)
+    with pytest.raises(SceneError, match="sprouts"):
+        CellTruth.empty(moss=0.5, sprouts=-1.0)
     with pytest.raises(SceneError, match="cell class"):
         CellTruth(cls="dead")
     with pytest.raises(SceneError, match="size_frac"):
@@ -196,3 +202,57 @@ def test_random_params_stay_in_the_specified_envelope_and_keep_what_is_fixed():
     assert not any(p.material == "black_plastic" and p.background == "belt_black" for p in draws)
     fixed = random_params(rng, material="white_foam", tray_px=777.0, jpeg_quality=0)
     assert (fixed.material, fixed.tray_px, fixed.jpeg_quality) == ("white_foam", 777.0, 0)
+
+
+def test_truth_options_draw_late_germinators_seedlings_by_the_wall_and_algal_growths():
+    spec = parse_tray_spec("72")
+    pitch = min(spec.pitch_x_mm, spec.pitch_y_mm)
+    options = dict(unqualified_fraction=0.5, stage_days=(28.0, 30.0), offcentre_rate=1.0, moss_rate=1.0)
+    rng = np.random.default_rng(12)
+    cells = [c for _ in range(4) for c in random_truth(spec, rng, late_weak_share=1.0, weak_offcentre_reach=0.3,
+                                                        sprout_rate=1.0, **options)]
+    weak = [c for c in cells if c.cls == "weak"]
+    assert len(weak) > 20 and all(LATE_WEAK_DAYS[0] <= c.stage_days <= LATE_WEAK_DAYS[1] for c in weak)
+    weak_reach = [np.hypot(*c.offset_mm) / pitch for c in weak]
+    healthy_reach = [np.hypot(*c.offset_mm) / pitch for c in cells if c.cls == "healthy"]
+    assert 0.25 < max(weak_reach) <= 0.3 + 1e-9 and max(healthy_reach) <= 0.2 + 1e-9
+    assert all(SPROUTS_PER_MM2[0] <= c.sprouts <= SPROUTS_PER_MM2[1] for c in cells)
+    # the defaults draw the standard trays: plain moss, weak seedlings up to 8 days behind the tray
+    standard = random_truth(spec, np.random.default_rng(12), **options)
+    assert all(c.sprouts == 0 for c in standard)
+    assert all(c.stage_days > 16 for c in standard if c.cls == "weak")
+
+
+def _substrate_px(params: SceneParams) -> np.ndarray:
+    """BGR pixels of the middle half of every cell of an empty 21-cell tray, in the true top view."""
+    spec = parse_tray_spec("21")
+    scene = render_tray(spec, [CellTruth.empty() for _ in range(spec.cell_count)], params, seed=3)
+    top = scene.rectified()
+    pieces = []
+    for index in range(spec.cell_count):
+        x0, y0, x1, y1 = scene.cell_box_px(index)
+        qx, qy = (x1 - x0) // 4, (y1 - y0) // 4
+        pieces.append(top[y0 + qy : y1 - qy, x0 + qx : x1 - qx].reshape(-1, 3))
+    return np.concatenate(pieces).astype(float)
+
+
+def test_substrate_mix_and_haze_change_the_photograph_as_named():
+    base = SceneParams.clean(tray_px=500.0)
+    plain = _substrate_px(base)
+    dark = _substrate_px(base.replace(peat_tone=0.5))
+    assert np.median(dark.mean(axis=1)) < 0.65 * np.median(plain.mean(axis=1))
+    grit = _substrate_px(base.replace(grit_cover=3.0))
+    assert np.mean(grit.mean(axis=1) > 120) > 2 * np.mean(plain.mean(axis=1) > 120)
+    pale = _substrate_px(base.replace(grit_cover=3.0, grit_pale=1.0))
+
+    def orange(px):  # share of golden grains: red far above blue
+        return np.mean(px[:, 2] - px[:, 0] > 70)
+
+    assert orange(pale) < 0.3 * orange(grit)
+    spec = parse_tray_spec("21")
+    truth = random_truth(spec, np.random.default_rng(3))
+    clear = render_tray(spec, truth, base, seed=3).image.astype(float)
+    hazy = render_tray(spec, truth, base.replace(haze=0.4), seed=3).image.astype(float)
+    # each channel pulled 40 % of the way to its mean: contrast down, colour kept
+    assert hazy.std(axis=(0, 1)) == pytest.approx(0.6 * clear.std(axis=(0, 1)), rel=0.02)
+    assert hazy.mean(axis=(0, 1)) == pytest.approx(clear.mean(axis=(0, 1)), abs=1.0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from core.tray import parse_tray_spec
-from scene import CellTruth, SceneParams, random_truth, render_tray
+from scene import SPROUTS_PER_MM2, CellTruth, SceneParams, random_truth, render_tray
 from scene.camera import apply_homography
 
 
@@ -106,3 +106,27 @@ def test_the_photograph_warped_back_by_the_truth_puts_every_leaf_in_its_box():
         x0, y0, x1, y1 = scene.cell_box_px(index)
         measured, expected = mask[y0:y1, x0:x1].sum(), scene.green_in_box_px[index]
         assert measured == pytest.approx(expected, rel=0.15 + 2.5 / np.sqrt(max(expected, 1)), abs=12), f"cell {index}"
+
+
+def test_algal_growth_shows_leaf_green_specks_each_too_small_for_a_leaf():
+    """The speckle a tiny seedling is told apart from: many specks as green as a leaf, none the size of one."""
+    spec = parse_tray_spec("21")
+    truth = [CellTruth.empty() for _ in range(spec.cell_count)]
+    algae, moss = spec.index(2, 3), spec.index(2, 5)
+    truth[algae] = CellTruth.empty(moss=0.6, sprouts=SPROUTS_PER_MM2[1])
+    truth[moss] = CellTruth.empty(moss=0.6)
+    scene = render_tray(spec, truth, SceneParams.clean(tray_px=1400.0), seed=2)
+    top = scene.rectified()
+    b, g, r = (top[..., i].astype(int) for i in range(3))
+    leaf_green = ((2 * g - r - b) > 110).astype(np.uint8)
+
+    def specks_mm2(index):
+        x0, y0, x1, y1 = scene.cell_box_px(index)
+        count, _, stats, _ = cv2.connectedComponentsWithStats(leaf_green[y0:y1, x0:x1], connectivity=8)
+        return stats[1:, cv2.CC_STAT_AREA] / scene.px_per_mm**2
+
+    specks = specks_mm2(algae)
+    box_mm2 = spec.pitch_x_mm * spec.pitch_y_mm
+    # each speck (its anti-aliased rim included) smaller than the smallest weak seedling (0.15 % of the box)
+    assert len(specks) >= 30 and np.median(specks) < 2.0 and specks.max() < 0.0015 * box_mm2
+    assert len(specks_mm2(moss)) == 0  # plain moss: a dull film and dots, nowhere as green as a leaf

@@ -100,6 +100,13 @@ class SceneRecipe:
     crossing_rate: tuple[float, float] = (0.05, 0.35)
     label_rate: tuple[float, float] = (0.0, 0.08)  # white plant labels stuck in cells: distractors
     weak_size_frac: tuple[float, float] = (0.0015, 0.02)  # down to the tiniest weak seedlings of the real photos
+    # moss and algae in this share of the cells (under weak seedlings too), of which sprout_rate are algal
+    # growths: a dark film with leaf-green specks, the speckle the tiniest seedlings must be told apart from
+    moss_rate: tuple[float, float] = (0.05, 0.6)
+    sprout_rate: tuple[float, float] = (0.3, 0.9)
+    late_weak_share: tuple[float, float] = (0.2, 0.7)  # weak seedlings that germinated late: tiny compact rosettes
+    offcentre_rate: tuple[float, float] = (0.15, 0.4)  # seedlings away from the cell centre ...
+    weak_offcentre_reach: tuple[float, float] = (0.3, 0.3)  # ... weak ones as far as the wall (pitch)
 
     def tray(self, index: int, seed: int) -> dict:
         """The i-th tray: presets in turn, materials in turn per round of presets, the rest drawn from the seed."""
@@ -121,6 +128,11 @@ class SceneRecipe:
             "unqualified_fraction": float(rng.uniform(*self.unqualified_fraction)),
             "crossing_rate": float(rng.uniform(*self.crossing_rate)),
             "label_rate": float(rng.uniform(*self.label_rate)),
+            "moss_rate": float(rng.uniform(*self.moss_rate)),
+            "sprout_rate": float(rng.uniform(*self.sprout_rate)),
+            "late_weak_share": float(rng.uniform(*self.late_weak_share)),
+            "offcentre_rate": float(rng.uniform(*self.offcentre_rate)),
+            "weak_offcentre_reach": float(rng.uniform(*self.weak_offcentre_reach)),
             "rng": rng,
         }
 
@@ -132,8 +144,9 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
 
     plan = recipe.tray(index, seed)
     spec, rng = plan["spec"], plan["rng"]
-    truth = random_truth(spec, rng, unqualified_fraction=plan["unqualified_fraction"], stage_days=plan["stage_days"],
-                         crossing_rate=plan["crossing_rate"], label_rate=plan["label_rate"], weak_size_frac=recipe.weak_size_frac)
+    drawn = ("unqualified_fraction", "stage_days", "crossing_rate", "label_rate", "moss_rate", "sprout_rate", "late_weak_share",
+             "offcentre_rate", "weak_offcentre_reach")
+    truth = random_truth(spec, rng, weak_size_frac=recipe.weak_size_frac, **{key: plan[key] for key in drawn})
     params = random_params(rng, material=plan["material"], tray_px=plan["tray_px"])
     render_seed = int(rng.integers(2**31))
     scene = render_tray(spec, truth, params, seed=render_seed)
