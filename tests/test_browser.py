@@ -2,8 +2,9 @@
 the emulator as its own process and the host, started by the demo's own code, with the dashboard in front.
 
 One line and one browser for the module; the tests run in order like an operator's shift: log in, home,
-start, watch the head move and the statistics grow, have a bad parameter refused, lose and regain the link,
-press the e-stop. Screenshots go to artifacts/ (git-ignored) as test artifacts.
+start, watch the head move and the statistics grow, have a bad parameter refused, read every page on a tablet
+and a phone, lose and regain the link, and a viewer (read-only login) presses the e-stop. Screenshots go to
+artifacts/ (git-ignored) as test artifacts.
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 TOKEN = "test-pqrs-tuvw-xyz2"
+VIEWER = "only-watching-here"
 SPEED = 4.0
+TABLET, PHONE = {"width": 1024, "height": 768}, {"width": 390, "height": 844}
+TABS = ("control", "machine", "parameters", "images", "statistics", "alarms")
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +43,11 @@ def line(tmp_path_factory):
     config = line_config(plc={"speed_factor": SPEED, "seed": 3}, tray={"spec": "32"})
     demo = Demo(config, tmp_path_factory.mktemp("demo"), trays=0, speed=SPEED, seed=3, headless=True, quiet=True)
     demo.start()
+    from werkzeug.security import generate_password_hash
+
     secret = os.urandom(32)
-    server = DashboardServer(demo.service, config, port=0, passwords=Passwords({}, token=TOKEN), secret_key=secret,
+    demo.passwords = Passwords({"viewer": generate_password_hash(VIEWER, method="scrypt")}, token=TOKEN)
+    server = DashboardServer(demo.service, config, port=0, passwords=demo.passwords, secret_key=secret,
                              announce=lambda line: None).start()
     demo.secret, demo.server, demo.config = secret, server, config
     yield demo
@@ -61,6 +68,7 @@ def page(line):
         errors = []
         page.on("pageerror", lambda exc: errors.append(str(exc)))
         page.errors = errors
+        page.browser_ = browser
         yield page
         browser.close()
     assert not errors, errors
@@ -113,10 +121,12 @@ def test_the_head_moves_and_the_statistics_grow(page, line):
     page.wait_for_function("document.querySelectorAll('#machine-svg .c-ok').length > 0", timeout=60_000)
     shot(page, "machine-working")
     page.click('[data-tab="statistics"]')
-    page.wait_for_function("Number(document.querySelector('[data-total=\"Trays\"]')?.textContent) >= 1 && "
-                           "document.querySelector('[data-total=\"Replanted\"]').textContent !== '0'", timeout=120_000)
+    page.wait_for_function("Number(document.querySelector('[data-total=\"trays_done\"]')?.textContent) >= 1 && "
+                           "document.querySelector('[data-total=\"replanted\"]').textContent !== '0'", timeout=120_000)
     trays = line.service.statistics()["totals"]
-    assert page.inner_text('[data-total="Replanted"]') == str(trays["replanted"]) or trays["replanted"] > 0
+    assert page.inner_text('[data-total="replanted"]') == str(trays["replanted"]) or trays["replanted"] > 0
+    done = page.locator("#tray-table tr", has_text="done").first
+    assert done.locator("input").count() == 1  # the survival count is entered for a finished tray
     assert page.locator("#plot-quality circle").count() >= 1
     shot(page, "statistics")
 
@@ -136,8 +146,28 @@ def test_a_bad_parameter_is_refused_with_the_servers_message(page, line):
     page.click("#param-revert")
 
 
+def test_every_page_reads_on_a_tablet_and_a_phone(page, line):
+    """Nothing wider than the screen, the e-stop in sight on every page, every visible button big enough to touch."""
+    try:
+        for size in (TABLET, PHONE):
+            page.set_viewport_size(size)
+            for tab in TABS:
+                page.click(f'[data-tab="{tab}"]')
+                page.wait_for_timeout(150)
+                width = page.evaluate("document.documentElement.scrollWidth")
+                assert width <= size["width"], f"{tab} is {width} px wide on a {size['width']} px screen"
+                box = page.locator("#estop").bounding_box()
+                assert box and box["y"] >= 0 and box["x"] + box["width"] <= size["width"] and box["height"] >= 56, (tab, box)
+                small = page.evaluate("""[...document.querySelectorAll('main button, nav a, header button')]
+                    .filter((b) => b.offsetParent !== null).map((b) => [b.textContent.trim(), b.getBoundingClientRect().height])
+                    .filter(([, h]) => h < 44)""")
+                assert not small, f"{tab}: buttons under 44 px high: {small}"
+            shot(page, f"statistics-{size['width']}")
+    finally:
+        page.set_viewport_size({"width": 1280, "height": 900})
+
+
 def test_the_page_says_offline_and_reconnects_by_itself(page, line):
-    from web.passwords import Passwords
     from web.server import DashboardServer
 
     page.click('[data-tab="control"]')
@@ -146,17 +176,31 @@ def test_the_page_says_offline_and_reconnects_by_itself(page, line):
     page.wait_for_selector("#offline", state="visible", timeout=15_000)
     assert page.get_attribute("#link-browser", "data-ok") == "false"
     shot(page, "offline")
-    line.server = DashboardServer(line.service, line.config, port=port, passwords=Passwords({}, token=TOKEN),
+    line.server = DashboardServer(line.service, line.config, port=port, passwords=line.passwords,
                                   secret_key=line.secret, announce=lambda text: None).start()
     page.wait_for_selector("#offline", state="hidden", timeout=30_000)
     assert page.get_attribute("#link-browser", "data-ok") == "true"
 
 
-def test_the_estop_stops_the_machine(page, line):
+def test_a_viewer_can_press_the_estop_and_it_stops_the_machine(page, line):
     page.wait_for_function("document.querySelector('#state-words').textContent.startsWith('running')", timeout=30_000)
-    page.click("#estop")
+    viewer = page.browser_.new_context(viewport=TABLET).new_page()
+    try:
+        viewer.goto(line.server.url)
+        viewer.fill("#password", VIEWER)
+        viewer.click("#login-button")
+        viewer.wait_for_selector('#link-plc[data-ok="true"]', timeout=30_000)
+        assert viewer.is_disabled('[data-command="pause"]') and "read-only" in viewer.inner_text('[data-why="pause"]')
+        assert viewer.is_visible("#viewer-note") and viewer.is_enabled("#estop")
+        viewer.click("#estop")
+        viewer.wait_for_selector('#state-badge[data-state="ESTOP"]', timeout=10_000)
+        assert viewer.is_disabled('[data-command="reset_alarm"]')  # getting going again is the operator's
+        shot(viewer, "estop-viewer")
+    finally:
+        viewer.context.close()
     page.wait_for_function("document.querySelector('#state-words').textContent === 'emergency-stopped'", timeout=10_000)
     assert machine_state(line) == "ESTOP"
+    assert line.service.records.commands()[0]["user"].startswith("viewer@")
     page.click('[data-tab="machine"]')
     first = page.get_attribute("#machine-head", "data-x")
     page.wait_for_timeout(1500)

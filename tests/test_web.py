@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from web_rig import OPERATOR_PASSWORD, VIEWER_PASSWORD, LiveHost, passwords
 
-from web.access import access_of
+from web.access import LEVELS, access_of
 from web.app import create_app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,13 +91,16 @@ def test_every_route_declares_an_access_level_and_only_posts_change_things(app):
     found = routes(app)
     assert len(found) > 20
     for rule, method, _url, level in found:
-        assert level in ("public", "viewer", "operator"), f"{rule} has no access level"
-        if level == "operator":
-            assert method == "POST", f"{rule}: an operator route must be a POST, not {method}"
+        assert level in LEVELS, f"{rule} has no access level"
+        if level in ("operator", "stop"):
+            assert method == "POST", f"{rule}: a route that changes something must be a POST, not {method}"
         if method == "GET":
             assert level in ("public", "viewer"), f"{rule}: a GET must change nothing, so it cannot need the operator"
     public = sorted({str(rule) for rule, _m, _u, level in found if level == "public"})
     assert public == ["/api/session", "/login", "/logout", "/static/<path:filename>"]
+    # the one thing a viewer may change: stop the machine
+    assert [(str(rule), method) for rule, method, _u, level in found if level == "stop"] == [("/api/estop", "POST")]
+    assert {level for rule, method, _u, level in found if method == "POST" and level == "viewer"} == set()
 
 
 def test_nobody_logged_in_reaches_nothing_but_the_login(app, live):
@@ -120,8 +123,8 @@ def test_a_viewer_reads_everything_and_changes_nothing(app, live, viewer):
     commands, desired = len(live.service.records.commands()), live.service.parameters()["desired"]
     state = live.runtime.status().state
     for rule, method, url, level in routes(app):
-        if level == "public":
-            continue
+        if level in ("public", "stop"):
+            continue  # the e-stop: tested on its own below
         if rule.endpoint == "api.events":
             continue  # a stream: tested below
         answer = call(viewer, method, url)
@@ -132,6 +135,30 @@ def test_a_viewer_reads_everything_and_changes_nothing(app, live, viewer):
             assert "operator" in answer.get_json()["error"]
     refusal_leaves_no_trace(live, commands, desired)
     assert live.runtime.status().state == state
+
+
+def test_every_login_may_press_the_estop_and_a_viewer_nothing_else(viewer, operator, live):
+    commands = len(live.service.records.commands())
+    assert post(viewer, "/api/estop", csrf=False).status_code == 403
+    assert post(viewer, "/api/estop", headers={"Origin": "http://evil.example"}).status_code == 403
+    through_command = post(viewer, "/api/command", {"command": "estop"})
+    assert through_command.status_code == 403 and "POST /api/estop" in through_command.get_json()["error"]
+    assert len(live.service.records.commands()) == commands and live.runtime.status().state.name == "BOOT"
+
+    pressed = post(viewer, "/api/estop")
+    assert pressed.status_code == 200 and pressed.get_json()["ok"] is True
+    live.wait(lambda: live.runtime.status().state.name == "ESTOP", 10, "the viewer's e-stop")
+    recorded = live.service.records.commands()[0]
+    assert (recorded["name"], recorded["user"], recorded["ok"]) == ("estop", "viewer@127.0.0.1", 1)
+    assert post(viewer, "/api/command", {"command": "reset_alarm"}).status_code == 403  # getting going again is the operator's
+    assert live.runtime.status().state.name == "ESTOP"
+
+    assert post(operator, "/api/estop").status_code == 200  # the operator's e-stop works the same way
+    live.wait(lambda: (live.service.snapshot()["machine"] or {}).get("estop_coil"), 10, "the host sees the e-stop coil")
+    reset = post(operator, "/api/command", {"command": "reset_alarm"})
+    assert reset.status_code == 200, reset.get_json()
+    live.wait(lambda: live.runtime.status().state.name == "BOOT", 10, "reset after the e-stop")
+    assert [c["user"] for c in live.service.records.commands()[:3]] == ["operator@127.0.0.1"] * 2 + ["viewer@127.0.0.1"]
 
 
 def test_state_changes_need_the_csrf_token_and_this_site_as_origin(operator, live):

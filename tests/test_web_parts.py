@@ -119,6 +119,35 @@ def test_buttons_follow_the_machine_state_and_say_why():
     assert alarm["supply_replaced"]["enabled"] and alarm["auto_off"]["why"] == "an alarm is active"
 
 
+@pytest.mark.parametrize("homed", [True, False])
+def test_a_button_is_enabled_exactly_when_the_plc_would_take_its_command(homed):
+    """The page and the PLC read one rule table (core/contract/commands.py): no state where they disagree."""
+    from core.contract.vocabulary import Command, CommandResult, State
+    from plc_emulator.states import check_command
+
+    for state in State:
+        machine = {"state": state.name, "homed": homed}
+        buttons = controls({"machine": machine, "links": {"plc": {"ok": True}}, "tray": {"phase": "starting"}})
+        assert set(buttons) == {c.name.lower() for c in Command} - {"none"}
+        for name, button in buttons.items():
+            result, _ = check_command(Command[name.upper()], state, homed=homed)
+            assert button["enabled"] == (result == CommandResult.ACCEPTED), (state.name, name, button)
+            assert button["enabled"] or button["why"], (state.name, name)
+
+
+def test_reasons_say_what_to_do_instead():
+    running = controls(snapshot("AUTO_WORKING"))
+    assert running["auto_on"]["why"] == "already running"
+    assert running["home"]["why"] == "only when stopped (press Stop after this tray)"
+    assert controls(snapshot("MANUAL"))["auto_on"]["why"] == "leave manual mode first"
+    assert controls(snapshot("IDLE"))["reset_alarm"]["why"] == "no alarm to reset"
+    assert controls(snapshot("HOMING"))["auto_on"]["why"] == "wait: the machine is homing"
+    assert controls(snapshot("AUTO_WAIT_TRAY"))["start_job"]["why"] == "no tray at the work station"
+    # an alarm that lost the position: the alarm comes first, as in the PLC
+    lost = controls({"machine": {"state": "ALARM", "homed": False}, "links": {"plc": {"ok": True}}})
+    assert lost["auto_on"]["why"] == "an alarm is active" and lost["reset_alarm"]["enabled"]
+
+
 def test_send_job_again_only_when_the_host_holds_a_job_back():
     assert not controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "running"}))["start_job"]["enabled"]
     assert controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "starting"}))["start_job"]["enabled"]

@@ -1,12 +1,14 @@
 """Who may do what: every route declares its access level, and anything undeclared is refused.
 
 Levels, weakest first: "public" (the login page, its assets), "viewer" (read-only: every GET
-of the dashboard), "operator" (anything that changes something: always a POST). A view
-function gets its level from one of the decorators below; the app's `before_request` looks
-the level up for the endpoint being called and refuses the request unless the session holds
-that role, has not expired, and (for every state-changing method) carries the session's CSRF
-token and no foreign Origin. A route someone forgets to mark is refused for everybody, so a
-new route cannot open a hole by accident.
+of the dashboard), "stop" (the e-stop alone: anyone logged in, viewer or operator, may stop
+the machine, because stopping must never be harder than starting), "operator" (anything else
+that changes something: always a POST). A view function gets its level from one of the
+decorators below; the app's `before_request` looks the level up for the endpoint being called
+and refuses the request unless the session holds a role that reaches it, has not expired, and
+(for every state-changing method) carries the session's CSRF token and no foreign Origin. A
+route someone forgets to mark is refused for everybody, so a new route cannot open a hole by
+accident.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ from urllib.parse import urlsplit
 
 from flask import Flask, current_app, g, jsonify, redirect, request, session, url_for
 
-LEVELS = ("public", "viewer", "operator")
-RANK = {"viewer": 1, "operator": 2}
+LEVELS = ("public", "viewer", "stop", "operator")
+RANK = {"viewer": 1, "operator": 2}  # the roles a session holds
+NEEDS = {"viewer": 1, "stop": 1, "operator": 2}  # the rank each level needs
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 CSRF_HEADER = "X-CSRF-Token"
 CSRF_FIELD = "csrf_token"
@@ -37,6 +40,7 @@ def _mark(level: str) -> Callable:
 
 public = _mark("public")
 viewer = _mark("viewer")
+stop = _mark("stop")
 operator = _mark("operator")
 
 
@@ -100,8 +104,9 @@ def check_request():
         if _wants_html():
             return redirect(url_for("pages.login", next=request.path, expired=int(expired)))
         return _refuse(401, message)
-    if RANK[role] < RANK[level]:
-        return _refuse(403, f"this needs the operator's login; you are logged in as {role} (read-only)")
+    if RANK[role] < NEEDS[level]:
+        return _refuse(403, f"this needs the operator's login; you are logged in as {role} (read-only; "
+                            "anyone logged in may send the e-stop: POST /api/estop)")
     g.role = role
     return None
 

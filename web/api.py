@@ -83,7 +83,19 @@ def command():
     name = body.pop("command", None)
     if not isinstance(name, str) or not name:
         raise BadRequest('give the command as {"command": NAME, ...arguments}')
-    answer = dashboard().service.command(name, body, user=access.user_name())
+    return _send(name, body)
+
+
+@api.post("/estop")
+@access.stop
+def estop():
+    """Anyone logged in may stop the machine (a viewer too; only this): the body, if any, is ignored."""
+    return _send("estop", {})
+
+
+def _send(name: str, args: dict):
+    """To the host (which records it with the user); a refusal is 409, an unknown name 400."""
+    answer = dashboard().service.command(name, args, user=access.user_name())
     if answer.get("ok"):
         return answer
     return answer, 400 if answer.get("result") == "UNKNOWN_COMMAND" else 409

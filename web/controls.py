@@ -1,17 +1,18 @@
 """Which control buttons make sense now, and in plain words why one is greyed out.
 
-The PLC decides whether a command runs (its answer is shown when the button is pressed);
-this table only spares the operator buttons that cannot work in the machine's state, and
-tells them what to do instead. Rows are data: the command, its label, the PLC states it is
-meant for, and whether it needs homed axes.
+The PLC decides whether a command runs (its answer is shown when the button is pressed); a
+button is greyed exactly when the PLC would refuse its command in the machine's state, by the
+PLC's own rule table (core/contract/commands.py), and says what to do instead. What is the
+dashboard's own: the buttons' labels, the words, and the host's part (the start-up link, a job
+the host holds back).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-AUTO = frozenset({"AUTO_WAIT_TRAY", "AUTO_WAIT_JOB", "AUTO_WORKING", "AUTO_RELEASE"})
-EVERY = AUTO | {"BOOT", "HOMING", "IDLE", "MANUAL", "PAUSED", "ALARM", "ESTOP"}
+from core.contract.commands import AUTO_STATES, COMMAND_RULES, first_refusal
+from core.contract.vocabulary import Command, CommandResult, State
 
 # the machine's state as an operator would say it (the top bar), and the short form of "only when ..."
 STATE_WORDS = {
@@ -28,9 +29,10 @@ STATE_WORDS = {
     "ESTOP": "emergency-stopped",
 }
 SHORT_WORDS = {
-    "BOOT": "not homed", "HOMING": "homing", "IDLE": "stopped", "MANUAL": "in manual mode", "AUTO_WAIT_TRAY": "waiting for a tray",
-    "AUTO_WAIT_JOB": "a tray waits for its job", "AUTO_WORKING": "replacing cells", "AUTO_RELEASE": "releasing a tray",
-    "PAUSED": "paused", "ALARM": "in alarm", "ESTOP": "e-stopped",
+    State.BOOT: "stopped", State.HOMING: "homing", State.IDLE: "stopped", State.MANUAL: "in manual mode",
+    State.AUTO_WAIT_TRAY: "waiting for a tray", State.AUTO_WAIT_JOB: "a tray waits for its job",
+    State.AUTO_WORKING: "replacing cells", State.AUTO_RELEASE: "releasing a tray", State.PAUSED: "paused",
+    State.ALARM: "in alarm", State.ESTOP: "e-stopped",
 }
 STATE_HELP = {
     "BOOT": "Press Home so the machine finds its axes.",
@@ -45,68 +47,84 @@ STATE_HELP = {
     "ALARM": "Read the alarm, fix its cause, then press Reset alarm.",
     "ESTOP": "Release the e-stop, press Reset alarm, then Home.",
 }
+REFUSAL_WORDS = {
+    CommandResult.REFUSED_ESTOP: "e-stop is active",
+    CommandResult.REFUSED_ALARM: "an alarm is active",
+    CommandResult.REFUSED_NOT_HOMED: "not homed: press Home first",
+    CommandResult.REFUSED_NO_TRAY: "no tray at the work station",
+}
+RUNNING = AUTO_STATES | {State.PAUSED}
+NO_PLC = "no connection to the machine's controller (PLC)"
 
 
 @dataclass(frozen=True)
 class Control:
-    command: str
+    command: str  # the host's command name (Command's name in lower case)
     label: str
-    states: frozenset[str]
-    needs_homed: bool = False
-    in_alarm: bool = False  # meant for the alarm / e-stop states themselves
+    not_now: str = ""  # instead of "only when ...", where a plainer reason exists
 
 
 CONTROLS: tuple[Control, ...] = (
-    Control("home", "Home", frozenset({"BOOT", "IDLE"})),
-    Control("auto_on", "Start", frozenset({"IDLE"}), needs_homed=True),
-    Control("pause", "Pause", AUTO),
-    Control("resume", "Resume", frozenset({"PAUSED"})),
-    Control("stop", "Stop job", frozenset({"AUTO_WORKING", "PAUSED"})),
-    Control("auto_off", "Stop after this tray", AUTO | {"PAUSED"}),
-    Control("start_job", "Send job again", frozenset({"AUTO_WAIT_JOB"}), needs_homed=True),
-    Control("reset_alarm", "Reset alarm", frozenset({"ALARM", "ESTOP"}), in_alarm=True),
-    Control("supply_replaced", "Supply tray replaced", EVERY - {"ESTOP"}, in_alarm=True),
-    Control("manual_on", "Manual mode", frozenset({"IDLE"}), needs_homed=True),
-    Control("manual_off", "Leave manual mode", frozenset({"MANUAL"})),
-    Control("jog", "Jog", frozenset({"MANUAL"}), needs_homed=True),
-    Control("jaw_open", "Open jaw", frozenset({"MANUAL"})),
-    Control("jaw_close", "Close jaw", frozenset({"MANUAL"})),
+    Control("home", "Home"),
+    Control("auto_on", "Start"),
+    Control("pause", "Pause"),
+    Control("resume", "Resume"),
+    Control("stop", "Stop job"),
+    Control("auto_off", "Stop after this tray"),
+    Control("start_job", "Send job again"),
+    Control("reset_alarm", "Reset alarm", not_now="no alarm to reset"),
+    Control("supply_replaced", "Supply tray replaced"),
+    Control("manual_on", "Manual mode"),
+    Control("manual_off", "Leave manual mode"),
+    Control("jog", "Jog"),
+    Control("jaw_open", "Open jaw"),
+    Control("jaw_close", "Close jaw"),
 )
+ESTOP_LABEL = "E-STOP"
+LABELS = {"estop": ESTOP_LABEL} | {control.command: control.label for control in CONTROLS}
 
 
 def controls(snapshot: dict) -> dict[str, dict]:
     """{command: {label, enabled, why}} for the snapshot's machine; the e-stop is always enabled."""
-    machine = snapshot.get("machine")
+    machine = snapshot.get("machine") or {}
     plc_ok = bool(((snapshot.get("links") or {}).get("plc") or {}).get("ok"))
-    state = machine.get("state") if machine else None
+    state = State[machine["state"]] if plc_ok and machine.get("state") in State.__members__ else None
+    # the host derives `homed` from the state and the alarm (the bus has no homed flag); a bare state: from it alone
+    homed = machine.get("homed", state not in (State.BOOT, State.HOMING, State.ESTOP))
     tray = snapshot.get("tray") or {}
-    out = {"estop": {"label": "E-STOP", "enabled": True, "why": ""}}
+    out = {"estop": {"label": ESTOP_LABEL, "enabled": True, "why": ""}}
     for control in CONTROLS:
-        why = _why_not(control, state, plc_ok, tray)
+        why = NO_PLC if state is None else _why_not(control, state, bool(homed), tray)
         out[control.command] = {"label": control.label, "enabled": not why, "why": why}
     return out
 
 
-def _why_not(control: Control, state: str | None, plc_ok: bool, tray: dict) -> str:
+def _why_not(control: Control, state: State, homed: bool, tray: dict) -> str:
     """Short, so it fits under a button; the state line above the buttons says what to do in full."""
-    if not plc_ok or state is None:
-        return "no connection to the machine's controller (PLC)"
-    if state in control.states:
-        if control.command == "start_job" and tray.get("phase") != "starting":
+    command = Command[control.command.upper()]
+    result = first_refusal(command, state, homed=homed)
+    if result == CommandResult.ACCEPTED:
+        if command == Command.START_JOB and tray.get("phase") != "starting":
             return "no job is waiting: the host sends each tray's job by itself"
         return ""
-    if state == "ESTOP":
-        return "e-stop is active"
-    if state == "ALARM":
-        return "an alarm is active"
-    if control.needs_homed and state in ("BOOT", "HOMING"):
-        return "not homed: press Home first"
-    states = control.states - AUTO if AUTO <= control.states else control.states
-    allowed = sorted({SHORT_WORDS[s] for s in states} | ({"running"} if AUTO <= control.states else set()))
-    return f"only when {_or(allowed)}"
+    if result == CommandResult.REFUSED_NOT_HOMED and state == State.HOMING:
+        return "wait: the machine is homing"
+    if result in REFUSAL_WORDS:
+        return REFUSAL_WORDS[result]
+    states = COMMAND_RULES[command].states
+    if State.IDLE in states and state in RUNNING:  # a command for a stopped machine: say how to get there
+        if command == Command.AUTO_ON and state in AUTO_STATES:
+            return "already running"
+        return "only when stopped (press Stop after this tray)"
+    if State.IDLE in states and state == State.MANUAL:
+        return "leave manual mode first"
+    return control.not_now or f"only when {_only_when(states)}"
 
 
-def _or(words: list[str]) -> str:
+def _only_when(states: frozenset[State]) -> str:
+    """The states in the machine's own order, every running state as one word."""
+    running = AUTO_STATES <= states
+    words = list(dict.fromkeys("running" if running and s in AUTO_STATES else SHORT_WORDS[s] for s in sorted(states)))
     if len(words) <= 2:
         return " or ".join(words)
     return ", ".join(words[:-1]) + " or " + words[-1]

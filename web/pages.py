@@ -6,6 +6,7 @@ from flask import Blueprint, make_response, redirect, render_template, request, 
 
 from web import access
 from web.app import dashboard
+from web.controls import LABELS
 
 pages = Blueprint("pages", __name__)
 
@@ -14,7 +15,7 @@ pages = Blueprint("pages", __name__)
 @access.viewer
 def index():
     return render_template("index.html", csrf_token=access.csrf_token(), role=access.current_role(),
-                           user=access.user_name())
+                           user=access.user_name(), labels=LABELS)
 
 
 @pages.get("/login")

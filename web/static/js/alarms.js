@@ -2,7 +2,7 @@
 // alarm list (PLC's and host's) with what to do about each and an Acknowledge button.
 import { get, post, role } from "./api.js";
 import { isOnline } from "./live.js";
-import { $, clock, el, say } from "./ui.js";
+import { $, clock, el, headRow, reportTo, say } from "./ui.js";
 
 let lastKey = null;
 
@@ -12,19 +12,19 @@ function health(snapshot) {
   rows.push(["Computer ↔ PLC", links.plc], ["Computer ↔ camera", links.camera]);
   if (links.verify_camera) rows.push(["Computer ↔ work-station camera", links.verify_camera]);
   $("#health-table").replaceChildren(
-    el("tr", {}, ["Connection", "State", "Since", "Address", "Last error"].map((h) => el("th", { text: h }))),
+    headRow(["Connection", "State", "Since", "Address", "Last error"]),
     ...rows.map(([name, link]) => el("tr", { "data-link": name },
       el("td", { text: name }),
       el("td", { text: !link ? "unknown" : link.ok ? "connected" : link.failures === 0 ? "not used yet" : "DOWN" }),
       el("td", { text: link && link.since_t_s ? clock(link.since_t_s) : "–" }),
-      el("td", { text: link ? link.target || "" : "" }),
+      el("td", { class: "address", text: link ? link.target || "" : "" }),
       el("td", { text: link && !link.ok ? link.last_error || "" : link && link.reads_per_s ? `${link.reads_per_s} readings/s` : "" }))));
 }
 
 async function refresh() {
   const { alarms } = await get("/api/alarms", { active_only: $("#alarms-active-only").checked ? 1 : 0 });
   const operator = role() === "operator";
-  const head = el("tr", {}, ["Time", "From", "Alarm", "What to do", "State", "Acknowledged", ""].map((h) => el("th", { text: h })));
+  const head = headRow(["Time", "From", "Alarm", "What to do", "State", "Acknowledged", ""]);
   const rows = alarms.map((a) => {
     const ack = a.acknowledged_t_s
       ? null
@@ -50,14 +50,14 @@ async function acknowledge(id) {
 }
 
 export function init() {
-  $("#alarms-active-only").addEventListener("change", () => refresh().catch((e) => say($("#alarm-message"), e.message, "error")));
+  $("#alarms-active-only").addEventListener("change", () => refresh().catch(reportTo("#alarm-message")));
 }
 
 export function render(snapshot, visible) {
   if (!visible) return;
   health(snapshot);
   const key = JSON.stringify(snapshot.alarms || []);
-  if (key !== lastKey) { lastKey = key; refresh().catch((e) => say($("#alarm-message"), e.message, "error")); }
+  if (key !== lastKey) { lastKey = key; refresh().catch(reportTo("#alarm-message")); }
 }
 
 export function shown() { lastKey = null; }

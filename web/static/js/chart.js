@@ -40,8 +40,9 @@ export function lineChart(root, { x, series, unit = "", yMin = null, yMax = null
       parts.push(svg("circle", { cx: sx(i), cy: sy(v), r: 3.5, fill: s.colour }, svg("title", { text: `${s.name} tray #${x[i]}: ${v.toFixed(2)}${unit}` })));
     });
     flush();
-    parts.push(svg("rect", { x: L + 10 + k * 150, y: 6, width: 14, height: 14, fill: s.colour }));
-    parts.push(svg("text", { x: L + 30 + k * 150, y: 18, text: s.name }));
+    const at = L + 10 + series.slice(0, k).reduce((sum, other) => sum + 40 + 8 * other.name.length, 0); // after the names before
+    parts.push(svg("rect", { x: at, y: 6, width: 14, height: 14, fill: s.colour }));
+    parts.push(svg("text", { x: at + 20, y: 18, text: s.name }));
   });
   root.replaceChildren(...parts);
 }

@@ -1,10 +1,11 @@
 // The Control panel and the always-visible e-stop: buttons enabled from the snapshot's `controls`,
 // each with the reason it is greyed out; every press goes to POST /api/command and its answer is shown.
+// The e-stop goes to POST /api/estop, which every login may use (a viewer's too): stopping is never harder than starting.
 import { post, role } from "./api.js";
 import { $, $$, fmt, figures, say } from "./ui.js";
 import { isOnline } from "./live.js";
 
-const READ_ONLY = "read-only login: log in with the operator's password to control the machine";
+const READ_ONLY = "read-only login"; // the note above the buttons says the rest
 let pending = null; // the one ordinary command waiting for its answer (the e-stop never waits)
 
 export async function sendCommand(command, args = {}, { button = null, urgent = false } = {}) {
@@ -13,7 +14,9 @@ export async function sendCommand(command, args = {}, { button = null, urgent = 
   if (!urgent) pending = command;
   button?.classList.add("pending");
   try {
-    const answer = await post("/api/command", { command, ...args }, { keepalive: urgent });
+    const answer = command === "estop"
+      ? await post("/api/estop", {}, { keepalive: true })
+      : await post("/api/command", { command, ...args }, { keepalive: urgent });
     say(message, `${label(command)}: ${answer.message}`, "ok");
     return answer;
   } catch (err) {
@@ -59,8 +62,9 @@ export function render(snapshot) {
   const online = isOnline();
   for (const button of $$("[data-command]")) {
     const info = controls[button.dataset.command] || { enabled: false, why: "" };
-    const why = viewer ? READ_ONLY : !online && button.dataset.command !== "estop" ? "no connection" : info.why;
-    button.disabled = viewer || !info.enabled || (!online && button.dataset.command !== "estop");
+    if (button.dataset.command === "estop") { button.disabled = false; continue; } // for every login, online or not
+    const why = viewer ? READ_ONLY : !online ? "no connection" : info.why;
+    button.disabled = viewer || !info.enabled || !online;
     button.title = button.disabled ? why : "";
     const caption = document.querySelector(`[data-why="${button.dataset.command}"]`);
     if (caption) caption.textContent = button.disabled ? why : "";
@@ -74,14 +78,21 @@ export function render(snapshot) {
   const m = snapshot.machine || {};
   const tray = snapshot.tray;
   figures($("#now-figures"), [
-    ["Tray at the work station", tray ? `#${tray.tray_id} (${tray.spec}), ${tray.phase}` : "none"],
-    ["Cells to replace", tray ? String(tray.cull.length) : "–"],
-    ["Cells done", fmt(m.cells_done, 0)],
+    ["Tray at the work station", tray ? `#${tray.tray_id} (${tray.rows * tray.cols} cells): ${phaseWords(tray)}` : "none"],
+    ["Cells to replace in it", tray ? String(tray.cull.length) : "–"],
+    ["Cells worked so far", fmt(m.cells_done, 0)],
     ["Culled / failed", m.state ? `${m.culled_ok} / ${m.cull_failed}` : "–"],
     ["Replanted / lost", m.state ? `${m.replanted_ok} / ${m.replant_failed}` : "–"],
     ["Supply seedlings left", fmt(m.supply_remaining, 0)],
-    ["Trays waiting", String((snapshot.queued || []).length)],
-    ["Trays done (since start)", fmt(snapshot.trays_done, 0)],
+    ["Trays pictured, on their way", String((snapshot.queued || []).length)],
+    ["Trays finished since start", fmt(snapshot.trays_done, 0)],
     ["Classifier", snapshot.classifier ? snapshot.classifier.note : "–"],
   ]);
+}
+
+const PHASES = { starting: "job being sent", running: "being worked", releasing: "leaving the station", done: "done" };
+
+function phaseWords(tray) {
+  const words = PHASES[tray.phase] || tray.phase;
+  return tray.round ? `${words} (check round ${tray.round})` : words;
 }

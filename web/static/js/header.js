@@ -14,7 +14,8 @@ export function render(snapshot) {
   banner.hidden = unseen.length === 0;
   if (unseen.length) {
     const first = unseen[0];
-    banner.textContent = `Alarm: ${first.text || first.name}. ${first.clear || ""}` + (unseen.length > 1 ? ` (+${unseen.length - 1} more: see Alarms)` : "");
+    const todo = first.clear ? ` ${first.clear[0].toUpperCase()}${first.clear.slice(1)}.` : "";
+    banner.textContent = `Alarm: ${first.text || first.name}.${todo}` + (unseen.length > 1 ? ` (+${unseen.length - 1} more: see Alarms)` : "");
   }
   const count = $("#alarm-count");
   count.hidden = alarms.length === 0;

@@ -1,7 +1,7 @@
 // Image processing: the latest tray picture (rectified) with every cell's box coloured by class, details on
 // hover or touch, the leaf-area bubble chart, and the two tests: classify an uploaded photo, take a camera picture.
 import { get, post, upload } from "./api.js";
-import { $, el, fmt, say, svg } from "./ui.js";
+import { $, el, fmt, reportTo, say, svg } from "./ui.js";
 
 const COLOURS = { healthy: "#2e9e4f", weak: "#e0a100", empty: "#c0392b" };
 let shown = null; // the analysis on screen
@@ -52,8 +52,9 @@ function draw(analysis, title) {
   });
   root.replaceChildren(picture, ...boxes);
   const c = analysis.counts;
-  $("#image-summary").textContent = `${analysis.tray.name}: ${c.healthy} healthy, ${c.weak} weak, ${c.empty} empty; ` +
-    `${analysis.cull.length} to replace, ${analysis.flagged.length} unsure · method ${analysis.method}` +
+  const tray = `${analysis.tray_id ? `Tray #${analysis.tray_id}` : "Tray"} (${analysis.tray.rows * analysis.tray.cols} cells)`;
+  $("#image-summary").textContent = `${tray}: ${c.healthy} healthy, ${c.weak} weak, ${c.empty} empty; ` +
+    `${analysis.cull.length} to replace, ${analysis.flagged.length} unsure · ${analysis.method} method` +
     (analysis.t_s ? ` · ${new Date(analysis.t_s * 1000).toLocaleTimeString()}` : "");
   bubbles(analysis);
   details(null);
@@ -106,8 +107,8 @@ export function init() {
     runTest(upload("/api/classify", form), `Algorithm test: ${file.name}`);
   });
   $("#picture-test").addEventListener("click", () => runTest(post("/api/picture_test", {}), "Picture test"));
-  $("#show-latest").addEventListener("click", () => showLatest().catch((e) => say($("#image-message"), e.message, "error")));
-  showLatest().catch((e) => say($("#image-message"), e.message, "error"));
+  $("#show-latest").addEventListener("click", () => showLatest().catch(reportTo("#image-message")));
+  showLatest().catch(reportTo("#image-message"));
 }
 
 export function render(snapshot) {

@@ -23,22 +23,24 @@ async function ensureLayout(spec) {
 }
 
 const points = (pts) => pts.map(([x, y]) => `${x},${y}`).join(" ");
+const corners = (centre, size) => [[centre[0] - size[0] / 2, centre[1] - size[1] / 2], [centre[0] + size[0] / 2, centre[1] + size[1] / 2]];
 
 function draw() {
   const root = $("#machine-svg");
   const all = [...layout.work.outline_mm, ...layout.supply.outline_mm];
   const d = layout.discard;
-  all.push([d.centre_mm[0] - d.size_mm[0] / 2, d.centre_mm[1] - d.size_mm[1] / 2], [d.centre_mm[0] + d.size_mm[0] / 2, d.centre_mm[1] + d.size_mm[1] / 2]);
+  const [[dx0, dy0]] = corners(d.centre_mm, d.size_mm);
+  all.push(...corners(d.centre_mm, d.size_mm));
   all.push([0, 0], [layout.strokes_mm.x, layout.strokes_mm.y]);
   const xs = all.map((p) => p[0]), ys = all.map((p) => p[1]);
-  const margin = 40;
-  const [x0, y0] = [Math.min(...xs) - margin, Math.min(...ys) - margin];
+  const margin = 40, labelRoom = 70; // room above the trays for their names
+  const [x0, y0] = [Math.min(...xs) - margin, Math.min(...ys) - margin - labelRoom];
   const [w, h] = [Math.max(...xs) - x0 + margin, Math.max(...ys) - y0 + margin];
   root.setAttribute("viewBox", `${x0} ${y0} ${w} ${h}`);
   const workXs = layout.work.outline_mm.map((p) => p[0]);
   const belt = svg("rect", { class: "belt", x: Math.min(...workXs) - 10, y: y0, width: Math.max(...workXs) - Math.min(...workXs) + 20, height: h });
   const strokeArea = svg("rect", { class: "stroke-area", x: 0, y: 0, width: layout.strokes_mm.x, height: layout.strokes_mm.y });
-  const discard = svg("rect", { class: "discard", x: d.centre_mm[0] - d.size_mm[0] / 2, y: d.centre_mm[1] - d.size_mm[1] / 2, width: d.size_mm[0], height: d.size_mm[1] });
+  const discard = svg("rect", { class: "discard", x: dx0, y: dy0, width: d.size_mm[0], height: d.size_mm[1] });
   const tray = (t, name) => {
     const group = svg("g", { "data-tray": name });
     group.append(svg("polygon", { class: "tray-outline", points: points(t.outline_mm) }));
@@ -48,14 +50,26 @@ function draw() {
   };
   const work = tray(layout.work, "work");
   const supply = tray(layout.supply, "supply");
-  const label = (text, [x, y]) => svg("text", { class: "station-label", x, y: y - 12, text });
+  // a name above an outline, centred on it
+  const label = (text, outline) => {
+    const xs = outline.map((p) => p[0]);
+    return svg("text", { class: "station-label", x: (Math.min(...xs) + Math.max(...xs)) / 2, y: Math.min(...outline.map((p) => p[1])) - 16, "text-anchor": "middle", text });
+  };
   const emptyStation = svg("polygon", { class: "discard", points: points(layout.work.outline_mm) });
   parts.bridge = svg("rect", { class: "bridge", x: -20, y: 0, width: 40, height: layout.strokes_mm.y });
-  parts.head = svg("circle", { class: "head", cx: 0, cy: 0, r: 24, id: "machine-head" });
+  parts.head = svg("circle", { class: "head", cx: 0, cy: 0, r: 30, id: "machine-head" }, svg("title", { text: "the head (jaw)" }));
   root.replaceChildren(strokeArea, belt, discard, emptyStation, work.group, supply.group,
-    label("work station", layout.work.outline_mm[0]), label("supply", layout.supply.outline_mm[0]),
-    label("discard", [d.centre_mm[0] - d.size_mm[0] / 2, d.centre_mm[1] - d.size_mm[1] / 2]), parts.bridge, parts.head);
+    label("work station", layout.work.outline_mm), label("supply", layout.supply.outline_mm),
+    discardLabel(d), parts.bridge, parts.head);
   Object.assign(parts, { workCells: work.cells, supplyCells: supply.cells, workGroup: work.group, emptyStation });
+}
+
+// the discard box is narrow: its name runs along it, inside, when it is taller than wide
+function discardLabel(d) {
+  const [cx, cy] = d.centre_mm;
+  const along = d.size_mm[1] > d.size_mm[0];
+  return svg("text", { class: "station-label", x: cx, y: cy, "text-anchor": "middle", "dominant-baseline": "central",
+    transform: along ? `rotate(-90 ${cx} ${cy})` : null, text: "discard" });
 }
 
 function cellClass(index, tray, cells) {
@@ -80,7 +94,7 @@ export function render(snapshot) {
     parts.head.setAttribute("cy", m.y_mm);
     parts.head.dataset.x = m.x_mm;
     parts.head.dataset.y = m.y_mm;
-    parts.head.setAttribute("r", 14 + 14 * (1 - Math.min(1, m.z_mm / layout.strokes_mm.z)));
+    parts.head.setAttribute("r", 20 + 20 * (1 - Math.min(1, m.z_mm / layout.strokes_mm.z))); // smaller when lower
     parts.bridge.setAttribute("x", m.x_mm - 20);
     const cells = m.cells && tray ? m.cells : null;
     parts.workCells.forEach((node, i) => node.setAttribute("class", "cell " + cellClass(i, tray, cells)));

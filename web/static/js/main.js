@@ -24,7 +24,14 @@ function showTab(name) {
   if (snapshot) PANELS[tab].render(snapshot, true);
 }
 
+// the top bar's height, for what sticks below it (its height changes with the window's width)
+function measureBar() {
+  document.documentElement.style.setProperty("--bar-h", `${document.querySelector(".topbar").offsetHeight}px`);
+}
+
 function init() {
+  measureBar();
+  window.addEventListener("resize", measureBar);
   control.init();
   params.init();
   images.init();

@@ -2,7 +2,7 @@
 // the server with the configuration's own rules (its message is shown as is), and the pick success the paper's
 // response surface predicts for the speeds, depth and moisture in the form, live as they change.
 import { get, post, role } from "./api.js";
-import { $, el, say } from "./ui.js";
+import { $, el, reportTo, say } from "./ui.js";
 
 // plain names for the keys (the schema's doc explains the rest)
 const LABELS = {
@@ -156,7 +156,7 @@ export function init() {
     $("#param-apply").disabled = true;
     $("#param-apply").title = "read-only login";
   }
-  load().catch((err) => say($("#param-message"), err.message, "error"));
+  load().catch(reportTo("#param-message"));
 }
 
 export function render(snapshot) {

@@ -2,7 +2,7 @@
 // survival entry three days after replanting, CSV export of the same period.
 import { get, post, role } from "./api.js";
 import { lineChart } from "./chart.js";
-import { $, el, fmt, say } from "./ui.js";
+import { $, el, fmt, headRow, reportTo, say } from "./ui.js";
 
 let lastTrays = null;
 let refreshTimer = null;
@@ -17,37 +17,65 @@ function period() {
 }
 
 const pct = (v) => fmt(v, 1, "%");
+const count = (v) => fmt(v, 0);
+const finished = (trays) => trays.filter((t) => t.status === "done").length;
+// the period's totals in four groups an operator reads top-down; [key for tests, label, value]
 const TOTALS = [
-  ["Trays", (t) => fmt(t.trays, 0)], ["Cells", (t) => fmt(t.cells, 0)], ["Healthy", (t) => fmt(t.healthy, 0)],
-  ["Weak", (t) => fmt(t.weak, 0)], ["Empty", (t) => fmt(t.empty, 0)], ["Bad cells found (S)", (t) => fmt(t.failed_cells, 0)],
-  ["Culled", (t) => fmt(t.culled, 0)], ["Replanted", (t) => fmt(t.replanted, 0)], ["Not culled (S1)", (t) => fmt(t.not_culled, 0)],
-  ["Replant lost (S2)", (t) => fmt(t.replant_failed, 0)], ["Q1 culling", (t) => pct(t.Q1_pct)], ["Q2 replanting", (t) => pct(t.Q2_pct)],
-  ["Q overall", (t) => pct(t.Q_pct)], ["Q after checks", (t) => pct(t.Q_verified_pct)], ["H substrate breakage", (t) => pct(t.H_pct)],
-  ["M survival", (t) => pct(t.M_pct)], ["Cycle per cell", (t) => fmt(t.cycle_s_mean, 2, "s")], ["Time per tray", (t) => fmt(t.tray_s, 1, "s")],
-  ["Throughput", (t) => fmt(t.throughput_trays_h, 1, "trays/h")],
+  ["Trays", [
+    ["trays", "Trays pictured", (t) => count(t.trays)], ["trays_done", "Trays finished", (t, trays) => count(finished(trays))],
+    ["throughput_trays_h", "Throughput", (t) => fmt(t.throughput_trays_h, 1, "trays/h")],
+    ["tray_s", "Time per tray", (t) => fmt(t.tray_s, 1, "s")], ["cycle_s_mean", "Time per replaced cell", (t) => fmt(t.cycle_s_mean, 2, "s")]]],
+  ["Cells seen", [
+    ["cells", "Cells", (t) => count(t.cells)], ["healthy", "Healthy", (t) => count(t.healthy)], ["weak", "Weak", (t) => count(t.weak)],
+    ["empty", "Empty", (t) => count(t.empty)], ["failed_cells", "Bad cells to replace (S)", (t) => count(t.failed_cells)]]],
+  ["Work done", [
+    ["culled", "Culled", (t) => count(t.culled)], ["replanted", "Replanted", (t) => count(t.replanted)],
+    ["not_culled", "Cull failed (S1)", (t) => count(t.not_culled)], ["replant_failed", "Replant lost (S2)", (t) => count(t.replant_failed)]]],
+  ["Quality (mean per tray)", [
+    ["Q_pct", "Q: cells put right", (t) => pct(t.Q_pct)], ["Q1_pct", "Q1: culling", (t) => pct(t.Q1_pct)],
+    ["Q2_pct", "Q2: replanting", (t) => pct(t.Q2_pct)], ["Q_verified_pct", "Q after checks", (t) => pct(t.Q_verified_pct)],
+    ["H_pct", "H: substrate broken", (t) => pct(t.H_pct)], ["M_pct", "M: survival after 3 days", (t) => pct(t.M_pct)]]],
 ];
 
-function totals(t) {
-  $("#totals").replaceChildren(...TOTALS.map(([label, f]) => el("div", {}, el("dt", { text: label }), el("dd", { text: f(t), "data-total": label }))));
+function totals(t, trays) {
+  $("#totals").replaceChildren(...TOTALS.map(([title, rows]) => el("section", { class: "total-group" },
+    el("h3", { text: title }),
+    el("dl", {}, rows.flatMap(([key, label, value], i) => [
+      el("dt", { text: label }), el("dd", { text: value(t, trays), "data-total": key, class: i === 0 ? "first" : "" })])))));
+}
+
+// a tray's status in words: open while it is on its way or at the work station, closed when it passed without work
+const STATUS = { open: "on its way", done: "done", closed: "passed, not worked" };
+let trayAtStation = null; // from the live snapshot
+
+function when(t_s) {
+  const d = new Date(t_s * 1000);
+  const today = d.toDateString() === new Date().toDateString();
+  return today ? d.toLocaleTimeString(undefined, { timeStyle: "short" }) : d.toLocaleString(undefined, { dateStyle: "short", timeStyle: "short" });
 }
 
 function table(trays) {
   const operator = role() === "operator";
-  const head = el("tr", {}, ["Tray", "Time", "Tray type", "Status", "Healthy", "Weak", "Empty", "Culled", "Replanted", "Failures",
-    "Q1", "Q2", "Q", "Q checked", "Cycle", "Tray time", "Alive", "M"].map((h) => el("th", { text: h })));
+  const head = headRow(["Tray", "Status", "Healthy / weak / empty", "Culled / replanted", "Failed",
+    "Q1 %", "Q2 %", "Q %", "Q checked %", "Time s: per cell / tray", "Alive after 3 days", "M %"]);
   const rows = [...trays].reverse().map((t) => {
     const input = el("input", { type: "number", min: 0, max: t.cells, step: 1, value: t.survival_alive ?? "", "aria-label": `alive in tray ${t.tray_id}`, disabled: !operator });
     const save = el("button", { type: "button", class: "small", text: "Save", disabled: !operator, title: operator ? "" : "read-only login" });
     save.addEventListener("click", () => saveSurvival(t.tray_id, input));
+    const done = t.status === "done";
+    const status = t.status === "open" && t.tray_id === trayAtStation ? "at the station" : STATUS[t.status] || t.status;
     return el("tr", { "data-tray": t.tray_id },
-      el("td", { text: `#${t.tray_id}` }), el("td", { text: new Date(t.captured_t_s * 1000).toLocaleString() }), el("td", { text: t.spec }),
-      el("td", { text: t.status + (t.close_reason ? ` (${t.close_reason})` : "") }),
-      ...[t.healthy, t.weak, t.empty, t.culled, t.replanted, (t.not_culled ?? 0) + (t.replant_failed ?? 0)].map((v) => el("td", { class: "num", text: fmt(v, 0) })),
-      ...[t.Q1_pct, t.Q2_pct, t.Q_pct, t.Q_verified_pct].map((v) => el("td", { class: "num", text: pct(v) })),
-      el("td", { class: "num", text: fmt(t.cycle_s_mean, 2, "s") }), el("td", { class: "num", text: fmt(t.tray_s, 1, "s") }),
-      el("td", { class: "survival" }, input, " ", save), el("td", { class: "num", text: pct(t.M_pct) }));
+      el("td", {}, `#${t.tray_id}`, el("small", { class: "sub", text: `${t.cells} cells, ${when(t.captured_t_s)}` })),
+      el("td", { class: `status-${t.status}`, text: status + (t.close_reason ? `: ${t.close_reason}` : ""), title: t.close_reason || "" }),
+      el("td", { class: "num", text: `${count(t.healthy)} / ${count(t.weak)} / ${count(t.empty)}` }),
+      el("td", { class: "num", text: done ? `${count(t.culled)} / ${count(t.replanted)}` : "–" }),
+      el("td", { class: "num", text: done ? count((t.not_culled ?? 0) + (t.replant_failed ?? 0)) : "–" }),
+      ...[t.Q1_pct, t.Q2_pct, t.Q_pct, t.Q_verified_pct].map((v) => el("td", { class: "num", text: fmt(v, 1) })),
+      el("td", { class: "num", text: done ? `${fmt(t.cycle_s_mean, 2)} / ${fmt(t.tray_s, 1)}` : "–" }),
+      el("td", { class: "survival" }, done ? [input, save] : "–"), el("td", { class: "num", text: fmt(t.M_pct, 1) }));
   });
-  $("#tray-table").replaceChildren(el("thead", {}, head), el("tbody", {}, rows));
+  const empty = el("tr", {}, el("td", { colspan: 12, text: "No trays in this period." }));
+  $("#tray-table").replaceChildren(el("thead", {}, head), el("tbody", {}, rows.length ? rows : [empty]));
 }
 
 async function saveSurvival(trayId, input) {
@@ -66,26 +94,28 @@ async function saveSurvival(trayId, input) {
 export async function refresh() {
   const p = period();
   const [stats, hist] = await Promise.all([get("/api/statistics", p), get("/api/history", p)]);
-  totals(stats.totals);
+  totals(stats.totals, stats.trays);
   table(stats.trays);
-  lineChart($("#plot-quality"), { x: hist.tray_id, unit: "%", yMin: 0, yMax: 100, series: [
+  const empty = "no finished trays in this period yet";
+  lineChart($("#plot-quality"), { x: hist.tray_id, unit: "%", yMin: 0, yMax: 100, empty, series: [
     { name: "Q", values: hist.Q_pct, colour: "#1f6f3f" }, { name: "Q1 culling", values: hist.Q1_pct, colour: "#e0a100" },
     { name: "Q2 replanting", values: hist.Q2_pct, colour: "#1565c0" }, { name: "Q after checks", values: hist.Q_verified_pct, colour: "#6a1b9a" }] });
-  lineChart($("#plot-time"), { x: hist.tray_id, unit: " s", yMin: 0, series: [
-    { name: "cycle per cell", values: hist.cycle_s_mean, colour: "#c0392b" }, { name: "tray time", values: hist.tray_s, colour: "#455a64" }] });
+  lineChart($("#plot-time"), { x: hist.tray_id, unit: " s", yMin: 0, empty, series: [
+    { name: "per replaced cell", values: hist.cycle_s_mean, colour: "#c0392b" }, { name: "tray time", values: hist.tray_s, colour: "#455a64" }] });
   $("#csv-link").href = "/api/statistics.csv" + (Object.keys(p).length ? "?" + new URLSearchParams(p) : "");
 }
 
 export function init() {
-  $("#period").addEventListener("change", () => refresh().catch((e) => say($("#stats-message"), e.message, "error")));
+  $("#period").addEventListener("change", () => refresh().catch(reportTo("#stats-message")));
 }
 
 export function render(snapshot, visible) {
-  const key = JSON.stringify([snapshot.totals, snapshot.trays_done]);
+  trayAtStation = snapshot.tray ? snapshot.tray.tray_id : null;
+  const key = JSON.stringify([snapshot.totals, snapshot.trays_done, trayAtStation]);
   if (visible && key !== lastTrays) {
     lastTrays = key;
     clearTimeout(refreshTimer);
-    refreshTimer = setTimeout(() => refresh().catch((e) => say($("#stats-message"), e.message, "error")), 200);
+    refreshTimer = setTimeout(() => refresh().catch(reportTo("#stats-message")), 200);
   }
 }
 

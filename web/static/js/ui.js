@@ -47,3 +47,9 @@ export function say(node, text, kind = "") {
 export function figures(dl, rows) {
   dl.replaceChildren(...rows.flatMap(([label, value, id]) => [el("dt", { text: label }), el("dd", { text: value, "data-figure": id || label })]));
 }
+
+// a table's header row from its column names
+export const headRow = (names) => el("tr", {}, names.map((name) => el("th", { text: name })));
+
+// a .catch() handler that shows a failed call's message in the panel's message line
+export const reportTo = (selector) => (err) => say($(selector), err.message, "error");
