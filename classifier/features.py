@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-_EXG_KERNEL = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)  # B, G, R
+_EXG_MATRIX = np.array([[-1.0, 2.0, -1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], dtype=np.float32)  # B, G, R
 # Gaussian kernel side: 1 mm (5 px at the IEEE Access camera's 0.21 mm/px), so a 2 mm cotyledon
 # keeps its colour at any resolution.
 _BLUR_MM = 1.0
@@ -49,16 +49,10 @@ class LeafMask:
 def excess_green(image_bgr: np.ndarray) -> np.ndarray:
     """2G - R - B, saturated to 0..255 (negative values, i.e. not green, become 0).
 
-    Filtered as one channel of interleaved B, G, R bytes with the kernel -1 2 -1, each G then
-    sees its own B and R (the same numbers as cv2.transform, in half the time); a row's ends
-    are B and R bytes, so the border is never read for a G."""
-    height, width = image_bgr.shape[:2]
-    if image_bgr.strides[1:] != (3, 1):
-        image_bgr = np.ascontiguousarray(image_bgr)
-    # rows of 3 * width bytes, `strides[0]` apart: a window of a larger image needs no copy
-    interleaved = np.lib.stride_tricks.as_strided(image_bgr, (height, width * 3), (image_bgr.strides[0], 1))
-    filtered = cv2.filter2D(interleaved, -1, _EXG_KERNEL, borderType=cv2.BORDER_REPLICATE)
-    return cv2.extractChannel(filtered.reshape(height, width, 3), 1)
+    As a 3 -> 3 channel transform, whose 8-bit path is OpenCV's fixed-point one (the 3 -> 1
+    transform takes a float path three times slower); integer weights keep it exact, and the
+    first channel is the one asked for."""
+    return cv2.extractChannel(cv2.transform(image_bgr, _EXG_MATRIX), 0)
 
 
 def leaf_mask(

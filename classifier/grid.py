@@ -218,22 +218,23 @@ def _substrate_samples(
 ) -> np.ndarray:
     """Feature samples taken to be substrate: the middle of the nominal cells ('centres'), or
     the darkest or lightest third of the grid area ('dark', 'light'), robustly trimmed."""
+    flat = features.reshape(-1, 4)
     if strategy == "centres":
-        chosen = valid & _centre_mask(spec, px_per_mm, valid.shape, origin_px)
-        samples = features[chosen]
+        chosen = np.flatnonzero(valid & _centre_mask(spec, px_per_mm, valid.shape, origin_px))
     else:
         grid = np.zeros_like(valid)
         x0, y0 = (max(0, round(v * px_per_mm + o)) for v, o in zip(spec.grid_origin_mm, origin_px, strict=True))
         grid[y0 : y0 + round(spec.grid_y_mm * px_per_mm), x0 : x0 + round(spec.grid_x_mm * px_per_mm)] = True
-        samples = features[valid & grid]
-        if len(samples) >= 90:
-            order = np.argsort(samples[:, 0])
-            third = len(samples) // 3
-            samples = samples[order[:third]] if strategy == "dark" else samples[order[-third:]]
-    if len(samples) < 50:
-        samples = features[valid] if valid.sum() >= 50 else features.reshape(-1, 4)
-    if len(samples) > _MAX_SAMPLES:
-        samples = samples[:: len(samples) // _MAX_SAMPLES + 1]
+        chosen = np.flatnonzero(valid & grid)
+        if len(chosen) >= 90:
+            order = np.argsort(flat[chosen, 0])
+            third = len(chosen) // 3
+            chosen = chosen[order[:third]] if strategy == "dark" else chosen[order[-third:]]
+    if len(chosen) < 50:
+        chosen = np.flatnonzero(valid) if valid.sum() >= 50 else np.arange(len(flat))
+    if len(chosen) > _MAX_SAMPLES:
+        chosen = chosen[:: len(chosen) // _MAX_SAMPLES + 1]
+    samples = flat[chosen]  # only the samples kept are gathered, not every chosen pixel
     # the middle of a cell is mostly substrate, but leaves' rims and, on a grid still off, wall
     # get in: keep the samples within 2.5 robust deviations of the median on every feature
     centre = np.median(samples, axis=0)
@@ -250,8 +251,8 @@ def _distance(features: np.ndarray, samples: np.ndarray) -> np.ndarray:
     # z = W (f - centre) per pixel, |z| the Mahalanobis distance, all in OpenCV's per-pixel loops
     offset = -(whitening @ centre.astype(np.float32)).reshape(4, 1)
     z = cv2.transform(features, np.hstack((whitening, offset)))
-    distance = cv2.sqrt(cv2.transform(z * z, np.ones((1, 4), dtype=np.float32)))
-    return cv2.min(distance, _MAX_WALLNESS)
+    squares = cv2.reduce(cv2.multiply(z, z).reshape(-1, 4), 1, cv2.REDUCE_SUM).reshape(z.shape[:2])
+    return cv2.min(cv2.sqrt(squares), _MAX_WALLNESS)
 
 
 def _centre_mask(spec: TraySpec, px_per_mm: float, shape: tuple[int, int], origin_px=(0.0, 0.0)) -> np.ndarray:

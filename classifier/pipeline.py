@@ -164,41 +164,42 @@ def analyse_tray(
     region = (int(boxes[:, 0].min()), int(boxes[:, 1].min()), int(boxes[:, 2].max()), int(boxes[:, 3].max()))
     leaf = leaf_mask(view.image, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm, region=region)
     standard = ThresholdStandard.from_config(config, spec.cell_top_x_mm * spec.cell_top_y_mm)
-    features = [cell_features(leaf, tuple(box), mm_per_px) for box in boxes]
+    box_list = [tuple(box) for box in boxes.tolist()]
+    features = [cell_features(leaf, box, mm_per_px) for box in box_list]
     if config.pale_leaf_level < 1:
         opening_px = opening_kernel_px(px_per_mm, config.opening_mm)
         level = max(config.leaf_exg_min, config.pale_leaf_level * leaf.otsu)
-        for index, box in enumerate(boxes):
+        for index, box in enumerate(box_list):
             if features[index]["leaf_area_mm2"] < standard.healthy_mm2 and add_pale_leaves(
-                view.image, leaf, tuple(box), opening_px=opening_px, level=level, green_min=config.pale_leaf_green_min,
+                view.image, leaf, box, opening_px=opening_px, level=level, green_min=config.pale_leaf_green_min,
                 min_area_px=config.pale_leaf_min_mm2 * px_per_mm**2, grow=features[index]["leaf_area_mm2"] < 4 * standard.weak_mm2,
             ):
-                features[index] = cell_features(leaf, tuple(box), mm_per_px)
+                features[index] = cell_features(leaf, box, mm_per_px)
     moss = moss_fractions(work.image, work_grid.boxes_px, leaf.threshold, config.moss_green_min)
-    for index, fraction in enumerate(moss):
-        features[index]["moss_fraction"] = float(fraction)
+    for values, fraction in zip(features, moss.tolist(), strict=True):
+        values["moss_fraction"] = fraction
     clock.lap("features")
 
-    crops = [_crop(view.image, box, config.cell_margin_pct) for box in boxes]
+    crops = [_crop(view.image, box, config.cell_margin_pct) for box in box_list]
     if classifier is None:
         verdicts = [standard.classify(f["leaf_area_mm2"]) for f in features]
     else:
         verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
-    centres = view.to_source(grid.centres_px)
+    centres = view.to_source(grid.centres_px).tolist()
     cells = [
         CellAnalysis(
-            row=cell.row,
-            col=cell.col,
-            index=cell.index,
-            box_px=tuple(int(v) for v in boxes[cell.index]),
-            image=crops[cell.index],
-            features=features[cell.index],
-            cls=verdicts[cell.index][0],
-            confidence=float(verdicts[cell.index][1]),
-            probabilities={k: float(v) for k, v in verdicts[cell.index][2].items()},
-            centre_px=(float(centres[cell.index, 0]), float(centres[cell.index, 1])),
+            row=index // spec.cols + 1,
+            col=index % spec.cols + 1,
+            index=index,
+            box_px=box_list[index],
+            image=crops[index],
+            features=features[index],
+            cls=cls,
+            confidence=float(confidence),
+            probabilities={k: float(v) for k, v in probabilities.items()},
+            centre_px=tuple(centres[index]),
         )
-        for cell in spec.cells()
+        for index, (cls, confidence, probabilities) in enumerate(verdicts)
     ]
     clock.lap("classes")
     return TrayAnalysis(
@@ -254,7 +255,7 @@ def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:
     return boxes
 
 
-def _crop(image: np.ndarray, box: np.ndarray, margin_pct: float) -> np.ndarray:
+def _crop(image: np.ndarray, box: tuple[int, int, int, int], margin_pct: float) -> np.ndarray:
     x0, y0, x1, y1 = (int(v) for v in box)
     dx, dy = round((x1 - x0) * margin_pct / 100), round((y1 - y0) * margin_pct / 100)
     height, width = image.shape[:2]

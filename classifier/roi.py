@@ -23,6 +23,7 @@ from core.tray import TraySpec
 
 MODES = ("auto", "full")
 MAX_RECTIFIED_SIDE_PX = 6000
+_SHRINK_REUSE = 0.05  # relative difference of shrink factors that share one copy
 
 
 @dataclass(frozen=True)
@@ -110,10 +111,13 @@ class SourceImage:
         self._shrunk: dict[float, np.ndarray] = {}
 
     def shrunk(self, factor: float) -> tuple[np.ndarray, float]:
-        """(copy, factor actually used); factors near 1 give the photograph itself."""
+        """(copy, factor actually used); factors near 1 give the photograph itself, and a copy
+        already made within 5 % of `factor` serves again (the tray finder's grid lock and the
+        pipeline's top view ask for nearly the same one: a resize of the photograph saved)."""
         if factor >= 0.75:
             return self.image, 1.0
-        key = round(factor, 2)
+        near = [k for k in self._shrunk if abs(k / factor - 1) <= _SHRINK_REUSE]
+        key = min(near, key=lambda k: abs(k / factor - 1)) if near else round(factor, 2)
         if key not in self._shrunk:
             height, width = self.image.shape[:2]
             size = (max(8, round(width * key)), max(8, round(height * key)))
