@@ -1,5 +1,6 @@
 """Bus figures against `cullreplant emulator` as its own process (the real PlcRuntime over the bench world):
-Modbus TCP round trip, job hand-over to acceptance, status polling rate, CANopen SDO latency.
+Modbus TCP round trip, job hand-over to acceptance (with and without a cull order), writing the longest cull order
+(1024 entries: 9 Modbus requests, one segmented SDO), status polling rate, CANopen SDO latency.
 
 The emulator runs at speed factor 20 to home and bring a tray to the work station and for the job hand-overs
 (each hand-over is stopped with STOP, which leaves the tray at the work station for the next one), then at
@@ -37,8 +38,7 @@ from host.bus import connect  # noqa: E402
 FAST = 20.0
 _AXES = load_config().axes
 PARK_MM = {"x": _AXES.park_x_mm, "y": _AXES.park_y_mm, "z": 0.0}
-# the CANopen master's heartbeat (wall time) arms the PLC's watchdog; at 20x its default 2 s would be 0.1 s
-CONFIG = "[bus]\nhost_heartbeat_timeout_s = 60.0\n"
+LONGEST_ORDER = tuple(range(1024))  # entries only (no length written): the transport's cost of the largest order
 
 
 def _ms(samples: list[float]) -> dict:
@@ -77,11 +77,10 @@ class _Rig:
             while not (os.path.exists(slave) and os.path.exists(self.can_end)):
                 time.sleep(0.02)
             args += ["--canopen", f"serial:{slave},5"]
-        (folder / "bench.toml").write_text(CONFIG)
         self.errors = folder / "emulator.err"
-        with self.errors.open("w") as errors:
-            emulator = subprocess.Popen([sys.executable, "-m", "cullreplant", "emulator", *args, "--config",
-                                         str(folder / "bench.toml")], cwd=ROOT, stdout=subprocess.PIPE, stderr=errors, text=True)
+        with self.errors.open("w") as errors:  # the PLC's watchdog waits for the wall clock too: its default suits 20x
+            emulator = subprocess.Popen([sys.executable, "-m", "cullreplant", "emulator", *args], cwd=ROOT,
+                                        stdout=subprocess.PIPE, stderr=errors, text=True)
         self.procs.append(emulator)
         lines: queue.Queue = queue.Queue()
         threading.Thread(target=lambda: [lines.put(line) for line in emulator.stdout], daemon=True).start()
@@ -109,9 +108,10 @@ def _parked(status) -> bool:
     return status.state == State.AUTO_WAIT_JOB and all(abs(getattr(status, f"{a}_mm") - axes[a]) < 0.5 for a in axes)
 
 
-def _hand_overs(client, repeats: int) -> list[float]:
-    """Stage a job on the bench world's 5 x 10 tray (every third cell; the whole 64-register mask is written) and
-    start it, timed to the PLC's ACCEPTED; then STOP it (the tray stays at the work station for the next).
+def _hand_overs(client, repeats: int, *, ordered: bool = False) -> list[float]:
+    """Stage a job on the bench world's 5 x 10 tray (every third cell; the whole 64-register mask is written), with
+    `ordered` the cells last first as its cull order, and start it, timed to the PLC's ACCEPTED; then STOP it (the
+    tray stays at the work station for the next).
 
     The next job waits until the head is parked: a START_JOB while it parks after a stopped job makes the
     runtime's scan thread die (InterlockRefused from the sequencer's first XY move; reported to the PLC part)."""
@@ -119,7 +119,10 @@ def _hand_overs(client, repeats: int) -> list[float]:
     for job_id in range(1, repeats + 1):
         client.wait_for(_parked, timeout_s=60)
         started = time.perf_counter()
-        result = client.submit_job(job_id, 5, 10, range(0, 50, 3))
+        client.write_job(job_id, 5, 10, range(0, 50, 3))
+        if ordered:
+            client.write_order(range(48, -1, -3))
+        result = client.send_command(Command.START_JOB)
         times.append(time.perf_counter() - started)
         if result != CommandResult.ACCEPTED:
             raise RuntimeError(f"job {job_id} refused: {result!r}")
@@ -141,6 +144,9 @@ def run(quick: bool = False) -> dict:
                 client.send_command(Command.AUTO_ON)
                 job = _ms(_hand_overs(client, 10 if quick else 40))
                 figures["job_submit_to_ack_median_ms"], figures["job_submit_to_ack_p99_ms"] = job["median"], job["p99"]
+                job = _ms(_hand_overs(client, 10 if quick else 40, ordered=True))
+                figures["job_with_order_submit_to_ack_median_ms"] = job["median"]
+                figures["job_with_order_submit_to_ack_p99_ms"] = job["p99"]
                 client.wait_for(lambda s: s.state == State.AUTO_WAIT_JOB, timeout_s=60)
                 rig.speed(1.0)
                 raw = ModbusTcpClient("127.0.0.1", port=rig.modbus_port, timeout=1, retries=0)
@@ -153,10 +159,14 @@ def run(quick: bool = False) -> dict:
                     client.read_status()
                     polls += 1
                 figures["status_polls_per_s"] = round(polls / (time.perf_counter() - started))
+                order = _ms(_timed(lambda: client.io.write({"cull_order": LONGEST_ORDER}), 10 if quick else 50))
+                figures["modbus_tcp_order_1024_write_median_ms"] = order["median"]
             if rig.can_end:
                 with connect(f"canopen://serial/{rig.can_end}?node=5") as master:
                     sdo = _ms(_timed(lambda: master.io.node.sdo.upload(0x2103, 0), n // 4))
                     figures["canopen_sdo_read_median_ms"], figures["canopen_sdo_read_p99_ms"] = sdo["median"], sdo["p99"]
+                    order = _ms(_timed(lambda: master.io.write({"cull_order": LONGEST_ORDER}), 3 if quick else 10))
+                    figures["canopen_order_1024_write_median_ms"] = order["median"]
                 figures["canopen_transport"] = "python-can serial over a socat pty pair (two processes)"
         except Exception as exc:
             raise RuntimeError(f"{exc}; emulator stderr: {rig.errors.read_text()[-2000:]}") from exc

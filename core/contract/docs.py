@@ -189,7 +189,7 @@ def render_markdown(word_order: str = "big", unit_id: int = 1) -> str:
         "| 01 ILLEGAL FUNCTION | a function code the PLC does not implement |",
         "| 02 ILLEGAL DATA ADDRESS | unmapped address, a write to a read-only table, a write covering only half of a 32-bit value |",
         "| 03 ILLEGAL DATA VALUE | a value outside the point's range (e.g. a speed over its limit, a cull mask with bits past "
-        "rows × cols, a tray too big) |",
+        "rows × cols, a tray too big, a `cull_order_length` committing an order that is not the mask's cells each once) |",
         "| 06 SERVER DEVICE BUSY | the value may not change now (parameters or a new job while a job runs) |",
         "",
         "A refused write changes nothing: every value of the request is checked before any is applied. Over RTU a request for",
