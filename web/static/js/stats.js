@@ -96,6 +96,7 @@ export async function refresh() {
   const [stats, hist] = await Promise.all([get("/api/statistics", p), get("/api/history", p)]);
   totals(stats.totals, stats.trays);
   table(stats.trays);
+  plotted(hist);
   const empty = "no finished trays in this period yet";
   lineChart($("#plot-quality"), { x: hist.tray_id, unit: "%", yMin: 0, yMax: 100, empty, series: [
     { name: "Q", values: hist.Q_pct, colour: "#1f6f3f" }, { name: "Q1 culling", values: hist.Q1_pct, colour: "#e0a100" },
@@ -103,6 +104,12 @@ export async function refresh() {
   lineChart($("#plot-time"), { x: hist.tray_id, unit: " s", yMin: 0, empty, series: [
     { name: "per replaced cell", values: hist.cycle_s_mean, colour: "#c0392b" }, { name: "tray time", values: hist.tray_s, colour: "#455a64" }] });
   $("#csv-link").href = "/api/statistics.csv" + (Object.keys(p).length ? "?" + new URLSearchParams(p) : "");
+}
+
+// only the trays that have figures to plot (a tray on its way has none yet): drops the others' columns in place
+function plotted(hist) {
+  const keep = hist.tray_id.map((_, i) => hist.Q_pct[i] !== null || hist.tray_s[i] !== null);
+  for (const [key, values] of Object.entries(hist)) if (Array.isArray(values)) hist[key] = values.filter((_, i) => keep[i]);
 }
 
 export function init() {
