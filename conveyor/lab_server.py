@@ -5,7 +5,8 @@ is the latest triggered capture, /stream.mjpg the same as a multipart stream, /c
 one capture; the X-Capture-Seq and X-Tray-Id headers tie a frame to the PLC's capture_seq.
 The /lab half is for people and tests on the bench, never for the host's control logic: the
 world's truth per tray, scores, fault injection, scenario loading, the supply tray, the
-emulator's speed factor.
+emulator's speed factor. Given a fault board (the emulator hands in
+plc_emulator.bench_faults.BenchFaults), /lab/faults and scenario files reach the PLC's faults too.
 
     server = LabServer(world, host="127.0.0.1", port=8081, speed=runtime).start()
     ...
@@ -25,7 +26,7 @@ from flask import Flask, Response, jsonify, request
 from werkzeug.serving import WSGIRequestHandler, make_server
 
 from conveyor.camera import BenchCamera
-from conveyor.scenario import FAULTS, load_scenario
+from conveyor.scenario import FAULTS, fault_catalogue, load_scenario
 from conveyor.world import BenchWorld
 from core.errors import UserError
 
@@ -39,6 +40,18 @@ class SpeedControl(Protocol):
     def set_speed_factor(self, factor: float) -> None: ...
 
 
+class FaultBoard(Protocol):
+    """Every fault of the bench by name, the world's among them (plc_emulator.bench_faults.BenchFaults)."""
+
+    def describe(self) -> dict: ...  # the GET /lab/faults body
+
+    def set_many(self, changes: dict[str, Any]) -> None: ...  # all checked before any is set; UserError names the allowed
+
+    def extra_checkers(self) -> dict[str, Any]: ...  # faults besides the world's, for scenario files
+
+    def schedule(self, entries: Any) -> None: ...  # a scenario's extra_faults, from now on
+
+
 class LabServerError(UserError):
     """The server cannot start; the message names the address."""
 
@@ -50,9 +63,10 @@ class _QuietHandler(WSGIRequestHandler):
 
 class LabServer:
     def __init__(self, world: BenchWorld, *, host: str = "127.0.0.1", port: int = 8081, speed: Any = None,
-                 camera: BenchCamera | None = None) -> None:
+                 camera: BenchCamera | None = None, faults: FaultBoard | None = None) -> None:
         self.world, self.host, self.requested_port = world, host, port
         self.speed = speed
+        self.fault_board = faults
         self.camera = camera or BenchCamera(world)
         self._own_camera = camera is None
         self._server = None
@@ -136,7 +150,8 @@ class LabServer:
                      "/lab/trays/<id>/remove": "POST: lift a tray off the belt", "/lab/score": "GET, or POST {predictions}",
                      "/lab/faults": "GET, POST {name: value}", "/lab/scenario": "POST TOML text, or JSON {path}",
                      "/lab/supply/replace": "POST", "/lab/speed": "GET, POST {speed_factor}"},
-                faults=FAULTS,
+                faults=FAULTS if self.fault_board is None else
+                {name: entry["doc"] for name, entry in self.fault_board.describe()["catalogue"].items()},
             )
 
         @app.get("/snapshot.jpg")
@@ -205,24 +220,36 @@ class LabServer:
 
         @app.route("/lab/faults", methods=["GET", "POST"])
         def faults():
+            board = self.fault_board
             if request.method == "POST":
-                for name, value in _json().items():
-                    world.set_fault(name, value)
-            return jsonify(world.faults())
+                if board is not None:
+                    board.set_many(_json())
+                else:
+                    for name, value in _json().items():
+                        world.set_fault(name, value)
+            if board is not None:
+                return jsonify(board.describe())
+            body = world.faults()
+            return jsonify({**body, "catalogue": fault_catalogue(body)})
 
         @app.post("/lab/scenario")
         def scenario():
+            board = self.fault_board
+            extra = board.extra_checkers() if board is not None else None
             if request.is_json:
                 path = _json().get("path")
                 if not isinstance(path, str):
                     raise UserError("give the scenario as TOML text, or JSON {\"path\": FILE}")
-                loaded = load_scenario(path, bench=world.config.conveyor.bench)
+                loaded = load_scenario(path, bench=world.config.conveyor.bench, extra_faults=extra)
             else:
-                loaded = load_scenario("posted scenario", text=request.get_data(as_text=True), bench=world.config.conveyor.bench)
+                loaded = load_scenario("posted scenario", text=request.get_data(as_text=True), bench=world.config.conveyor.bench,
+                                       extra_faults=extra)
             world.load_scenario(loaded)
+            if board is not None:
+                board.schedule(loaded.extra_faults)
             if loaded.speed_factor is not None and self.speed is not None:
                 self.speed.set_speed_factor(loaded.speed_factor)
-            return jsonify(loaded=loaded.name, trays=len(loaded.trays), faults=len(loaded.faults))
+            return jsonify(loaded=loaded.name, trays=len(loaded.trays), faults=len(loaded.faults) + len(loaded.extra_faults))
 
         @app.post("/lab/supply/replace")
         def supply():

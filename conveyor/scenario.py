@@ -20,7 +20,8 @@
     [[fault]]
     at_s = 60
     sensor1 = "dead"               # one of: sensor1/sensor2 ("", "stuck_on", "dead"), jam_at_mm (-1 clears),
-                                   # motor_blocked, estop, supply_present (true/false)
+                                   # motor_blocked, estop, supply_present (true/false); where a PLC runs
+                                   # (`cullreplant emulator`), also its faults (`cullreplant emulator --faults`)
     [supply]
     replace_s = 10
 
@@ -30,6 +31,7 @@ Every key is checked when the file is loaded; a refusal names the file, the entr
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,6 +59,21 @@ FAULTS: dict[str, str] = {
     "estop": "the e-stop mushroom button is pressed (true/false)",
     "supply_present": "a supply tray sits on the supply table (true/false)",
 }
+FAULT_ALLOWED: dict[str, str] = {  # the values each takes, as a bad value's message and the lab's listing say
+    "sensor1": "'', 'stuck_on', 'dead'",
+    "sensor2": "'', 'stuck_on', 'dead'",
+    "jam_at_mm": "a belt position in mm, or -1 to clear",
+    "motor_blocked": "true or false",
+    "estop": "true or false",
+    "supply_present": "true or false",
+}
+ExtraFaults = Mapping[str, Callable[[Any], Any]]  # fault name -> checker (the value it takes, or UserError)
+
+
+def fault_catalogue(values: Mapping[str, Any]) -> dict[str, dict]:
+    """The world's faults for the lab's listing: {name: {value, allowed, doc, part}} (values: world.faults())."""
+    return {name: {"value": values[name], "allowed": FAULT_ALLOWED[name], "doc": doc, "part": "world"}
+            for name, doc in FAULTS.items()}
 
 
 def check_fault(name: str, value: Any) -> Any:
@@ -122,6 +139,7 @@ class Scenario:
     on_belt: tuple[TrayEntry, ...] = ()
     source: SourceEntry = field(default_factory=SourceEntry)
     faults: tuple[tuple[float, str, Any], ...] = ()  # (at_s, name, value), in time order
+    extra_faults: tuple[tuple[float, str, Any], ...] = ()  # the same for faults the world does not own (the PLC's)
     supply: SupplyEntry | None = None
 
     def plans(self, config: MachineConfig, rng: np.random.Generator) -> tuple[list[TrayPlan], list[tuple[float, TrayPlan]]]:
@@ -152,8 +170,10 @@ def line_spec(config: MachineConfig, text: str = "") -> TraySpec:
 SCENARIO_KEYS = ("description", "seed", "speed_factor", "tray", "on_belt", "source", "fault", "supply")
 
 
-def load_scenario(source: str | Path, *, text: str | None = None, bench: BenchWorldConfig | None = None) -> Scenario:
-    """A scenario from a TOML file (or its text, with `source` naming it in messages)."""
+def load_scenario(source: str | Path, *, text: str | None = None, bench: BenchWorldConfig | None = None,
+                  extra_faults: ExtraFaults | None = None) -> Scenario:
+    """A scenario from a TOML file (or its text, with `source` naming it in messages). `extra_faults`: faults
+    of whoever runs the scenario besides the world (the emulator's PLC), checked here too."""
     name = str(source)
     if text is None:
         path = Path(source)
@@ -168,12 +188,12 @@ def load_scenario(source: str | Path, *, text: str | None = None, bench: BenchWo
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {name}: not valid TOML: {exc}") from None
     try:
-        return _parse(name, data, bench or BenchWorldConfig())
+        return _parse(name, data, bench or BenchWorldConfig(), extra_faults or {})
     except (ConfigError, SourceError) as exc:
         raise ScenarioError(f"scenario {name}: {exc}") from None
 
 
-def _parse(name: str, data: dict, bench: BenchWorldConfig) -> Scenario:
+def _parse(name: str, data: dict, bench: BenchWorldConfig, extra: ExtraFaults) -> Scenario:
     unknown = [k for k in data if k not in SCENARIO_KEYS]
     if unknown:
         raise ScenarioError(f"scenario {name}: unknown key {unknown[0]!r}; keys: {', '.join(SCENARIO_KEYS)}")
@@ -183,18 +203,24 @@ def _parse(name: str, data: dict, bench: BenchWorldConfig) -> Scenario:
                   for i, t in enumerate(_list(name, data, "tray")))
     on_belt = tuple(build(TrayEntry, _table(name, "on_belt", i, t), prefix=f"on_belt[{i}].", base=base)
                     for i, t in enumerate(_list(name, data, "on_belt")))
-    faults = []
+    faults, extra_faults = [], []
     for i, entry in enumerate(_list(name, data, "fault")):
         entry = dict(_table(name, "fault", i, entry))
         at_s = entry.pop("at_s", None)
         if isinstance(at_s, bool) or not isinstance(at_s, (int, float)) or at_s < 0:
             raise ScenarioError(f"scenario {name}: fault[{i}].at_s must be a time >= 0 s, got {at_s!r}")
         if len(entry) != 1:
-            raise ScenarioError(f"scenario {name}: fault[{i}] must set exactly one of {', '.join(FAULTS)} (besides at_s)")
+            raise ScenarioError(f"scenario {name}: fault[{i}] must set exactly one of {', '.join([*FAULTS, *extra])} "
+                                "(besides at_s)")
         (fault, value), = entry.items()
         try:
-            faults.append((float(at_s), fault, check_fault(fault, value)))
-        except ScenarioError as exc:
+            if fault in extra:
+                extra_faults.append((float(at_s), fault, extra[fault](value)))
+            elif extra and fault not in FAULTS:
+                raise ScenarioError(f"unknown fault {fault!r}; faults: {', '.join([*FAULTS, *extra])}")
+            else:
+                faults.append((float(at_s), fault, check_fault(fault, value)))
+        except UserError as exc:
             raise ScenarioError(f"scenario {name}: fault[{i}]: {exc}") from None
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
@@ -214,6 +240,7 @@ def _parse(name: str, data: dict, bench: BenchWorldConfig) -> Scenario:
         on_belt=on_belt,
         source=build(SourceEntry, _table(name, "source", None, data.get("source", {})), prefix="source."),
         faults=tuple(sorted(faults, key=lambda f: f[0])),
+        extra_faults=tuple(sorted(extra_faults, key=lambda f: f[0])),
         supply=build(SupplyEntry, _table(name, "supply", None, data["supply"]), prefix="supply.") if "supply" in data else None,
     )
 

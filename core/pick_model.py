@@ -258,6 +258,8 @@ class PickPhysics:
         self.breakage_shape = breakage_shape  # gamma shape of H per plug (coefficient of variation 1/sqrt(shape))
         self._factors: dict[tuple, SizeFactors] = {}
         self._forced = {"cull": 0, "replant": 0, "any": 0}
+        self._forced_p = {"cull": 0.0, "replant": 0.0, "any": 0.0}
+        self._fault_rng = np.random.default_rng(0xFA17)  # its own stream: a fault never shifts the model's draws
 
     def force_failures(self, count: int, kind: str = "any") -> None:
         """Bench fault: the next `count` picks of `kind` fail whatever the odds ("cull": the plug stays;
@@ -268,12 +270,25 @@ class PickPhysics:
             raise ValueError("count must be >= 0")
         self._forced[kind] = int(count)
 
+    def force_failure_probability(self, probability: float, kind: str = "any") -> None:
+        """Bench fault: each pick of `kind` also fails with this probability, whatever the model says (0 off)."""
+        if kind not in self._forced_p:
+            raise ValueError(f"pick kind {kind!r}: use cull, replant or any")
+        if not 0.0 <= probability <= 1.0:
+            raise ValueError("probability must lie in 0 .. 1")
+        self._forced_p[kind] = float(probability)
+
+    def forced(self) -> dict[str, dict[str, float]]:
+        """The forced failures in hand: {"next": {kind: count}, "probability": {kind: p}}."""
+        return {"next": dict(self._forced), "probability": dict(self._forced_p)}
+
     def _forced_failure(self, kind: str) -> bool:
         for key in (kind, "any"):
             if self._forced[key] > 0:
                 self._forced[key] -= 1
                 return True
-        return False
+        p = 1.0 - (1.0 - self._forced_p[kind]) * (1.0 - self._forced_p["any"])
+        return bool(p) and bool(self._fault_rng.random() < p)
 
     def factors(self, spec: TraySpec) -> SizeFactors:
         key = (spec.rows, spec.cols, spec.cell_top_x_mm, spec.cell_top_y_mm)

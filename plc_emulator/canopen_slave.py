@@ -6,10 +6,15 @@ is done here because LocalNode does not (see shared notes): NMT as a real state 
 codes, received RPDOs routed to the binding, event-timer TPDOs (and TPDO1 at once when the
 command echo or state changes), heartbeat production and consumption, EMCY on alarms.
 One ticker thread does all periodic sending, so nothing depends on a bus's cyclic tasks.
+
+Bench faults (plc_emulator.faults): every SDO request frame asks `bus_reply()` first; a slowed
+one is served by the ticker once its delay has passed (later requests queue behind it, as on a
+busy slave), a dropped one is carried out and its response frame never sent.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import struct
 import threading
@@ -37,12 +42,14 @@ from core.contract.points import HOST_NODE_ID, PDOS, POINTS, TPDO_EVENT_TIMER_MS
 from core.contract.vocabulary import State
 from core.errors import UserError
 from plc_emulator.binding import Refusal, RuntimeBinding
+from plc_emulator.faults import ReplyFaults
 
 log = logging.getLogger(__name__)
 
 NMT_BOOT, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0x00, 0x04, 0x05, 0x7F
 NMT_COMMANDS = {0x01: NMT_OPERATIONAL, 0x02: NMT_STOPPED, 0x80: NMT_PRE_OPERATIONAL, 0x81: NMT_BOOT, 0x82: NMT_BOOT}
 POINT_BY_INDEX = {p.canopen_index: p for p in POINTS}
+SDO_CLIENT_ABORT = 0x80  # client command specifier of an abort transfer request
 TICK_S = 0.005
 NOTIFIER_CYCLE_S = 0.1  # python-can's receive wait: stop() returns within it (canopen's default 1 s)
 
@@ -63,8 +70,13 @@ def parse_canopen_target(text: str) -> tuple[str, str, int]:
 
 
 class CanopenSlave:
-    def __init__(self, binding: RuntimeBinding, *, interface: str, channel: str, node_id: int = 5, bus_options: dict | None = None):
+    def __init__(self, binding: RuntimeBinding, *, interface: str, channel: str, node_id: int = 5, bus_options: dict | None = None,
+                 faults: ReplyFaults | None = None):
         self.binding = binding
+        self.faults = faults
+        self._sdo_lock = threading.Lock()
+        self._sdo_held: collections.deque = collections.deque()  # (due monotonic s, drop, can_id, data, timestamp)
+        self._drop_sdo_reply = False
         self.interface, self.channel, self.node_id = interface, channel, node_id
         self.bus_options = bus_options or {}
         self.nmt_state = NMT_BOOT
@@ -93,6 +105,9 @@ class CanopenSlave:
         # NMT and heartbeat are ours: LocalNode's NmtSlave neither boots up after a reset nor gates PDOs.
         network.unsubscribe(0, node.nmt.on_command)
         node._write_callbacks.remove(node.nmt.on_write)
+        network.unsubscribe(node.sdo.rx_cobid, node.sdo.on_request)  # SDO requests pass the bench faults first
+        network.subscribe(node.sdo.rx_cobid, self._on_sdo_request)
+        node.sdo.send_response = self._send_sdo_response
         node.add_read_callback(self._on_sdo_read)
         node.add_write_callback(self._on_sdo_write)
         network.subscribe(0, self._on_nmt)
@@ -146,6 +161,37 @@ class CanopenSlave:
             pass
 
     # ---- SDO --------------------------------------------------------------------------
+    def _on_sdo_request(self, can_id, data, timestamp) -> None:
+        expects_reply = bool(data) and data[0] & 0xE0 != SDO_CLIENT_ABORT  # a master's abort is never answered
+        fault = self.faults.bus_reply() if self.faults is not None and expects_reply else None
+        if fault is None or (not fault.delay_s and not self._sdo_held):
+            self._serve_sdo(can_id, data, timestamp, drop=fault is not None and fault.drop)
+            return
+        with self._sdo_lock:
+            self._sdo_held.append((time.monotonic() + fault.delay_s, fault.drop, can_id, bytes(data), timestamp))
+
+    def _serve_held_sdo(self, now: float) -> None:
+        while True:
+            with self._sdo_lock:
+                if not self._sdo_held or self._sdo_held[0][0] > now:
+                    return
+                _, drop, can_id, data, timestamp = self._sdo_held.popleft()
+            self._serve_sdo(can_id, data, timestamp, drop=drop)
+
+    def _serve_sdo(self, can_id, data, timestamp, *, drop: bool) -> None:
+        with self._sdo_lock:  # one request at a time, whichever thread serves it
+            self._drop_sdo_reply = drop
+            try:
+                self._node.sdo.on_request(can_id, data, timestamp)
+            finally:
+                self._drop_sdo_reply = False
+
+    def _send_sdo_response(self, response) -> None:
+        if self._drop_sdo_reply:
+            log.info("canopen: SDO response dropped (bench fault)")
+            return
+        self._send(self._node.sdo.tx_cobid, bytes(response))
+
     def _on_sdo_read(self, index, subindex, od):
         p = POINT_BY_INDEX.get(index)
         if p is None:
@@ -199,6 +245,7 @@ class CanopenSlave:
                 log.exception("canopen slave tick failed")
 
     def _tick(self, now: float) -> None:
+        self._serve_held_sdo(now)
         if self.heartbeat_ms and now >= self._next_heartbeat_t:
             self._send(0x700 + self.node_id, bytes([self.nmt_state]))
             self._next_heartbeat_t = now + self.heartbeat_ms / 1000

@@ -88,6 +88,11 @@ class BeltModule:
         """The next pulses lose this many steps; the closed-loop driver notices and raises its alarm."""
         self._pending_missed_steps = abs(int(steps))
 
+    @property
+    def pending_missed_steps(self) -> int:
+        """Steps the next pulses will lose (an injected fault not yet met)."""
+        return self._pending_missed_steps
+
     def clear_driver_alarm(self) -> None:
         """After a reset the driver takes the carriage's real place as its own (the counter is no longer trusted)."""
         self.driver_alarm = False

@@ -5,10 +5,12 @@
   (HOMING_FAILED);
 - the jaw sticks (JAW_FAULT);
 - a sensor input is stuck on or dead (the conveyor logic then raises SENSOR*_STUCK or a jam);
-- bus replies are slowed or dropped: hooks the Modbus and CANopen adapters consult before
-  answering (`bus_reply()`), so the host's timeouts and retries can be tested.
+- bus replies are slowed or dropped: the Modbus and CANopen adapters ask `bus_reply()` for every
+  request they are about to answer, so the host's timeouts and retries can be tested;
+- any of these at a time (`set_schedule`, for scenario files): the runtime calls `tick(now_s)` every scan.
 Forced pick failures belong to the plant (core.pick_model.PickPhysics.force_failures), since
-only the plant knows what the jaw really holds.
+only the plant knows what the jaw really holds. plc_emulator.bench_faults names all of them for
+the lab interface and the command line.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ from __future__ import annotations
 import dataclasses
 import random
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 from core.errors import UserError
 from core.plant_io import PlantInputs
@@ -43,6 +47,12 @@ class BusReply:
     delay_s: float  # answer after this long
 
 
+class ReplyFaults(Protocol):
+    """What a bus adapter asks before answering a request (Faults below)."""
+
+    def bus_reply(self) -> BusReply: ...
+
+
 class Faults:
     def __init__(self, gantry: Gantry, seed: int = 0) -> None:
         self._gantry = gantry
@@ -52,6 +62,9 @@ class Faults:
         self.bus_delay_s = 0.0
         self.bus_drop_next = 0
         self.bus_drop_probability = 0.0
+        self.replies_dropped = 0  # since start: lets a test see that the faults were really met
+        self.replies_delayed = 0
+        self._due: list[tuple[float, Any, Callable[[], None]]] = []  # (PLC time, what, action)
 
     # ---- axes and jaw --------------------------------------------------------------------
     def _axis(self, name: str):
@@ -64,8 +77,8 @@ class Faults:
         self._axis(axis).drive.stalled = stalled
 
     def missed_steps(self, axis: str, steps: int) -> None:
-        if steps <= 0:
-            raise FaultError("missed steps must be a positive count")
+        if steps < 0:
+            raise FaultError("missed steps must be a count >= 0 (0 cancels the pending ones)")
         self._axis(axis).drive.inject_missed_steps(steps)
 
     def home_switch(self, axis: str, state: str) -> None:
@@ -75,8 +88,21 @@ class Faults:
             raise FaultError(f"home switch state {state!r}: use ok, dead or stuck")
         self._axis(axis).drive.home_switch_fault = values[state]
 
+    def is_stalled(self, axis: str) -> bool:
+        return self._axis(axis).drive.stalled
+
+    def home_switch_state(self, axis: str) -> str:
+        """'ok', 'dead' or 'stuck'."""
+        return {None: "ok", False: "dead", True: "stuck"}[self._axis(axis).drive.home_switch_fault]
+
+    def pending_missed_steps(self, axis: str) -> int:
+        return self._axis(axis).drive.pending_missed_steps
+
     def jaw_stuck(self, stuck: bool = True) -> None:
         self._gantry.jaw.stuck = stuck
+
+    def is_jaw_stuck(self) -> bool:
+        return self._gantry.jaw.stuck
 
     # ---- sensor inputs -----------------------------------------------------------------------
     def sensor(self, name: str, state: str) -> None:
@@ -90,6 +116,12 @@ class Faults:
                 self._inputs.pop(SENSORS[name], None)
             else:
                 self._inputs[SENSORS[name]] = state == "stuck"
+
+    def input_state(self, name: str) -> str:
+        """'ok', 'stuck' or 'dead' for an injectable input."""
+        with self._lock:
+            value = self._inputs.get(SENSORS[name])
+        return "ok" if value is None else ("stuck" if value else "dead")
 
     def apply(self, inputs: PlantInputs) -> PlantInputs:
         if not self._inputs:
@@ -119,19 +151,44 @@ class Faults:
                 drop = True
             elif self.bus_drop_probability and self._rng.random() < self.bus_drop_probability:
                 drop = True
+            self.replies_dropped += drop
+            self.replies_delayed += bool(self.bus_delay_s) and not drop
             return BusReply(drop, self.bus_delay_s)
+
+    # ---- at a time ------------------------------------------------------------------------------
+    def set_schedule(self, entries: Sequence[tuple[float, Any, Callable[[], None]]]) -> None:
+        """From now on: (PLC time, what, action) — `action` runs in the first scan at or after that time, equal
+        times in the order given. Replaces what was scheduled before."""
+        with self._lock:
+            self._due = sorted(entries, key=lambda e: e[0])  # stable: equal times keep their order
+
+    def scheduled(self) -> list[tuple[float, Any]]:
+        with self._lock:
+            return [(at_s, what) for at_s, what, _ in self._due]
+
+    def tick(self, now_s: float) -> None:
+        """From the scan: the scheduled faults that are due (outside the lock: they call the setters above)."""
+        if not self._due:
+            return
+        with self._lock:
+            due = [e for e in self._due if e[0] <= now_s + 1e-9]
+            self._due = self._due[len(due):]
+        for _, _, action in due:
+            action()
 
     def clear(self) -> None:
         """Every fault off."""
         for axis in self._gantry.axes.values():
             axis.drive.stalled = False
             axis.drive.home_switch_fault = None
+            axis.drive.inject_missed_steps(0)
         self._gantry.jaw.stuck = False
         with self._lock:
             self._inputs.clear()
             self.bus_delay_s = 0.0
             self.bus_drop_next = 0
             self.bus_drop_probability = 0.0
+            self._due.clear()
 
     def active(self) -> dict:
         return {

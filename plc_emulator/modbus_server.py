@@ -7,6 +7,10 @@ silence is never dropped, so the next valid request is lost. The datastore is py
 SimDevice with an action hook: the bank (the PLC binding) is the source of truth and the
 server's registers are only a cache refreshed on every read, so a refused write changes
 nothing and FC05/FC06 replies echo the request.
+
+Bench faults (plc_emulator.faults): every request addressed to this slave asks `bus_reply()`
+first; a slowed reply is held back that long before the request is carried out and answered,
+a dropped one is carried out and never answered (no bytes on the socket or the line).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pymodbus.simulator.simutils import SimUtils
 from core.contract.points import TABLES, table_size
 from core.errors import UserError
 from plc_emulator.binding import Refusal
+from plc_emulator.faults import ReplyFaults
 
 log = logging.getLogger(__name__)
 
@@ -171,11 +176,19 @@ class _Handler(ServerRequestHandler):
         elif unit != server.unit_id and unit not in TCP_THIS_DEVICE:
             self._reply(ExceptionResponse(pdu.function_code, ExcCodes.GATEWAY_NO_RESPONSE), pdu, addr)
             return
+        fault = server.reply_faults.bus_reply() if server.reply_faults is not None else None
+        if fault is not None and fault.delay_s:
+            await asyncio.sleep(fault.delay_s)
         try:
             response = await pdu.datastore_update(server.context, unit)
         except Exception:  # the bank is a bug here, not the request: say device failure, keep serving
             log.exception("modbus request fc%d failed", pdu.function_code)
             response = ExceptionResponse(pdu.function_code, ExcCodes.DEVICE_FAILURE)
+        if fault is not None and fault.drop:
+            log.info("modbus fc%d: reply dropped (bench fault)", pdu.function_code)
+            return
+        if self.transport is None:  # the peer hung up while the reply was held back
+            return
         self._reply(response, pdu, addr)
 
     def _reply(self, response, pdu, addr) -> None:
@@ -189,6 +202,7 @@ class _Fixed:
 
     unit_id = 1
     rtu_silence_s = 0.0
+    reply_faults: ReplyFaults | None = None
 
     def callback_new_connection(self):
         return _Handler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
@@ -205,10 +219,12 @@ class _RtuServer(_Fixed, ModbusSerialServer):
 class ModbusService:
     """Modbus TCP and/or RTU servers on one asyncio loop in their own thread."""
 
-    def __init__(self, bank: RegisterBank, *, tcp: tuple[str, int] | None = None, rtu: RtuLine | None = None, unit_id: int = 1):
+    def __init__(self, bank: RegisterBank, *, tcp: tuple[str, int] | None = None, rtu: RtuLine | None = None, unit_id: int = 1,
+                 faults: ReplyFaults | None = None):
         if tcp is None and rtu is None:
             raise ValueError("give a TCP address, an RTU line or both")
         self.bank, self.tcp, self.rtu, self.unit_id = bank, tcp, rtu, unit_id
+        self.faults = faults
         self.tcp_address: tuple[str, int] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -244,14 +260,14 @@ class ModbusService:
         device = _device(self.bank)
         if self.tcp is not None:
             server = _TcpServer(device, address=self.tcp, framer=FramerType.SOCKET)
-            server.unit_id = self.unit_id
+            server.unit_id, server.reply_faults = self.unit_id, self.faults
             await self._serve(server, f"Modbus TCP {self.tcp[0]}:{self.tcp[1]}", self._tcp_problem)
             self.tcp_address = server.transport.sockets[0].getsockname()[:2]
         if self.rtu is not None:
             line = self.rtu
             server = _RtuServer(device, port=line.device, baudrate=line.baudrate, parity=line.parity, stopbits=line.stopbits,
                                 framer=FramerType.RTU, ignore_missing_devices=True, reconnect_delay=0.5)
-            server.unit_id, server.rtu_silence_s = self.unit_id, line.silence_s
+            server.unit_id, server.rtu_silence_s, server.reply_faults = self.unit_id, line.silence_s, self.faults
             await self._serve(server, f"Modbus RTU {line.device}", self._rtu_problem)
 
     async def _serve(self, server, what: str, problem) -> None:

@@ -243,6 +243,7 @@ class PlcRuntime:
         """One PLC scan: inputs, logic, outputs."""
         with self._lock:
             now = self.clock.begin_scan()
+            self.faults.tick(now)
             inputs = self.faults.apply(self._plant_inputs)
             self._seen = inputs
             try:

@@ -18,11 +18,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, metavar="N", help="seed of the bench world and pick physics")
     parser.add_argument("--trays", type=int, metavar="N", help="feed N seeded trays, then stop feeding (default: no end)")
     parser.add_argument("--scenario", metavar="FILE", help="scenario TOML scripting trays, faults and timings (conveyor/scenarios/)")
+    parser.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
+                        help="inject a bench fault at start-up (repeatable), e.g. x_stall=true, bus_drop_probability=0.1")
+    parser.add_argument("--faults", action="store_true", help="list every fault with the values it takes, and exit")
     add_config_option(parser)
 
 
 def plan_from(args: argparse.Namespace, config):
     from core.errors import UserError
+    from plc_emulator.bench_faults import parse_assignment
     from plc_emulator.canopen_slave import parse_canopen_target
     from plc_emulator.modbus_server import parse_rtu_line
     from plc_emulator.process import EmulatorPlan, parse_host_port
@@ -43,16 +47,30 @@ def plan_from(args: argparse.Namespace, config):
         lab_http=parse_host_port(lab_text, "--lab-http") if lab_text else None,
         speed_factor=speed,
         seed=config.plc.seed if args.seed is None else args.seed,
+        faults=tuple(parse_assignment(text) for text in args.fault),
     )
     if not (plan.modbus_tcp or plan.modbus_rtu or plan.canopen):
         raise UserError("no bus to serve: give --modbus-tcp, --modbus-rtu or --canopen")
     return plan
 
 
+def print_faults() -> None:
+    from plc_emulator.bench_faults import catalogue
+
+    rows = catalogue()
+    width = max(len(name) for name, *_ in rows)
+    print("Bench faults: --fault NAME=VALUE at start-up, POST /lab/faults {NAME: VALUE}, or [[fault]] at_s = T, NAME = VALUE")
+    for name, part, allowed, doc in rows:
+        print(f"  {name:<{width}}  {part:<5}  {allowed:<36}  {doc}")
+
+
 def run(args: argparse.Namespace) -> int:
     from conveyor.scenario import with_bench_options
     from plc_emulator.process import Emulator
 
+    if args.faults:
+        print_faults()
+        return 0
     config = with_bench_options(config_from(args), trays=args.trays, scenario=args.scenario)
     emulator = Emulator(config, plan_from(args, config)).start()
     try:

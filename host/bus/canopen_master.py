@@ -41,7 +41,7 @@ class CanopenIO:
             raise LinkLost(f"{self.description}: cannot open the bus: {exc}") from None
         self.node = canopen.RemoteNode(node, object_dictionary())
         self.node.sdo.RESPONSE_TIMEOUT = timeout_s
-        self.node.sdo.MAX_RETRIES = 0
+        self.node.sdo.MAX_RETRIES = 1  # canopen counts attempts: 1 = send once (0 would re-send for ever); we retry reads
         self.network.add_node(self.node)
         self.slave_state: int | None = None
         self.slave_heartbeat_t: float | None = None
