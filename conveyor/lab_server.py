@@ -15,20 +15,18 @@ plc_emulator.bench_faults.BenchFaults), /lab/faults and scenario files reach the
 
 from __future__ import annotations
 
-import errno
 import logging
-import socket
 import threading
 import time
 from typing import Any, Protocol
 
 from flask import Flask, Response, jsonify, request
-from werkzeug.serving import WSGIRequestHandler, make_server
 
 from conveyor.camera import BenchCamera
 from conveyor.scenario import FAULTS, fault_catalogue, load_scenario
 from conveyor.world import BenchWorld
 from core.errors import UserError
+from core.http_thread import HttpBindError, ThreadedHttpServer
 
 log = logging.getLogger(__name__)
 BOUNDARY = "frame"
@@ -52,13 +50,7 @@ class FaultBoard(Protocol):
     def schedule(self, entries: Any) -> None: ...  # a scenario's extra_faults, from now on
 
 
-class LabServerError(UserError):
-    """The server cannot start; the message names the address."""
-
-
-class _QuietHandler(WSGIRequestHandler):
-    def log_request(self, code="-", size="-") -> None:  # no line per request on the emulator's console
-        pass
+LabServerError = HttpBindError  # the server cannot start; the message names the address
 
 
 class LabServer:
@@ -69,54 +61,28 @@ class LabServer:
         self.fault_board = faults
         self.camera = camera or BenchCamera(world)
         self._own_camera = camera is None
-        self._server = None
-        self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
         self.app = self._make_app()
+        self._server = ThreadedHttpServer(self.app, host, port, name="lab-http", what="lab HTTP",
+                                          hint='set plc.lab_http or --lab-http to another, or "" for none')
 
     @property
     def port(self) -> int:
-        return self._server.socket.getsockname()[1] if self._server else self.requested_port
+        return self._server.port
 
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
 
     def start(self) -> LabServer:
-        # Bind here, so a taken port is our one-line error (werkzeug would print and exit).
-        listener = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_STREAM)
-        try:
-            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            listener.bind((self.host, self.requested_port))
-            listener.listen(64)
-        except OSError as exc:
-            listener.close()
-            if exc.errno == errno.EADDRINUSE:
-                raise LabServerError(f"lab HTTP {self.host}:{self.requested_port}: port already in use "
-                                     "(set plc.lab_http or --lab-http to another, or \"\" for none)") from None
-            raise LabServerError(f"lab HTTP {self.host}:{self.requested_port}: cannot listen: {exc.strerror}") from None
-        try:
-            self._server = make_server(self.host, listener.getsockname()[1], self.app, threaded=True,
-                                       request_handler=_QuietHandler, fd=listener.fileno())
-        finally:
-            listener.close()  # the server holds its own duplicate
-        self._server.daemon_threads = True
-        server = self._server
-        self._thread = threading.Thread(target=lambda: server.serve_forever(poll_interval=0.05), name="lab-http", daemon=True)
-        self._thread.start()
+        self._server.start()
         return self
 
     def stop(self) -> None:
         self._stopping.set()
         with self.camera.new_frame:
             self.camera.new_frame.notify_all()
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
-            self._server = None
-        if self._thread is not None:
-            self._thread.join(5)
-            self._thread = None
+        self._server.stop()
         if self._own_camera:
             self.camera.close()
 

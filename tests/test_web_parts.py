@@ -179,3 +179,30 @@ def test_layout_places_the_trays_where_the_stations_put_them():
     last = supply["cells_mm"][-1]
     edge = math.dist(last[0], last[1])
     assert edge == pytest.approx(spec.cell_top_x_mm, rel=1e-3)
+
+
+# --- the server -------------------------------------------------------------------------------
+def test_a_taken_dashboard_port_is_one_line_naming_the_address_and_the_option(tmp_path):
+    """werkzeug alone prints a paragraph and exits the process; the dashboard must raise our UserError instead."""
+    import socket
+
+    from core.errors import UserError
+    from web.server import DashboardServer
+
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    port = taken.getsockname()[1]
+    try:
+        server = DashboardServer(object(), load_config(), port=port, passwords=Passwords.from_file(tmp_path / "pw"),
+                                 announce=lambda line: None)
+        with pytest.raises(UserError, match=rf"dashboard 127\.0\.0\.1:{port}: port already in use \(set web\.port"):
+            server.start()
+        free = DashboardServer(object(), load_config(), port=0, passwords=Passwords.from_file(tmp_path / "pw"),
+                               announce=lambda line: None).start()
+        try:
+            assert free.port not in (0, port) and free.url.endswith(f":{free.port}/")
+        finally:
+            free.stop()
+    finally:
+        taken.close()

@@ -15,21 +15,12 @@ from __future__ import annotations
 import sys
 import threading
 
-from werkzeug.serving import WSGIRequestHandler, make_server
-
 from core.config import MachineConfig
-from core.errors import UserError
+from core.http_thread import ThreadedHttpServer
 from web.app import create_app
 from web.passwords import Passwords
 
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
-
-
-class QuietRequestHandler(WSGIRequestHandler):
-    """No line per request on the console (a page streams and polls all day); errors are still logged."""
-
-    def log_request(self, code="-", size="-") -> None:
-        pass
 
 
 class DashboardServer:
@@ -40,8 +31,8 @@ class DashboardServer:
         self.passwords = passwords or Passwords.from_file(config.web.password_file)
         self.app = create_app(service, config, passwords=self.passwords, secret_key=secret_key)
         self._announce = announce if announce is not None else (lambda line: print(line, file=sys.stderr, flush=True))
-        self._server = None
-        self._thread: threading.Thread | None = None
+        self._server = ThreadedHttpServer(self.app, self.bind, self.port, name="dashboard", what="dashboard",
+                                          hint="set web.port or --port to another", poll_interval_s=0.2)
 
     @property
     def url(self) -> str:
@@ -60,16 +51,8 @@ class DashboardServer:
         return "log in with the operator password (cullreplant passwd)"
 
     def start(self) -> DashboardServer:
-        try:
-            self._server = make_server(self.bind, self.port, self.app, threaded=True,
-                                       request_handler=QuietRequestHandler)
-        except OSError as exc:
-            raise UserError(f"dashboard: cannot listen on {self.bind}:{self.port}: {exc.strerror or exc}") from None
-        self._server.daemon_threads = True
-        self.port = self._server.server_port
-        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.2},
-                                        name="dashboard", daemon=True)
-        self._thread.start()
+        self._server.start()
+        self.port = self._server.port
         if self.bind not in LOOPBACK:
             self._announce(f"dashboard: listening on {self.bind}:{self.port}: reachable from the network, as asked")
         self._announce(f"dashboard: {self.url}  ({self.login_hint})")
@@ -77,13 +60,7 @@ class DashboardServer:
 
     def stop(self) -> None:
         self.app.extensions["cullreplant"].stopping.set()  # ends the live streams
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
-            self._server = None
-        if self._thread is not None:
-            self._thread.join(5)
-            self._thread = None
+        self._server.stop()
 
     def __enter__(self) -> DashboardServer:
         return self.start()
