@@ -17,6 +17,7 @@ from classifier.cnn.datasets import (
     trays_from_labels,
 )
 from core.config import ClassifierConfig, TrayConfig
+from scene import random_truth
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 SMALL = SceneRecipe(presets=(21, 32), cell_px=(60.0, 70.0))
@@ -42,6 +43,19 @@ def test_recipe_covers_presets_materials_and_cell_sizes():
     for plan in plans:
         cell_px = plan["tray_px"] * max(plan["spec"].pitch_x_mm, plan["spec"].pitch_y_mm) / plan["spec"].outer_x_mm
         assert 60 - 1e-6 <= cell_px <= 416 + 1e-6
+
+
+def test_recipe_draws_no_weak_seedling_smaller_than_the_camera_resolves():
+    """Weak seedlings keep weak_min_px2 of own leaf in the photograph; in large cells the fraction's floor rules."""
+    for cell_px in (60.0, 400.0):
+        plan = SceneRecipe(presets=(200,), cell_px=(cell_px, cell_px), weak_size_frac=(0.0015, 0.02)).tray(0, seed=1)
+        spec = plan["spec"]
+        box_px2 = spec.pitch_x_mm * spec.pitch_y_mm * (cell_px / max(spec.pitch_x_mm, spec.pitch_y_mm)) ** 2
+        floor_px2 = max(25.0, 0.0015 * box_px2)
+        truth = random_truth(spec, plan["rng"], unqualified_fraction=1.0, weak_share=1.0, weak_size_frac=plan["weak_size_frac"])
+        areas_px2 = np.array([c.size_frac for c in truth]) * box_px2
+        assert len(truth) == 200 and areas_px2.min() >= floor_px2 * (1 - 1e-9)
+        assert areas_px2.min() < 1.5 * floor_px2 and plan["weak_size_frac"][1] == 0.02  # only the low end moves
 
 
 @pytest.mark.slow

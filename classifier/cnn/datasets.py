@@ -100,6 +100,10 @@ class SceneRecipe:
     crossing_rate: tuple[float, float] = (0.05, 0.35)
     label_rate: tuple[float, float] = (0.0, 0.08)  # white plant labels stuck in cells: distractors
     weak_size_frac: tuple[float, float] = (0.0015, 0.02)  # down to the tiniest weak seedlings of the real photos
+    # ... but never below this own leaf area in the photograph (px^2): the Agronomy 2022 pipeline's 5 x 5 px
+    # opening, under which a seedling is a speck to any camera-based method (in 60-80 px cells, blurred, a
+    # 0.15 % seedling is a 2 x 2 px smudge, indistinguishable from grit: a label no picture supports)
+    weak_min_px2: float = 25.0
     # moss and algae in this share of the cells (under weak seedlings too), of which sprout_rate are algal
     # growths: a dark film with leaf-green specks, the speckle the tiniest seedlings must be told apart from
     moss_rate: tuple[float, float] = (0.05, 0.6)
@@ -120,7 +124,10 @@ class SceneRecipe:
         low = min(low, high)
         cell_px = float(math.exp(rng.uniform(math.log(low), math.log(high))))
         stage = float(rng.uniform(*self.stage_days))
+        box_px2 = spec.pitch_x_mm * spec.pitch_y_mm * (cell_px / pitch_mm) ** 2
+        weak_low, weak_high = self.weak_size_frac
         return {
+            "weak_size_frac": (min(weak_high, max(weak_low, self.weak_min_px2 / box_px2)), weak_high),
             "spec": spec,
             "material": material,
             "tray_px": cell_px * spec.outer_x_mm / pitch_mm,
@@ -146,7 +153,7 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
     spec, rng = plan["spec"], plan["rng"]
     drawn = ("unqualified_fraction", "stage_days", "crossing_rate", "label_rate", "moss_rate", "sprout_rate", "late_weak_share",
              "offcentre_rate", "weak_offcentre_reach")
-    truth = random_truth(spec, rng, weak_size_frac=recipe.weak_size_frac, **{key: plan[key] for key in drawn})
+    truth = random_truth(spec, rng, weak_size_frac=plan["weak_size_frac"], **{key: plan[key] for key in drawn})
     params = random_params(rng, material=plan["material"], tray_px=plan["tray_px"])
     render_seed = int(rng.integers(2**31))
     scene = render_tray(spec, truth, params, seed=render_seed)
@@ -188,7 +195,7 @@ def build_scene_dataset(
 
 
 def _recipe_dict(recipe: SceneRecipe) -> dict:
-    return {k: list(v) for k, v in recipe.__dict__.items()}
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in recipe.__dict__.items()}
 
 
 def _leaf_info(cell) -> dict:
