@@ -5,12 +5,14 @@ Trays of 50 and 200 cells rendered at the IEEE Access camera's 2548 x 1277 tray 
 with `roi="auto"` and the threshold method. Target: <= 100 ms per tray on one core (the
 AgriEngineering 2024 pipeline took 1.22 s per 72-cell tray). CPU time is given beside wall
 time, and the machine's load average before and after: on a shared machine the wall time
-includes waiting for the core, the CPU time does not.
+includes waiting for the core, the CPU time does not. The minor page faults per tray show
+whether freed image memory went back to the OS between trays (each fault costs system time).
 """
 
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import time
 
@@ -43,15 +45,17 @@ def run(quick: bool = False) -> dict:
                      "load_1min_before": round(os.getloadavg()[0], 2)}
     try:
         for preset in ("50", "200"):
-            totals, cpus, stages, right, cells = [], [], {s: [] for s in STAGES}, 0, 0
+            totals, cpus, stages, right, cells, faults = [], [], {s: [] for s in STAGES}, 0, 0, 0
             for number, material in enumerate(("black_plastic", "white_foam")):
                 spec, scene = _scene(preset, material, seed=int(preset) + number)
                 analyse_tray(scene.image, spec)  # warm-up: first-call allocations
                 for _ in range(repeats):
+                    faulted = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
                     started, cpu = time.perf_counter(), time.process_time()
                     analysis = analyse_tray(scene.image, spec)
                     totals.append((time.perf_counter() - started) * 1000)
                     cpus.append((time.process_time() - cpu) * 1000)
+                    faults += resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faulted
                     for stage in STAGES:
                         stages[stage].append(analysis.timing_ms[stage])
                 truth = [t.cls for t in scene.truth]
@@ -60,6 +64,8 @@ def run(quick: bool = False) -> dict:
             figures[f"tray_{preset}_ms_median"] = round(statistics.median(totals), 1)
             figures[f"tray_{preset}_ms_min"] = round(min(totals), 1)
             figures[f"tray_{preset}_cpu_ms_median"] = round(statistics.median(cpus), 1)
+            figures[f"tray_{preset}_cpu_ms_min"] = round(min(cpus), 1)
+            figures[f"tray_{preset}_page_faults"] = round(faults / len(totals))
             for stage in STAGES:
                 figures[f"tray_{preset}_{stage}_ms"] = round(statistics.median(stages[stage]), 1)
             figures[f"tray_{preset}_cells_right_pct"] = round(100 * right / cells, 1)

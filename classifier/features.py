@@ -14,12 +14,14 @@ leaves of it is measured as `moss_fraction` rather than counted as leaf.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 _EXG_MATRIX = np.array([[-1.0, 2.0, -1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], dtype=np.float32)  # B, G, R
+_EXG_BAND_ROWS = 64
 # Gaussian kernel side: 1 mm (5 px at the IEEE Access camera's 0.21 mm/px), so a 2 mm cotyledon
 # keeps its colour at any resolution.
 _BLUR_MM = 1.0
@@ -51,8 +53,16 @@ def excess_green(image_bgr: np.ndarray) -> np.ndarray:
 
     As a 3 -> 3 channel transform, whose 8-bit path is OpenCV's fixed-point one (the 3 -> 1
     transform takes a float path three times slower); integer weights keep it exact, and the
-    first channel is the one asked for."""
-    return cv2.extractChannel(cv2.transform(image_bgr, _EXG_MATRIX), 0)
+    first channel is the one asked for. Done a band of rows at a time through one small
+    scratch image, which stays in the cache, instead of a full-size three-channel copy."""
+    height, width = image_bgr.shape[:2]
+    exg = np.empty((height, width), dtype=np.uint8)
+    scratch = np.empty((min(height, _EXG_BAND_ROWS), width, 3), dtype=np.uint8)
+    for top in range(0, height, _EXG_BAND_ROWS):
+        rows = min(_EXG_BAND_ROWS, height - top)
+        cv2.transform(image_bgr[top : top + rows], _EXG_MATRIX, dst=scratch[:rows])
+        cv2.extractChannel(scratch[:rows], 0, dst=exg[top : top + rows])
+    return exg
 
 
 def leaf_mask(
@@ -75,14 +85,36 @@ def leaf_mask(
         pad = blur + 2 * size + 2
         window = (max(0, region[0] - pad), max(0, region[1] - pad), min(width, region[2] + pad), min(height, region[3] + pad))
     wx0, wy0, wx1, wy1 = window
-    exg = cv2.GaussianBlur(excess_green(image_bgr[wy0:wy1, wx0:wx1]), (blur, blur), 0)
+    tray = image_bgr[wy0:wy1, wx0:wx1]
+    exg = in_bands(wy1 - wy0, blur // 2, lambda lo, hi: cv2.GaussianBlur(excess_green(tray[lo:hi]), (blur, blur), 0))
     sample = exg if region is None else exg[region[1] - wy0 : region[3] - wy0, region[0] - wx0 : region[2] - wx0]
     otsu, _ = cv2.threshold(sample if sample.size else exg, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     threshold = max(float(otsu), float(leaf_exg_min))
-    _, mask = cv2.threshold(exg, threshold, 255, cv2.THRESH_BINARY)
     if size > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (size, size))
+        mask = in_bands(len(exg), 2 * size, lambda lo, hi: cv2.morphologyEx(
+            cv2.threshold(exg[lo:hi], threshold, 255, cv2.THRESH_BINARY)[1], cv2.MORPH_OPEN, kernel))
+    else:
+        _, mask = cv2.threshold(exg, threshold, 255, cv2.THRESH_BINARY)
     return LeafMask(mask, exg, threshold, float(otsu), (wx0, wy0))
+
+
+def in_bands(height: int, reach: int, rows_of, band_rows: int = 128):
+    """An image filtered a band of rows at a time, so that its intermediates stay in the cache:
+    `rows_of(lo, hi)` filters rows lo..hi of the input into one image (or a tuple of them), and
+    a row of the output depends on input rows at most `reach` away, so each band is worked out
+    with that many rows around it: the result is the same as filtering the whole image."""
+    outs = None
+    for top in range(0, height, band_rows):
+        bottom = min(height, top + band_rows)
+        lo, hi = max(0, top - reach), min(height, bottom + reach)
+        parts = rows_of(lo, hi)
+        parts = parts if isinstance(parts, tuple) else (parts,)
+        if outs is None:
+            outs = tuple(np.empty((height,) + part.shape[1:], dtype=part.dtype) for part in parts)
+        for out, part in zip(outs, parts, strict=True):
+            out[top:bottom] = part[top - lo : bottom - lo]
+    return outs if len(outs) > 1 else outs[0]
 
 
 def add_pale_leaves(
@@ -153,25 +185,22 @@ def cell_features(leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: flo
     mask = leaf.crop(leaf.mask, box)
     height, width = mask.shape
     area_px = height * width
-    leaf_px = largest = border_leaf = 0
+    largest = border_leaf = 0
     offset_mm = 0.0
-    ring = max(2, round(0.04 * min(height, width)))
+    ring = max(2, round(0.04 * min(height, width)))  # the border ring: the box less its inside
     border_px = max(0, 2 * ring * (height + width) - 4 * ring * ring)
-    if area_px and cv2.countNonZero(mask):
-        # one labelling gives the area and the centroid of every component: the cell's leaf
-        # area is their sum, its centroid their area-weighted mean
+    leaf_px = cv2.countNonZero(mask) if area_px else 0
+    if leaf_px:
+        # one labelling gives the area and the centroid of every component: the cell's
+        # centroid is their area-weighted mean
         labels_16u = area_px < 4 * 65535  # 8-connected components of a cell: at most a quarter of its px
         _, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_16U if labels_16u else cv2.CV_32S)
         areas = stats[1:, cv2.CC_STAT_AREA]
-        leaf_px = int(areas.sum())
         largest = int(areas.max())
         cx, cy = areas @ centroids[1:] / leaf_px
-        offset_mm = float(np.hypot(cx - width / 2, cy - height / 2) * mm_per_px)
+        offset_mm = math.hypot(cx - width / 2, cy - height / 2) * mm_per_px
         if border_px:
-            border_leaf = (
-                cv2.countNonZero(mask[:ring]) + cv2.countNonZero(mask[height - ring :])
-                + cv2.countNonZero(mask[ring : height - ring, :ring]) + cv2.countNonZero(mask[ring : height - ring, width - ring :])
-            )
+            border_leaf = leaf_px - cv2.countNonZero(mask[ring : height - ring, ring : width - ring])
     return {
         "leaf_area_px": leaf_px,
         "leaf_area_mm2": leaf_px * mm_per_px * mm_per_px,

@@ -38,6 +38,7 @@ _MIN_GAIN = 0.3
 _CELL_GAIN = 0.8  # a single cell moves on its own walls only when they are this clear
 _MAX_SAMPLES = 6000
 _MAX_WALLNESS = 12.0
+_FLOATS_PER_BAND = 65536  # pixel-wise float work in bands of this many values: 256 kB, in the cache
 
 
 def work_px_per_mm(spec: TraySpec) -> float:
@@ -248,11 +249,20 @@ def _distance(features: np.ndarray, samples: np.ndarray) -> np.ndarray:
     centre = np.median(samples, axis=0)
     covariance = np.cov((samples - centre).T) + np.eye(4)
     whitening = np.linalg.cholesky(np.linalg.inv(covariance)).T.astype(np.float32)
-    # z = W (f - centre) per pixel, |z| the Mahalanobis distance, all in OpenCV's per-pixel loops
-    offset = -(whitening @ centre.astype(np.float32)).reshape(4, 1)
-    z = cv2.transform(features, np.hstack((whitening, offset)))
-    squares = cv2.reduce(cv2.multiply(z, z).reshape(-1, 4), 1, cv2.REDUCE_SUM).reshape(z.shape[:2])
-    return cv2.min(cv2.sqrt(squares), _MAX_WALLNESS)
+    # z = W (f - centre) per pixel, |z| the Mahalanobis distance, all in OpenCV's per-pixel loops,
+    # a band of rows at a time through one scratch array that stays in the cache
+    matrix = np.hstack((whitening, -(whitening @ centre.astype(np.float32)).reshape(4, 1)))
+    height, width = features.shape[:2]
+    distance = np.empty((height, width), dtype=np.float32)
+    rows = max(1, _FLOATS_PER_BAND // (4 * width))
+    z = np.empty((min(rows, height), width, 4), dtype=np.float32)
+    for top in range(0, height, rows):
+        band = z[: min(rows, height - top)]
+        cv2.transform(features[top : top + len(band)], matrix, dst=band)
+        squares = cv2.reduce(cv2.multiply(band, band, dst=band).reshape(-1, 4), 1, cv2.REDUCE_SUM)
+        cv2.min(cv2.sqrt(squares, dst=squares), _MAX_WALLNESS, dst=squares)
+        distance[top : top + len(band)] = squares.reshape(len(band), width)
+    return distance
 
 
 def _centre_mask(spec: TraySpec, px_per_mm: float, shape: tuple[int, int], origin_px=(0.0, 0.0)) -> np.ndarray:
@@ -289,9 +299,17 @@ def _profiles(weighted: np.ndarray, valid: np.ndarray, axis: int, bands: list[tu
     if not enough.all():
         rows = enough.any(axis=1)
         fill = np.zeros(len(spans))
-        fill[rows] = np.nanmedian(profiles[rows], axis=1)
+        fill[rows] = _row_medians(profiles[rows])
         profiles = np.where(enough, profiles, fill[:, None])
     return profiles.astype(np.float64)
+
+
+def _row_medians(values: np.ndarray) -> np.ndarray:
+    """np.nanmedian along axis 1 (every row holds a number), by one sort: NaN sorts last."""
+    ordered = np.sort(values, axis=1)
+    count = (~np.isnan(values)).sum(axis=1)
+    rows = np.arange(len(values))
+    return (ordered[rows, (count - 1) // 2] + ordered[rows, count // 2]) / 2
 
 
 def _band_rows(band: tuple[float, float], size: int) -> tuple[int, int]:
@@ -357,42 +375,129 @@ def _wall_responses(profiles: np.ndarray, half_wall: float, opening: float) -> t
     return middle, wall - right, wall - left, inside
 
 
+_SAMPLES_PER_PASS = 8192
+
+
+class _Tables:
+    """Per-pixel responses of every row (several tables per row), laid out for linear
+    interpolation at many fractional positions at once: one flat array each of the value, the
+    slope to the next value and whether both are finite (an interpolation next to a NaN takes
+    no part), every table padded with zeros by more than its length beyond both ends, so that
+    the lattices of a search need no clipping."""
+
+    def __init__(self, tables: list[np.ndarray]):
+        stacked = np.stack(tables, axis=1)  # (rows, tables, length)
+        self.rows, self.count, self.length = stacked.shape
+        self.pad = self.length + 2
+        self.stride = self.length + 2 * self.pad
+        following = np.concatenate((stacked[..., 1:], np.full(stacked.shape[:2] + (1,), np.nan)), axis=2)
+        ok = np.isfinite(stacked) & np.isfinite(following)
+        shape = (self.rows, self.count, self.stride)
+        base, slope, valid = np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool)
+        inner = np.s_[..., self.pad : self.pad + self.length]
+        base[inner] = np.where(ok, stacked, 0.0)
+        slope[inner] = np.where(ok, following - stacked, 0.0)
+        valid[inner] = ok
+        self.base, self.slope, self.valid = base.ravel(), slope.ravel(), valid.ravel()
+
+    def _origins(self, table: np.ndarray | int, row: int | None, ndim: int) -> np.ndarray:
+        """Where position 0 of each row's table lies in the flat layout, less half a pixel
+        (positions are pixel centres), shaped to broadcast against positions of `ndim` dims."""
+        if row is None:
+            rows = (np.arange(self.rows) * self.count).reshape((self.rows,) + (1,) * (ndim - 1))
+        else:
+            rows = np.array(row * self.count)
+        return (rows + table) * self.stride + (self.pad - 0.5)
+
+    def _gather(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lower = index.astype(np.intp)  # index >= 0: truncation is floor
+        fraction = index - lower
+        return self.base[lower] + self.slope[lower] * fraction, self.valid[lower]
+
+    def sample(self, positions: np.ndarray, table: np.ndarray | int = 0, row: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(values, ok) of linear interpolation at fractional positions (rows first, or all in
+        `row`), from the given table (one per position along the last axis, or one for all);
+        values are 0 where not ok (outside the row, or next to a NaN)."""
+        inside = np.clip(positions, 0.5 - self.pad, self.length + self.pad - 1.5)
+        return self._gather(inside + self._origins(table, row, positions.ndim))
+
+    def lattice_means(self, offsets: np.ndarray, pitches: np.ndarray, table: np.ndarray) -> np.ndarray:
+        """Per row, the mean over the walls k = 0..n of every lattice (offsets x pitches, rows
+        first; pitches > 0) of the value at offset + k * pitch, from table[k]; -inf where none is ok."""
+        k = np.arange(len(table))
+        means = np.empty(offsets.shape + pitches.shape[1:])
+        clear = offsets.min() >= 0.5 - self.pad and offsets.max() + pitches.max() * k[-1] <= self.length + self.pad - 1.5
+        # the index of every sample: the offsets' part plus the pitches' part, in one pass
+        pitch_part = (pitches[:, :, None] * k + self._origins(table, None, 2)[:, None, :])[:, None]
+        # a few offsets at a time: the temporaries stay in the cache
+        step = max(1, _SAMPLES_PER_PASS // pitch_part.size)
+        for start in range(0, offsets.shape[1], step):
+            part = offsets[:, start : start + step, None, None]
+            if clear:
+                values, ok = self._gather(part + pitch_part)
+            else:
+                values, ok = self.sample(part + pitches[:, None, :, None] * k, table)
+            count = ok.sum(axis=-1)
+            means[:, start : start + step] = np.where(count > 0, values.sum(axis=-1) / np.maximum(count, 1), -np.inf)
+        return means
+
+
 def _sample(responses: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """Linear interpolation of each row's per-pixel response at fractional positions (rows
     first); NaN outside."""
-    batch, length = responses.shape
-    index = positions - 0.5
-    inside = (index >= 0) & (index <= length - 1)
-    clipped = np.clip(index, 0, length - 1)
-    lower = clipped.astype(np.intp)  # >= 0: truncation is floor
-    fraction = clipped - lower
-    lower += (np.arange(batch) * (length + 1)).reshape((batch,) + (1,) * (positions.ndim - 1))
-    # each row's last value repeated once: the right end needs no upper clip
-    flat = np.concatenate((responses, responses[:, -1:]), axis=1).ravel()
-    values = flat[lower] * (1 - fraction) + flat[lower + 1] * fraction
-    return np.where(inside, values, np.nan)
+    values, ok = _Tables([responses]).sample(positions)
+    return np.where(ok, values, np.nan)
 
 
-def _lattice_scores(responses, offsets: np.ndarray, pitches: np.ndarray, n: int, penalty: bool = True) -> np.ndarray:
-    """Per row, the mean wall response over the n+1 walls of every (offset, pitch) lattice
-    (offsets, pitches: rows first), less half the amount by which its most wall-like opening
-    stands out from its median opening.
+@dataclass(frozen=True)
+class _Responses:
+    """What the lattice scores sample: the wall responses (first wall, inner walls, last wall,
+    see `_wall_responses`) and the openings' mean wallness."""
+
+    walls: _Tables
+    openings: _Tables
+
+
+def _best_lattices(responses: _Responses, offsets: np.ndarray, pitches: np.ndarray, n: int, penalty: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the index (into offsets x pitches, flattened) and the score of the best
+    (offset, pitch) lattice (offsets, pitches: rows first; the first of equals). A lattice's
+    score is the mean wall response over its n+1 walls, less (`penalty`) half the amount by
+    which its most wall-like opening stands out from its median opening.
 
     The penalty tells a grid from the same grid one cell off: that one has all but one wall
-    right too, but one of its openings lies on the tray's rim or the belt."""
-    middle, first, last, opening = responses
+    right too, but one of its openings lies on the tray's rim or the belt. It can only lower a
+    score, so it is worked out only for the lattices whose plain score beats the best
+    penalised score among the plainly best few: the same winner at a fraction of the work."""
     k = np.arange(n + 1)
-    walls = offsets[:, :, None, None] + pitches[:, None, :, None] * k
-    values = np.empty(walls.shape)
-    values[..., 0] = _sample(first, walls[..., 0])
-    values[..., -1] = _sample(last, walls[..., -1])
-    if n > 1:
-        values[..., 1:-1] = _sample(middle, walls[..., 1:-1])
-    score = _nan_mean(values)
-    if penalty and n > 2:
-        openings = np.nan_to_num(_sample(opening, walls[..., :-1] + pitches[:, None, :, None] / 2), nan=0.0)
-        score = score - 0.5 * (openings.max(axis=-1) - np.median(openings, axis=-1))
-    return np.nan_to_num(score, nan=-np.inf)
+    table = np.ones(n + 1, dtype=np.intp)  # inner walls
+    table[0], table[-1] = 0, 2
+    plain = responses.walls.lattice_means(offsets, pitches, table).reshape(len(offsets), -1)
+    if not (penalty and n > 2):
+        best = plain.argmax(axis=1)
+        return best, plain[np.arange(len(plain)), best]
+    found = [_best_penalised(responses.openings, row, plain[row], offsets[row], pitches[row], k[:-1]) for row in range(len(plain))]
+    return np.array([f[0] for f in found]), np.array([f[1] for f in found])
+
+
+_FEW_LATTICES = 32
+
+
+def _best_penalised(openings: _Tables, row: int, plain: np.ndarray, offsets: np.ndarray, pitches: np.ndarray, k: np.ndarray) -> tuple[int, float]:
+    """(index, score) of the best penalised lattice of one row (see `_best_lattices`)."""
+
+    def penalised(index: np.ndarray) -> np.ndarray:
+        i, j = np.divmod(index, len(pitches))
+        pitch = pitches[j][:, None]
+        positions = (offsets[i][:, None] + pitch * k) + pitch / 2
+        middles, _ = openings.sample(positions, row=row)
+        return plain[index] - 0.5 * (middles.max(axis=-1) - np.median(middles, axis=-1))
+
+    few = np.argpartition(-plain, _FEW_LATTICES)[:_FEW_LATTICES] if len(plain) > _FEW_LATTICES else np.arange(len(plain))
+    bar = penalised(few).max()
+    contenders = np.flatnonzero(plain >= bar)  # ascending: argmax below is the first of equals
+    scores = penalised(contenders)
+    best = int(np.argmax(scores))
+    return int(contenders[best]), float(scores[best])
 
 
 def _nan_mean(values: np.ndarray) -> np.ndarray:
@@ -444,7 +549,8 @@ def _fit_lattices(
     within +- stretch of `start` (coarse then fine); `start`'s where the walls give no clear
     answer (cut off, hidden by leaves). `anchored` (band fits around the tray's lattice, which
     cannot be a cell off) searches coarser and leaves out the one-cell-off penalty."""
-    responses = _wall_responses(profiles, half_wall, max(1.0, 0.4 * start.pitch - half_wall))
+    middle, first, last, opening = _wall_responses(profiles, half_wall, max(1.0, 0.4 * start.pitch - half_wall))
+    responses = _Responses(_Tables([first, middle, last]), _Tables([opening]))
     batch, rows = len(profiles), np.arange(len(profiles))
     n = max(1, start.n)
     best_offset, best_pitch = np.full(batch, start.offset), np.full(batch, start.pitch)
@@ -454,11 +560,11 @@ def _fit_lattices(
     for offset_step, pitch_step in steps:
         offsets = best_offset[:, None] + np.arange(-offset_span, offset_span + 1e-9, offset_step)
         pitches = best_pitch[:, None] + np.arange(-pitch_span, pitch_span + 1e-9, pitch_step)
-        scores = _lattice_scores(responses, offsets, pitches, start.n, penalty)
-        i, j = np.unravel_index(scores.reshape(batch, -1).argmax(axis=1), scores.shape[1:])
-        best_offset, best_pitch, best_score = offsets[rows, i], pitches[rows, j], scores[rows, i, j]
+        best, best_score = _best_lattices(responses, offsets, pitches, start.n, penalty)
+        i, j = np.divmod(best, pitches.shape[1])
+        best_offset, best_pitch = offsets[rows, i], pitches[rows, j]
         offset_span, pitch_span = 2 * offset_step, 2 * pitch_step
-    start_score = _lattice_scores(responses, np.full((batch, 1), start.offset), np.full((batch, 1), start.pitch), start.n, penalty)[:, 0, 0]
+    _, start_score = _best_lattices(responses, np.full((batch, 1), start.offset), np.full((batch, 1), start.pitch), start.n, penalty)
     keep = best_score - start_score < _MIN_GAIN
     return np.where(keep, start.offset, best_offset), np.where(keep, start.pitch, best_pitch)
 

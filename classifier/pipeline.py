@@ -9,6 +9,9 @@ green, Otsu and opening, judged against a standard).
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +23,7 @@ from classifier.errors import ImageError, MethodUnavailable, RoiError
 from classifier.features import add_pale_leaves, cell_features, leaf_mask, moss_fractions, opening_kernel_px
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
-from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify
+from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
 from core.tray import TraySpec
@@ -119,6 +122,7 @@ def analyse_tray(
     a loaded CellClassifier, else the checkpoint at config.model_path is loaded).
     source: how the image is named in errors (a path, a camera URL)."""
     config = config or ClassifierConfig()
+    _keep_freed_image_memory()
     if method not in METHODS:
         raise MethodUnavailable(f"method {method!r} unknown; choose one of {', '.join(METHODS)}")
     classifier = _cnn_classifier(cnn, config) if method == "cnn" else None
@@ -142,15 +146,19 @@ def analyse_tray(
 
     view = rectify(image, corners, spec, px_per_mm)
     work_scale = work_px_per_mm(spec)
-    work = rectify(photo, corners, spec, work_scale, coverage=True)
-    clock.lap("warp")
-
     if location is not None and config.grid_refine_pitch > 0 and location.contrast >= GOOD_LOCK:
-        # the tray finder fitted the grid clearly already: its cells, seen from the final top view
+        # the tray finder fitted the grid clearly already: its cells, seen from the final top
+        # view, and its own small view for the moss share (no second small warp)
+        to_work = view_homography(photo, corners, spec, work_scale)
+        clock.lap("warp")
         work_grid = _grid_from_centres(spec, work_scale, cv2.perspectiveTransform(
-            location.centres_px.reshape(-1, 1, 2), work.homography).reshape(-1, 2), location.contrast)
+            location.centres_px.reshape(-1, 1, 2), to_work).reshape(-1, 2), location.contrast)
+        small_view, small_boxes = location.view.image, location.view_boxes_px
     else:
+        work = rectify(photo, corners, spec, work_scale, coverage=True)
+        clock.lap("warp")
         work_grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
+        small_view, small_boxes = work.image, work_grid.boxes_px
     if work_grid.contrast < config.min_grid_contrast:
         raise RoiError(
             f"{source}: no {spec.rows}x{spec.cols} tray grid in the region {request.text()} "
@@ -175,7 +183,7 @@ def analyse_tray(
                 min_area_px=config.pale_leaf_min_mm2 * px_per_mm**2, grow=features[index]["leaf_area_mm2"] < 4 * standard.weak_mm2,
             ):
                 features[index] = cell_features(leaf, box, mm_per_px)
-    moss = moss_fractions(work.image, work_grid.boxes_px, leaf.threshold, config.moss_green_min)
+    moss = moss_fractions(small_view, small_boxes, leaf.threshold, config.moss_green_min)
     for values, fraction in zip(features, moss.tolist(), strict=True):
         values["moss_fraction"] = fraction
     clock.lap("features")
@@ -216,6 +224,28 @@ def analyse_tray(
         grid_contrast=grid.contrast,
         standard_mm2=(standard.weak_mm2, standard.healthy_mm2),
     )
+
+
+@functools.cache
+def _keep_freed_image_memory() -> None:
+    """Once per process, on glibc: keep freed image buffers for the next tray.
+
+    A tray's analysis allocates and frees some 15-30 MB of images. glibc's adaptive defaults
+    often hand that memory back to the OS after a tray, and the next tray faults it in again
+    page by page: 10-18 ms of system time per tray on the bench machine, a tenth of the budget.
+    With buffers under 32 MB taken from the heap and up to 64 MB of freed heap kept, they are
+    reused instead. Other C libraries manage their heaps their own way: nothing is done there."""
+    if platform.libc_ver()[0] != "glibc":
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+        libc.mallopt(_M_TRIM_THRESHOLD, 64 << 20)
+    except (OSError, AttributeError):
+        pass
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
 
 
 class _Clock:

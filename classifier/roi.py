@@ -143,6 +143,26 @@ def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpe
     """Warp the tray to a top view. Given a SourceImage and a scale well below the photograph's,
     the warp starts from a shrunk copy. Parts of the tray beyond the image border come out
     black; with `coverage` they are marked, so they are not read as walls or empty substrate."""
+    image, small_corners, homography, factor, size = _plan(source, corners, spec, px_per_mm)
+    top_view = cv2.warpPerspective(image, homography, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    covered = None
+    img_h, img_w = image.shape[:2]
+    inside = (small_corners[:, 0] >= -0.5) & (small_corners[:, 0] <= img_w + 0.5)
+    inside &= (small_corners[:, 1] >= -0.5) & (small_corners[:, 1] <= img_h + 0.5)
+    if coverage and not inside.all():
+        ones = np.full((img_h, img_w), 255, dtype=np.uint8)
+        covered = cv2.warpPerspective(ones, homography, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+    return Rectified(top_view, _to_view(homography, factor), px_per_mm, covered)
+
+
+def view_homography(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float) -> np.ndarray:
+    """The 3x3 source px -> view px map of `rectify` with these arguments, without the warp."""
+    _, _, homography, factor, _ = _plan(source, corners, spec, px_per_mm)
+    return _to_view(homography, factor)
+
+
+def _plan(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float):
+    """(image to warp, the corners in it, its homography to the view, its scale, view size)."""
     image = source.image if isinstance(source, SourceImage) else source
     width = max(1, round(spec.outer_x_mm * px_per_mm))
     height = max(1, round(spec.outer_y_mm * px_per_mm))
@@ -151,14 +171,8 @@ def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpe
     if isinstance(source, SourceImage):
         image, factor = source.shrunk(2.0 * px_per_mm / choose_px_per_mm(corners, spec))
     small_corners = (corners * factor).astype(np.float32)
-    homography = cv2.getPerspectiveTransform(small_corners, target)
-    top_view = cv2.warpPerspective(image, homography, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    covered = None
-    img_h, img_w = image.shape[:2]
-    inside = (small_corners[:, 0] >= -0.5) & (small_corners[:, 0] <= img_w + 0.5)
-    inside &= (small_corners[:, 1] >= -0.5) & (small_corners[:, 1] <= img_h + 0.5)
-    if coverage and not inside.all():
-        ones = np.full((img_h, img_w), 255, dtype=np.uint8)
-        covered = cv2.warpPerspective(ones, homography, (width, height), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
-    to_view = homography.astype(np.float64) @ np.diag([factor, factor, 1.0])
-    return Rectified(top_view, to_view, px_per_mm, covered)
+    return image, small_corners, cv2.getPerspectiveTransform(small_corners, target), factor, (width, height)
+
+
+def _to_view(homography: np.ndarray, factor: float) -> np.ndarray:
+    return homography.astype(np.float64) @ np.diag([factor, factor, 1.0])

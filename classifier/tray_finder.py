@@ -16,14 +16,14 @@ Two steps, because an outline alone is not good enough on every tray:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from classifier.errors import RoiError
 from classifier.grid import fit_grid, nominal_centres_mm, work_px_per_mm
-from classifier.roi import SourceImage, corner_problem, rectify
+from classifier.roi import Rectified, SourceImage, corner_problem, rectify
 from core.tray import TraySpec
 
 _WORK_LONG_SIDE_PX = 512
@@ -40,6 +40,8 @@ class TrayLocation:
     corners_px: np.ndarray  # (4, 2) outer TL, TR, BR, BL in image px (may lie outside the image)
     centres_px: np.ndarray  # (cells, 2) the fitted cell centres in image px, row-major
     contrast: float  # wall evidence of the fit
+    view: Rectified | None = field(default=None, repr=False)  # the small top view the grid was fitted in
+    view_boxes_px: np.ndarray | None = field(default=None, repr=False)  # (cells, 4) the fitted cell openings in `view`
 
 
 def find_tray(image: np.ndarray | SourceImage, spec: TraySpec, *, source: str = "image") -> np.ndarray:
@@ -142,7 +144,7 @@ def grid_corners(
     problem = corner_problem(corners)
     if problem:
         raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (grid: {problem})")
-    return TrayLocation(corners, view.to_source(found), grid.contrast)
+    return TrayLocation(corners, view.to_source(found), grid.contrast, view, grid.boxes_px)
 
 
 def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: float, margin: float, shift: float, stretch: float,
@@ -170,26 +172,30 @@ def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: fl
 def _distance_from_border(small_bgr: np.ndarray) -> np.ndarray:
     """Per pixel: how far its colour and texture lie from what the image border shows (robust z)."""
     blurred = cv2.GaussianBlur(small_bgr, (3, 3), 0)
-    lab = cv2.cvtColor(blurred, cv2.COLOR_BGR2LAB).astype(np.float32)
-    lightness = cv2.extractChannel(lab, 0)
+    # one contiguous plane per feature (fast elementwise loops), split while still 8-bit
+    planes = [plane.astype(np.float32) for plane in cv2.split(cv2.cvtColor(blurred, cv2.COLOR_BGR2LAB))]
+    lightness = planes[0]
     mean = cv2.blur(lightness, (7, 7))
-    texture = np.sqrt(np.maximum(cv2.blur(lightness * lightness, (7, 7)) - mean * mean, 0.0))
-    planes = (*cv2.split(lab), texture)  # one contiguous plane per feature: fast elementwise loops
+    planes.append(cv2.sqrt(cv2.max(cv2.blur(cv2.multiply(lightness, lightness), (7, 7)) - cv2.multiply(mean, mean), 0.0)))
     height, width = lightness.shape
     frame = max(2, round(0.02 * min(height, width)))
     # each side of the frame on its own, then the median over the sides: a side the tray runs
     # across (a cut of up to 3 %) does not move the background model
     sides = (np.s_[:frame], np.s_[-frame:], np.s_[:, :frame], np.s_[:, -frame:])
-    medians = np.array([[np.median(plane[side]) for plane in planes] for side in sides], dtype=np.float32)
-    spreads = np.array([[1.4826 * np.median(np.abs(plane[side] - m)) for plane, m in zip(planes, centre, strict=True)]
-                        for side, centre in zip(sides, medians, strict=True)], dtype=np.float32)
+    strips = [np.stack([plane[side].ravel() for plane in planes]) for side in sides]  # per side: features x pixels
+    medians = np.array([np.median(strip, axis=1) for strip in strips], dtype=np.float32)
+    spreads = np.array([1.4826 * np.median(np.abs(strip - centre[:, None]), axis=1) for strip, centre in zip(strips, medians, strict=True)],
+                       dtype=np.float32)
     median = np.median(medians, axis=0)
     spread = np.maximum(np.median(spreads, axis=0), np.array([4.0, 2.0, 2.0, 1.5], dtype=np.float32))
-    z = [(plane - m) / s for plane, m, s in zip(planes, median, spread, strict=True)]
+    z = [np.divide(np.subtract(plane, m, out=plane), s, out=plane) for plane, m, s in zip(planes, median, spread, strict=True)]
     # darker than the background counts a third: a shadow is the belt, darker; a black tray still
     # differs by its cells' substrate (colour, texture), and the grid lock finds its rim
-    z[0] = np.where(z[0] < 0, z[0] / np.float32(3.0), z[0])
-    return np.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3])
+    np.divide(z[0], np.float32(3.0), out=z[0], where=z[0] < 0)
+    total = np.multiply(z[0], z[0], out=z[0])
+    for plane in z[1:]:
+        total += np.multiply(plane, plane, out=plane)
+    return np.sqrt(total, out=total)
 
 
 def _four_corners(contour: np.ndarray, image_shape: tuple[int, ...]) -> np.ndarray:
@@ -231,8 +237,8 @@ def _four_corners(contour: np.ndarray, image_shape: tuple[int, ...]) -> np.ndarr
 def _ransac_line(points: np.ndarray, tolerance: float = 1.5, tries: int = 60):
     """(point, unit direction) of the line most points lie within `tolerance` of, refitted to them."""
     count = len(points)
-    rng = np.random.default_rng(count)  # deterministic: the same outline gives the same line
-    pairs = np.array([rng.choice(count, size=2, replace=False) for _ in range(tries)])
+    # deterministic: the same outline gives the same line
+    pairs = np.array(_distinct_pairs(np.random.default_rng(count), count, tries))
     direction = points[pairs[:, 1]] - points[pairs[:, 0]]
     norm = np.linalg.norm(direction, axis=1)
     usable = norm >= 4
@@ -248,6 +254,38 @@ def _ransac_line(points: np.ndarray, tolerance: float = 1.5, tries: int = 60):
         return None
     vx, vy, x0, y0 = cv2.fitLine(points[best].astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
     return np.array([x0, y0], dtype=np.float64), np.array([vx, vy], dtype=np.float64)
+
+
+def _distinct_pairs(rng: np.random.Generator, count: int, tries: int) -> list[list[int]]:
+    """`[rng.choice(count, size=2, replace=False) for _ in range(tries)]`, replayed from one
+    block of the generator's 32-bit words (numpy's Floyd sampling with Lemire's bounded
+    integers and its shuffle of the pair), because the calls themselves cost milliseconds a
+    tray; tests check it against numpy's own draws."""
+    words = rng.integers(0, 1 << 32, size=3 * tries + 16, dtype=np.uint64).tolist()
+    position = 0
+
+    def bounded(top: int) -> int:  # uniform in 0..top
+        nonlocal position
+        if top == 0:
+            return 0
+        span = top + 1
+        while True:
+            if position == len(words):
+                words.extend(rng.integers(0, 1 << 32, size=16, dtype=np.uint64).tolist())
+            product = words[position] * span
+            position += 1
+            if (product & 0xFFFFFFFF) >= ((0xFFFFFFFF - top) % span if (product & 0xFFFFFFFF) < span else 0):
+                return product >> 32
+
+    pairs = []
+    for _ in range(tries):
+        first = bounded(count - 2)
+        second = bounded(count - 1)
+        pair = [first, second if second != first else count - 1]
+        swap = bounded(1)
+        pair[1], pair[swap] = pair[swap], pair[1]
+        pairs.append(pair)
+    return pairs
 
 
 def _intersect(first, second) -> np.ndarray | None:
