@@ -22,6 +22,7 @@ import numpy as np
 
 _EXG_MATRIX = np.array([[-1.0, 2.0, -1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], dtype=np.float32)  # B, G, R
 _EXG_BAND_ROWS = 64
+_GREENS_MATRIX = np.array([[-1.0, 1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 2.0, -1.0]], dtype=np.float32)  # G-B, G-R, ExG
 # Gaussian kernel side: 1 mm (5 px at the IEEE Access camera's 0.21 mm/px), so a 2 mm cotyledon
 # keeps its colour at any resolution.
 _BLUR_MM = 1.0
@@ -218,11 +219,14 @@ def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, 
 
     Excess green alone cannot tell moss from the yellow of perlite specks (2G-R-B is high for
     both); asking G to exceed R as well as B can."""
-    blue, green, red = cv2.split(view_bgr)
-    greener = cv2.min(cv2.subtract(green, red), cv2.subtract(green, blue))
-    exg = excess_green(view_bgr)
-    leaves = cv2.dilate((exg >= leaf_exg).astype(np.uint8), np.ones((3, 3), np.uint8))
-    moss = ((greener >= green_min) & (leaves == 0)).astype(np.uint8)
+    # G-B, G-R and 2G-R-B, each saturated to 0..255, in one fixed-point pass
+    greens = cv2.transform(view_bgr, _GREENS_MATRIX)
+    least = math.ceil(green_min)  # integer values: at least green_min is at least its ceiling
+    green = cv2.inRange(greens, (least, least, 0), (255, 255, 255))
+    # integer ExG >= leaf_exg, i.e. above the next integer down from it
+    _, leaves = cv2.threshold(cv2.extractChannel(greens, 2), math.ceil(leaf_exg) - 1, 255, cv2.THRESH_BINARY)
+    off_leaves = cv2.bitwise_not(cv2.dilate(leaves, np.ones((3, 3), np.uint8)))
+    _, moss = cv2.threshold(cv2.bitwise_and(green, off_leaves), 0, 1, cv2.THRESH_BINARY)
     integral = cv2.integral(moss)
     height, width = moss.shape
     boxes = np.rint(boxes_px).astype(int)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from classifier import grid
-from classifier.features import excess_green, in_bands
+from classifier.features import excess_green, in_bands, moss_fractions
 from classifier.roi import SourceImage, rectify, view_homography
 from classifier.tray_finder import _distinct_pairs
 from core.tray import parse_tray_spec
@@ -137,3 +137,21 @@ def test_view_homography_is_the_warps():
     corners = np.array([[80.0, 40.0], [2460.0, 60.0], [2450.0, 1250.0], [90.0, 1230.0]])
     for scale in (0.8, 4.4):
         assert np.array_equal(view_homography(photo, corners, spec, scale), rectify(photo, corners, spec, scale).homography)
+
+
+@pytest.mark.parametrize("leaf_exg, green_min", [(25.0, 10.0), (31.7, 4.5), (0.0, 0.0)])
+def test_moss_fractions_are_the_plain_share(leaf_exg, green_min):
+    rng = np.random.default_rng(9)
+    image = rng.integers(0, 256, size=(60, 80, 3), dtype=np.uint8)
+    image[..., 1] = np.clip(image[..., 1].astype(int) + 60, 0, 255)  # greener than random
+    b, g, r = (image[..., c].astype(int) for c in range(3))
+    leaves = (np.clip(2 * g - r - b, 0, 255) >= leaf_exg).astype(np.uint8)
+    near_leaf = cv2.dilate(leaves, np.ones((3, 3), np.uint8)) > 0
+    moss = (np.minimum(np.clip(g - r, 0, 255), np.clip(g - b, 0, 255)) >= green_min) & ~near_leaf
+    boxes = np.array([[0, 0, 80, 60], [10.4, 5.6, 30.2, 40.0], [-5, -5, 12, 9], [70, 50, 95, 70], [20, 20, 20, 30]])
+    expected = []
+    for x0, y0, x1, y1 in np.rint(boxes).astype(int):
+        x0, x1, y0, y1 = max(0, x0), min(80, x1), max(0, y0), min(60, y1)
+        expected.append(moss[y0:y1, x0:x1].mean() if x1 > x0 and y1 > y0 else 0.0)
+    assert moss_fractions(image, boxes, leaf_exg, green_min) == pytest.approx(expected, abs=1e-12)
+
