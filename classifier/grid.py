@@ -410,9 +410,12 @@ class _Tables:
         return (rows + table) * self.stride + (self.pad - 0.5)
 
     def _gather(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(values, ok) at flat fractional indices (>= 0; `index` is used up: it is scratch)."""
         lower = index.astype(np.intp)  # index >= 0: truncation is floor
-        fraction = index - lower
-        return self.base[lower] + self.slope[lower] * fraction, self.valid[lower]
+        fraction = np.subtract(index, lower, out=index)
+        values = np.take(self.base, lower)
+        values += np.multiply(np.take(self.slope, lower), fraction, out=fraction)
+        return values, np.take(self.valid, lower)
 
     def sample(self, positions: np.ndarray, table: np.ndarray | int = 0, row: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(values, ok) of linear interpolation at fractional positions (rows first, or all in
