@@ -5,6 +5,7 @@ and MIT) are the judge: the model never saw them. Rendered trays here use seeds 
 training set's (seed 0) and held-out set's (seed 7001).
 """
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +32,10 @@ def test_shipped_model_is_small_and_complete(shipped):
     assert shipped.input_size == shipped.checkpoint.model_config.resolution
 
 
-def _real_misses(shipped) -> tuple[int, list[tuple]]:
-    """(clear cells, the clear cells called wrong as (photo, tray rows, row, col, true class)); borderline excluded."""
+@pytest.mark.slow
+def test_every_clear_cell_of_the_real_photographs_is_right(shipped):
+    """Both photographs with their labelled regions; borderline cells (small plants a stricter standard could call
+    weak) are left out."""
     if not REAL.is_dir():
         pytest.skip("shared/data/real is not beside this checkout")
     clear, wrong = 0, []
@@ -45,25 +48,24 @@ def _real_misses(shipped) -> tuple[int, list[tuple]]:
                     continue
                 clear += 1
                 if cell.cls != truth["class"]:
-                    wrong.append((labels.parent.name, tray.spec.rows, cell.row, cell.col, truth["class"]))
-    return clear, wrong
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known miss (MODEL_CARD.md): arabidopsis 3x5 cell (3,1), a tiny weak seedling "
-                   "among moss, is called empty; 34 of 35 clear cells are right")
-def test_every_clear_cell_of_the_real_photographs_is_right(shipped):
-    clear, wrong = _real_misses(shipped)
+                    wrong.append((labels.parent.name, tray.spec.rows, cell.row, cell.col, truth["class"], cell.probabilities))
     assert clear == 35
     assert not wrong, wrong
 
 
 @pytest.mark.slow
-def test_real_photographs_every_clear_empty_and_healthy_cell_and_all_but_one_weak(shipped):
-    """The part of the acceptance the shipped model meets today, so a regression anywhere else still fails."""
-    clear, wrong = _real_misses(shipped)
-    assert clear == 35
-    assert wrong in ([], [("plantcv-arabidopsis-tray", 3, 3, 1, "weak")])
+def test_classify_command_uses_the_shipped_cnn_by_default(cli):
+    """No --method, no configuration: the product's default classifier is the shipped CNN."""
+    if not REAL.is_dir():
+        pytest.skip("shared/data/real is not beside this checkout")
+    (tray,) = [t for t in trays_from_labels(REAL / "plantcv-arabidopsis-tray" / "labels.json") if t.spec.rows == 3]
+    result = cli("classify", str(tray.image_path), "--tray", "3x5", "--tray-mm", f"{tray.spec.outer_x_mm}x{tray.spec.outer_y_mm}",
+                 "--rim-mm", "0", "--roi", ",".join(f"{v:g}" for v in tray.roi), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["tray"]["method"] == "cnn"
+    classes = {(c["row"], c["col"]): c["class"] for c in data["cells"]}
+    assert all(classes[key] == truth["class"] for key, truth in tray.truth.items() if not truth.get("borderline"))
 
 
 @pytest.mark.slow
