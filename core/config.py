@@ -355,7 +355,10 @@ class CameraConfig:
 class ClassifierConfig:
     """Which method classifies the cells and with what standard."""
 
-    method: str = opt("threshold", choices=("cnn", "threshold"), doc="threshold until a trained CNN checkpoint ships")
+    method: str = opt(
+        "cnn", choices=("cnn", "threshold"),
+        doc="cnn: the shipped EfficientNet-CBAM (model_path); threshold: leaf area against the standards below",
+    )
     model_path: str = opt("classifier/models/default.pt", doc="checkpoint of the CNN (relative to the package)")
     weak_area_fraction: float = opt(
         0.001, min=0, max=1, doc="threshold method: leaf area below this fraction of the cell opening is empty"

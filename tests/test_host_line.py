@@ -120,7 +120,7 @@ def test_one_tray_open_loop_in_the_optimized_order_matches_the_plc(bench, tmp_pa
     decided = [c["idx"] for c in records.cells(tray["tray_id"], 0) if c["action"] == "cull"]
     assert sorted(job["cells"]) == decided and job["status"] == "done" and len(decided) >= 2
     assert job["cells"] != decided and work_order(b.rig.rt) == job["cells"]  # the planned order went over the bus
-    assert len(set(decided) ^ set(b.bad)) <= 1  # the threshold method sees the rendered truth
+    assert len(set(decided) ^ set(b.bad)) <= 1  # the classifier (the default CNN) sees the rendered truth
     ops = records.operations(tray["tray_id"])
     assert sorted(op["idx"] for op in ops) == decided  # every cell recorded exactly once
     # the paper's counts in the records are the PLC's own

@@ -328,7 +328,7 @@ def test_classify_command_on_a_real_photo(cli, tmp_path):
     x0, y0, x1, y1 = tray["roi"]
     spec = real_spec(tray)
     config = tmp_path / "machine.toml"
-    config.write_text("[classifier]\nweak_area_fraction = 0.0005\nhealthy_area_fraction = 0.035\n")
+    config.write_text('[classifier]\nmethod = "threshold"\nweak_area_fraction = 0.0005\nhealthy_area_fraction = 0.035\n')
     overlay, bubbles = tmp_path / "overlay.png", tmp_path / "bubbles.png"
     result = cli(
         "classify", str(REAL / "plantcv-arabidopsis-tray" / labels["image"]), "--tray", "3x5",
