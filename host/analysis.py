@@ -1,8 +1,8 @@
 """One tray picture -> classified cells -> cull decisions, and the JSON the dashboard draws.
 
-The host classifies with the CNN when a checkpoint is there; while no default model ships
-(or the configured one is missing) it says so and uses the threshold method, rather than
-pretending. A model the operator named explicitly and that cannot be loaded is an error.
+The host classifies with the configured method, the shipped CNN by default; when the
+default checkpoint is missing (a trimmed install) it says so and uses the threshold method,
+rather than pretending. A model the operator named explicitly and that cannot be loaded is an error.
 """
 
 from __future__ import annotations

@@ -645,6 +645,9 @@ class Line:
             if last["status"] in ("done", "stopped", "abandoned", "refused"):
                 work.phase = "running"
             self.work = work
+            # a tray with a job in hand means the line was in auto when this host stopped: a watchdog alarm it finds
+            # on coming back is reset and auto restored, as if this host had seen the PLC working
+            self._run_state = State.AUTO_WORKING
 
     def _note(self, text: str) -> None:
         if self.work is not None:
