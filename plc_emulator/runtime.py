@@ -191,23 +191,11 @@ class PlcRuntime:
             if staged["tray_rows"] * staged["tray_cols"] > MAX_CELLS:
                 raise Refused("illegal_value", f"a {staged['tray_rows']}x{staged['tray_cols']} tray has more than {MAX_CELLS} cells")
             if cull_mask is not None:
-                cells = frozenset(int(i) for i in cull_mask)
-                limit = staged["tray_rows"] * staged["tray_cols"]
-                outside = sorted(i for i in cells if not 0 <= i < limit)
-                if outside:
-                    raise Refused("illegal_value", f"cull_mask cell {outside[0]} is outside the staged "
-                                                   f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
-                staged["cull_mask"] = cells
+                staged["cull_mask"] = _cells_in_tray("cull_mask", cull_mask, staged)
                 staged["replant_mask"] = frozenset()
                 staged["cull_order"] = ()
             if replant_mask is not None:
-                cells = frozenset(int(i) for i in replant_mask)
-                limit = staged["tray_rows"] * staged["tray_cols"]
-                outside = sorted(i for i in cells if not 0 <= i < limit)
-                if outside:
-                    raise Refused("illegal_value", f"replant_mask cell {outside[0]} is outside the staged "
-                                                   f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
-                staged["replant_mask"] = cells
+                staged["replant_mask"] = _cells_in_tray("replant_mask", replant_mask, staged)
             if cull_order is not None:
                 staged["cull_order"] = _checked_order(tuple(int(i) for i in cull_order), staged["cull_mask"])
             self._staged = staged
@@ -810,6 +798,17 @@ class PlcRuntime:
 def wall_clock_s() -> float:
     """Real time for the host watchdog (the host beats in the real world whatever the speed factor)."""
     return time.monotonic()
+
+
+def _cells_in_tray(name: str, mask, staged: dict) -> frozenset[int]:
+    """The mask's cells, refused (naming the first cell outside) unless all lie in the staged tray."""
+    cells = frozenset(int(i) for i in mask)
+    limit = staged["tray_rows"] * staged["tray_cols"]
+    outside = sorted(i for i in cells if not 0 <= i < limit)
+    if outside:
+        raise Refused("illegal_value", f"{name} cell {outside[0]} is outside the staged "
+                                       f"{staged['tray_rows']}x{staged['tray_cols']} tray (cells 0 .. {limit - 1})")
+    return cells
 
 
 def _checked_order(order: tuple[int, ...], cull_mask: frozenset[int]) -> tuple[int, ...]:
