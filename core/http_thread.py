@@ -43,10 +43,6 @@ class ThreadedHttpServer:
     def port(self) -> int:
         return self._server.socket.getsockname()[1] if self._server else self.requested_port
 
-    @property
-    def running(self) -> bool:
-        return self._server is not None
-
     def start(self) -> ThreadedHttpServer:
         listener = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_STREAM)
         try:
