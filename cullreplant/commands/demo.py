@@ -130,8 +130,10 @@ class Demo:
         if self.trays:
             command += ["--trays", str(self.trays)]
         self._log = (self.workdir / "emulator.log").open("w")
+        # its own session: Ctrl-C in the terminal reaches the demo alone, which still reads the world's truth for
+        # the summary and then stops the emulator itself (stop())
         self.emulator = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=self._log, text=True,
-                                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                                         env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
         self._wait_ready()
         self.lab = LabClient(f"http://127.0.0.1:{lab_port}")
         capture = f"snapshot+http://127.0.0.1:{lab_port}/captures/{{capture_seq}}.jpg"
