@@ -23,6 +23,7 @@ from classifier.errors import ImageError, MethodUnavailable, RoiError
 from classifier.features import add_pale_leaves, cell_features, leaf_mask, moss_fractions, opening_kernel_px
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
+from classifier.review import NO_REVIEW, TrayReview
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
@@ -44,6 +45,7 @@ class CellAnalysis:
     confidence: float
     probabilities: dict[str, float]
     centre_px: tuple[float, float]  # the cell's centre in the source image
+    doubt: str = ""  # why the measured evidence disagrees with the class; empty when it agrees
 
     def to_dict(self) -> dict:
         extra = {k: round(v, 4) if isinstance(v, float) else v for k, v in self.features.items()
@@ -60,6 +62,7 @@ class CellAnalysis:
             "box_px": list(self.box_px),
             "centre_px": [round(v, 1) for v in self.centre_px],
             "features": extra,
+            "doubt": self.doubt,
         }
 
 
@@ -77,6 +80,9 @@ class TrayAnalysis:
     leaf_threshold: float = 0.0  # the ExG level used for leaf pixels
     grid_contrast: float = 0.0  # wall evidence of the fitted grid
     standard_mm2: tuple[float, float] = (0.0, 0.0)  # threshold method: (weak, healthy) standards in force
+    grid_mode: str = "fitted"  # "fitted" (walls found) or "nominal" (the region's even grid taken on trust)
+    grid_reason: str = ""  # why the grid is nominal
+    review: TrayReview = NO_REVIEW
 
     def cell(self, row: int, col: int) -> CellAnalysis:
         return self.cells[self.spec.index(row, col)]
@@ -100,6 +106,8 @@ class TrayAnalysis:
                 "grid_contrast": round(self.grid_contrast, 2),
                 "standard_mm2": {"weak": round(self.standard_mm2[0], 1), "healthy": round(self.standard_mm2[1], 1)},
             },
+            "grid": {"mode": self.grid_mode, "reason": self.grid_reason},
+            "review": self.review.to_dict(),
             "cells": [c.to_dict() for c in self.cells],
             "timing_ms": {k: round(v, 2) for k, v in self.timing_ms.items()},
         }
