@@ -397,6 +397,11 @@ class CullConfig:
     unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
     verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
     path_order: str = opt("row-major", choices=("row-major", "optimized"))
+    review_action: str = opt(
+        "hold", choices=("hold", "pass"),
+        doc="a tray whose classes need a person's review (the analysis says why): hold it at the work station until "
+        "the operator decides on the dashboard, or let it pass uncut (recorded 'passed' with the reason)",
+    )
 
 
 @dataclass(frozen=True)
@@ -412,6 +417,9 @@ class HostConfig:
     )
     reset_watchdog: bool = opt(
         True, doc="reset the PLC's HOST_WATCHDOG alarm once the host beats again, so the job resumes (false: the operator resets)"
+    )
+    models_dir: str = opt(
+        "var/models", doc="checkpoints the dashboard may switch the host to (*.pt, with <name>.metrics.json beside)"
     )
 
 

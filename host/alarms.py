@@ -35,6 +35,9 @@ HOST_ALARMS: tuple[HostAlarm, ...] = (
               "set a value the PLC accepts; the applied value stays as it was"),
     HostAlarm(1008, "NO_PICTURE", "tray at the work station (capture {capture}) has no picture",
               "the tray passes without work and is recorded as closed; check the camera trigger"),
+    HostAlarm(1009, "REVIEW_NEEDED", "tray {tray} needs a person's look before it is culled: {reason} (picture {image})",
+              "open the Images page: correct the cells if need be, then 'Cull as corrected' or 'Let pass'"
+              " (cull.review_action = \"pass\" lets such trays pass by themselves)"),
 )
 
 BY_NAME = {a.name: a for a in HOST_ALARMS}

@@ -50,6 +50,10 @@ class Analyser:
                                 cnn=self._cnn if method == "cnn" else None, source=source)
         return Classified(analysis, decide(analysis.cells, policy))
 
+    def use(self, method: str, note: str, cnn) -> None:
+        """review (issue 13): host/models.py switches the classifier between trays."""
+        self.method, self.note, self._cnn = method, note, cnn
+
 
 def _choose_method(config: ClassifierConfig, model_path: str | None):
     """(method, note for the operator, loaded CNN or None)."""
@@ -104,6 +108,7 @@ def analysis_dict(classified: Classified, *, image_id: str | None, raw_image_id:
             "unsure": decision.unsure,
             "flagged": decision.unsure,
             "reason": decision.reason,
+            "doubt": getattr(cell, "doubt", ""),  # review (issue 13)
         })
     counts = {name: sum(1 for c in analysis.cells if c.cls == name) for name in ("empty", "weak", "healthy")}
     return {
@@ -123,4 +128,6 @@ def analysis_dict(classified: Classified, *, image_id: str | None, raw_image_id:
         "flagged": sorted(d.index for d in classified.decisions if d.unsure),
         "cells": cells,
         "timing_ms": {k: round(float(v), 2) for k, v in analysis.timing_ms.items()},
+        "review": analysis.review.to_dict(),  # review (issue 13)
+        "grid": {"mode": analysis.grid_mode, "reason": analysis.grid_reason},  # review (issue 13)
     }

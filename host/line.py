@@ -36,11 +36,13 @@ from host.alarms import host_alarm
 from host.analysis import Analyser, Classified, analysis_dict, cell_records
 from host.camera import CameraLink
 from host.images import ImageStore
+from host.models import ModelShelf
 from host.parameters import Parameters
 from host.path import plan_job
 from host.plc_link import PlcLink, PlcView
 from host.policy import CellDecision
 from host.records import Records, TraySummary
+from host.review_hold import ReviewDesk
 from host.verify import PlcCellResults, TrayLedger
 
 # What the contract offers beyond the paper's row-major order (see docs/host.md): checked once, by name.
@@ -85,6 +87,7 @@ class Work:
     fresh_epoch: int = 0  # readings older than the job's START_JOB say nothing about it
     note: str = ""
     close_reason: str = ""  # set for a tray that passes without work (no picture): closed, not done
+    close_status: str = "closed"  # review (issue 13): "passed" for a tray let pass uncut after its review
 
 
 class Line:
@@ -120,6 +123,8 @@ class Line:
         self._captures: queue.Queue[int | None] = queue.Queue()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        self.review = ReviewDesk(records, params)  # review (issue 13): trays held for a person, corrections
+        self.models = ModelShelf(records, analyser, params.config.host.models_dir)  # review (issue 13)
         self._restore()
 
     # --- lifetime -----------------------------------------------------------------------
@@ -266,6 +271,7 @@ class Line:
         config = self.params.config
         spec = config.tray.tray_spec()
         self.camera.retarget(config.camera.source)
+        self.models.apply_pending()  # review (issue 13): a model switch takes effect between trays
         try:
             frame = _grab(self.camera, capture_seq, self._stop)
         except UserError as exc:
@@ -288,7 +294,7 @@ class Line:
             moisture_pct=config.pick.substrate_moisture_pct,
         )
         raw_id, raw_path = self.images.save(frame.image_bgr, f"t{tray_id:06d}-r0-capture", t_s=frame.t_s)
-        view_id, _ = self.images.save(classified.analysis.rectified, f"t{tray_id:06d}-r0-rectified", t_s=frame.t_s)
+        view_id, view_path = self.images.save(classified.analysis.rectified, f"t{tray_id:06d}-r0-rectified", t_s=frame.t_s)
         self.records.record_round(tray_id, 0, cell_records(classified), image_path=str(raw_path), purpose="capture",
                                   t_s=frame.t_s)
         pending = Pending(tray_id, capture_seq, spec, classified.decisions, classified)
@@ -296,6 +302,8 @@ class Line:
             self._pending[capture_seq] = pending
             self.latest = analysis_dict(classified, image_id=view_id, raw_image_id=raw_id, capture_seq=capture_seq,
                                         tray_id=tray_id, t_s=frame.t_s)
+        self.review.record(tray_id, classified, self.latest, view_path)  # review (issue 13): verdict, view, alarm
+        self.models.record_tray(tray_id)  # review (issue 13): which model classified the tray
         self.on_change()
 
     # --- the work station -------------------------------------------------------------------
@@ -337,7 +345,9 @@ class Line:
             return
         self._handled.append(seq)
         self.work = Work(pending, TrayLedger(pending.decisions))
-        self._start_round(self.work, view, cells=sorted(self.work.ledger.targets))
+        action = self.review.at_station(self.work)  # review (issue 13): corrections, then work / hold / pass
+        if action != "hold":
+            self._start_round(self.work, view, cells=[] if action == "pass" else sorted(self.work.ledger.targets))
 
     def _close_passed(self, seq: int) -> None:
         """Trays pictured before the one now at the station never reached it (lifted off the belt, say)."""
@@ -403,6 +413,11 @@ class Line:
 
     def _follow(self, work: Work, view: PlcView) -> None:
         status = view.status
+        if work.phase == "held":  # review (issue 13): the tray waits at the station for the operator's decision
+            action = self.review.decision(work)
+            if action != "hold":
+                self._start_round(work, view, cells=[] if action == "pass" else sorted(work.ledger.targets))
+            return
         if work.phase == "starting":
             if status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq:
                 self._send_job(work, view)
@@ -583,8 +598,9 @@ class Line:
         )
 
     def _finish(self, work: Work) -> None:
-        if work.close_reason:
-            self.records.close_tray(work.pending.tray_id, self._summary(work), status="closed", reason=work.close_reason)
+        if work.close_reason:  # review (issue 13): close_status
+            self.records.close_tray(work.pending.tray_id, self._summary(work), status=work.close_status,
+                                    reason=work.close_reason)
         else:
             self.records.close_tray(work.pending.tray_id, self._summary(work))
         work.phase = "done"

@@ -38,8 +38,15 @@ def decide_cell(index: int, cls: str | None, confidence: float | None, policy: C
 
 
 def decide(cells: Iterable, policy: CullConfig) -> list[CellDecision]:
-    """Decisions for analysed cells (anything with .index, .cls, .confidence), in their order."""
-    return [decide_cell(c.index, c.cls, c.confidence, policy) for c in cells]
+    """Decisions for analysed cells (anything with .index, .cls, .confidence), in their order. A cell whose
+    measured evidence disagrees with its class (`.doubt`) is unsure whatever the confidence (review, issue 13)."""
+    return [_doubted(c, policy) if getattr(c, "doubt", "") else decide_cell(c.index, c.cls, c.confidence, policy)
+            for c in cells]
+
+
+def _doubted(cell, policy: CullConfig) -> CellDecision:
+    return CellDecision(cell.index, policy.unsure_action, True,
+                        f"unsure ({cell.cls}, but {cell.doubt}): {policy.unsure_action} by rule")
 
 
 def cull_set(decisions: Iterable[CellDecision]) -> frozenset[int]:

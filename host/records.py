@@ -365,9 +365,9 @@ class Records:
     def close_tray(self, tray_id: int, summary: TraySummary, *, status: str = "done", reason: str = "",
                    t_s: float | None = None) -> None:
         """The tray is finished (`done`) or given up (`closed`, with a reason an operator can read)."""
-        if status not in ("done", "closed"):
-            raise ValueError("status is 'done' or 'closed'")
-        if status == "closed" and not reason:
+        if status not in ("done", "closed", "passed"):  # review (issue 13): passed uncut after a review
+            raise ValueError("status is 'done', 'closed' or 'passed'")
+        if status in ("closed", "passed") and not reason:
             raise ValueError("a closed tray needs a reason")
         t_s = time.time() if t_s is None else t_s
         fp, fin = summary.first_pass, summary.final

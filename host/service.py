@@ -26,6 +26,7 @@ from host.line import ORDER_SUPPORTED, Line
 from host.parameters import Parameters
 from host.plc_link import PlcLink
 from host.records import Records
+from host.review_service import ReviewService
 
 # dashboard command name -> PLC command (start_job, estop and jog are handled by the host itself)
 PLC_COMMANDS = {
@@ -49,7 +50,7 @@ HISTORY_KEYS = ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "M_pct",
                 "failed_cells", "culled", "replanted")
 
 
-class HostService:
+class HostService(ReviewService):  # review (issue 13): reviews, corrections, model switching
     def __init__(self, config: MachineConfig, *, plc_url: str, camera_source: str | None = None,
                  model_path: str | None = None, db_path: str | None = None, verify_camera_source: str | None = None,
                  image_dir: str | None = None, on_round=None):
@@ -176,6 +177,7 @@ class HostService:
             "totals": self.records.statistics(start_t_s=self.started_t_s)["totals"],
             "trays_done": self.line.trays_done,
             "classifier": {"method": self.analyser.method, "note": self.analyser.note},
+            "review": self.review_state(),  # review (issue 13)
             "features": {"verification_rounds": self.params.config.cull.verify_rounds,
                          "verify_camera": self.verify_camera is not None,
                          "optimized_path": ORDER_SUPPORTED},

@@ -51,6 +51,7 @@ def create_app(service, config: MachineConfig, *, passwords: Passwords | None = 
     `config.web.password_file` (a start-up token when no operator password is set)."""
     from web.api import api
     from web.pages import pages
+    from web.review import review
 
     app = Flask(__name__, static_folder="static", template_folder="templates")
     app.json = StrictJSONProvider(app)
@@ -70,6 +71,7 @@ def create_app(service, config: MachineConfig, *, passwords: Passwords | None = 
     )
     app.register_blueprint(pages)
     app.register_blueprint(api, url_prefix="/api")
+    app.register_blueprint(review, url_prefix="/api")  # review (issue 13): reviews, corrections, models
     app.before_request(access.check_request)
     app.after_request(_security_headers)
     app.register_error_handler(UserError, _user_error)

@@ -351,7 +351,7 @@ def summary_text(summary: dict) -> str:
         lines.append(f"{r['tray']:>5} {r['cells']:>5} {_f(r['classification_accuracy_pct'])} {s:>3} {r['not_culled']:>3} "
                      f"{r['replant_failed']:>3} {_f(r['Q1_pct'])} {_f(r['Q2_pct'])} {_f(r['Q_pct'])} {_f(r['Q_verified_pct'])} "
                      f"{_f(r['H_pct'])} {_f(r['cycle_s_mean'], 7)} {_f(r['tray_s_mean'], 7)}")
-    lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} %, "
+    lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} % (on rendered trays), "
                  f"Q1 {_f(t['Q1_pct'], 0)} %, Q2 {_f(t['Q2_pct'], 0)} %, Q {_f(t['Q_pct'], 0)} %, "
                  f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
     return "\n".join(lines)
