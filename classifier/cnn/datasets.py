@@ -23,6 +23,7 @@ import numpy as np
 
 from classifier.cnn.data import IMAGE_SUFFIXES, SPLITS, TRAY_SEPARATOR, DatasetError
 from core.config import CLASSES, ClassifierConfig, TrayConfig
+from core.errors import UserError
 from core.tray import PRESETS, TraySpec
 
 MANIFEST_FIELDS = (
@@ -284,26 +285,100 @@ def build_photo_dataset(
     config: ClassifierConfig | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> dict:
+    """Cells of every tray in the folder. A tray whose labels file names its cells' classes is labelled by the
+    person who wrote it (`label_source` person; its cells the file does not name are left out); any other tray
+    by the leaf-area rule. A tray the vision cannot split into cells is skipped and listed in the summary."""
     config = config or ClassifierConfig()
     trays = photo_trays(folder, spec, roi)
     splits = assign_splits(len(trays), val_fraction, test_fraction, seed)
     writer = DatasetWriter(out, max_px)
     stems = Counter()
+    skipped, left_out = [], 0
     for index in progress(range(len(trays))):
         tray = trays[index]
         stem = "".join(ch if ch.isalnum() or ch in "-." else "-" for ch in tray.image_path.stem)
         stems[stem] += 1
         tray_id = f"{stem}-t{stems[stem]}"
-        analysis = analyse_photo_tray(tray, method="threshold", config=config)
+        try:
+            analysis = analyse_photo_tray(tray, method="threshold", config=config)
+        except UserError as exc:
+            skipped.append(f"{tray.image_path.name} tray {stems[stem]}: {exc}")
+            continue
         for cell in analysis.cells:
-            writer.add(splits[index], cell.cls, tray_id, cell.row, cell.col, cell.image, label_source="leaf-area rule",
+            label, source = cell.cls, "leaf-area rule"
+            if tray.truth is not None:
+                named = tray.truth.get((cell.row, cell.col))
+                if named is None:
+                    left_out += 1
+                    continue
+                label, source = _person_class(named, tray.image_path), "person"
+            writer.add(splits[index], label, tray_id, cell.row, cell.col, cell.image, label_source=source,
                        tray=f"{tray.spec.rows}x{tray.spec.cols}", source=str(tray.image_path), **_leaf_info(cell))
     standard = {"weak_area_fraction": config.weak_area_fraction, "healthy_area_fraction": config.healthy_area_fraction,
                 "weak_area_mm2": config.weak_area_mm2, "healthy_area_mm2": config.healthy_area_mm2}
-    return writer.finish({"kind": "photographs, labelled by the leaf-area rule (review manifest.csv)", "folder": str(folder),
+    return writer.finish({"kind": "photographs: a person's labels where a labels file gives them, else the leaf-area "
+                                  "rule (review manifest.csv)", "folder": str(folder),
                           "trays": len(trays), "seed": seed, "val_fraction": val_fraction, "test_fraction": test_fraction,
-                          "max_px": max_px, "standard": standard})
+                          "max_px": max_px, "standard": standard, "skipped_trays": skipped,
+                          "unlabelled_cells_left_out": left_out})
+
+
+def _person_class(cell: dict, image: Path) -> str:
+    cls = cell.get("class")
+    if cls not in CLASSES:
+        raise DatasetError(f"labels of {image.name}: cell ({cell.get('row')}, {cell.get('col')}) has class {cls!r}; "
+                           f"classes are {', '.join(CLASSES)}")
+    return cls
+
+
+# --- (c) the operator's corrections in the host's records ---------------------------------------
+
+
+def build_records_dataset(db_path: str | Path, out: str | Path, *, max_px: int = 128, config: ClassifierConfig | None = None,
+                          progress: Callable[[Iterable], Iterable] = lambda it: it) -> dict:
+    """Every corrected cell in the host's records, cut from the stored rectified picture of its tray as the host
+    cut it (`label_source` person, the latest correction of each cell). All go to the training split: a
+    fine-tune on corrections has no validation split of its own (host/corrections.py keeps the rows)."""
+    import sqlite3
+
+    config = config or ClassifierConfig()
+    db_path = Path(db_path)
+    if not db_path.is_file():
+        raise DatasetError(f"records {db_path}: no such file")
+    try:
+        db = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True)
+        db.row_factory = sqlite3.Row
+        rows = [dict(r) for r in db.execute("SELECT * FROM corrections ORDER BY tray_id, idx, id")]
+        db.close()
+    except sqlite3.DatabaseError as exc:
+        raise DatasetError(f"records {db_path}: no corrections table to read ({exc})") from None
+    latest = {(r["tray_id"], r["idx"]): r for r in rows}  # a later correction of a cell replaces an earlier one
+    if not latest:
+        raise DatasetError(f"records {db_path}: no corrected cells yet (correct cells on the dashboard's Images page)")
+    writer = DatasetWriter(out, max_px)
+    pictures: dict[str, np.ndarray] = {}
+    for row in progress(list(latest.values())):
+        path = row["image_path"]
+        if path not in pictures:
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path else None
+            if image is None:
+                raise DatasetError(f"tray {row['tray_id']}: its stored picture {path} is missing or unreadable")
+            pictures[path] = image
+        crop = cell_crop(pictures[path], json.loads(row["box_px"]), config.cell_margin_pct)
+        writer.add("train", row["new_cls"], f"records-t{row['tray_id']}", row["row"], row["col"], crop,
+                   label_source="person", source=f"{db_path.name}: tray {row['tray_id']} by {row['user']}",
+                   threshold_class=row["old_cls"] or "")
+    return writer.finish({"kind": "the operator's corrections from the host's records", "records": str(db_path),
+                          "trays": len({r["tray_id"] for r in latest.values()}), "max_px": max_px,
+                          "corrections": len(rows)})
+
+
+def cell_crop(rectified: np.ndarray, box_px, margin_pct: float) -> np.ndarray:
+    """The crop the pipeline gives the classifier: the cell's box in the rectified tray with the configured margin."""
+    from classifier.pipeline import _crop
+
+    return _crop(rectified, tuple(int(v) for v in box_px), margin_pct)
 
 
 __all__ = ["CLASSES", "DatasetWriter", "PhotoTray", "SceneRecipe", "assign_splits", "build_photo_dataset",
-           "build_scene_dataset", "photo_trays", "spec_for_box", "trays_from_labels"]
+           "build_records_dataset", "build_scene_dataset", "cell_crop", "photo_trays", "spec_for_box", "trays_from_labels"]

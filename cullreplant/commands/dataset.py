@@ -1,9 +1,11 @@
-"""`cullreplant dataset scenes|photos`: build an image-folder data set of cells, split by tray.
+"""`cullreplant dataset scenes|photos|records`: build an image-folder data set of cells, split by tray.
 
 scenes: rendered bench trays labelled by their exact truth (every preset, both materials, growth
 stages and leaf crossing; what the shipped model is trained on). photos: a folder of tray
-photographs split into cells and labelled by the leaf-area rule, each label stored with its leaf
-area in manifest.csv for review.
+photographs split into cells, labelled by a person where a labels.json names the cells' classes
+(the others of such a tray left out), else by the leaf-area rule, each label stored with its leaf
+area in manifest.csv for review. records: every cell the operator corrected on the dashboard, cut
+from the stored picture of its tray.
 """
 
 from __future__ import annotations
@@ -23,13 +25,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     scenes.add_argument("--presets", default="", help="comma list of hole counts (default: every preset)")
     scenes.add_argument("--cell-px", default="60,416", metavar="MIN,MAX", help="cell pitch range in the photographs, px")
     _common(scenes, val=0.1, test=0.1)
-    photos = sub.add_parser("photos", help="a folder of tray photographs, labelled by the leaf-area rule")
+    photos = sub.add_parser("photos", help="a folder of tray photographs: labels.json classes, else the leaf-area rule")
     photos.add_argument("folder", metavar="DIR", help="photographs (with labels.json files naming their trays, or --tray)")
     photos.add_argument("out", metavar="OUT", help="new folder: OUT/{train,val,test}/<class>/*.png + manifest.csv")
     photos.add_argument("--tray", metavar="SPEC", help="tray of every photograph without a labels.json (preset or ROWSxCOLS)")
     photos.add_argument("--roi", default="auto", help="auto, full, x0,y0,x1,y1 or 8 corner numbers (default auto)")
     photos.add_argument("--seed", type=int, default=0, help="seed of the split")
     _common(photos, val=0.15, test=0.0)
+    records = sub.add_parser("records", help="the operator's corrected cells from the host's records")
+    records.add_argument("--db", required=True, metavar="FILE", help="the host's records (host.db_path)")
+    records.add_argument("out", metavar="OUT", help="new folder: OUT/train/<class>/*.png + manifest.csv")
+    records.add_argument("--max-px", type=int, default=128, help="cells larger than this are stored shrunk to it (default 128)")
+    records.add_argument("--no-progress", action="store_true")
+    add_config_option(records)
 
 
 def _common(parser: argparse.ArgumentParser, *, val: float, test: float) -> None:
@@ -51,7 +59,7 @@ def _pair(text: str, what: str) -> tuple[float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from classifier.cnn.datasets import SceneRecipe, build_photo_dataset, build_scene_dataset
+    from classifier.cnn.datasets import SceneRecipe, build_photo_dataset, build_records_dataset, build_scene_dataset
     from core.tray import PRESETS
 
     config = config_from(args)
@@ -62,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
         from tqdm import tqdm
 
         progress = lambda it: tqdm(it, desc="trays", unit="tray", mininterval=1.0)  # noqa: E731
+    if args.source == "records":
+        summary = build_records_dataset(args.db, args.out, max_px=args.max_px, config=config.classifier, progress=progress)
+        print(f"wrote {summary['images']} corrected cells from {summary['trays']} trays to {args.out}")
+        return 0
     fractions = dict(val_fraction=args.val_fraction, test_fraction=args.test_fraction)
     if args.source == "scenes":
         presets = tuple(sorted(PRESETS))
@@ -81,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         summary = build_photo_dataset(args.folder, args.out, spec=spec, roi=args.roi, seed=args.seed, max_px=args.max_px,
                                       config=config.classifier, progress=progress, **fractions)
     print(f"wrote {summary['images']} cell images from {summary['trays']} trays to {args.out}")
+    for skipped in summary.get("skipped_trays", []):
+        print(f"  skipped {skipped}")
     for split, counts in summary["images_per_split_and_class"].items():
         if counts:
             print(f"  {split:5} {summary['trays_per_split'][split]:4} trays: " + ", ".join(f"{c} {counts.get(c, 0)}" for c in ("empty", "weak", "healthy")))
