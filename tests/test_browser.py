@@ -146,6 +146,41 @@ def test_a_bad_parameter_is_refused_with_the_servers_message(page, line):
     page.click("#param-revert")
 
 
+def test_the_operator_corrects_a_cell_on_the_images_page_and_the_export_has_it(page, line, tmp_path_factory):
+    """Touch a cell of a pictured tray, say what it really is: the page and the record show it, the export holds it."""
+    import csv
+
+    from classifier.cnn.datasets import build_records_dataset
+
+    page.click('[data-tab="images"]')
+    for _ in range(20):  # the latest picture is a tray's capture, or a verification picture (not corrected there)
+        page.wait_for_selector('#tray-image[data-view="tray"]', timeout=60_000)
+        page.locator('#tray-image .cell-box[data-index="3"]').click()  # touching a cell keeps its tray on screen
+        if page.get_attribute("#tray-image", "data-view") == "tray" and page.locator("[data-set-class]").count() == 3:
+            break
+    tray_id = int(page.get_attribute("#tray-image", "data-tray"))
+    old = page.get_attribute('#tray-image .cell-box[data-index="3"]', "data-class")
+    new = "weak" if old != "weak" else "healthy"
+    page.click(f'[data-set-class="{new}"]')
+    page.wait_for_function("document.querySelector('#image-message').textContent.startsWith('Cell')", timeout=10_000)
+    assert f"of tray #{tray_id} set to {new}" in page.inner_text("#image-message")
+    page.wait_for_selector('[data-corrected="3"]')
+    assert page.get_attribute('#tray-image .cell-box[data-index="3"]', "data-class") == new
+    assert page.inner_text("#image-title") == f"Tray #{tray_id}"
+    shot(page, "images-corrected")
+    (correction,) = line.service.tray_view(tray_id)["corrections"]
+    assert (correction["index"], correction["old_cls"], correction["new_cls"]) == (3, old, new)
+    assert correction["user"].startswith("operator@")
+    out = tmp_path_factory.mktemp("export") / "cells"
+    build_records_dataset(line.service.db_path, out)
+    with (out / "manifest.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    spec = line.config.tray.tray_spec()
+    assert [(r["tray_id"], int(r["row"]), int(r["col"]), r["class"], r["label_source"]) for r in rows] == [
+        (f"records-t{tray_id}", 3 // spec.cols + 1, 3 % spec.cols + 1, new, "person")]
+    assert (out / rows[0]["path"]).is_file()
+
+
 def test_every_page_reads_on_a_tablet_and_a_phone(page, line):
     """Nothing wider than the screen, the e-stop in sight on every page, every visible button big enough to touch."""
     try:

@@ -70,6 +70,7 @@ def routes(app):
         url = rule.rule
         for name in rule.arguments:
             url = url.replace(f"<path:{name}>", SAMPLE_VALUES.get(name, "x")).replace(f"<{name}>", SAMPLE_VALUES.get(name, "x"))
+            url = url.replace(f"<int:{name}>", "1")
         for method in sorted(rule.methods - {"HEAD", "OPTIONS"}):
             out.append((rule, method, url, access_of(app, rule.endpoint)))
     return out
@@ -401,6 +402,6 @@ def test_csv_export_is_a_download(viewer):
 def test_docs_api_md_documents_every_api_route(app):
     documented = set(re.findall(r"^### (GET|POST) (/api/\S+)", (ROOT / "docs" / "api.md").read_text(), re.M))
     documented = {(m, p.replace("&lt;", "<").replace("&gt;", ">")) for m, p in documented}
-    served = {(method, str(rule).replace("<path:", "<")) for rule, method, _url, _level in routes(app)
+    served = {(method, str(rule).replace("<path:", "<").replace("<int:", "<")) for rule, method, _url, _level in routes(app)
               if str(rule).startswith("/api/")}
     assert served == documented

@@ -76,3 +76,12 @@ class LiveHost:
     def stop(self) -> None:
         self.service.stop()
         self.emulator.stop()
+
+
+def dashboard_app(live: LiveHost):
+    """The dashboard around a live host, with the test passwords, for Flask's test client."""
+    from web.app import create_app
+
+    app = create_app(live.service, live.config, passwords=passwords())
+    app.testing = True
+    return app
