@@ -91,6 +91,7 @@ class ReviewDesk:
         if decision is None and self.params.config.cull.review_action == "pass":
             decision = self._decide(work.pending.tray_id, "pass", "host (cull.review_action = pass)")
             review = self.review(work.pending.tray_id)
+            self._clear_alarm_if_none_wait()
         if decision is None:
             work.phase = "held"
             work.note = f"held for review: {review['reason']}"
@@ -146,9 +147,13 @@ class ReviewDesk:
         if review["decision"] is not None:
             raise CorrectionError(f"tray {tray_id} was already decided: {review['decision']} by {review['decided_by']}")
         self._decide(tray_id, decision, user)
+        self._clear_alarm_if_none_wait()
+        return self.review(tray_id)
+
+    def _clear_alarm_if_none_wait(self) -> None:
+        """REVIEW_NEEDED stays active while any open tray waits for a decision (the history keeps every one)."""
         if not self.waiting():
             self.records.clear_alarms("host", REVIEW_CODE)
-        return self.review(tray_id)
 
     def _decide(self, tray_id: int, decision: str, user: str) -> str:
         with self.records._transaction() as db:

@@ -181,6 +181,51 @@ def test_the_operator_corrects_a_cell_on_the_images_page_and_the_export_has_it(p
     assert (out / rows[0]["path"]).is_file()
 
 
+def test_a_tray_held_for_review_shows_why_and_the_operator_culls_it_as_corrected(page, line):
+    """The classifier's verdict (stood in for here on the real analysis: the evidence rule fills it) holds the next
+    tray at the work station; the Images page says why, and Cull as corrected sends its job."""
+    import dataclasses
+
+    from classifier.review import TrayReview
+    from host.analysis import Classified
+
+    service = line.service
+    real = service.analyser.classify
+    reason = "the CNN and the measured leaf disagree on 40 % of the cells"
+
+    def flagged(image, spec, policy, **kw):
+        classified = real(image, spec, policy, **kw)
+        analysis = dataclasses.replace(classified.analysis, review=TrayReview(True, reason, {"disagreement": 0.4}))
+        return Classified(analysis, classified.decisions)
+
+    service.analyser.classify = flagged
+    try:
+        deadline = time.monotonic() + 120
+        while (service.line.tray_in_hand() or {}).get("phase") != "held":
+            assert time.monotonic() < deadline, "no tray was held for review"
+            time.sleep(0.2)
+    finally:
+        service.analyser.classify = real
+    held = service.line.tray_in_hand()["tray_id"]
+    page.click('[data-tab="images"]')
+    page.wait_for_selector(f'[data-review-tray="{held}"]', timeout=10_000)
+    page.click(f'[data-review-tray="{held}"]')
+    page.wait_for_function(f"document.querySelector('#tray-image').dataset.tray === '{held}'", timeout=10_000)
+    assert reason in page.inner_text("#review-why") and "disagreement" in page.inner_text("#review-why")
+    assert page.is_visible("#review-cull") and page.is_enabled("#review-cull")
+    shot(page, "images-review")
+    page.click("#review-cull")
+    page.wait_for_function("document.querySelector('#review-message').textContent.includes('culled as corrected')")
+    deadline = time.monotonic() + 30
+    while (service.line.tray_in_hand() or {}).get("tray_id") == held and service.line.tray_in_hand()["phase"] == "held":
+        assert time.monotonic() < deadline, "the held tray's job was not sent"
+        time.sleep(0.1)
+    assert service.line.review.review(held)["decided_by"].startswith("operator@")
+    for other in service.line.review.waiting():  # trays pictured while the verdict was forced: let them be worked
+        service.decide_review(other["tray_id"], "cull", user="test")
+    page.click("#show-latest")
+
+
 def test_every_page_reads_on_a_tablet_and_a_phone(page, line):
     """Nothing wider than the screen, the e-stop in sight on every page, every visible button big enough to touch."""
     try:

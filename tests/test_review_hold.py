@@ -89,6 +89,8 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
     assert rows[0]["old_cls"] == view["cells"][healthy]["class"] and rows[0]["image_path"].endswith(".jpg")
     (review,) = records._query("SELECT * FROM reviews WHERE tray_id = ?", (tray_id,))
     assert review["decision"] == "cull" and review["decided_by"] == "operator@test"
+    (model,) = records._query("SELECT model FROM tray_models WHERE tray_id = ?", (tray_id,))
+    assert model["model"] == "CNN default.pt"  # which model classified the tray
     records.close()
 
 
@@ -102,6 +104,7 @@ def test_with_review_action_pass_the_tray_passes_uncut_and_says_why(tmp_path):
         _start_line(service, b)
         b.wait(lambda: service.line.trays_done >= 1, what="tray passed")
         alarms = [a for a in service.alarms() if a["name"] == "REVIEW_NEEDED"]
+        assert not [a for a in service.alarms(active_only=True) if a["name"] == "REVIEW_NEEDED"]  # it passed: cleared
     finally:
         service.stop()
         b.stop()

@@ -90,7 +90,10 @@ export function render(snapshot) {
   ]);
 }
 
-const PHASES = { starting: "job being sent", running: "being worked", releasing: "leaving the station", done: "done" };
+const PHASES = {
+  starting: "job being sent", running: "being worked", releasing: "leaving the station", done: "done",
+  held: "held for your look: see Images",
+};
 
 function phaseWords(tray) {
   const words = PHASES[tray.phase] || tray.phase;

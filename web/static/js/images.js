@@ -150,8 +150,10 @@ function reviewBox() {
   const review = shown && shown.review && shown.review.needed ? shown.review : null;
   const grid = shown && shown.grid && shown.grid.mode === "nominal" ? shown.grid : null;
   $("#review-card").hidden = !waiting.length && !review && !grid;
+  const inHand = snapshotNow && snapshotNow.tray;
+  const where = (id) => (inHand && inHand.tray_id === id && inHand.phase === "held" ? " (held at the work station)" : "");
   $("#review-waiting").replaceChildren(...waiting.map((w) => el("li", {},
-    el("button", { type: "button", class: "small", "data-review-tray": w.tray_id, text: `Tray #${w.tray_id}: ${w.reason}`,
+    el("button", { type: "button", class: "small", "data-review-tray": w.tray_id, text: `Tray #${w.tray_id}${where(w.tray_id)}: ${w.reason}`,
       onclick: () => showTray(w.tray_id, true).catch(reportTo("#review-message")) }))));
   const why = [];
   if (review) {
@@ -163,8 +165,7 @@ function reviewBox() {
   }
   if (grid) why.push(el("p", { text: `The grid was taken on trust (nominal): ${grid.reason}` }));
   $("#review-why").replaceChildren(...why);
-  const tray = snapshotNow && snapshotNow.tray;
-  const held = Boolean(shown && tray && tray.phase === "held" && tray.tray_id === shown.tray_id);
+  const held = Boolean(shown && inHand && inHand.phase === "held" && inHand.tray_id === shown.tray_id);
   const waitingHere = Boolean(shown && waiting.some((w) => w.tray_id === shown.tray_id));
   $("#review-actions").hidden = !(held || waitingHere);
   const operator = role() === "operator";
