@@ -109,7 +109,7 @@ class ReviewDesk:
     def _apply(self, work, decision: str, review: dict) -> str:
         tray_id = work.pending.tray_id
         if decision == "pass":
-            work.close_reason = f"passed uncut after review ({review['decided_by']}): {review['reason']}"
+            work.close_reason = f"review needed, let pass by {review['decided_by']}: {review['reason']}"
             work.close_status = "passed"
             self.corrections.mark_used(tray_id, "tray passed uncut")
             return "pass"

@@ -45,7 +45,7 @@ function totals(t, trays) {
 }
 
 // a tray's status in words: open while it is on its way or at the work station, closed when it passed without work
-const STATUS = { open: "on its way", done: "done", closed: "passed, not worked" };
+const STATUS = { open: "on its way", done: "done", closed: "passed, not worked", passed: "passed uncut" };
 let trayAtStation = null; // from the live snapshot
 
 function when(t_s) {
