@@ -63,7 +63,12 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
         # the doubtful cell counts as unsure: culled by the default unsure_action, and flagged
         doubtful = view["cells"][healthy]
         assert doubtful["doubt"] and doubtful["unsure"] and doubtful["action"] == "cull"
-        # the operator: the doubtful cell is healthy after all, and one bad cell is called healthy wrongly ... no: empty
+        # a host restarted meanwhile finds the tray waiting (no job, its verdict in the records) and holds it again
+        service.stop()
+        service = _service(b, tmp_path).start()
+        b.wait(lambda: (service.line.tray_in_hand() or {}).get("phase") == "held", what="tray held after the restart")
+        assert service.line.tray_in_hand()["tray_id"] == tray_id and service.records.jobs(tray_id) == []
+        # the operator: the doubtful cell is healthy after all, and a bad cell is empty
         kept_bad = b.bad[0]
         answer = service.correct_cell(tray_id, healthy, "healthy", user="operator@test")
         assert answer["used"].startswith("held tray")
