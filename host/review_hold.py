@@ -86,6 +86,7 @@ class ReviewDesk:
         self._use_corrections(work)
         review = self.review(work.pending.tray_id)
         if review is None or not review["needed"]:
+            self.corrections.mark_used(work.pending.tray_id, "the tray's first job")
             return "work"
         decision = review["decision"]
         if decision is None and self.params.config.cull.review_action == "pass":
@@ -114,6 +115,7 @@ class ReviewDesk:
             self.corrections.mark_used(tray_id, "tray passed uncut")
             return "pass"
         work.note = f"culled as corrected ({review['decided_by']})"
+        self.corrections.mark_used(tray_id, "the tray's first job")
         return "work"
 
     def _use_corrections(self, work) -> None:
@@ -121,7 +123,6 @@ class ReviewDesk:
         if corrected != work.pending.decisions:
             work.pending.decisions = corrected
             work.ledger = TrayLedger(corrected)
-            self.corrections.mark_used(work.pending.tray_id, "the tray's first job")
 
     def corrected(self, tray_id: int, decisions: list[CellDecision], policy: CullConfig) -> list[CellDecision]:
         """The decisions with every corrected cell decided by its corrected class (a person's label is sure)."""
