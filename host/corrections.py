@@ -138,9 +138,11 @@ class Corrections:
         """The cell's class as last corrected, by cell index."""
         return {c.index: c for c in self.of_tray(tray_id)}
 
-    def rows(self) -> list[dict]:
-        """Every correction with its picture, the latest per tray and cell last (for the data-set export)."""
-        return self.records._query("SELECT * FROM corrections ORDER BY tray_id, idx, id")
+    def tray_status(self, tray_id: int) -> str:
+        rows = self.records._query("SELECT status FROM trays WHERE id = ?", (tray_id,))
+        if not rows:
+            raise CorrectionError(f"no tray {tray_id} in the records")
+        return rows[0]["status"]
 
 
 def _correction(row: dict) -> Correction:

@@ -169,4 +169,4 @@ class ReviewDesk:
         return [self.review(r["tray_id"]) for r in rows if r["tray_id"] in open_ids]
 
     def _open(self) -> set[int]:
-        return {t["id"] for t in self.records.open_trays()}
+        return {r["id"] for r in self.records._query("SELECT id FROM trays WHERE status = 'open'")}

@@ -3,7 +3,7 @@
 A mixin so the service keeps one face to the dashboard while these parts live in their own
 modules: host/review_hold.py (trays held for a person), host/corrections.py (a person's cell
 classes), host/models.py (switching checkpoints between trays). It expects the service's
-`line` (with `review` and `models`), `records` and `_poke`.
+`line` (with `review` and `models`), `params` and `_poke`; it reads the records only through these modules.
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ class ReviewService:
         """A tray's picture as analysed, with its corrections, review verdict and decision, and the model used."""
         view = self.line.review.corrections.view(tray_id)
         return view | {"review_record": self.line.review.review(tray_id), "model": self.line.models.model_of(tray_id),
-                       "tray_status": self.records.tray(tray_id)["status"], "in_hand": self._in_hand(tray_id)}
+                       "tray_status": self.line.review.corrections.tray_status(tray_id), "in_hand": self._in_hand(tray_id)}
 
     def correct_cell(self, tray_id: int, index: int, cls: str, *, user: str) -> dict:
         """Record a person's class for one cell; a tray still waiting for its job gets it in that job."""
         correction = self.line.review.corrections.add(tray_id, index, cls, user=user)
-        status = self.records.tray(tray_id)["status"]
+        status = self.line.review.corrections.tray_status(tray_id)
         tray = self.line.tray_in_hand() or {}
         if status != "open":
             used = f"recorded for training; the tray is {status}"
