@@ -221,8 +221,11 @@ def test_a_tray_held_for_review_shows_why_and_the_operator_culls_it_as_corrected
         assert time.monotonic() < deadline, "the held tray's job was not sent"
         time.sleep(0.1)
     assert service.line.review.review(held)["decided_by"].startswith("operator@")
-    for other in service.line.review.waiting():  # trays pictured while the verdict was forced: let them be worked
-        service.decide_review(other["tray_id"], "cull", user="test")
+    deadline = time.monotonic() + 10  # trays pictured while the verdict was forced (one may still be in analysis)
+    while time.monotonic() < deadline:
+        for other in service.line.review.waiting():
+            service.decide_review(other["tray_id"], "cull", user="test")
+        time.sleep(0.5)
     page.click("#show-latest")
 
 
