@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import threading
 import time
 from pathlib import Path
 
@@ -50,7 +51,20 @@ def line(tmp_path_factory):
     server = DashboardServer(demo.service, config, port=0, passwords=demo.passwords, secret_key=secret,
                              announce=lambda line: None).start()
     demo.secret, demo.server, demo.config = secret, server, config
+    # the person by the machine, as in the demo's own loop: a fresh supply tray when the PLC asks for one
+    # (a module that works a few trays more than the supply tray holds would otherwise end in SUPPLY_EXHAUSTED)
+    by_the_machine = threading.Event()
+
+    def supply_operator():
+        while not by_the_machine.wait(0.5):
+            try:
+                demo._operator()
+            except Exception:  # noqa: BLE001 - a lab call failing while the line stops is no test result
+                pass
+
+    threading.Thread(target=supply_operator, name="supply-operator", daemon=True).start()
     yield demo
+    by_the_machine.set()
     demo.server.stop()
     demo.stop()
 
