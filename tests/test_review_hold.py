@@ -8,6 +8,8 @@ real analysis's verdict (and one cell's doubt) with `dataclasses.replace`, the s
 from __future__ import annotations
 
 import dataclasses
+import shutil
+from pathlib import Path
 
 import pytest
 from test_host_line import Bench, _start_line
@@ -21,6 +23,7 @@ from host.records import Records
 from host.service import HostService
 
 REASON = "CNN and evidence disagree on 30 % of the cells"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def flag_every_tray(service: HostService, doubtful_cell: int) -> None:
@@ -37,8 +40,12 @@ def flag_every_tray(service: HostService, doubtful_cell: int) -> None:
     service.analyser.classify = classify
 
 
-def _service(b: Bench, tmp_path) -> HostService:
-    return HostService(b.config, plc_url=b.url, camera_source=str(b.image), verify_camera_source="",
+def _service(b: Bench, tmp_path, **host) -> HostService:
+    from core.config import MachineConfig
+    from core.typedconfig import build
+
+    config = build(MachineConfig, {"host": host}, base=b.config) if host else b.config
+    return HostService(config, plc_url=b.url, camera_source=str(b.image), verify_camera_source="",
                        db_path=str(tmp_path / "r.db"), image_dir=str(tmp_path / "img"))
 
 
@@ -102,9 +109,13 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
 @pytest.mark.slow
 def test_with_review_action_pass_the_tray_passes_uncut_and_says_why(tmp_path):
     b = Bench(tmp_path, seed=5, cull={"verify_rounds": 0, "review_action": "pass"})
-    service = _service(b, tmp_path)
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copy(ROOT / "classifier" / "models" / "default.pt", models / "tuned.pt")
+    service = _service(b, tmp_path, models_dir=str(models))
     try:
         service.start()
+        service.switch_model("tuned.pt", user="operator@test")  # from the next capture on: this tray's
         flag_every_tray(service, doubtful_cell=0)
         _start_line(service, b)
         b.wait(lambda: service.line.trays_done >= 1, what="tray passed")
@@ -119,6 +130,9 @@ def test_with_review_action_pass_the_tray_passes_uncut_and_says_why(tmp_path):
     (job,) = records.jobs(tray["tray_id"])
     assert job["cells"] == [] and tray["culled"] == 0  # released with an empty job: nothing culled
     assert len(alarms) == 1 and f"tray {tray['tray_id']}" in alarms[0]["text"]
+    (model,) = records._query("SELECT model FROM tray_models WHERE tray_id = ?", (tray["tray_id"],))
+    (switch,) = records._query("SELECT * FROM model_switches")
+    assert model["model"] == "tuned.pt" and switch["applied_t_s"] is not None and switch["user"] == "operator@test"
     records.close()
 
 
