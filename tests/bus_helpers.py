@@ -13,6 +13,7 @@ import queue
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -127,3 +128,99 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+# ---- raw Modbus frames: no Modbus library on the client side ----------------------------------------
+
+
+class RawTcp:
+    """A Modbus TCP master made of a socket and struct: MBAP frames out, (unit, PDU) replies back."""
+
+    def __init__(self, address, timeout_s: float = 2.0):
+        self.sock = socket.create_connection(address, timeout=timeout_s)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._buffer = b""
+        self._tid = 0
+
+    def frame(self, pdu: bytes, unit: int = 1, tid: int | None = None) -> bytes:
+        if tid is None:
+            self._tid = (self._tid + 1) & 0xFFFF
+            tid = self._tid
+        return struct.pack(">HHHB", tid, 0, len(pdu) + 1, unit) + pdu
+
+    def receive(self) -> tuple[int, int, bytes]:
+        """One reply: (transaction id, unit, PDU); raises ConnectionError if the server closed the connection."""
+        while True:
+            if len(self._buffer) >= 7:
+                tid, protocol, length, unit = struct.unpack_from(">HHHB", self._buffer)
+                assert protocol == 0 and 2 <= length <= 254, f"malformed MBAP header {self._buffer[:7].hex()}"
+                if len(self._buffer) >= 6 + length:
+                    pdu, self._buffer = self._buffer[7:6 + length], self._buffer[6 + length:]
+                    return tid, unit, pdu
+            data = self.sock.recv(65536)
+            if not data:
+                raise ConnectionError("the server closed the connection")
+            self._buffer += data
+
+    def ask(self, pdu: bytes, unit: int = 1) -> bytes:
+        self.sock.sendall(self.frame(pdu, unit))
+        tid, reply_unit, reply = self.receive()
+        assert (tid, reply_unit) == (self._tid, unit), "reply to another request"
+        return reply
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class RawRtu:
+    """A Modbus RTU master made of pyserial and the CRC: frames out, reply PDUs back (None: no reply)."""
+
+    def __init__(self, device: str, baudrate: int = 19200, timeout_s: float = 0.3):
+        import serial
+
+        self.line = serial.Serial(device, baudrate, timeout=timeout_s)
+
+    def send(self, pdu: bytes, unit: int = 1) -> None:
+        from plc_emulator.modbus.rtu import frame
+
+        self.line.write(frame(unit, pdu))
+
+    def receive(self, unit: int = 1) -> bytes | None:
+        """The next reply frame's PDU (its CRC and unit checked), by the length its function code gives."""
+        from plc_emulator.modbus.rtu import crc
+
+        head = self.line.read(2)
+        if not head:
+            return None
+        assert len(head) == 2 and head[0] == unit, f"reply from unit {head[0]}, expected {unit}: {head.hex()}"
+        code = head[1]
+        if code & 0x80:
+            rest_length = 3
+        elif code in (0x05, 0x06, 0x0F, 0x10):
+            rest_length = 6
+        elif code == 0x2B:
+            rest = self.line.read(6)
+            body = rest
+            for _ in range(rest[5]):
+                object_head = self.line.read(2)
+                body += object_head + self.line.read(object_head[1])
+            tail = self.line.read(2)
+            frame = head + body + tail
+            assert crc(frame[:-2]) == frame[-2:], f"bad CRC in {frame.hex()}"
+            return frame[1:-2]
+        else:
+            count = self.line.read(1)
+            rest_length = count[0] + 2
+            head += count
+        rest = self.line.read(rest_length)
+        frame = head + rest
+        assert len(rest) == rest_length and crc(frame[:-2]) == frame[-2:], f"incomplete or bad frame {frame.hex()}"
+        return frame[1:-2]
+
+    def ask(self, pdu: bytes, unit: int = 1) -> bytes | None:
+        self.line.reset_input_buffer()
+        self.send(pdu, unit)
+        return self.receive(unit)
+
+    def close(self) -> None:
+        self.line.close()
