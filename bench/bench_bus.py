@@ -1,6 +1,7 @@
 """Bus figures against `cullreplant emulator` as its own process (the real PlcRuntime over the bench world):
 Modbus TCP round trip, job hand-over to acceptance (with and without a cull order), writing the longest cull order
-(1024 entries: 9 Modbus requests, one segmented SDO), status polling rate, CANopen SDO latency.
+(1024 entries: 9 Modbus requests, one segmented SDO), status polling rate, CANopen SDO latency, and the read
+latency (median, p99, max) at speed factors 0, 1 and 10 with one client and with 20 clients polling at once.
 
 The emulator runs at speed factor 20 to home and bring a tray to the work station and for the job hand-overs
 (each hand-over is stopped with STOP, which leaves the tray at the work station for the next one), then at
@@ -11,12 +12,14 @@ baud rate). The speed factor and the transports are named in the figures.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import queue
 import shutil
 import socket
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
@@ -103,6 +106,53 @@ class _Rig:
             proc.wait(10)
 
 
+LATENCY_FACTORS = (0.0, 1.0, 10.0)
+LATENCY_CLIENTS = (1, 20)
+READ_10_HOLDING = struct.pack(">BHH", 3, 0, 10)
+
+
+async def _poll(port: int, requests: int, samples: list[float]) -> None:
+    """One Modbus TCP master of raw frames, one request outstanding at a time (as a PLC's or SCADA's poll)."""
+    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+    try:
+        for tid in range(1, requests + 1):
+            started = time.perf_counter()
+            writer.write(struct.pack(">HHHB", tid, 0, len(READ_10_HOLDING) + 1, 1) + READ_10_HOLDING)
+            head = await reader.readexactly(7)
+            body = await reader.readexactly(struct.unpack_from(">H", head, 4)[0] - 1)
+            samples.append(time.perf_counter() - started)
+            if struct.unpack_from(">H", head)[0] != tid or body[0] != 3:
+                raise RuntimeError(f"bad reply {head.hex()} {body.hex()}")
+    finally:
+        writer.close()
+
+
+def _read_latency(port: int, clients: int, requests: int) -> dict:
+    """Every client's every round trip (all clients at once, one asyncio loop in this process)."""
+    samples: list[float] = []
+
+    async def together() -> None:
+        await asyncio.gather(*(_poll(port, requests, samples) for _ in range(clients)))
+
+    started = time.perf_counter()
+    asyncio.run(together())
+    wall = time.perf_counter() - started
+    figures = _ms(samples)
+    return {**figures, "max": round(max(samples) * 1e3, 3), "reads_per_s": round(len(samples) / wall)}
+
+
+def latency(rig, quick: bool = False) -> dict:
+    """Read latency of 10 holding registers at each speed factor, one client and 20 at once."""
+    out = {}
+    for factor in LATENCY_FACTORS:
+        rig.speed(factor)
+        time.sleep(0.5)  # the scan loop settles at its new pace
+        for clients in LATENCY_CLIENTS:
+            requests = (100 if quick else 1000) if clients == 1 else (20 if quick else 200)
+            out[f"factor_{factor:g}_clients_{clients}"] = _read_latency(rig.modbus_port, clients, requests)
+    return out
+
+
 def _parked(status) -> bool:
     axes = PARK_MM
     return status.state == State.AUTO_WAIT_JOB and all(abs(getattr(status, f"{a}_mm") - axes[a]) < 0.5 for a in axes)
@@ -161,6 +211,7 @@ def run(quick: bool = False) -> dict:
                 figures["status_polls_per_s"] = round(polls / (time.perf_counter() - started))
                 order = _ms(_timed(lambda: client.io.write({"cull_order": LONGEST_ORDER}), 10 if quick else 50))
                 figures["modbus_tcp_order_1024_write_median_ms"] = order["median"]
+            figures["read10_latency_ms"] = latency(rig, quick)
             if rig.can_end:
                 with connect(f"canopen://serial/{rig.can_end}?node=5") as master:
                     sdo = _ms(_timed(lambda: master.io.node.sdo.upload(0x2103, 0), n // 4))
@@ -173,3 +224,12 @@ def run(quick: bool = False) -> dict:
         finally:
             rig.close()
     return figures
+
+
+if __name__ == "__main__":  # the latency figures alone: python bench/bench_bus.py [--quick]
+    with tempfile.TemporaryDirectory() as _folder:
+        _rig = _Rig(Path(_folder))
+        try:
+            print(json.dumps(latency(_rig, "--quick" in sys.argv), indent=1))
+        finally:
+            _rig.close()

@@ -16,12 +16,14 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
+from collections.abc import Callable
 
 from core.contract.points import TABLES
 from core.errors import UserError
 from plc_emulator.faults import ReplyFaults
 from plc_emulator.modbus.device import Slave
 from plc_emulator.modbus.functions import RegisterBank
+from plc_emulator.modbus.read_cache import CachedReads
 from plc_emulator.modbus.rtu import RtuLine, RtuServer, parse_rtu_line
 from plc_emulator.modbus.tcp import Connection
 
@@ -31,14 +33,18 @@ ADDRESS_IN_USE = 98
 
 
 class ModbusService:
-    """A Modbus TCP server on an asyncio loop in its own thread and/or an RTU server in its own thread."""
+    """A Modbus TCP server on an asyncio loop in its own thread and/or an RTU server in its own thread.
+
+    `scan_stamp`: a callable whose result is the same object for as long as the PLC's image is that of one scan
+    (the running runtime's `status`); given, reads are shared between the requests of one scan (read_cache)."""
 
     def __init__(self, bank: RegisterBank, *, tcp: tuple[str, int] | None = None, rtu: RtuLine | None = None, unit_id: int = 1,
-                 faults: ReplyFaults | None = None):
+                 faults: ReplyFaults | None = None, scan_stamp: Callable[[], object] | None = None):
         if tcp is None and rtu is None:
             raise ValueError("give a TCP address, an RTU line or both")
         self.bank, self.tcp, self.rtu, self.unit_id = bank, tcp, rtu, unit_id
-        self.slave = Slave(bank, unit_id, faults)
+        served = CachedReads(bank, scan_stamp) if scan_stamp is not None else bank
+        self.slave = Slave(served, unit_id, faults)
         self.tcp_address: tuple[str, int] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None

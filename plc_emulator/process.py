@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import threading
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,6 +28,10 @@ from plc_emulator.modbus_server import ModbusService, RtuLine
 from plc_emulator.runtime import PlcRuntime
 
 log = logging.getLogger(__name__)
+
+# The bus threads wait for the GIL behind a scan loop that runs flat out (speed factor 0): at the default 5 ms switch
+# interval each of a request's few GIL hand-overs could cost that much (issue 17); 0.5 ms bounds them.
+BUS_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -82,13 +87,15 @@ class Emulator:
             if self.runtime is None:
                 self.runtime, self.world = _build_runtime(self.config, self.plan.seed)
             self._set_up_faults()
+            sys.setswitchinterval(BUS_SWITCH_INTERVAL_S)
             self.runtime.set_speed_factor(self.plan.speed_factor)
             self.runtime.start()
             self._started.append(self.runtime.stop)
             self.binding = RuntimeBinding(self.runtime, word_order=self.config.bus.word_order)
             if self.plan.modbus_tcp or self.plan.modbus_rtu:
                 self.modbus = ModbusService(self.binding, tcp=self.plan.modbus_tcp, rtu=self.plan.modbus_rtu,
-                                            unit_id=self.config.bus.unit_id, faults=self.runtime.faults).start()
+                                            unit_id=self.config.bus.unit_id, faults=self.runtime.faults,
+                                            scan_stamp=self.runtime.status).start()
                 self._started.append(self.modbus.stop)
             if self.plan.canopen:
                 interface, channel, node = self.plan.canopen

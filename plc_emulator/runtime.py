@@ -28,6 +28,7 @@ from core.errors import UserError
 from core.plant_io import Plant, PlantInputs, PlantOutputs
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS, TraySpec, TraySpecError
 from plc_emulator.axis import AxisRefused
+from plc_emulator.bus_image import BusImage, bus_entry
 from plc_emulator.clock import ScanClock
 from plc_emulator.faults import Faults
 from plc_emulator.gantry import AXIS_NAMES, Gantry
@@ -143,8 +144,10 @@ class PlcRuntime:
         self._stop_event = threading.Event()
         self._layouts: dict[tuple, Layout] = {}
         self._timings_cache: tuple[int, int, tuple[StepTiming, ...]] = (0, 0, ())
+        self._bus = BusImage(self._build_status)  # what the bus reads while the loop runs (plc_emulator.bus_image)
 
     # ==== the bus-facing API =====================================================================
+    @bus_entry
     def command(self, seq: int, command: Command | int, args: Mapping | None = None) -> CommandResult:
         """Run `command` if `seq` differs from the last one handled; the (seq, result) pair is kept for status.
 
@@ -168,6 +171,7 @@ class PlcRuntime:
             return CommandResult.REFUSED_BAD_ARGUMENT, f"{command.name} refused: {exc}"
         return self._execute(command, args)
 
+    @bus_entry
     def stage_job(self, *, job_id: int | None = None, tray_rows: int | None = None, tray_cols: int | None = None,
                   cull_mask: frozenset[int] | None = None, replant_mask: frozenset[int] | None = None,
                   cull_order: tuple[int, ...] | None = None) -> None:
@@ -200,6 +204,7 @@ class PlcRuntime:
                 staged["cull_order"] = _checked_order(tuple(int(i) for i in cull_order), staged["cull_mask"])
             self._staged = staged
 
+    @bus_entry
     def set_parameter(self, name: str, value: float) -> None:
         with self._lock:
             p = PARAMETERS.get(name)
@@ -216,12 +221,14 @@ class PlcRuntime:
                 raise Refused("busy", f"{name} cannot change while job {self.sequencer.job_id} runs")
             self._params[name] = value
 
+    @bus_entry
     def host_heartbeat(self, value: int) -> None:
         with self._lock:
             if value != self._hb_value:
                 self._hb_value = value
                 self._heard_host()
 
+    @bus_entry
     def set_estop_coil(self, on: bool) -> None:
         with self._lock:
             self._estop_coil = bool(on)
@@ -241,6 +248,8 @@ class PlcRuntime:
                 self._program_fault(now)
             self._plant_inputs = self.plant.exchange(self._outputs(), self.clock.scan_s)
             self.clock.end_scan()
+            if self._thread is not None:
+                self._bus.publish_if_due()
 
     def run_for(self, seconds: float) -> None:
         end = self.clock.now_s + seconds
@@ -272,12 +281,15 @@ class PlcRuntime:
         self._stop_event.set()
         thread.join()
         self._thread = None
+        self._bus.withdraw()
 
     def _loop(self) -> None:
         while not self._stop_event.is_set():
             self.scan()
+            self._bus.give_way()
             self.clock.pace()
 
+    @bus_entry
     def set_speed_factor(self, factor: float) -> None:
         """1 real time, N scaled, 0 as fast as possible; the logic is the same at every factor."""
         if not 0 <= factor <= 1000:
@@ -732,6 +744,11 @@ class PlcRuntime:
 
     # ==== status =========================================================================================
     def status(self) -> PlcStatus:
+        """While the scan loop runs, the status it last published (lock-free for the bus threads); else a fresh one."""
+        published = self._bus.read()
+        return published if published is not None else self._build_status()
+
+    def _build_status(self) -> PlcStatus:
         with self._lock:
             g = self.gantry
             job = self.sequencer or self.last_job

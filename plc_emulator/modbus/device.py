@@ -16,12 +16,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from core.contract.modbus_device import RTU_BROADCAST, TCP_THIS_DEVICE
 from plc_emulator.faults import BusReply, ReplyFaults
 from plc_emulator.modbus.functions import FUNCTIONS, GATEWAY_TARGET_NO_RESPONSE, RegisterBank, answer, exception_pdu
 
-TCP_THIS_DEVICE = (0, 255)  # unit ids a TCP server answers as itself besides its own
-RTU_BROADCAST = 0
-RTU_UNIT_IDS = range(1, 248)
 NO_FAULT = BusReply(False, 0.0)
 
 

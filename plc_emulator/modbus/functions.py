@@ -21,8 +21,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from core.contract import identity
-from core.contract.points import MAX_READ_BITS, MAX_READ_REGISTERS, MAX_WRITE_BITS, MAX_WRITE_REGISTERS, table_size
+from core.contract import modbus_device as identity
+from core.contract.modbus_device import MAX_READ_WRITE_REGISTERS
+from core.contract.points import table_size
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +31,6 @@ ILLEGAL_FUNCTION, ILLEGAL_ADDRESS, ILLEGAL_VALUE, DEVICE_FAILURE, DEVICE_BUSY = 
 GATEWAY_TARGET_NO_RESPONSE = 0x0B
 REFUSAL_CODE = {"illegal_address": ILLEGAL_ADDRESS, "illegal_value": ILLEGAL_VALUE, "busy": DEVICE_BUSY}
 MAX_PDU_BYTES = 253  # serial line v1.02 2.5.1: 256-byte RTU frame less address and CRC
-MAX_READ_WRITE_REGISTERS = 121  # FC17's write part (6.17)
 COIL_ON, COIL_OFF = 0xFF00, 0x0000
 MEI_DEVICE_ID = 0x0E
 
@@ -170,18 +170,10 @@ def _identify(f: Function, pdu: bytes, bank: RegisterBank) -> bytes:
     return bytes([f.code, MEI_DEVICE_ID, read_code, identity.CONFORMITY_LEVEL, 0x00, 0x00, len(ids)]) + body
 
 
-FUNCTIONS: dict[int, Function] = {f.code: f for f in (
-    Function(0x01, "read coils", "coil", _read, MAX_READ_BITS),
-    Function(0x02, "read discrete inputs", "discrete_input", _read, MAX_READ_BITS),
-    Function(0x03, "read holding registers", "holding_register", _read, MAX_READ_REGISTERS),
-    Function(0x04, "read input registers", "input_register", _read, MAX_READ_REGISTERS),
-    Function(0x05, "write single coil", "coil", _write_coil, 1, broadcast=True),
-    Function(0x06, "write single register", "holding_register", _write_register, 1, broadcast=True),
-    Function(0x0F, "write multiple coils", "coil", _write_multiple, MAX_WRITE_BITS, broadcast=True),
-    Function(0x10, "write multiple registers", "holding_register", _write_multiple, MAX_WRITE_REGISTERS, broadcast=True),
-    Function(0x17, "read/write multiple registers", "holding_register", _read_write, MAX_READ_REGISTERS),
-    Function(0x2B, "read device identification", None, _identify),
-)}
+SERVE = {0x01: _read, 0x02: _read, 0x03: _read, 0x04: _read, 0x05: _write_coil, 0x06: _write_register,
+         0x0F: _write_multiple, 0x10: _write_multiple, 0x17: _read_write, 0x2B: _identify}
+FUNCTIONS: dict[int, Function] = {code: Function(code, name.lower(), table, SERVE[code], limit, broadcast)
+                                  for code, (name, table, limit, broadcast) in identity.FUNCTIONS.items()}
 
 
 def answer(pdu: bytes, bank: RegisterBank) -> bytes:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import serial
 from pymodbus.framer import FramerRTU
 
+from core.contract.modbus_device import RTU_SLAVE_IDS
 from core.errors import UserError
 from plc_emulator.modbus.device import Slave
 from plc_emulator.modbus.functions import rtu_request_length
@@ -87,7 +88,7 @@ def open_port(line: RtuLine) -> serial.Serial:
 
 class RtuServer:
     def __init__(self, slave: Slave, line: RtuLine) -> None:
-        if slave.unit_id not in range(1, 248):
+        if slave.unit_id not in RTU_SLAVE_IDS:
             raise UserError(f"Modbus RTU {line.device}: unit id {slave.unit_id} is not a slave address (1..247)")
         self.slave, self.line = slave, line
         self._port = open_port(line)

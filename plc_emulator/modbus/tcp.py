@@ -16,12 +16,12 @@ import collections
 import logging
 import struct
 
+from core.contract.modbus_device import MAX_PENDING_REQUESTS
 from plc_emulator.modbus.device import Slave
 
 log = logging.getLogger(__name__)
 
 MBAP = struct.Struct(">HHHB")  # transaction id, protocol id (0), length (unit id + PDU), unit id
-MAX_PENDING_REQUESTS = 1024
 MAX_MBAP_LENGTH = 254  # unit id + a PDU of at most 253 bytes
 YIELD_EVERY = 16  # requests served before other connections get their turn
 
@@ -64,29 +64,40 @@ class Connection(asyncio.Protocol):
         if len(self._pending) > MAX_PENDING_REQUESTS:
             self._close(f"more than {MAX_PENDING_REQUESTS} requests waiting for their replies")
             return
-        if self._pending and (self._worker is None or self._worker.done()):
-            self._worker = asyncio.get_running_loop().create_task(self._serve())
+        if self._worker is None:
+            self._serve_ready()
 
-    def _close(self, why: str) -> None:
-        log.warning("modbus tcp %s: %s; connection closed", self._peer(), why)
-        self._pending.clear()
-        if self.transport is not None:
-            self.transport.close()
-
-    def _peer(self) -> str:
-        peer = self.transport.get_extra_info("peername") if self.transport is not None else None
-        return f"{peer[0]}:{peer[1]}" if peer else "peer"
-
-    async def _serve(self) -> None:
-        served = 0
-        while self._pending and self.transport is not None:
+    def _serve_ready(self) -> None:
+        """Answer what waits, in order, at once (the replies of a burst in one send), until a reply must be held
+        back (bench fault) or YIELD_EVERY are done: the rest then continues in a task, after other connections."""
+        replies = []
+        for _ in range(YIELD_EVERY):
+            if not self._pending or self.transport is None:
+                break
             transaction, unit, pdu = self._pending.popleft()
             plan = self.slave.plan(unit, pdu, rtu=False)
             if plan.delay_s:
-                await asyncio.sleep(plan.delay_s)
-            reply = self.slave.carry_out(plan, pdu)
-            if reply is not None and self.transport is not None:
-                self.transport.write(MBAP.pack(transaction, 0, len(reply) + 1, unit) + reply)
-            served += 1
-            if served % YIELD_EVERY == 0:
-                await asyncio.sleep(0)
+                self._worker = asyncio.get_running_loop().create_task(self._held(plan, transaction, unit, pdu))
+                break
+            replies.append(self._framed(transaction, unit, self.slave.carry_out(plan, pdu)))
+        else:
+            if self._pending:
+                self._worker = asyncio.get_running_loop().create_task(self._later())
+        if self.transport is not None:
+            self.transport.write(b"".join(replies))
+
+    def _framed(self, transaction: int, unit: int, reply: bytes | None) -> bytes:
+        return b"" if reply is None else MBAP.pack(transaction, 0, len(reply) + 1, unit) + reply
+
+    async def _held(self, plan, transaction: int, unit: int, pdu: bytes) -> None:
+        await asyncio.sleep(plan.delay_s)
+        reply = self.slave.carry_out(plan, pdu)
+        self._worker = None
+        if self.transport is not None:
+            self.transport.write(self._framed(transaction, unit, reply))
+            self._serve_ready()
+
+    async def _later(self) -> None:
+        await asyncio.sleep(0)
+        self._worker = None
+        self._serve_ready()
