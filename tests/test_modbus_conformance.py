@@ -16,12 +16,12 @@ import struct
 import pytest
 from bus_helpers import RawRtu, RawTcp, bench_plc, eventually, pty_pair
 
-from core.contract import identity
+from core.contract import modbus_device as identity
+from core.contract.modbus_device import MAX_PENDING_REQUESTS
 from core.contract.points import point, points_in, table_size
 from core.contract.vocabulary import State
 from plc_emulator.binding import RuntimeBinding
 from plc_emulator.modbus.rtu import frame
-from plc_emulator.modbus.tcp import MAX_PENDING_REQUESTS
 from plc_emulator.modbus_server import ModbusService, RtuLine
 
 # ---- the specification's tables ---------------------------------------------------------------------------

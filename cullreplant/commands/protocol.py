@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     if args.markdown:
         from core.contract.docs import render_markdown
 
-        print(render_markdown(config.bus.word_order, config.bus.unit_id), end="")
+        print(render_markdown(config.bus), end="")
         return 0
     from core.contract.points import contract
 
