@@ -141,15 +141,30 @@ def _read_latency(port: int, clients: int, requests: int) -> dict:
     return {**figures, "max": round(max(samples) * 1e3, 3), "reads_per_s": round(len(samples) / wall)}
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def latency(rig, quick: bool = False) -> dict:
-    """Read latency of 10 holding registers at each speed factor, one client and 20 at once."""
+    """Read latency of 10 holding registers at each speed factor, one client and 20 at once; with the emulator's CPU
+    time per read over what its scan loop takes alone (the figure the machine's other load disturbs least)."""
     out = {}
+    emulator = rig.procs[-1].pid
     for factor in LATENCY_FACTORS:
         rig.speed(factor)
         time.sleep(0.5)  # the scan loop settles at its new pace
+        cpu, started = _cpu_s(emulator), time.perf_counter()
+        time.sleep(1.0)
+        alone = (_cpu_s(emulator) - cpu) / (time.perf_counter() - started)
         for clients in LATENCY_CLIENTS:
             requests = (100 if quick else 1000) if clients == 1 else (20 if quick else 200)
-            out[f"factor_{factor:g}_clients_{clients}"] = _read_latency(rig.modbus_port, clients, requests)
+            cpu, started = _cpu_s(emulator), time.perf_counter()
+            figures = _read_latency(rig.modbus_port, clients, requests)
+            extra = _cpu_s(emulator) - cpu - alone * (time.perf_counter() - started)
+            figures["emulator_cpu_us_per_read"] = round(extra / (clients * requests) * 1e6, 1)
+            out[f"factor_{factor:g}_clients_{clients}"] = figures
     return out
 
 

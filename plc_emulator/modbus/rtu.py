@@ -80,10 +80,12 @@ def open_port(line: RtuLine) -> serial.Serial:
     try:
         return serial.Serial(line.device, line.baudrate, bytesize=8, parity=line.parity, stopbits=line.stopbits,
                              timeout=line.silence_s)
-    except (serial.SerialException, termios.error, OSError, ValueError) as exc:
-        reason = exc.args[-1] if isinstance(exc, termios.error) and exc.args else exc
-        hint = " (pseudo-terminals on some kernels take parity N only: DEVICE,BAUD,N)" if line.parity != "N" else ""
-        raise UserError(f"Modbus RTU {line.device}: cannot open it at {line.setting}: {reason}{hint}") from None
+    except termios.error as exc:  # the port exists but refuses the setting (pyserial passes tcsetattr's error on)
+        reason = exc.args[-1] if exc.args else exc
+        hint = "; pseudo-terminals on some kernels take parity N only: DEVICE,BAUD,N" if line.parity != "N" else ""
+        raise UserError(f"Modbus RTU {line.device}: the device refuses {line.setting} ({reason}){hint}") from None
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise UserError(f"Modbus RTU {line.device}: cannot open it at {line.setting}: {exc}") from None
 
 
 class RtuServer:
