@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import random
 import struct
+import time
 
 import pytest
 from bus_helpers import RawRtu, RawTcp, bench_plc, eventually, pty_pair
@@ -21,6 +22,7 @@ from core.contract.modbus_device import MAX_PENDING_REQUESTS
 from core.contract.points import point, points_in, table_size
 from core.contract.vocabulary import State
 from plc_emulator.binding import RuntimeBinding
+from plc_emulator.modbus.functions import rtu_request_length
 from plc_emulator.modbus.rtu import frame
 from plc_emulator.modbus_server import ModbusService, RtuLine
 
@@ -420,3 +422,29 @@ def test_fuzz_5000_frames_no_crash_no_change_from_refusals_every_reply_well_form
     assert {"answered", "exception 01", "exception 02", "exception 03"} <= set(seen), seen
     assert client.ask(struct.pack(">BHH", 4, 0, 2)) == bytes([4, 4, 0x12, 0x34, 0x56, 0x78])
 
+
+
+@pytest.mark.slow
+def test_rtu_fuzz_frames_every_reply_well_formed_and_garbage_never_swallows_the_next_request(rtu):
+    """Over the pty pair: 400 CRC-right requests of the served functions with random fields, then garbage (bytes
+    without a valid frame in them) each followed by a valid request, which must be answered."""
+    binding, client = rtu
+    rng = random.Random(170)
+    probe = struct.pack(">BHH", 4, 0, 2)
+    answered = 0
+    for _ in range(400):
+        pdu = _fuzz_pdu(rng)
+        if len(pdu) < 2 or pdu[0] not in SERVED or rtu_request_length(frame(UNIT, pdu)) != len(pdu) + 3:
+            continue  # a frame whose length its own function code contradicts: that is the garbage below
+        before = _machine(binding)
+        reply = client.ask(pdu)
+        assert reply is not None and reply[0] in (pdu[0], pdu[0] | 0x80), f"{pdu.hex()} -> {reply}"
+        if reply[0] & 0x80:
+            assert len(reply) == 2 and reply[1] in (ILLEGAL_FUNCTION, ILLEGAL_ADDRESS, ILLEGAL_VALUE, BUSY)
+            assert _machine(binding) == before
+        answered += 1
+    assert answered > 100
+    for _ in range(20):
+        client.line.write(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))))
+        time.sleep(0.05)  # line silence: whatever was in hand is dropped
+        assert client.ask(probe) == bytes([4, 4, 0x12, 0x34, 0x56, 0x78])
