@@ -194,7 +194,7 @@ def _values(bus: BusConfig) -> dict[str, str]:
     """Every placeholder of the template."""
     tcp_host, _, tcp_port = bus.modbus_tcp.rpartition(":")
     values = {
-        "contract_version": CONTRACT_VERSION, "modbus_tcp": bus.modbus_tcp, "tcp_host": tcp_host or "127.0.0.1",
+        "contract_version": CONTRACT_VERSION, "modbus_tcp": bus.modbus_tcp or "off", "tcp_host": tcp_host or "127.0.0.1",
         "tcp_port": tcp_port or "502", "unit_id": bus.unit_id, "rtu_baudrate": bus.rtu_baudrate,
         "rtu_parity": bus.rtu_parity, "rtu_parity_name": {"N": "no", "E": "even", "O": "odd"}[bus.rtu_parity],
         "canopen_node": bus.canopen_node, "host_node_id": f"{HOST_NODE_ID:02X}", "word_order": bus.word_order,
