@@ -21,16 +21,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from core.contract import modbus_device as identity
+from core.contract import modbus_device
 from core.contract.modbus_device import MAX_READ_WRITE_REGISTERS
 from core.contract.points import table_size
+from plc_emulator.binding import Refusal
 
 log = logging.getLogger(__name__)
 
 ILLEGAL_FUNCTION, ILLEGAL_ADDRESS, ILLEGAL_VALUE, DEVICE_FAILURE, DEVICE_BUSY = 0x01, 0x02, 0x03, 0x04, 0x06
 GATEWAY_TARGET_NO_RESPONSE = 0x0B
 REFUSAL_CODE = {"illegal_address": ILLEGAL_ADDRESS, "illegal_value": ILLEGAL_VALUE, "busy": DEVICE_BUSY}
-MAX_PDU_BYTES = 253  # serial line v1.02 2.5.1: 256-byte RTU frame less address and CRC
 COIL_ON, COIL_OFF = 0xFF00, 0x0000
 MEI_DEVICE_ID = 0x0E
 
@@ -158,22 +158,22 @@ def _identify(f: Function, pdu: bytes, bank: RegisterBank) -> bytes:
     _length(f, pdu, 4)
     read_code, object_id = pdu[2], pdu[3]
     _require(1 <= read_code <= 4, ILLEGAL_VALUE, f"{f.name}: read device id code {read_code} outside 1..4")
-    objects = identity.OBJECTS
+    objects = modbus_device.OBJECTS
     if read_code == 4:
         _require(object_id in objects, ILLEGAL_ADDRESS, f"{f.name}: no object 0x{object_id:02X}")
         ids = [object_id]
     else:
-        last = {1: max(identity.BASIC), 2: 0x7F, 3: 0xFF}[read_code]
+        last = {1: max(modbus_device.BASIC), 2: 0x7F, 3: 0xFF}[read_code]
         category = [i for i in sorted(objects) if i <= last]
         ids = [i for i in category if i >= object_id] if object_id in category else category  # unknown: from the start
     body = b"".join(bytes([i, len(objects[i][1])]) + objects[i][1].encode() for i in ids)
-    return bytes([f.code, MEI_DEVICE_ID, read_code, identity.CONFORMITY_LEVEL, 0x00, 0x00, len(ids)]) + body
+    return bytes([f.code, MEI_DEVICE_ID, read_code, modbus_device.CONFORMITY_LEVEL, 0x00, 0x00, len(ids)]) + body
 
 
 SERVE = {0x01: _read, 0x02: _read, 0x03: _read, 0x04: _read, 0x05: _write_coil, 0x06: _write_register,
          0x0F: _write_multiple, 0x10: _write_multiple, 0x17: _read_write, 0x2B: _identify}
 FUNCTIONS: dict[int, Function] = {code: Function(code, name.lower(), table, SERVE[code], limit, broadcast)
-                                  for code, (name, table, limit, broadcast) in identity.FUNCTIONS.items()}
+                                  for code, (name, table, limit, broadcast) in modbus_device.FUNCTIONS.items()}
 
 
 def answer(pdu: bytes, bank: RegisterBank) -> bytes:
@@ -186,15 +186,17 @@ def answer(pdu: bytes, bank: RegisterBank) -> bytes:
     try:
         return function.serve(function, pdu, bank)
     except ModbusError as exc:
-        log.info("modbus fc%02X refused (%02X): %s", pdu[0], exc.code, exc)
-        return exception_pdu(pdu[0], exc.code)
-    except Exception as exc:  # noqa: BLE001 - a refusal of the bank, or a bug: the peer gets 04, the log the traceback
-        code = REFUSAL_CODE.get(getattr(exc, "kind", None))
-        if code is None:
-            log.exception("modbus fc%02X failed", pdu[0])
-            return exception_pdu(pdu[0], DEVICE_FAILURE)
-        log.info("modbus fc%02X refused (%02X): %s", pdu[0], code, exc)
-        return exception_pdu(pdu[0], code)
+        return _refused(pdu, exc.code, exc)
+    except Refusal as exc:  # the bank's: the map's or the machine's own checks
+        return _refused(pdu, REFUSAL_CODE[exc.kind], exc)
+    except Exception:  # a bug of the PLC program, not the request: the peer gets 04, the log the traceback
+        log.exception("modbus fc%02X failed", pdu[0])
+        return exception_pdu(pdu[0], DEVICE_FAILURE)
+
+
+def _refused(pdu: bytes, code: int, why: Exception) -> bytes:
+    log.info("modbus fc%02X refused (%02X): %s", pdu[0], code, why)
+    return exception_pdu(pdu[0], code)
 
 
 def rtu_request_length(frame: bytes) -> int | None:
