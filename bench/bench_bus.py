@@ -241,7 +241,7 @@ def run(quick: bool = False) -> dict:
     return figures
 
 
-if __name__ == "__main__":  # the latency figures alone: python bench/bench_bus.py [--quick]
+if __name__ == "__main__":  # the latency figures alone: python -m bench.bench_bus [--quick]
     with tempfile.TemporaryDirectory() as _folder:
         _rig = _Rig(Path(_folder))
         try:
