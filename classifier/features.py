@@ -186,7 +186,7 @@ def cell_features(leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: flo
     mask = leaf.crop(leaf.mask, box)
     height, width = mask.shape
     area_px = height * width
-    largest = border_leaf = 0
+    largest = border_leaf = components = 0
     offset_mm = 0.0
     ring = max(2, round(0.04 * min(height, width)))  # the border ring: the box less its inside
     border_px = max(0, 2 * ring * (height + width) - 4 * ring * ring)
@@ -197,7 +197,7 @@ def cell_features(leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: flo
         labels_16u = area_px < 4 * 65535  # 8-connected components of a cell: at most a quarter of its px
         _, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_16U if labels_16u else cv2.CV_32S)
         areas = stats[1:, cv2.CC_STAT_AREA]
-        largest = int(areas.max())
+        largest, components = int(areas.max()), len(areas)
         cx, cy = areas @ centroids[1:] / leaf_px
         offset_mm = math.hypot(cx - width / 2, cy - height / 2) * mm_per_px
         if border_px:
@@ -209,8 +209,25 @@ def cell_features(leaf: LeafMask, box: tuple[int, int, int, int], mm_per_px: flo
         "largest_component_px": largest,
         "centroid_offset_mm": offset_mm,
         "border_green_fraction": border_leaf / border_px if border_px else 0.0,
+        "border_leaf_share": border_leaf / leaf_px if leaf_px else 0.0,
+        "leaf_components": components,
         "cell_area_px": area_px,
     }
+
+
+def leaf_colour(image_bgr: np.ndarray, leaf: LeafMask, box: tuple[int, int, int, int]) -> dict[str, float]:
+    """Hue, saturation and value (OpenCV scales: 0..180, 0..255, 0..255) of the mean colour of the
+    cell's leaf pixels: what tells a leaf from moss or a stain, and a tray's leaves from the
+    renderer's (all 0 when the cell has no leaf)."""
+    mask = leaf.crop(leaf.mask, box)
+    x0, y0 = box[0], box[1]
+    pixels = image_bgr[y0 : y0 + mask.shape[0], x0 : x0 + mask.shape[1]]
+    if mask.size == 0 or cv2.countNonZero(mask) == 0:
+        return {"leaf_hue": 0.0, "leaf_saturation": 0.0, "leaf_value": 0.0}
+    blue, green, red, _ = cv2.mean(pixels, mask=mask)
+    mean = np.array([[[blue, green, red]]], dtype=np.float32) / 255.0
+    hue, saturation, value = cv2.cvtColor(mean, cv2.COLOR_BGR2HSV)[0, 0]
+    return {"leaf_hue": float(hue) / 2.0, "leaf_saturation": float(saturation) * 255.0, "leaf_value": float(value) * 255.0}
 
 
 def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, green_min: float) -> np.ndarray:

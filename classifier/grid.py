@@ -82,17 +82,9 @@ def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))
 
 
-def nominal_centres_mm(spec: TraySpec) -> np.ndarray:
-    """(cells, 2) centre of every cell's opening in tray mm, row-major (`spec.centre_mm` of them all)."""
-    x0, y0 = spec.grid_origin_mm
-    xs = x0 + (np.arange(spec.cols) + 0.5) * spec.pitch_x_mm
-    ys = y0 + (np.arange(spec.rows) + 0.5) * spec.pitch_y_mm
-    return np.column_stack((np.tile(xs, spec.rows), np.repeat(ys, spec.cols)))
-
-
 def nominal_boxes(spec: TraySpec, px_per_mm: float) -> np.ndarray:
     """Each cell's opening (cell_top) around its nominal centre, in px at `px_per_mm`."""
-    centres = nominal_centres_mm(spec)
+    centres = spec.centres_mm()
     half = np.array([spec.cell_top_x_mm / 2, spec.cell_top_y_mm / 2])
     return np.hstack((centres - half, centres + half)) * px_per_mm
 

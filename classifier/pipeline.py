@@ -10,7 +10,6 @@ green, Otsu and opening, judged against a standard).
 from __future__ import annotations
 
 import ctypes
-import functools
 import platform
 import time
 from dataclasses import dataclass, field
@@ -20,10 +19,18 @@ import cv2
 import numpy as np
 
 from classifier.errors import ImageError, MethodUnavailable, RoiError
-from classifier.features import add_pale_leaves, cell_features, leaf_mask, moss_fractions, opening_kernel_px
+from classifier.evidence import Verdict, combine, read_evidence
+from classifier.features import (
+    add_pale_leaves,
+    cell_features,
+    leaf_colour,
+    leaf_mask,
+    moss_fractions,
+    opening_kernel_px,
+)
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
-from classifier.review import NO_REVIEW, TrayReview
+from classifier.review import NO_REVIEW, TrayReview, review_tray
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
@@ -46,6 +53,7 @@ class CellAnalysis:
     probabilities: dict[str, float]
     centre_px: tuple[float, float]  # the cell's centre in the source image
     doubt: str = ""  # why the measured evidence disagrees with the class; empty when it agrees
+    overruled: str = ""  # the evidence rule changed the classifier's class: what it said and what was measured
 
     def to_dict(self) -> dict:
         extra = {k: round(v, 4) if isinstance(v, float) else v for k, v in self.features.items()
@@ -63,6 +71,7 @@ class CellAnalysis:
             "centre_px": [round(v, 1) for v in self.centre_px],
             "features": extra,
             "doubt": self.doubt,
+            "overruled": self.overruled,
         }
 
 
@@ -128,19 +137,105 @@ def analyse_tray(
     roi: 'auto', 'full', 'x0,y0,x1,y1', eight corner numbers or a 4x2 array (see classifier.roi).
     method: 'threshold' (leaf area against the standard) or 'cnn' (classifier.cnn; `cnn` may be
     a loaded CellClassifier, else the checkpoint at config.model_path is loaded).
-    source: how the image is named in errors (a path, a camera URL)."""
+    source: how the image is named in errors (a path, a camera URL).
+
+    The stages, each timed in `timing_ms`: region (where the tray is), warp and split (its top
+    view and cells), features (leaf mask, areas, moss), classes (threshold or CNN), evidence
+    (the classes held against the measurements, classifier.evidence) and review (whether the
+    tray may be acted on unseen, classifier.review)."""
     config = config or ClassifierConfig()
-    _keep_freed_image_memory()
     if method not in METHODS:
         raise MethodUnavailable(f"method {method!r} unknown; choose one of {', '.join(METHODS)}")
     classifier = _cnn_classifier(cnn, config) if method == "cnn" else None
     clock = _Clock()
     image = check_image(image_bgr, source)
+    region = _find_region(image, spec, roi, config, source)
+    clock.lap("region")
+    view = rectify(image, region.corners, spec, region.px_per_mm)
+    placed = _place_cells(region, spec, config, source, clock)
+    grid = placed.grid.scaled(region.px_per_mm / placed.work_px_per_mm)
+    boxes = [tuple(box) for box in _integer_boxes(grid, view.image.shape).tolist()]
+    clock.lap("split")
+    measured = _measure(view.image, boxes, placed, spec, region.px_per_mm, config)
+    clock.lap("features")
+    crops = [_crop(view.image, box, config.cell_margin_pct) for box in boxes]
+    if classifier is None:
+        verdicts = [measured.standard.classify(f["leaf_area_mm2"]) for f in measured.features]
+    else:
+        verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
+    clock.lap("classes")
+    finals = _weigh_evidence(method, verdicts, measured, spec, config)
+    centres = view.to_source(grid.centres_px).tolist()
+    cells = [
+        CellAnalysis(
+            row=index // spec.cols + 1, col=index % spec.cols + 1, index=index, box_px=boxes[index], image=crops[index],
+            features=measured.features[index], cls=final.cls, confidence=float(final.confidence),
+            probabilities={k: float(v) for k, v in final.probabilities.items()}, centre_px=tuple(centres[index]),
+            doubt=final.doubt, overruled=final.overruled,
+        )
+        for index, final in enumerate(finals)
+    ]
+    clock.lap("evidence")
+    review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
+                         cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm)
+    clock.lap("review")
+    return TrayAnalysis(
+        spec=spec,
+        roi_corners_px=np.asarray(region.corners, dtype=np.float64),
+        rectified=view.image,
+        mm_per_px=1.0 / region.px_per_mm,
+        cells=cells,
+        timing_ms=clock.laps,
+        method=method,
+        roi_mode=region.mode,
+        homography=view.homography,
+        leaf_threshold=measured.leaf_threshold,
+        grid_contrast=grid.contrast,
+        standard_mm2=(measured.standard.weak_mm2, measured.standard.healthy_mm2),
+        grid_mode=placed.mode,
+        grid_reason=placed.reason,
+        review=review,
+    )
+
+
+@dataclass(frozen=True)
+class _Region:
+    """Where the tray is in the photograph, and at what scale its top view is made."""
+
+    photo: SourceImage
+    mode: str  # "auto", "full" or "manual"
+    text: str  # the region as the user gave it (for errors)
+    corners: np.ndarray
+    px_per_mm: float
+    source_px_per_mm: float  # the photograph's own scale over the region (for the cell size it shows)
+    location: object = None  # classifier.tray_finder.TrayLocation when auto-found
+
+
+@dataclass(frozen=True)
+class _PlacedCells:
+    """The cell grid in a small working view, with the view and boxes the moss share is measured on."""
+
+    grid: CellGrid
+    work_px_per_mm: float
+    small_view: np.ndarray
+    small_boxes: np.ndarray
+    mode: str  # "fitted" or "nominal"
+    reason: str
+
+
+@dataclass(frozen=True)
+class _Measured:
+    features: list[dict[str, float]]
+    standard: ThresholdStandard
+    leaf_threshold: float
+
+
+def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfig, source: str) -> _Region:
     photo = SourceImage(image)
     request = parse_roi(roi)
     location = None
     if request.mode == "auto":
-        from classifier.tray_finder import GOOD_LOCK, locate_tray
+        from classifier.tray_finder import locate_tray
 
         location = locate_tray(photo, spec, source=source)
         corners = location.corners_px
@@ -150,99 +245,89 @@ def analyse_tray(
         corners = request.corners
     px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
     _check_cell_size(spec, px_per_mm, source)
-    clock.lap("region")
+    mode = request.mode if request.mode != "corners" else "manual"
+    return _Region(photo, mode, request.text(), np.asarray(corners, dtype=np.float64), px_per_mm,
+                   choose_px_per_mm(corners, spec, 0.0), location)
 
-    view = rectify(image, corners, spec, px_per_mm)
+
+def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock) -> _PlacedCells:
+    """The grid fitted to the walls; where a region given by hand shows no walls (separate pots,
+    inserts without a shared wall, a tray cut by the image edge), its even nominal grid, said so."""
+    from classifier.tray_finder import GOOD_LOCK
+
     work_scale = work_px_per_mm(spec)
+    location = region.location
     if location is not None and config.grid_refine_pitch > 0 and location.contrast >= GOOD_LOCK:
         # the tray finder fitted the grid clearly already: its cells, seen from the final top
         # view, and its own small view for the moss share (no second small warp)
-        to_work = view_homography(photo, corners, spec, work_scale)
+        to_work = view_homography(region.photo, region.corners, spec, work_scale)
         clock.lap("warp")
-        work_grid = _grid_from_centres(spec, work_scale, cv2.perspectiveTransform(
+        grid = _grid_from_centres(spec, work_scale, cv2.perspectiveTransform(
             location.centres_px.reshape(-1, 1, 2), to_work).reshape(-1, 2), location.contrast)
-        small_view, small_boxes = location.view.image, location.view_boxes_px
-    else:
-        work = rectify(photo, corners, spec, work_scale, coverage=True)
-        clock.lap("warp")
-        work_grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
-        small_view, small_boxes = work.image, work_grid.boxes_px
-    if work_grid.contrast < config.min_grid_contrast:
-        raise RoiError(
-            f"{source}: no {spec.rows}x{spec.cols} tray grid in the region {request.text()} "
-            f"(wall contrast {work_grid.contrast:.2f} < {config.min_grid_contrast:g}); check the tray spec and the roi"
-        )
-    grid = work_grid.scaled(px_per_mm / work_scale)
-    boxes = _integer_boxes(grid, view.image.shape)
-    clock.lap("split")
+        return _PlacedCells(grid, work_scale, location.view.image, location.view_boxes_px, "fitted", "")
+    work = rectify(region.photo, region.corners, spec, work_scale, coverage=True)
+    clock.lap("warp")
+    grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
+    if grid.contrast >= config.min_grid_contrast:
+        return _PlacedCells(grid, work_scale, work.image, grid.boxes_px, "fitted", "")
+    found = (f"no {spec.rows}x{spec.cols} tray grid in the region {region.text} "
+             f"(wall contrast {grid.contrast:.2f} < {config.min_grid_contrast:g})")
+    if region.mode == "auto" or grid.contrast < config.min_nominal_contrast:
+        raise RoiError(f"{source}: {found}; check the tray spec and the roi")
+    nominal = nominal_boxes(spec, work_scale)
+    reason = f"{found}: the cells are the region's even grid, taken on trust"
+    return _PlacedCells(CellGrid(nominal, nominal, grid.contrast), work_scale, work.image, nominal, "nominal", reason)
 
+
+def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], placed: _PlacedCells, spec: TraySpec,
+             px_per_mm: float, config: ClassifierConfig) -> _Measured:
+    """Leaf mask over the grid, then per cell: leaf area and shape (with a second look at pale
+    seedlings), leaf colour and the moss share."""
     mm_per_px = 1.0 / px_per_mm
-    region = (int(boxes[:, 0].min()), int(boxes[:, 1].min()), int(boxes[:, 2].max()), int(boxes[:, 3].max()))
-    leaf = leaf_mask(view.image, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm, region=region)
+    region = (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
+    leaf = leaf_mask(view_bgr, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm, region=region)
     standard = ThresholdStandard.from_config(config, spec.cell_top_x_mm * spec.cell_top_y_mm)
-    box_list = [tuple(box) for box in boxes.tolist()]
-    features = [cell_features(leaf, box, mm_per_px) for box in box_list]
+    features = [cell_features(leaf, box, mm_per_px) for box in boxes]
     if config.pale_leaf_level < 1:
         opening_px = opening_kernel_px(px_per_mm, config.opening_mm)
         level = max(config.leaf_exg_min, config.pale_leaf_level * leaf.otsu)
-        for index, box in enumerate(box_list):
+        for index, box in enumerate(boxes):
             if features[index]["leaf_area_mm2"] < standard.healthy_mm2 and add_pale_leaves(
-                view.image, leaf, box, opening_px=opening_px, level=level, green_min=config.pale_leaf_green_min,
+                view_bgr, leaf, box, opening_px=opening_px, level=level, green_min=config.pale_leaf_green_min,
                 min_area_px=config.pale_leaf_min_mm2 * px_per_mm**2, grow=features[index]["leaf_area_mm2"] < 4 * standard.weak_mm2,
             ):
                 features[index] = cell_features(leaf, box, mm_per_px)
-    moss = moss_fractions(small_view, small_boxes, leaf.threshold, config.moss_green_min)
-    for values, fraction in zip(features, moss.tolist(), strict=True):
+    moss = moss_fractions(placed.small_view, placed.small_boxes, leaf.threshold, config.moss_green_min)
+    for values, box, fraction in zip(features, boxes, moss.tolist(), strict=True):
         values["moss_fraction"] = fraction
-    clock.lap("features")
+        values.update(leaf_colour(view_bgr, leaf, box))
+    return _Measured(features, standard, leaf.threshold)
 
-    crops = [_crop(view.image, box, config.cell_margin_pct) for box in box_list]
-    if classifier is None:
-        verdicts = [standard.classify(f["leaf_area_mm2"]) for f in features]
-    else:
-        verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
-    centres = view.to_source(grid.centres_px).tolist()
-    cells = [
-        CellAnalysis(
-            row=index // spec.cols + 1,
-            col=index % spec.cols + 1,
-            index=index,
-            box_px=box_list[index],
-            image=crops[index],
-            features=features[index],
-            cls=cls,
-            confidence=float(confidence),
-            probabilities={k: float(v) for k, v in probabilities.items()},
-            centre_px=tuple(centres[index]),
-        )
-        for index, (cls, confidence, probabilities) in enumerate(verdicts)
+
+def _weigh_evidence(method: str, verdicts, measured: _Measured, spec: TraySpec, config: ClassifierConfig) -> list[Verdict]:
+    """Each cell's class held against its measurements (classifier.evidence), unless the rule is off."""
+    if not config.evidence_rule:
+        return [Verdict(cls, confidence, probabilities) for cls, confidence, probabilities in verdicts]
+    side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
+    return [
+        combine(method, cls, confidence, probabilities,
+                read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction),
+                config.evidence_doubt_confidence)
+        for (cls, confidence, probabilities), features in zip(verdicts, measured.features, strict=True)
     ]
-    clock.lap("classes")
-    return TrayAnalysis(
-        spec=spec,
-        roi_corners_px=np.asarray(corners, dtype=np.float64),
-        rectified=view.image,
-        mm_per_px=mm_per_px,
-        cells=cells,
-        timing_ms=clock.laps,
-        method=method,
-        roi_mode=request.mode if request.mode != "corners" else "manual",
-        homography=view.homography,
-        leaf_threshold=leaf.threshold,
-        grid_contrast=grid.contrast,
-        standard_mm2=(standard.weak_mm2, standard.healthy_mm2),
-    )
 
 
-@functools.cache
-def _keep_freed_image_memory() -> None:
-    """Once per process, on glibc: keep freed image buffers for the next tray.
+def keep_freed_image_memory() -> None:
+    """Call once at a process's start (the CLI, the host service, a bench): on glibc, keep freed
+    image buffers for the next tray.
 
     A tray's analysis allocates and frees some 15-30 MB of images. glibc's adaptive defaults
     often hand that memory back to the OS after a tray, and the next tray faults it in again
     page by page: 10-18 ms of system time per tray on the bench machine, a tenth of the budget.
     With buffers under 32 MB taken from the heap and up to 64 MB of freed heap kept, they are
-    reused instead. Other C libraries manage their heaps their own way: nothing is done there."""
+    reused instead. It changes the whole process's allocator, which is why a library function
+    does not do it behind its caller's back. Other C libraries manage their heaps their own way:
+    nothing is done there."""
     if platform.libc_ver()[0] != "glibc":
         return
     try:

@@ -24,3 +24,61 @@ class TrayReview:
 
 
 NO_REVIEW = TrayReview(needed=False)
+
+
+# The thresholds, set on rendered shifts (docs/vision.md, "Tray review"): standard rendered trays
+# (the training recipe's looks) against rendered trays of looks the CNN never saw; never on real
+# photographs. A tray needs review when any one signal passes its threshold.
+DISAGREEMENT_SHARE_MAX = 0.05  # cells whose class the evidence overruled or doubted
+LOW_CONFIDENCE = 0.6  # the host's default cull.confidence_min
+LOW_CONFIDENCE_SHARE_MAX = 0.10
+EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
+# Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
+# rendered range: OpenCV hue and saturation (the renderer draws hue 24..80 and saturation >= 110
+# before light, haze and the lens; what the pipeline measures on rendered trays lies inside these).
+LEAF_HUE_RANGE = (28.0, 80.0)
+LEAF_SATURATION_MIN = 60.0
+CELL_PX_RANGE = (48.0, 420.0)  # the cell pitch in the photograph that the CNN was trained on
+
+
+def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float) -> TrayReview:
+    """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
+    count = max(1, len(cells))
+    leafy = [c.features for c in cells if c.features.get("leaf_area_px", 0) > 0 and c.features.get("leaf_value", 0) > 0]
+    hue = _median([f["leaf_hue"] for f in leafy])
+    saturation = _median([f["leaf_saturation"] for f in leafy])
+    figures = {
+        "disagreement_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
+        "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE) / count,
+        "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
+        "leaf_hue": hue,
+        "leaf_saturation": saturation,
+        "cell_px": cell_px,
+    }
+    reasons = []
+    if grid_mode != "fitted":
+        reasons.append(grid_reason or "the cells are a nominal grid, not found on the tray")
+    if figures["disagreement_share"] > DISAGREEMENT_SHARE_MAX:
+        reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells")
+    if figures["low_confidence_share"] > LOW_CONFIDENCE_SHARE_MAX:
+        reasons.append(f"{figures['low_confidence_share']:.0%} of the cells are classified below {LOW_CONFIDENCE:g} confidence")
+    if figures["empty_share"] > EMPTY_SHARE_MAX:
+        reasons.append(f"{figures['empty_share']:.0%} of the cells are empty, unusual for a sown tray")
+    if leafy and not LEAF_HUE_RANGE[0] <= hue <= LEAF_HUE_RANGE[1]:
+        reasons.append(f"the leaves' hue {hue:.0f} is outside the rendered training range {LEAF_HUE_RANGE[0]:g}..{LEAF_HUE_RANGE[1]:g}")
+    if leafy and saturation < LEAF_SATURATION_MIN:
+        reasons.append(f"the leaves are paler (saturation {saturation:.0f}) than any rendered training tray's ({LEAF_SATURATION_MIN:g})")
+    if not CELL_PX_RANGE[0] <= cell_px <= CELL_PX_RANGE[1]:
+        reasons.append(f"cells {cell_px:.0f} px across, outside the trained {CELL_PX_RANGE[0]:g}..{CELL_PX_RANGE[1]:g} px")
+    figures["leafy_cells"] = len(leafy)
+    if not reasons:
+        return TrayReview(needed=False, figures=figures)
+    return TrayReview(needed=True, reason="; ".join(reasons), figures=figures)
+
+
+def _median(values: list[float]) -> float:
+    if not values:
+        return 0.0
+    ordered = sorted(values)
+    middle = len(ordered) // 2
+    return ordered[middle] if len(ordered) % 2 else (ordered[middle - 1] + ordered[middle]) / 2

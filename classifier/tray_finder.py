@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from classifier.errors import RoiError
-from classifier.grid import fit_grid, nominal_centres_mm, work_px_per_mm
+from classifier.grid import fit_grid, work_px_per_mm
 from classifier.roi import Rectified, SourceImage, corner_problem, rectify
 from core.tray import TraySpec
 
@@ -123,7 +123,7 @@ def grid_corners(
             f"{source}: no {spec.rows}x{spec.cols} tray found (wall contrast {grid.contrast:.2f} where the tray seemed to be)"
         )
     outer_mm = np.array([[0, 0], [spec.outer_x_mm, 0], [spec.outer_x_mm, spec.outer_y_mm], [0, spec.outer_y_mm]], dtype=np.float64)
-    nominal = nominal_centres_mm(spec) * px_per_mm + origin
+    nominal = spec.centres_mm() * px_per_mm + origin
     found = grid.centres_px
     outer = outer_mm * px_per_mm + origin
     homography = None

@@ -378,13 +378,30 @@ class ClassifierConfig:
     opening_mm: float = opt(1.0, min=0, max=20, unit="mm", doc="side of the speck-removing opening (Agronomy 2022: 5x5 px)")
     rectified_px_per_mm: float = opt(0.0, min=0, max=50, unit="px/mm", doc="scale of the top view (0 = the photograph's own)")
     grid_refine_pitch: float = opt(0.3, min=0, max=0.45, doc="how far the cell grid may move to the walls, in pitches (0 = nominal)")
-    min_grid_contrast: float = opt(0.8, min=0, max=100, doc="wall evidence below which the image shows no tray")
+    min_grid_contrast: float = opt(
+        0.8, min=0, max=100,
+        doc="wall evidence below which no walls are found: auto-finding refuses; a region given by hand is split on its nominal grid",
+    )
+    min_nominal_contrast: float = opt(
+        0.3, min=0, max=100, doc="below this even a region given by hand shows no cells at all (noise, bare soil) and is refused"
+    )
+    evidence_rule: bool = opt(
+        True, doc="hold the CNN's class against the measured leaf (classifier/evidence.py): overrule or doubt where they disagree"
+    )
+    evidence_seedling_fraction: float = opt(
+        0.002, min=0, max=1, doc="evidence rule: least share of the cell a leaf blob covers to count as a seedling"
+    )
+    evidence_doubt_confidence: float = opt(
+        0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
+    )
 
     def validate(self) -> str | None:
         if self.weak_area_fraction > self.healthy_area_fraction:
             return "weak_area_fraction must not exceed healthy_area_fraction"
         if self.weak_area_mm2 and self.healthy_area_mm2 and self.weak_area_mm2 > self.healthy_area_mm2:
             return "weak_area_mm2 must not exceed healthy_area_mm2"
+        if self.min_nominal_contrast > self.min_grid_contrast:
+            return "min_nominal_contrast must not exceed min_grid_contrast"
         return None
 
 

@@ -16,6 +16,8 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import numpy as np
+
 from core.errors import UserError
 
 DEFAULT_OUTER_X_MM = 540.0
@@ -175,8 +177,13 @@ class TraySpec:
     def centre_mm(self, row: int, col: int) -> tuple[float, float]:
         """Centre of a cell's top opening in tray coordinates."""
         self._check_cell(row, col)
-        x0, y0 = self.grid_origin_mm
-        return (x0 + (col - 0.5) * self.pitch_x_mm, y0 + (row - 0.5) * self.pitch_y_mm)
+        x, y = cell_centres_mm(self.grid_origin_mm, (self.pitch_x_mm, self.pitch_y_mm), row - 1, col - 1)
+        return (float(x), float(y))
+
+    def centres_mm(self) -> np.ndarray:
+        """(cells, 2) x, y of every cell's centre in tray coordinates, row-major."""
+        rows0, cols0 = np.divmod(np.arange(self.cell_count), self.cols)
+        return cell_centres_mm(self.grid_origin_mm, (self.pitch_x_mm, self.pitch_y_mm), rows0, cols0)
 
     def to_dict(self) -> dict:
         return {
@@ -192,6 +199,15 @@ class TraySpec:
             "cell_top_y_mm": self.cell_top_y_mm,
             "depth_mm": self.depth_mm,
         }
+
+
+def cell_centres_mm(origin_mm: tuple[float, float], pitch_mm: tuple[float, float], rows0, cols0) -> np.ndarray:
+    """Centres of cells of a grid whose first cell's corner is at `origin_mm`: 0-based `rows0` and
+    `cols0` (numbers or arrays, broadcast together) -> (..., 2) x, y mm. The suite's one formula
+    for where a cell is: the tray spec, the vision grid and the renderer all take it from here."""
+    x = origin_mm[0] + (np.asarray(cols0, dtype=np.float64) + 0.5) * pitch_mm[0]
+    y = origin_mm[1] + (np.asarray(rows0, dtype=np.float64) + 0.5) * pitch_mm[1]
+    return np.stack(np.broadcast_arrays(x, y), axis=-1)
 
 
 _SPEC_RE = re.compile(r"^\s*(\d+)\s*[xX×*]\s*(\d+)\s*$")

@@ -15,7 +15,7 @@ from statistics import NormalDist
 import cv2
 import numpy as np
 
-from core.tray import TraySpec
+from core.tray import TraySpec, cell_centres_mm
 from scene.materials import SUBSTRATE, Material
 from scene.noise import fractal_noise, ramp, smooth_noise, smoothstep
 
@@ -55,7 +55,8 @@ class CellGrid:
 
     def cell_centre_mm(self, row0: int, col0: int) -> tuple[float, float]:
         """Centre of a cell, 0-based row and column."""
-        return (self.origin_mm[0] + (col0 + 0.5) * self.pitch_mm[0], self.origin_mm[1] + (row0 + 0.5) * self.pitch_mm[1])
+        x, y = cell_centres_mm(self.origin_mm, self.pitch_mm, row0, col0)
+        return (float(x), float(y))
 
     def _axis_q(self, coords_mm: np.ndarray, axis: int) -> np.ndarray:
         count = self.cols if axis == 0 else self.rows

@@ -1,0 +1,122 @@
+"""The evidence rule: a cell's final class is the classifier's, held against what the pipeline measured.
+
+The CNN is trained on rendered trays. On a real tray of a look it never saw (pale yellow-green
+leaves, a foam it does not know) it can call a plainly present seedling "empty" at p = 0.6, and
+the host would pull it out. The leaf mask (excess green, Otsu, the pale second look) does not
+depend on the training set, and on such trays it still finds the seedling; it fails elsewhere
+(moss, algae specks and a neighbour's leaves reaching in look like leaf to it). So neither
+overrules the other blindly. Each cell's measurements are read as one of three kinds of evidence:
+
+- `plant`: one compact blob of at least `evidence_seedling_fraction` of the cell (a seedling,
+  not specks: its largest component holds most of the leaf), centred (its centroid within
+  `_OFFSET_MAX` of the cell side from the centre, where a seedling's stem is), mostly inside
+  the cell (not a neighbour's leaf on the border ring), leaf-coloured (mean hue yellow through
+  blue-green) and not moss-like (a dense green film with the leaf as its brightest specks);
+- `bare`: next to no leaf (below the weak standard, i.e. nothing a camera resolves as a plant);
+- `unclear`: anything else (a neighbour's leaf, moss or algae, specks, an off-colour stain).
+
+Then, per cell (the `cnn` method):
+
+| classifier says | evidence | final class | confidence | note |
+|---|---|---|---|---|
+| empty | plant | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
+| empty | unclear, not on the border | empty | at most `evidence_doubt_confidence` | `doubt` says why |
+| weak / healthy | bare | kept | at most `evidence_doubt_confidence` | `doubt` says why |
+| anything else | | kept | kept | |
+
+With the threshold method the class is the leaf area itself; a weak or healthy class whose
+leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's
+confidence sits below the host's `cull.confidence_min`, so the operator's rule for unsure cells
+(`cull.unsure_action`) decides it, and the tray's review counts it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from classifier.threshold import ThresholdStandard
+
+PLANT, BARE, UNCLEAR = "plant", "bare", "unclear"
+
+# A seedling's leaves hang from one stem: its largest blob holds most of its leaf area ...
+_LARGEST_SHARE_MIN = 0.6
+# ... its centroid is near the cell centre (seedlings 0.3 pitch out by the wall are the far end) ...
+_OFFSET_MAX = 0.32
+# ... and most of it lies off the cell's border ring, where a neighbour's leaves come in.
+_BORDER_SHARE_MAX = 0.5
+# Leaf hues (OpenCV 0..180): from the yellow of a chlorotic cotyledon (22, as the pale second look)
+# through green to glaucous blue-green (100); peat, perlite and foam stains lie outside.
+_LEAF_HUE = (22.0, 100.0)
+# Moss and algae: a green film over much of the cell, the "leaf" its scattered brighter specks.
+_MOSS_SHARE_MIN = 0.25
+_MOSS_LARGEST_SHARE_MAX = 0.8
+
+
+@dataclass(frozen=True)
+class CellEvidence:
+    kind: str  # PLANT, BARE or UNCLEAR
+    measured_cls: str  # the leaf-area class under the standard
+    measured_confidence: float
+    measured_probabilities: dict[str, float]
+    why: str  # the measurement in words (what the operator reads in `doubt` / `overruled`)
+    on_border: bool  # the leaf found is mostly on the border ring (a neighbour's)
+    moss_like: bool
+
+
+@dataclass(frozen=True)
+class Verdict:
+    cls: str
+    confidence: float
+    probabilities: dict[str, float]
+    doubt: str = ""
+    overruled: str = ""
+
+
+def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_side_mm: float,
+                  seedling_fraction: float) -> CellEvidence:
+    """What the measurements of one cell say, with no classifier involved."""
+    cls, confidence, probabilities = standard.classify(features["leaf_area_mm2"])
+    leaf_px = features["leaf_area_px"]
+    fraction = features["leaf_fraction"]
+    if features["leaf_area_mm2"] < standard.weak_mm2 or leaf_px == 0:
+        return CellEvidence(BARE, cls, confidence, probabilities, "no leaf measured", False, False)
+    largest_share = features["largest_component_px"] / leaf_px
+    offset_share = features["centroid_offset_mm"] / cell_side_mm if cell_side_mm > 0 else 0.0
+    on_border = features["border_leaf_share"] > _BORDER_SHARE_MAX
+    moss_like = features.get("moss_fraction", 0.0) >= _MOSS_SHARE_MIN and largest_share < _MOSS_LARGEST_SHARE_MAX
+    hue = features.get("leaf_hue", _LEAF_HUE[0])
+    faults = [
+        text
+        for failed, text in (
+            (features["largest_component_px"] < seedling_fraction * features["cell_area_px"], "smaller than a seedling"),
+            (largest_share < _LARGEST_SHARE_MIN, f"scattered in {features['leaf_components']:.0f} specks"),
+            (offset_share > _OFFSET_MAX, "off the cell centre"),
+            (on_border, "mostly on the cell border (a neighbour's leaf)"),
+            (not _LEAF_HUE[0] <= hue <= _LEAF_HUE[1], f"not leaf-coloured (hue {hue:.0f})"),
+            (moss_like, f"in a green film over {features['moss_fraction']:.0%} of the cell (moss or algae)"),
+        )
+        if failed
+    ]
+    what = f"leaf of {fraction:.1%} of the cell"
+    if faults:
+        return CellEvidence(UNCLEAR, cls, confidence, probabilities, f"{what}, {', '.join(faults)}", on_border, moss_like)
+    return CellEvidence(PLANT, cls, confidence, probabilities, f"a compact centred {what} (hue {hue:.0f})", False, False)
+
+
+def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
+            doubt_confidence: float) -> Verdict:
+    """The final class of one cell (the table in the module docstring)."""
+    doubted = min(confidence, doubt_confidence)
+    if method != "cnn":
+        if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
+            return Verdict(cls, doubted, probabilities, doubt=f"{cls} by leaf area, but the {evidence.why}")
+        return Verdict(cls, confidence, probabilities)
+    said = f"the cnn said {cls} (p {confidence:.2f})"
+    if cls == "empty" and evidence.kind == PLANT and evidence.measured_cls != "empty":
+        return Verdict(evidence.measured_cls, evidence.measured_confidence, evidence.measured_probabilities,
+                       overruled=f"{said}; measured {evidence.why}: {evidence.measured_cls} by leaf area")
+    if cls == "empty" and evidence.kind == UNCLEAR and not evidence.on_border:
+        return Verdict(cls, doubted, probabilities, doubt=f"{said}, but measured {evidence.why}")
+    if cls != "empty" and evidence.kind == BARE:
+        return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")
+    return Verdict(cls, confidence, probabilities)
