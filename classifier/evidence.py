@@ -20,8 +20,8 @@ Then, per cell (the `cnn` method):
 | classifier says | evidence | final class | confidence | note |
 |---|---|---|---|---|
 | empty | plant | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
-| empty | unclear, not on the border | empty | at most `evidence_doubt_confidence` | `doubt` says why |
-| weak / healthy | bare | kept | at most `evidence_doubt_confidence` | `doubt` says why |
+| empty | unclear, not on the border | weak | at most `evidence_doubt_confidence` | `doubt` and `overruled` say why |
+| healthy | bare | healthy | at most `evidence_doubt_confidence` | `doubt` says why |
 | anything else | | kept | kept | |
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
@@ -38,18 +38,21 @@ from classifier.threshold import ThresholdStandard
 
 PLANT, BARE, UNCLEAR = "plant", "bare", "unclear"
 
-# A seedling's leaves hang from one stem: its largest blob holds most of its leaf area ...
-_LARGEST_SHARE_MIN = 0.6
-# ... its centroid is near the cell centre (seedlings 0.3 pitch out by the wall are the far end) ...
-_OFFSET_MAX = 0.32
-# ... and most of it lies off the cell's border ring, where a neighbour's leaves come in.
+# A seedling is one blob, or a few (the leaves of a cross parted by thin petioles); an algal film's
+# green specks are many, none holding most of the green.
+_LARGEST_SHARE_MIN = 0.5
+_FEW_COMPONENTS = 4
+# A seedling's centroid is near the cell centre: weak ones lie up to 0.3 pitch out, by the wall
+# (0.34 of the opening's side), and a leaning one further ...
+_OFFSET_MAX = 0.4
+# ... and most of its leaf lies off the cell's border ring, where a neighbour's leaves come in.
 _BORDER_SHARE_MAX = 0.5
 # Leaf hues (OpenCV 0..180): from the yellow of a chlorotic cotyledon (22, as the pale second look)
 # through green to glaucous blue-green (100); peat, perlite and foam stains lie outside.
 _LEAF_HUE = (22.0, 100.0)
 # Moss and algae: a green film over much of the cell, the "leaf" its scattered brighter specks.
 _MOSS_SHARE_MIN = 0.25
-_MOSS_LARGEST_SHARE_MAX = 0.8
+_MOSS_LARGEST_SHARE_MAX = 0.5
 
 
 @dataclass(frozen=True)
@@ -88,8 +91,10 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
     faults = [
         text
         for failed, text in (
-            (features["largest_component_px"] < seedling_fraction * features["cell_area_px"], "smaller than a seedling"),
-            (largest_share < _LARGEST_SHARE_MIN, f"scattered in {features['leaf_components']:.0f} specks"),
+            (features["largest_component_px"] < seedling_fraction * features["cell_area_px"],
+             f"in {features['leaf_components']:.0f} specks, none the size of a seedling"),
+            (largest_share < _LARGEST_SHARE_MIN and features["leaf_components"] > _FEW_COMPONENTS,
+             f"scattered in {features['leaf_components']:.0f} pieces"),
             (offset_share > _OFFSET_MAX, "off the cell centre"),
             (on_border, "mostly on the cell border (a neighbour's leaf)"),
             (not _LEAF_HUE[0] <= hue <= _LEAF_HUE[1], f"not leaf-coloured (hue {hue:.0f})"),
@@ -116,7 +121,12 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
         return Verdict(evidence.measured_cls, evidence.measured_confidence, evidence.measured_probabilities,
                        overruled=f"{said}; measured {evidence.why}: {evidence.measured_cls} by leaf area")
     if cls == "empty" and evidence.kind == UNCLEAR and not evidence.on_border:
-        return Verdict(cls, doubted, probabilities, doubt=f"{said}, but measured {evidence.why}")
-    if cls != "empty" and evidence.kind == BARE:
+        # leaf in the cell's own area that may be a seedling or moss: weak, which is culled and
+        # replanted as an empty cell would be, never kept; and unsure
+        probabilities = {**probabilities, "weak": max(probabilities.get("weak", 0.0), doubted)}
+        return Verdict("weak", doubted, probabilities, doubt=f"{said}, but measured {evidence.why}",
+                       overruled=f"{said}; weak, unsure: measured {evidence.why}")
+    if cls == "healthy" and evidence.kind == BARE:
+        # a kept cell with nothing in it would stay a hole; a weak one is culled as an empty one is
         return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")
     return Verdict(cls, confidence, probabilities)

@@ -9,8 +9,6 @@ green, Otsu and opening, judged against a standard).
 
 from __future__ import annotations
 
-import ctypes
-import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -315,30 +313,6 @@ def _weigh_evidence(method: str, verdicts, measured: _Measured, spec: TraySpec, 
                 config.evidence_doubt_confidence)
         for (cls, confidence, probabilities), features in zip(verdicts, measured.features, strict=True)
     ]
-
-
-def keep_freed_image_memory() -> None:
-    """Call once at a process's start (the CLI, the host service, a bench): on glibc, keep freed
-    image buffers for the next tray.
-
-    A tray's analysis allocates and frees some 15-30 MB of images. glibc's adaptive defaults
-    often hand that memory back to the OS after a tray, and the next tray faults it in again
-    page by page: 10-18 ms of system time per tray on the bench machine, a tenth of the budget.
-    With buffers under 32 MB taken from the heap and up to 64 MB of freed heap kept, they are
-    reused instead. It changes the whole process's allocator, which is why a library function
-    does not do it behind its caller's back. Other C libraries manage their heaps their own way:
-    nothing is done there."""
-    if platform.libc_ver()[0] != "glibc":
-        return
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20)
-        libc.mallopt(_M_TRIM_THRESHOLD, 64 << 20)
-    except (OSError, AttributeError):
-        pass
-
-
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
 
 
 class _Clock:

@@ -49,6 +49,7 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     saturation = _median([f["leaf_saturation"] for f in leafy])
     figures = {
         "disagreement_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
+        "kept_by_evidence_share": sum(1 for c in cells if c.overruled and c.cls == "healthy") / count,
         "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE) / count,
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,

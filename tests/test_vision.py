@@ -204,19 +204,19 @@ def test_cnn_is_called_with_the_cell_images():
 
         def predict(self, cells):
             self.calls.append([c.shape for c in cells])
-            return [("weak", {"empty": 0.1, "weak": 0.7, "healthy": 0.2}) for _ in cells]
+            return [("healthy", {"empty": 0.1, "weak": 0.2, "healthy": 0.7}) for _ in cells]
 
     spec = parse_tray_spec("21")
     recorder = Recorder()
     analysis = analyse_tray(synthetic_tray(spec, 2.0, {}), spec, roi="full", method="cnn", cnn=recorder)
     assert len(recorder.calls) == 1 and len(recorder.calls[0]) == 21
-    assert analysis.method == "cnn" and analysis.classes() == ["weak"] * 21
+    assert analysis.method == "cnn" and analysis.classes() == ["healthy"] * 21
     # the cells are bare substrate: the evidence rule keeps the cnn's class but doubts it ...
     assert analysis.cells[0].confidence == 0.5 and "no leaf" in analysis.cells[0].doubt and analysis.review.needed
     # ... and, turned off, leaves the cnn's verdict as it was
     plain = analyse_tray(synthetic_tray(spec, 2.0, {}), spec, roi="full", method="cnn", cnn=recorder,
                          config=build(ClassifierConfig, {"evidence_rule": False}))
-    assert plain.classes() == ["weak"] * 21 and plain.cells[0].confidence == 0.7 and not plain.cells[0].doubt
+    assert plain.classes() == ["healthy"] * 21 and plain.cells[0].confidence == 0.7 and not plain.cells[0].doubt
 
 
 def jpeg_bytes(image: np.ndarray) -> bytes:

@@ -35,8 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from classifier.memory import keep_freed_image_memory
     from core.typedconfig import build
 
+    keep_freed_image_memory()
     config = config_from(args)
     overrides = {}
     if args.weak_mm2 is not None:
@@ -120,3 +122,11 @@ def _print_summary(analysis, culled: tuple[str, ...]) -> None:
     to_cull = [f"({c.row},{c.col})" for c in analysis.cells if c.cls in culled]
     summary = ", ".join(f"{n} {name}" for name, n in counts.items())
     print(f"{summary}; cull {len(to_cull)}: {' '.join(to_cull) or '-'}")
+    overruled = sum(1 for c in analysis.cells if c.overruled)
+    doubted = sum(1 for c in analysis.cells if c.doubt)
+    if overruled or doubted:
+        print(f"evidence rule: {overruled} overruled, {doubted} in doubt (see --json)")
+    if analysis.grid_mode != "fitted":
+        print(f"grid: {analysis.grid_mode} ({analysis.grid_reason})")
+    if analysis.review.needed:
+        print(f"review needed: {analysis.review.reason}")

@@ -1,0 +1,164 @@
+"""The evidence rule (classifier/evidence.py), the tray review (classifier/review.py) and the nominal grid
+of a region given by hand, on measured cells, synthetic trays and the real pot flat (shared/data/real,
+PlantCV ROI tutorial, CC BY 4.0, Donald Danforth Plant Science Center)."""
+
+import json
+
+import numpy as np
+import pytest
+from test_vision import REAL, ROSETTE_STANDARD, needs_photos, read_image, real_spec, synthetic_tray
+
+from classifier.errors import RoiError
+from classifier.evidence import BARE, PLANT, UNCLEAR, combine, read_evidence
+from classifier.pipeline import analyse_tray
+from classifier.review import review_tray
+from classifier.threshold import ThresholdStandard
+from core.config import ClassifierConfig
+from core.tray import parse_tray_spec
+from core.typedconfig import build
+
+STANDARD = ThresholdStandard(weak_mm2=1.0, healthy_mm2=30.0, softness=0.35)
+SIDE_MM = 30.0
+CELL_PX = 3600  # a 60 x 60 px cell at 2 px/mm: 900 mm^2
+CNN_EMPTY = ("empty", 0.62, {"empty": 0.62, "weak": 0.2, "healthy": 0.18})
+CNN_HEALTHY = ("healthy", 0.9, {"empty": 0.05, "weak": 0.05, "healthy": 0.9})
+
+
+def measured(leaf_px=0, *, largest=None, components=1, offset_mm=0.0, border_share=0.0, moss=0.0, hue=45.0):
+    """The features of one 60 x 60 px cell at 0.5 mm/px, as the pipeline reports them."""
+    return {
+        "leaf_area_px": leaf_px, "leaf_area_mm2": leaf_px * 0.25, "leaf_fraction": leaf_px / CELL_PX,
+        "largest_component_px": leaf_px if largest is None else largest, "leaf_components": components if leaf_px else 0,
+        "centroid_offset_mm": offset_mm, "border_green_fraction": 0.0, "border_leaf_share": border_share,
+        "cell_area_px": CELL_PX, "moss_fraction": moss, "leaf_hue": hue if leaf_px else 0.0,
+    }
+
+
+def judged(features, verdict=CNN_EMPTY, method="cnn"):
+    evidence = read_evidence(features, STANDARD, SIDE_MM, 0.002)
+    return evidence, combine(method, *verdict, evidence, 0.5)
+
+
+def test_a_seedling_the_cnn_calls_empty_is_kept_by_its_leaf():
+    # 540 px of a 3600 px cell (15 %): a pale 4-leaf seedling, in the cell's middle
+    evidence, verdict = judged(measured(540, largest=200, components=4, hue=33.0))
+    assert evidence.kind == PLANT
+    assert verdict.cls == "healthy" and verdict.confidence > 0.6 and not verdict.doubt
+    assert "cnn said empty (p 0.62)" in verdict.overruled and "healthy by leaf area" in verdict.overruled
+    # a cotyledon pair: weak, still not empty
+    assert judged(measured(40))[1].cls == "weak"
+
+
+@pytest.mark.parametrize("features, why", [
+    (measured(300, largest=40, components=9), "scattered in 9 pieces"),
+    (measured(300, offset_mm=14.0), "off the cell centre"),
+    (measured(300, hue=12.0), "not leaf-coloured"),
+    (measured(300, largest=120, components=3, moss=0.4), "moss or algae"),
+])
+def test_leaf_that_may_be_moss_or_specks_makes_an_empty_cell_weak_and_unsure(features, why):
+    evidence, verdict = judged(features)
+    assert evidence.kind == UNCLEAR and why in evidence.why
+    # weak is culled and replanted as an empty cell is: never kept on such evidence, and unsure
+    assert verdict.cls == "weak" and verdict.confidence == 0.5 and why in verdict.doubt and verdict.overruled
+
+
+def test_a_neighbours_leaf_on_the_border_leaves_an_empty_cell_empty():
+    evidence, verdict = judged(measured(400, border_share=0.8))
+    assert evidence.kind == UNCLEAR and evidence.on_border
+    assert verdict.cls == "empty" and verdict.confidence == 0.62 and not verdict.doubt and not verdict.overruled
+
+
+def test_a_healthy_class_on_bare_substrate_is_doubted_and_weak_agrees():
+    evidence, verdict = judged(measured(0), CNN_HEALTHY)
+    assert evidence.kind == BARE
+    assert verdict.cls == "healthy" and verdict.confidence == 0.5 and "no leaf" in verdict.doubt
+    weak = judged(measured(0), ("weak", 0.8, {"empty": 0.1, "weak": 0.8, "healthy": 0.1}))[1]
+    assert weak.cls == "weak" and weak.confidence == 0.8 and not weak.doubt
+
+
+def test_the_threshold_method_doubts_leaf_area_that_is_moss_or_a_neighbours():
+    features = measured(300, largest=60, components=8, moss=0.5)
+    cls, confidence, probabilities = STANDARD.classify(features["leaf_area_mm2"])
+    verdict = judged(features, (cls, confidence, probabilities), method="threshold")[1]
+    assert verdict.cls == cls == "healthy" and verdict.confidence == 0.5 and "moss" in verdict.doubt
+    plain = judged(measured(300), (cls, confidence, probabilities), method="threshold")[1]
+    assert plain.confidence == confidence and not plain.doubt
+
+
+def test_the_rule_on_a_whole_tray_and_its_switch():
+    """A synthetic tray of green discs read by a cnn that calls every cell empty."""
+
+    class Blind:
+        def predict(self, cells):
+            return [("empty", {"empty": 0.6, "weak": 0.25, "healthy": 0.15}) for _ in cells]
+
+    spec = parse_tray_spec("21")
+    plants = {i: 0.2 for i in range(0, 21, 2)}
+    image = synthetic_tray(spec, 2.0, plants)
+    analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=Blind())
+    assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
+    assert all(analysis.cells[i].overruled and analysis.cells[i].cls == "healthy" for i in plants)
+    assert analysis.review.needed and "disagrees" in analysis.review.reason
+    data = analysis.to_dict()
+    assert data["cells"][0]["overruled"] and data["review"]["needed"] is True
+    assert data["review"]["kept_by_evidence_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
+    off = analyse_tray(image, spec, roi="full", method="cnn", cnn=Blind(), config=build(ClassifierConfig, {"evidence_rule": False}))
+    assert off.classes() == ["empty"] * 21
+
+
+def test_review_is_not_needed_on_a_plain_tray_read_alike_by_both():
+    spec = parse_tray_spec("21")
+    analysis = analyse_tray(synthetic_tray(spec, 2.0, {i: 0.2 for i in range(21) if i % 5}), spec, roi="full")
+    assert not analysis.review.needed and analysis.review.reason == ""
+    assert analysis.to_dict()["review"]["disagreement_share"] == 0.0
+
+
+def test_review_signals_each_flag_the_tray():
+    spec = parse_tray_spec("21")
+    cells = analyse_tray(synthetic_tray(spec, 2.0, {i: 0.2 for i in range(21) if i % 5}), spec, roi="full").cells
+    base = {"method": "threshold", "grid_mode": "fitted", "grid_reason": ""}
+    assert not review_tray(cells, cell_px=120, **base).needed
+    assert "outside the trained" in review_tray(cells, cell_px=30, **base).reason
+    assert "nominal" in review_tray(cells, cell_px=120, method="threshold", grid_mode="nominal", grid_reason="").reason
+    empty = analyse_tray(synthetic_tray(spec, 2.0, {0: 0.2}), spec, roi="full").cells
+    assert "unusual" in review_tray(empty, cell_px=120, **base).reason
+
+
+def test_a_region_given_by_hand_without_walls_is_split_on_its_nominal_grid():
+    spec = parse_tray_spec("21")
+    plants = {i: 0.2 for i in range(21) if i % 3}
+    image = synthetic_tray(spec, 2.0, plants)
+    never_walls = build(ClassifierConfig, {"min_grid_contrast": 100.0})
+    analysis = analyse_tray(image, spec, roi="full", config=never_walls)
+    assert analysis.grid_mode == "nominal" and "wall contrast" in analysis.grid_reason
+    assert analysis.review.needed and "taken on trust" in analysis.review.reason
+    assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
+    assert analysis.to_dict()["grid"] == {"mode": "nominal", "reason": analysis.grid_reason}
+    fitted = analyse_tray(image, spec, roi="full")
+    assert fitted.grid_mode == "fitted" and fitted.grid_reason == ""
+    # below the floor even a region given by hand is refused
+    with pytest.raises(RoiError, match="no 3x7 tray grid"):
+        analyse_tray(image, spec, roi="full", config=build(ClassifierConfig, {"min_grid_contrast": 100.0,
+                                                                              "min_nominal_contrast": 100.0}))
+
+
+@needs_photos
+def test_the_pot_flat_is_classified_on_its_nominal_grid_and_flagged():
+    """18 separate pots in a 3 x 6 flat, no shared walls: the region given by hand is split evenly."""
+    labels = json.loads((REAL / "plantcv-tutorial-roi-brassica-18pot" / "labels.json").read_text())
+    (tray,) = labels["trays"]
+    image = read_image(REAL / "plantcv-tutorial-roi-brassica-18pot" / labels["image"])
+    analysis = analyse_tray(image, real_spec(tray), roi=tray["roi"], config=ROSETTE_STANDARD)
+    assert analysis.grid_mode == "nominal" and "wall contrast" in analysis.grid_reason
+    assert analysis.review.needed and analysis.review.figures["cell_px"] < 70
+    clear = [(c["row"], c["col"], c["class"]) for c in tray["cells"] if not c.get("borderline")]
+    assert [analysis.cell(r, c).cls for r, c, _ in clear] == [cls for _, _, cls in clear]
+
+
+def test_cells_of_the_nominal_grid_match_the_spec_centres():
+    spec = parse_tray_spec("50")
+    image = synthetic_tray(spec, 2.0, {})
+    analysis = analyse_tray(image, spec, roi="full", config=build(ClassifierConfig, {"min_grid_contrast": 100.0}))
+    centres = np.array([c.centre_px for c in analysis.cells])
+    scale = image.shape[1] / spec.outer_x_mm
+    assert np.abs(centres - spec.centres_mm() * scale).max() < 0.02 * spec.pitch_x_mm * scale
