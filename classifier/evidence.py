@@ -76,8 +76,9 @@ class Verdict:
 
 
 def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_side_mm: float,
-                  seedling_fraction: float) -> CellEvidence:
-    """What the measurements of one cell say, with no classifier involved."""
+                  seedling_fraction: float, *, faint: bool = False) -> CellEvidence:
+    """What the measurements of one cell say, with no classifier involved (`faint`: the leaf was
+    found only by the last look below the tray's leaf level, which makes it unclear at best)."""
     cls, confidence, probabilities = standard.classify(features["leaf_area_mm2"])
     leaf_px = features["leaf_area_px"]
     fraction = features["leaf_fraction"]
@@ -99,6 +100,7 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
             (on_border, "mostly on the cell border (a neighbour's leaf)"),
             (not _LEAF_HUE[0] <= hue <= _LEAF_HUE[1], f"not leaf-coloured (hue {hue:.0f})"),
             (moss_like, f"in a green film over {features['moss_fraction']:.0%} of the cell (moss or algae)"),
+            (faint, "faint (below the tray's leaf level)"),
         )
         if failed
     ]

@@ -17,8 +17,9 @@ import cv2
 import numpy as np
 
 from classifier.errors import ImageError, MethodUnavailable, RoiError
-from classifier.evidence import Verdict, combine, read_evidence
+from classifier.evidence import PLANT, Verdict, combine, read_evidence
 from classifier.features import (
+    LeafMask,
     add_pale_leaves,
     cell_features,
     leaf_colour,
@@ -144,7 +145,7 @@ def analyse_tray(
     config = config or ClassifierConfig()
     if method not in METHODS:
         raise MethodUnavailable(f"method {method!r} unknown; choose one of {', '.join(METHODS)}")
-    classifier = _cnn_classifier(cnn, config) if method == "cnn" else None
+    classifier = cnn_classifier(cnn, config) if method == "cnn" else None
     clock = _Clock()
     image = check_image(image_bgr, source)
     region = _find_region(image, spec, roi, config, source)
@@ -162,7 +163,7 @@ def analyse_tray(
     else:
         verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
     clock.lap("classes")
-    finals = _weigh_evidence(method, verdicts, measured, spec, config)
+    finals = _weigh_evidence(method, verdicts, measured, view.image, boxes, spec, config)
     centres = view.to_source(grid.centres_px).tolist()
     cells = [
         CellAnalysis(
@@ -226,6 +227,8 @@ class _Measured:
     features: list[dict[str, float]]
     standard: ThresholdStandard
     leaf_threshold: float
+    leaf: LeafMask
+    px_per_mm: float
 
 
 def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfig, source: str) -> _Region:
@@ -299,20 +302,53 @@ def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], place
     for values, box, fraction in zip(features, boxes, moss.tolist(), strict=True):
         values["moss_fraction"] = fraction
         values.update(leaf_colour(view_bgr, leaf, box))
-    return _Measured(features, standard, leaf.threshold)
+    return _Measured(features, standard, leaf.threshold, leaf, px_per_mm)
 
 
-def _weigh_evidence(method: str, verdicts, measured: _Measured, spec: TraySpec, config: ClassifierConfig) -> list[Verdict]:
+def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.ndarray, boxes, spec: TraySpec,
+                    config: ClassifierConfig) -> list[Verdict]:
     """Each cell's class held against its measurements (classifier.evidence), unless the rule is off."""
     if not config.evidence_rule:
         return [Verdict(cls, confidence, probabilities) for cls, confidence, probabilities in verdicts]
     side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
+    faint = _look_for_faint_leaves(method, verdicts, measured, view_bgr, boxes, spec, config)
     return [
         combine(method, cls, confidence, probabilities,
-                read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction),
+                read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction, faint=index in faint),
                 config.evidence_doubt_confidence)
-        for (cls, confidence, probabilities), features in zip(verdicts, measured.features, strict=True)
+        for index, ((cls, confidence, probabilities), features) in enumerate(zip(verdicts, measured.features, strict=True))
     ]
+
+
+def _look_for_faint_leaves(method: str, verdicts, measured: _Measured, view_bgr: np.ndarray, boxes, spec: TraySpec,
+                           config: ClassifierConfig) -> set[int]:
+    """A last look, at a lower excess green, at the cells the CNN calls empty and where no leaf
+    was found: a seedling of a colour the CNN never saw can be paler than the tray's leaf level.
+    What it finds joins the cell's features; the evidence rule calls such a cell weak and unsure
+    at most (culled and replanted as an empty one would be), never healthy."""
+    if method != "cnn" or config.evidence_faint_exg >= measured.leaf_threshold:
+        return set()
+    found = set()
+    opening_px = opening_kernel_px(measured.px_per_mm, config.opening_mm)
+    mm_per_px = 1.0 / measured.px_per_mm
+    side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
+    for index, ((cls, _, _), features) in enumerate(zip(verdicts, measured.features, strict=True)):
+        box = boxes[index]
+        if cls != "empty" or features["leaf_area_mm2"] >= measured.standard.weak_mm2:
+            continue
+        before = measured.leaf.crop(measured.leaf.mask, box).copy()
+        if not add_pale_leaves(view_bgr, measured.leaf, box, opening_px=opening_px, level=config.evidence_faint_exg,
+                               green_min=config.pale_leaf_green_min, min_area_px=config.pale_leaf_min_mm2 * measured.px_per_mm**2,
+                               grow=True):
+            continue
+        faint = {**cell_features(measured.leaf, box, mm_per_px), "moss_fraction": features["moss_fraction"],
+                 **leaf_colour(view_bgr, measured.leaf, box)}
+        if read_evidence(faint, measured.standard, side_mm, config.evidence_seedling_fraction).kind == PLANT:
+            features.update(faint)
+            found.add(index)
+        else:  # faint specks of an algal film or grit, no seedling: not leaf after all
+            measured.leaf.crop(measured.leaf.mask, box)[:] = before
+    return found
 
 
 class _Clock:
@@ -366,7 +402,7 @@ def _crop(image: np.ndarray, box: tuple[int, int, int, int], margin_pct: float) 
 _LOADED: dict[str, object] = {}
 
 
-def _cnn_classifier(cnn, config: ClassifierConfig):
+def cnn_classifier(cnn, config: ClassifierConfig):
     """The CNN to use: the one given, or the checkpoint at config.model_path (loaded once)."""
     if cnn is not None:
         return cnn

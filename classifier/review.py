@@ -29,16 +29,20 @@ NO_REVIEW = TrayReview(needed=False)
 # The thresholds, set on rendered shifts (docs/vision.md, "Tray review"): standard rendered trays
 # (the training recipe's looks) against rendered trays of looks the CNN never saw; never on real
 # photographs. A tray needs review when any one signal passes its threshold.
-DISAGREEMENT_SHARE_MAX = 0.05  # cells whose class the evidence overruled or doubted
+DISAGREEMENT_SHARE_MAX = 0.05  # cells where classifier and measured leaf would act differently
+EVIDENCE_DOUBT_SHARE_MAX = 0.3  # cells whose class the evidence changed or doubts at all
 LOW_CONFIDENCE = 0.6  # the host's default cull.confidence_min
 LOW_CONFIDENCE_SHARE_MAX = 0.10
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
 # rendered range: OpenCV hue and saturation (the renderer draws hue 24..80 and saturation >= 110
 # before light, haze and the lens; what the pipeline measures on rendered trays lies inside these).
-LEAF_HUE_RANGE = (28.0, 80.0)
-LEAF_SATURATION_MIN = 60.0
-CELL_PX_RANGE = (48.0, 420.0)  # the cell pitch in the photograph that the CNN was trained on
+LEAF_HUE_RANGE = (24.0, 80.0)
+LEAF_SATURATION_MIN = 92.0
+# The cell pitch in the photograph: the renderer draws 48..420 px; a smaller cell has lost detail the
+# CNN relies on, a larger one is only shrunk further to the CNN's input, so the bound above is twice
+# the rendered one (the real photographs' 440-470 px cells are classified right).
+CELL_PX_RANGE = (48.0, 840.0)
 
 
 def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float) -> TrayReview:
@@ -48,9 +52,13 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     hue = _median([f["leaf_hue"] for f in leafy])
     saturation = _median([f["leaf_saturation"] for f in leafy])
     figures = {
-        "disagreement_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
-        "kept_by_evidence_share": sum(1 for c in cells if c.overruled and c.cls == "healthy") / count,
-        "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE) / count,
+        # cells where the classifier and the measured leaf would act differently: a seedling the
+        # classifier called empty kept by its leaf, or a kept (healthy) cell with no leaf in it
+        "disagreement_share": sum(1 for c in cells if c.cls == "healthy" and (c.overruled or c.doubt)) / count,
+        # every cell whose class the evidence changed or doubts (most only culled as weak, not empty)
+        "evidence_doubt_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
+        # the classifier unsure of itself (cells the evidence doubts are counted above)
+        "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE and not c.doubt) / count,
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,
         "leaf_saturation": saturation,
@@ -60,7 +68,10 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     if grid_mode != "fitted":
         reasons.append(grid_reason or "the cells are a nominal grid, not found on the tray")
     if figures["disagreement_share"] > DISAGREEMENT_SHARE_MAX:
-        reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells")
+        reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells "
+                       "(a seedling called empty, or a kept cell with no leaf)")
+    if figures["evidence_doubt_share"] > EVIDENCE_DOUBT_SHARE_MAX:
+        reasons.append(f"the measured leaf puts the {method} class in doubt on {figures['evidence_doubt_share']:.0%} of the cells")
     if figures["low_confidence_share"] > LOW_CONFIDENCE_SHARE_MAX:
         reasons.append(f"{figures['low_confidence_share']:.0%} of the cells are classified below {LOW_CONFIDENCE:g} confidence")
     if figures["empty_share"] > EMPTY_SHARE_MAX:
@@ -70,7 +81,7 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     if leafy and saturation < LEAF_SATURATION_MIN:
         reasons.append(f"the leaves are paler (saturation {saturation:.0f}) than any rendered training tray's ({LEAF_SATURATION_MIN:g})")
     if not CELL_PX_RANGE[0] <= cell_px <= CELL_PX_RANGE[1]:
-        reasons.append(f"cells {cell_px:.0f} px across, outside the trained {CELL_PX_RANGE[0]:g}..{CELL_PX_RANGE[1]:g} px")
+        reasons.append(f"cells {cell_px:.0f} px across, outside the {CELL_PX_RANGE[0]:g}..{CELL_PX_RANGE[1]:g} px the CNN holds for")
     figures["leafy_cells"] = len(leafy)
     if not reasons:
         return TrayReview(needed=False, figures=figures)

@@ -391,6 +391,10 @@ class ClassifierConfig:
     evidence_seedling_fraction: float = opt(
         0.002, min=0, max=1, doc="evidence rule: least share of the cell a leaf blob covers to count as a seedling"
     )
+    evidence_faint_exg: float = opt(
+        20.0, min=0, max=255,
+        doc="evidence rule: excess green of a last look at cells the CNN calls empty where no leaf was found (finds weak at most)",
+    )
     evidence_doubt_confidence: float = opt(
         0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
     )

@@ -49,7 +49,8 @@ def test_every_clear_cell_of_the_real_photographs_is_right(shipped):
                 clear += 1
                 if cell.cls != truth["class"]:
                     wrong.append((labels.parent.name, tray.spec.rows, cell.row, cell.col, truth["class"], cell.probabilities))
-    assert clear == 35
+    labelled = [c for labels in REAL.glob("*/labels.json") for t in json.loads(labels.read_text())["trays"] for c in t["cells"]]
+    assert clear == sum(1 for c in labelled if not c.get("borderline")) >= 35
     assert not wrong, wrong
 
 

@@ -101,7 +101,7 @@ def test_the_rule_on_a_whole_tray_and_its_switch():
     assert analysis.review.needed and "disagrees" in analysis.review.reason
     data = analysis.to_dict()
     assert data["cells"][0]["overruled"] and data["review"]["needed"] is True
-    assert data["review"]["kept_by_evidence_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
+    assert data["review"]["disagreement_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
     off = analyse_tray(image, spec, roi="full", method="cnn", cnn=Blind(), config=build(ClassifierConfig, {"evidence_rule": False}))
     assert off.classes() == ["empty"] * 21
 
@@ -118,7 +118,7 @@ def test_review_signals_each_flag_the_tray():
     cells = analyse_tray(synthetic_tray(spec, 2.0, {i: 0.2 for i in range(21) if i % 5}), spec, roi="full").cells
     base = {"method": "threshold", "grid_mode": "fitted", "grid_reason": ""}
     assert not review_tray(cells, cell_px=120, **base).needed
-    assert "outside the trained" in review_tray(cells, cell_px=30, **base).reason
+    assert "px the CNN holds for" in review_tray(cells, cell_px=30, **base).reason
     assert "nominal" in review_tray(cells, cell_px=120, method="threshold", grid_mode="nominal", grid_reason="").reason
     empty = analyse_tray(synthetic_tray(spec, 2.0, {0: 0.2}), spec, roi="full").cells
     assert "unusual" in review_tray(empty, cell_px=120, **base).reason

@@ -1,0 +1,91 @@
+"""The evidence rule and the tray review on rendered trays of leaf colours the CNN never saw (tests/unseen_looks.py).
+
+Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam trays (cells 55-70 px, cotyledons
+to the 4-leaf cross), their seedlings recoloured pale yellow-green and glaucous blue-green. The assertions are the
+acceptance criteria of issue 13, not one model's numbers.
+"""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from unseen_looks import LOOKS, NURSERY_200, render_look, truth_classes
+
+from classifier.cnn.inference import CellClassifier
+from classifier.pipeline import analyse_tray, cnn_classifier
+from core.config import ClassifierConfig
+
+SEED = 9100
+TRAYS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def shipped() -> CellClassifier:
+    return cnn_classifier(None, ClassifierConfig())
+
+
+@pytest.fixture(scope="module")
+def looks():
+    return {(name, index): render_look(index, SEED, look, NURSERY_200) for name, look in LOOKS.items() for index in TRAYS}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(LOOKS))
+def test_at_most_one_percent_of_seedlings_of_an_unseen_colour_are_called_empty(shipped, looks, name):
+    seedlings = called_empty = 0
+    empty_distractors = turned_plant = turned_healthy = 0
+    for index in TRAYS:
+        tray = looks[(name, index)]
+        truth = truth_classes(tray)
+        analysis = analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped)
+        classes = np.array(analysis.classes())
+        seedling = truth != "empty"
+        seedlings += int(seedling.sum())
+        called_empty += int(np.sum(classes[seedling] == "empty"))
+        # empty cells with moss or algae, or a neighbour's leaf reaching in: the threshold method's failures
+        distractor = ~seedling & (np.array([t.moss > 0 for t in tray.truth]) | tray.crossing)
+        empty_distractors += int(distractor.sum())
+        turned_plant += int(np.sum(classes[distractor] != "empty"))
+        turned_healthy += int(np.sum(classes[distractor] == "healthy"))
+    assert seedlings > 400
+    assert called_empty <= 0.01 * seedlings, f"{called_empty} of {seedlings} seedlings called empty"
+    assert empty_distractors >= 10
+    assert turned_plant < empty_distractors and turned_healthy <= 0.2 * empty_distractors
+
+
+@pytest.mark.slow
+def test_without_the_rule_the_cnn_misses_more_of_them(shipped, looks):
+    """The rule is what holds: the same trays with evidence_rule off."""
+    from core.typedconfig import build
+
+    off = build(ClassifierConfig, {"evidence_rule": False})
+    missed = {"on": 0, "off": 0}
+    for (_, _), tray in looks.items():
+        seedling = truth_classes(tray) != "empty"
+        for mode, config in (("on", ClassifierConfig()), ("off", off)):
+            classes = np.array(analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped,
+                                            config=config).classes())
+            missed[mode] += int(np.sum(classes[seedling] == "empty"))
+    assert missed["on"] <= missed["off"]
+
+
+@pytest.mark.slow
+def test_review_flags_a_tray_of_an_unseen_look_and_not_a_standard_one(shipped, looks, cli, tmp_path):
+    standard = render_look(0, SEED, None, NURSERY_200)
+    plain = analyse_tray(standard.image, standard.spec, roi=standard.corners_px, method="cnn", cnn=shipped)
+    assert not plain.review.needed, plain.review.reason
+    for name in LOOKS:
+        tray = looks[(name, 0)]
+        shifted = analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped)
+        assert shifted.review.needed and shifted.review.reason
+    # the same verdict from the command line, in classify --json
+    for label, tray in (("standard", standard), ("blue-green", looks[("blue-green", 0)])):
+        path = tmp_path / f"{label}.png"
+        cv2.imwrite(str(path), tray.image)
+        roi = ",".join(f"{v:.1f}" for v in np.asarray(tray.corners_px).reshape(-1))
+        result = cli("classify", str(path), "--tray", "200", "--roi", roi, "--json")
+        assert result.returncode == 0, result.stderr
+        review = json.loads(result.stdout)["review"]
+        assert review["needed"] is (label != "standard"), review
+        assert {"disagreement_share", "leaf_saturation", "cell_px"} <= set(review)
