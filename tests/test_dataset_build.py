@@ -106,8 +106,9 @@ def test_labels_files_of_the_real_photographs_name_their_trays():
     if not REAL.is_dir():
         pytest.skip("shared/data/real is not beside this checkout")
     trays = [t for labels in sorted(REAL.glob("*/labels.json")) for t in trays_from_labels(labels)]
-    assert len(trays) == 4
-    assert sorted((t.spec.rows, t.spec.cols) for t in trays) == [(1, 5), (1, 5), (3, 5), (3, 5)]
+    # four Arabidopsis photographs of a 1x5 and a 3x5 strip each, and the 18-pot flat
+    assert len(trays) == 9
+    assert sorted((t.spec.rows, t.spec.cols) for t in trays) == [(1, 5)] * 4 + [(3, 5)] * 4 + [(3, 6)]
     assert all(t.image_path.is_file() and len(t.truth) == t.spec.rows * t.spec.cols for t in trays)
 
 
