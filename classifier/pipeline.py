@@ -164,16 +164,7 @@ def analyse_tray(
         verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
     clock.lap("classes")
     finals = _weigh_evidence(method, verdicts, measured, view.image, boxes, spec, config)
-    centres = view.to_source(grid.centres_px).tolist()
-    cells = [
-        CellAnalysis(
-            row=index // spec.cols + 1, col=index % spec.cols + 1, index=index, box_px=boxes[index], image=crops[index],
-            features=measured.features[index], cls=final.cls, confidence=float(final.confidence),
-            probabilities={k: float(v) for k, v in final.probabilities.items()}, centre_px=tuple(centres[index]),
-            doubt=final.doubt, overruled=final.overruled,
-        )
-        for index, final in enumerate(finals)
-    ]
+    cells = _cells(spec, boxes, crops, measured.features, finals, view.to_source(grid.centres_px).tolist())
     clock.lap("evidence")
     review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
                          cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm)
@@ -349,6 +340,18 @@ def _look_for_faint_leaves(method: str, verdicts, measured: _Measured, view_bgr:
         else:  # faint specks of an algal film or grit, no seedling: not leaf after all
             measured.leaf.crop(measured.leaf.mask, box)[:] = before
     return found
+
+
+def _cells(spec: TraySpec, boxes, crops, features, finals: list[Verdict], centres) -> list[CellAnalysis]:
+    return [
+        CellAnalysis(
+            row=index // spec.cols + 1, col=index % spec.cols + 1, index=index, box_px=boxes[index], image=crops[index],
+            features=features[index], cls=final.cls, confidence=float(final.confidence),
+            probabilities={k: float(v) for k, v in final.probabilities.items()}, centre_px=tuple(centres[index]),
+            doubt=final.doubt, overruled=final.overruled,
+        )
+        for index, final in enumerate(finals)
+    ]
 
 
 class _Clock:
