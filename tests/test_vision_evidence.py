@@ -162,3 +162,20 @@ def test_cells_of_the_nominal_grid_match_the_spec_centres():
     centres = np.array([c.centre_px for c in analysis.cells])
     scale = image.shape[1] / spec.outer_x_mm
     assert np.abs(centres - spec.centres_mm() * scale).max() < 0.02 * spec.pitch_x_mm * scale
+
+
+def test_classify_command_says_when_the_grid_is_nominal_and_review_is_needed(cli, tmp_path):
+    import cv2
+
+    spec = parse_tray_spec("21")
+    image = tmp_path / "flat.png"
+    cv2.imwrite(str(image), synthetic_tray(spec, 2.0, {i: 0.2 for i in range(21) if i % 3}))
+    config = tmp_path / "machine.toml"
+    config.write_text('[classifier]\nmethod = "threshold"\nmin_grid_contrast = 100.0\n')
+    result = cli("classify", str(image), "--tray", "21", "--roi", "full", "--config", str(config))
+    assert result.returncode == 0, result.stderr
+    assert "grid: nominal (no 3x7 tray grid in the region" in result.stdout
+    assert "review needed: no 3x7 tray grid" in result.stdout
+    data = json.loads(cli("classify", str(image), "--tray", "21", "--roi", "full", "--config", str(config), "--json").stdout)
+    assert data["grid"]["mode"] == "nominal" and data["review"]["needed"] is True
+    assert all("doubt" in c and "overruled" in c for c in data["cells"])
