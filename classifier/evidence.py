@@ -7,11 +7,11 @@ depend on the training set, and on such trays it still finds the seedling; it fa
 (moss, algae specks and a neighbour's leaves reaching in look like leaf to it). So neither
 overrules the other blindly. Each cell's measurements are read as one of three kinds of evidence:
 
-- `plant`: one compact blob of at least `evidence_seedling_fraction` of the cell (a seedling,
-  not specks: its largest component holds most of the leaf), centred (its centroid within
-  `_OFFSET_MAX` of the cell side from the centre, where a seedling's stem is), mostly inside
-  the cell (not a neighbour's leaf on the border ring), leaf-coloured (mean hue yellow through
-  blue-green) and not moss-like (a dense green film with the leaf as its brightest specks);
+- `plant`: a blob of at least `evidence_seedling_fraction` of the cell, in one piece or a few
+  (the leaves of a cross parted by thin petioles; not scattered specks), centred (its centroid
+  within `_OFFSET_MAX` of the cell side from the centre, where a seedling's stem is), mostly
+  inside the cell (not a neighbour's leaf on the border ring), leaf-coloured (mean hue yellow
+  through blue-green) and not moss-like (a green film with the leaf as its brighter specks);
 - `bare`: next to no leaf (below the weak standard, i.e. nothing a camera resolves as a plant);
 - `unclear`: anything else (a neighbour's leaf, moss or algae, specks, an off-colour stain).
 
@@ -21,13 +21,16 @@ Then, per cell (the `cnn` method):
 |---|---|---|---|---|
 | empty | plant | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
 | empty | unclear, not on the border | weak | at most `evidence_doubt_confidence` | `doubt` and `overruled` say why |
+| empty | bare, but a last look at a lower excess green finds a plant (the pipeline's `evidence_faint_exg`) | weak | as above | as above |
 | healthy | bare | healthy | at most `evidence_doubt_confidence` | `doubt` says why |
 | anything else | | kept | kept | |
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
 leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's
 confidence sits below the host's `cull.confidence_min`, so the operator's rule for unsure cells
-(`cull.unsure_action`) decides it, and the tray's review counts it.
+(`cull.unsure_action`) decides it, and the tray's review counts it. Weak is culled and replanted as
+empty is, so "weak, unsure" never keeps a cell on doubtful evidence, and never culls a seedling as
+empty without saying so.
 """
 
 from __future__ import annotations
