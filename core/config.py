@@ -336,6 +336,10 @@ class PlcConfig:
     overrun_alarm_scans: int = opt(
         100, min=0, max=100000, doc="in real time (factor 1): this many scans in a row over their cycle raise SCAN_OVERRUN (0 off)"
     )
+    motion: str = opt(
+        "blended", choices=("sequential", "blended"),
+        doc="sequential: each move waits for the last (the paper); blended: Z and XY overlap where the clearances allow",
+    )
     hold_tray_after_job: bool = opt(
         False, doc="after a job the tray stays at the work station (AUTO_WAIT_JOB) for the host's re-image and retry job; "
         "an empty job releases it (false: released at once, the paper's open loop)"
@@ -397,6 +401,10 @@ class CullConfig:
     unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
     verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
     path_order: str = opt("row-major", choices=("row-major", "optimized"))
+    supply_order: str = opt(
+        "nearest", choices=("row-major", "nearest"),
+        doc="which supply seedling the PLC takes: the next row-major cell (the paper) or the quickest to fetch and carry",
+    )
 
 
 @dataclass(frozen=True)

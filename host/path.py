@@ -8,14 +8,13 @@ the empty move from one worked cell to the next and the carrying move from the k
 cell to the k-th cell, so those are what the optimizer minimises: a nearest-neighbour start,
 then 2-opt (segment reversal) with the exact change in cost, until no reversal helps.
 
-Move times use the axes' trapezoidal profile (accelerate, cruise, decelerate; triangular when
-short) with X and Y moving together, as the sequencer moves them: an estimate for choosing
+Move times use the axes' trapezoidal profile (core.motion.trapezoid_s, the PLC's own model)
+with X and Y moving together, as the sequencer moves them: an estimate for choosing
 an order; the saving reported in the notes is measured on the emulator, not taken from here.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -23,21 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.config import MachineConfig
+from core.motion import trapezoid_s
 from core.teach import TrayFrame
 from core.tray import TraySpec
 
 ORDERS = ("row-major", "optimized")
 Point = tuple[float, float]
-
-
-def trapezoid_s(distance_mm: float, speed_mm_s: float, accel_mm_s2: float) -> float:
-    """Time of a point-to-point move that starts and ends at rest."""
-    d = abs(distance_mm)
-    if d == 0:
-        return 0.0
-    if d <= speed_mm_s**2 / accel_mm_s2:
-        return 2.0 * math.sqrt(d / accel_mm_s2)
-    return d / speed_mm_s + speed_mm_s / accel_mm_s2
 
 
 @dataclass(frozen=True)

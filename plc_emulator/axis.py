@@ -11,9 +11,10 @@ the zero is good to one scan of slow travel (0.05 mm at 5 mm/s and 10 ms).
 
 from __future__ import annotations
 
+from core.clearance import Underway
 from core.config import AxisConfig
+from core.motion import MotionProfile
 from plc_emulator.drive import BeltModule
-from plc_emulator.profile import MotionProfile
 
 SEARCH_STROKES = 1.5
 
@@ -57,6 +58,17 @@ class Axis:
     def velocity(self, now_s: float) -> float:
         return self._profile.velocity(now_s - self._t0) if self._profile is not None else 0.0
 
+    def underway(self, now_s: float) -> Underway:
+        """The rest of the move in hand, seen from now (for the blend rules)."""
+        if self._profile is None:
+            return Underway(self.mm)
+        return Underway(self.mm, self._profile, now_s - self._t0)
+
+    def plan(self, target_mm: float, speed_mm_s: float) -> MotionProfile:
+        """The profile move_to would run from here (move_to runs exactly this)."""
+        speed = min(speed_mm_s, self.cfg.max_speed_mm_s)
+        return MotionProfile.trapezoid(self.mm, target_mm, speed, self.cfg.accel_mm_s2)
+
     def target_problem(self, target_mm: float) -> str | None:
         """Why a move to target_mm would be refused (None: it would start)."""
         if self.alarm:
@@ -77,8 +89,7 @@ class Axis:
             raise AxisRefused(problem)
         if abs(target_mm - self.mm) < 0.5 / self.steps_per_mm:
             return  # already there: nothing to move
-        speed = min(speed_mm_s, self.cfg.max_speed_mm_s)
-        self._start(MotionProfile.trapezoid(self.mm, target_mm, speed, self.cfg.accel_mm_s2), self.MOVE, now_s)
+        self._start(self.plan(target_mm, speed_mm_s), self.MOVE, now_s)
         self.moves_started += 1
 
     def stop(self, now_s: float) -> None:

@@ -4,12 +4,19 @@ No X or Y move starts while Z is below the travel plane or still moving: the jaw
 drag through the tray. The check sits here, under every caller (sequencer, jog, parking,
 watchdog), so no path around it exists. Every XY move start is reported to `on_xy_move`
 (tests use it to prove the interlock held).
+
+A blended cycle (plc.motion = "blended") hands a move its clearance envelope and the cell it
+leaves or goes to (a `Blend`); the interlock then admits an XY move while Z still rises, or a
+Z move down while XY still runs, exactly when core.clearance's rules prove that the jaw and
+its load stay inside the envelope for the whole of both profiles.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
+from core.clearance import Envelope, Zone, xy_start_problem, z_start_problem
 from core.config import AxesConfig, AxisConfig, JawConfig
 from plc_emulator.axis import Axis, AxisRefused
 from plc_emulator.drive import BeltModule
@@ -21,6 +28,14 @@ Z_TOLERANCE_MM = 0.01
 
 class InterlockRefused(AxisRefused):
     """An XY move while the jaw is below the travel plane."""
+
+
+@dataclass(frozen=True)
+class Blend:
+    """What a blended move must clear, and the cell it leaves (XY) or goes into (Z)."""
+
+    envelope: Envelope
+    zone: Zone | None
 
 
 class Gantry:
@@ -56,11 +71,12 @@ class Gantry:
         return (self.x.drive.true_mm, self.y.drive.true_mm, self.z.drive.true_mm)
 
     # ---- moves -------------------------------------------------------------------------------
-    def move_xy(self, x_mm: float, y_mm: float, speeds_mm_s: tuple[float, float], travel_z_mm: float, now_s: float) -> None:
+    def move_xy(self, x_mm: float, y_mm: float, speeds_mm_s: tuple[float, float], travel_z_mm: float, now_s: float,
+                blend: Blend | None = None) -> None:
         z = self.z
-        if z.busy or z.mm > travel_z_mm + Z_TOLERANCE_MM:
-            raise InterlockRefused(f"XY move refused: Z at {z.mm:.2f} mm is below the travel plane {travel_z_mm:.2f} mm"
-                                   + (" (still moving)" if z.busy else ""))
+        problem = self.xy_start_problem(x_mm, y_mm, speeds_mm_s, travel_z_mm, now_s, blend)
+        if problem:
+            raise InterlockRefused(f"XY move refused: {problem}")
         for axis, target in ((self.x, x_mm), (self.y, y_mm)):
             problem = axis.target_problem(target) or ("still moving" if axis.busy else None)
             if problem:
@@ -70,10 +86,35 @@ class Gantry:
         self.x.move_to(x_mm, speeds_mm_s[0], now_s)
         self.y.move_to(y_mm, speeds_mm_s[1], now_s)
 
-    def move_z(self, z_mm: float, speed_mm_s: float, now_s: float) -> None:
+    def xy_start_problem(self, x_mm: float, y_mm: float, speeds_mm_s: tuple[float, float], travel_z_mm: float,
+                         now_s: float, blend: Blend | None = None) -> str | None:
+        """Why the interlock would refuse this XY move now (None: it would start)."""
+        z = self.z
+        if blend is None or not (z.busy and z.homed):
+            if z.busy or z.mm > travel_z_mm + Z_TOLERANCE_MM:
+                return (f"Z at {z.mm:.2f} mm is below the travel plane {travel_z_mm:.2f} mm"
+                        + (" (still moving)" if z.busy else ""))
+            return None
         if self.xy_busy:
-            raise AxisRefused("Z move refused while X or Y is moving")
+            return "X or Y is still moving"
+        x = self.x.plan(x_mm, speeds_mm_s[0])
+        y = self.y.plan(y_mm, speeds_mm_s[1])
+        return xy_start_problem(blend.envelope, z.underway(now_s), x, y, blend.zone)
+
+    def move_z(self, z_mm: float, speed_mm_s: float, now_s: float, blend: Blend | None = None) -> None:
+        problem = self.z_start_problem(z_mm, speed_mm_s, now_s, blend)
+        if problem:
+            raise AxisRefused(f"Z move refused: {problem}")
         self.z.move_to(z_mm, speed_mm_s, now_s)
+
+    def z_start_problem(self, z_mm: float, speed_mm_s: float, now_s: float, blend: Blend | None = None) -> str | None:
+        """Why the interlock would refuse this Z move now (None: it would start)."""
+        if not self.xy_busy:
+            return None
+        if blend is None or self.z.busy:
+            return "X or Y is moving"
+        return z_start_problem(blend.envelope, self.z.plan(z_mm, speed_mm_s), self.x.underway(now_s),
+                               self.y.underway(now_s), blend.zone)
 
     def jog(self, axis: str, distance_mm: float, speed_mm_s: float, travel_z_mm: float, now_s: float) -> None:
         """A relative move of one axis (manual mode), under the same interlock."""

@@ -32,7 +32,7 @@ from plc_emulator.clock import ScanClock
 from plc_emulator.faults import Faults
 from plc_emulator.gantry import AXIS_NAMES, Gantry
 from plc_emulator.layout import Layout, LayoutError
-from plc_emulator.sequencer import Sequencer, SequencerOptions, SupplyTray
+from plc_emulator.sequencer import Sequencer, SequencerOptions, SupplyTray, discard_release_half_mm
 from plc_emulator.states import check_command
 from plc_emulator.status import PlcInputs, PlcStatus, StepTiming
 
@@ -566,6 +566,12 @@ class PlcRuntime:
             cull_carry=pick.cull_carry,
             cull_retries=pick.cull_retries,
             replant_retries=pick.replant_retries,
+            motion=self.config.plc.motion,
+            supply_order=self.config.cull.supply_order,
+            safe_height_mm=p["safe_height_mm"],
+            plug_clearance_mm=pick.plug_clearance_mm,
+            picking_depth_mm=p["picking_depth_mm"],
+            discard_half_mm=discard_release_half_mm(self.config.discard),
         )
         self.sequencer = Sequencer(staged["job_id"], layout, list(staged["cull_mask"]), self.gantry, self.supply, options,
                                    replant_only=staged["replant_mask"], order=staged["cull_order"] or None)

@@ -18,7 +18,15 @@ current cell and abandons the rest. An alarm suspends the job; after a reset it 
 from the start of the interrupted phase, chosen by what the jaw then holds.
 
 A job may name its own order of the cells (the host's optimized path); the paper's row-major
-order is the default. A cell of the job's replant mask has no plug left (a replant lost on the way left it empty,
+order is the default. The supply seedling is the supply tray's next row-major cell (the paper)
+or, with cull.supply_order = "nearest", the one that makes the fetch and the carry quickest
+for the cell in hand; `supply_cells` says which supply cell each cell got.
+
+plc.motion = "blended" lets a rising Z overlap the XY move after it and a descending Z the
+XY move before it, where core.clearance's rules prove the jaw and its load clear everything
+below (the gantry's interlock checks the same rules); a grip check that fails, a release or
+a supply problem always waits for the machine to stand still, as in the paper's sequential
+cycle ("sequential", which stays step for step what it was). A cell of the job's replant mask has no plug left (a replant lost on the way left it empty,
 and the host retries it): its cycle starts at the supply, with no cull and no discard.
 """
 
@@ -26,42 +34,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from core.clearance import Clearances, Zone
 from core.contract.vocabulary import CellResult
+from core.cycle import CYCLE, RELEASE, STEP_INDEX, Step
+from core.motion import trapezoid_s
 from core.tray import TraySpec
-from plc_emulator.gantry import Gantry
+from plc_emulator.gantry import Blend, Gantry
 from plc_emulator.layout import Layout
 
-
-@dataclass(frozen=True)
-class Step:
-    name: str
-    action: str  # "xy" | "z" | "close" | "open"
-    target: str = ""  # xy: cell | discard | supply;  z: pick | travel | drop
-    speed: str = ""  # travel | working | cull_carry
-    check: str = ""  # grip check once the step has finished: cull | supply | carry
-    phase: str = ""  # cull | discard | fetch | place
+MOTIONS = ("sequential", "blended")
+SUPPLY_ORDERS = ("row-major", "nearest")
 
 
-CYCLE: tuple[Step, ...] = (
-    Step("to_cell", "xy", "cell", "travel", phase="cull"),
-    Step("descend_cull", "z", "pick", "travel", phase="cull"),
-    Step("close_cull", "close", phase="cull"),
-    Step("lift_cull", "z", "travel", "working", check="cull", phase="cull"),
-    Step("to_discard", "xy", "discard", "cull_carry", phase="discard"),
-    Step("lower_discard", "z", "drop", "travel", phase="discard"),
-    Step("open_discard", "open", phase="discard"),
-    Step("raise_discard", "z", "travel", "travel", phase="discard"),
-    Step("to_supply", "xy", "supply", "travel", phase="fetch"),
-    Step("descend_supply", "z", "pick", "travel", phase="fetch"),
-    Step("close_supply", "close", phase="fetch"),
-    Step("lift_supply", "z", "travel", "working", check="supply", phase="fetch"),
-    Step("to_cell_replant", "xy", "cell", "working", check="carry", phase="place"),
-    Step("descend_replant", "z", "pick", "working", phase="place"),
-    Step("open_replant", "open", phase="place"),
-    Step("lift_replant", "z", "travel", "travel", phase="place"),
-)
-RELEASE = Step("release", "open")  # open an empty jaw after a failed grip
-STEP_INDEX = {s.name: i for i, s in enumerate(CYCLE)}
 
 
 @dataclass(frozen=True)
@@ -99,21 +83,54 @@ class SequencerOptions:
     cull_carry: str = "travel"  # speed set of the carry to the discard box
     cull_retries: int = 0
     replant_retries: int = 0
+    motion: str = "sequential"  # plc.motion
+    supply_order: str = "row-major"  # cull.supply_order
+    safe_height_mm: float = 15.0  # the clearances of a blended cycle (core.clearance)
+    plug_clearance_mm: float = 5.0
+    picking_depth_mm: float = 40.0
+    discard_half_mm: tuple[float, float] = (0.0, 0.0)  # where a plug may be let go: the discard box less a margin
+
+    def __post_init__(self) -> None:
+        if self.motion not in MOTIONS:
+            raise ValueError(f"motion {self.motion!r}: use one of {', '.join(MOTIONS)}")
+        if self.supply_order not in SUPPLY_ORDERS:
+            raise ValueError(f"supply order {self.supply_order!r}: use one of {', '.join(SUPPLY_ORDERS)}")
+
+
+DISCARD_MARGIN_MM = 10.0  # a plug let go while the head still moves lands this far inside the box's walls at least
+
+
+def discard_release_half_mm(discard) -> tuple[float, float]:
+    """Half-sizes of the area over the discard box where a blended cycle may open the jaw."""
+    return (max(0.0, discard.size_x_mm / 2 - DISCARD_MARGIN_MM), max(0.0, discard.size_y_mm / 2 - DISCARD_MARGIN_MM))
 
 
 class SupplyTray:
-    """The PLC's count of the supply tray: which cell is next, how many are left, of what size."""
+    """The PLC's count of the supply tray: which cells it has taken, how many are left, of what size."""
 
     def __init__(self, spec: TraySpec) -> None:
         self.replace(spec)
 
     def replace(self, spec: TraySpec) -> None:
         self.spec = spec
-        self.next_index = 0
+        self.taken: set[int] = set()
 
     @property
     def remaining(self) -> int:
-        return self.spec.cell_count - self.next_index
+        return self.spec.cell_count - len(self.taken)
+
+    @property
+    def next_index(self) -> int:
+        """The first cell not taken (the paper's row-major supply)."""
+        return next((i for i in range(self.spec.cell_count) if i not in self.taken), self.spec.cell_count)
+
+    @next_index.setter
+    def next_index(self, index: int) -> None:
+        """Count the cells before `index` as taken (an operator's count of a part-used tray)."""
+        self.taken = set(range(min(index, self.spec.cell_count)))
+
+    def untaken(self) -> list[int]:
+        return [i for i in range(self.spec.cell_count) if i not in self.taken]
 
     def fits(self, spec: TraySpec) -> bool:
         return (self.spec.rows, self.spec.cols) == (spec.rows, spec.cols)
@@ -137,6 +154,7 @@ class Sequencer:
         self.results = [CellResult.NOT_IN_JOB] * self.spec.cell_count
         for index in self.cells:
             self.results[index] = CellResult.PENDING
+        self.supply_cells: dict[int, int] = {}  # work cell -> supply cell of the seedling it was last given
         self.counts = {"culled_ok": 0, "cull_failed": 0, "replanted_ok": 0, "replant_failed": 0, "supply_empty_cells": 0}
         self.timings: list[tuple[int, str, float, float]] = []  # (cell index, step, start s, duration s)
         self.cycle_s: dict[int, float] = {}
@@ -153,6 +171,12 @@ class Sequencer:
         self._after_release: int | None = None
         self._retries = {"cull_retries": 0, "replant_retries": 0}
         self._suspended_phase: str | None = None
+        self._supply_cell: int | None = None  # the supply cell chosen for the fetch in hand
+        self._zone_now: Zone | None = None  # the cell the head is over (blending: where it may be low)
+        self.discard_box = Zone(*layout.discard_xy_mm, options.discard_half_mm[0], options.discard_half_mm[1], layout.drop_z_mm)
+        depth = options.picking_depth_mm
+        self.clearances = Clearances(min(layout.work_pick_z_mm, layout.supply_pick_z_mm) - depth,
+                                     options.safe_height_mm, options.plug_clearance_mm, max(0.0, self.spec.depth_mm - depth))
 
     # ---- progress --------------------------------------------------------------------------
     @property
@@ -190,9 +214,9 @@ class Sequencer:
         if self.waiting_for is not None or self._suspended_phase is not None:
             return None
         for _ in range(len(CYCLE) + 2):  # steps that finish at once (a move to where the axis is) chain in one scan
-            if self.gantry.busy:
+            if self.gantry.busy and not (self._step is not None and self._may_blend(now_s, gripping)):
                 # our own step still moving, or the head still parking from before this job: never
-                # issue a move over a moving gantry (the interlock would refuse it)
+                # issue a move over a moving gantry (the interlock would refuse it) unless the blend rules allow it
                 return None
             if self._step is not None:
                 self._finish_step(now_s, gripping)
@@ -201,7 +225,7 @@ class Sequencer:
             event = self._issue_next(now_s, supply_present)
             if event is not None:
                 return event
-            if self.gantry.busy:
+            if self.gantry.busy and not self._may_blend(now_s, gripping):
                 return None
         return None
 
@@ -217,7 +241,8 @@ class Sequencer:
             self._after_release = None
             return
         if step.name == "lift_supply":
-            self.supply.next_index += 1
+            self.supply.taken.add(self._supply_cell)
+            self.supply_cells[cell] = self._supply_cell
         if step.check and not gripping:
             self._grip_missing(CHECKS[step.check])
             return
@@ -271,6 +296,7 @@ class Sequencer:
             if problem:
                 self.waiting_for = problem
                 return problem
+            self._supply_cell = self._choose_supply()
         return self._issue(step, now_s)
 
     def _supply_problem(self, supply_present: bool) -> str | None:
@@ -296,25 +322,122 @@ class Sequencer:
         elif step.action == "xy":
             speeds = self._speeds(step.speed)
             x, y = self._xy(step.target)
-            g.move_xy(x, y, (speeds[0], speeds[1]), layout.travel_z_mm, now_s)
+            source, self._zone_now = self._zone_now, self._zone_of(step.target)
+            try:
+                g.move_xy(x, y, (speeds[0], speeds[1]), layout.travel_z_mm, now_s, self._blend(source))
+            except Exception:
+                self._zone_now = source
+                raise
         else:
-            z = {"travel": layout.travel_z_mm, "drop": layout.drop_z_mm}.get(step.target)
-            if z is None:
-                z = layout.supply_pick_z_mm if step.phase == "fetch" else layout.work_pick_z_mm
-            g.move_z(z, self._speeds(step.speed)[2], now_s)
+            g.move_z(self._z(step), self._speeds(step.speed)[2], now_s, self._blend(self._zone_now))
+
+    def _z(self, step: Step) -> float:
+        layout = self.layout
+        z = {"travel": layout.travel_z_mm, "drop": layout.drop_z_mm}.get(step.target)
+        if z is None:
+            z = layout.supply_pick_z_mm if step.phase == "fetch" else layout.work_pick_z_mm
+        return z
+
+    # ---- blending ------------------------------------------------------------------------------
+    def _may_blend(self, now_s: float, gripping: bool) -> bool:
+        """Whether the step in hand may end now, before the gantry stands still: the next step is a
+        move the blend rules admit over the one still running. Never on a failed grip check."""
+        step = self._step
+        if self.options.motion != "blended" or step is None or step is RELEASE or (step.check and not gripping):
+            return False
+        nxt = self._peek()
+        if nxt is None:
+            return False
+        g = self.gantry
+        if step.action == "z" and nxt.action == "xy":
+            speeds = self._speeds(nxt.speed)
+            x, y = self._xy(nxt.target, peek=True)
+            return g.xy_start_problem(x, y, (speeds[0], speeds[1]), self.layout.travel_z_mm, now_s,
+                                      self._blend(self._zone_now)) is None
+        if step.action == "xy" and nxt.action == "z":
+            return g.z_start_problem(self._z(nxt), self._speeds(nxt.speed)[2], now_s, self._blend(self._zone_now)) is None
+        if step.name == "lower_discard" and nxt.action == "open":
+            return not g.z.busy and self._over_discard_for_good(now_s)
+        return False
+
+    def _over_discard_for_good(self, now_s: float) -> bool:
+        """The head is over the discard box and stays over it until X and Y stop: the plug may be let go."""
+        d = self.discard_box
+        g = self.gantry
+        for axis, centre, half in ((g.x.underway(now_s), d.x_mm, d.half_x_mm), (g.y.underway(now_s), d.y_mm, d.half_y_mm)):
+            if abs(axis.position(0.0) - centre) > half or abs(axis.end_mm - centre) > half:
+                return False
+        return True
+
+    def _peek(self) -> Step | None:
+        """The step that follows the one in hand if it ends well (None: a new cell's start, or the end)."""
+        i = STEP_INDEX[self._step.name] + 1
+        if i < len(CYCLE):
+            return CYCLE[i]
+        k = self._k + 1
+        if k >= len(self.cells) or self.stop_requested or self.pause_requested or self.cells[k] in self.replant_only:
+            return None
+        return CYCLE[0]
+
+    def _blend(self, zone: Zone | None) -> Blend | None:
+        if self.options.motion != "blended":
+            return None
+        return Blend(self.clearances.envelope(self.gantry.jaw.closed, (zone,) if zone else ()), zone)
+
+    def _zone_of(self, target: str) -> Zone | None:
+        layout = self.layout
+        if target == "supply" and self._supply_cell is not None:
+            spec, frame, index, top = self.supply.spec, layout.supply, self._supply_cell, layout.supply_pick_z_mm
+        elif target == "cell" and 0 <= self._k < len(self.cells):
+            spec, frame, index, top = self.spec, layout.work, self.cells[self._k], layout.work_pick_z_mm
+        else:
+            return None
+        cell = spec.cell_at(index)
+        x, y = frame.machine_xy(cell.row, cell.col)
+        half = min(spec.cell_top_x_mm, spec.cell_top_y_mm) / 2
+        return Zone(x, y, half, half, top - self.options.picking_depth_mm)
+
+    # ---- the supply seedling -------------------------------------------------------------------
+    def _choose_supply(self) -> int:
+        """Row-major: the first cell not taken. Nearest: the one that makes the empty leg to it and the carry
+        from it to the cell in hand quickest (core.motion's move times; ties to the lower index)."""
+        cells = self.supply.untaken()
+        if self.options.supply_order == "row-major" or len(cells) == 1:
+            return cells[0]
+        g = self.gantry
+        here = (g.x.mm, g.y.mm)  # the discard box, or wherever a replant-only cycle starts
+        target = self._xy("cell")
+        travel = self._speeds("travel")
+        carry = self._speeds("working")
+        ax, ay = g.x.cfg.accel_mm_s2, g.y.cfg.accel_mm_s2
+
+        def leg_s(a, b, speeds) -> float:
+            return max(trapezoid_s(b[0] - a[0], min(speeds[0], g.x.cfg.max_speed_mm_s), ax),
+                       trapezoid_s(b[1] - a[1], min(speeds[1], g.y.cfg.max_speed_mm_s), ay))
+
+        def cost(index: int) -> tuple[float, int]:
+            xy = self._supply_xy(index)
+            return (leg_s(here, xy, travel) + leg_s(xy, target, carry), index)
+
+        return min(cells, key=cost)
+
+    def _supply_xy(self, index: int) -> tuple[float, float]:
+        cell = self.supply.spec.cell_at(index)
+        return self.layout.supply.machine_xy(cell.row, cell.col)
 
     def _speeds(self, which: str) -> tuple[float, float, float]:
         if which == "cull_carry":
             which = self.options.cull_carry
         return self.options.working_speeds_mm_s if which == "working" else self.options.travel_speeds_mm_s
 
-    def _xy(self, target: str) -> tuple[float, float]:
+    def _xy(self, target: str, *, peek: bool = False) -> tuple[float, float]:
+        """Where an XY step goes; peek: the step after the one in hand (a new cell's start is the next cell)."""
         if target == "discard":
             return self.layout.discard_xy_mm
         if target == "supply":
-            cell = self.supply.spec.cell_at(self.supply.next_index)
-            return self.layout.supply.machine_xy(cell.row, cell.col)
-        cell = self.spec.cell_at(self.cells[self._k])
+            return self._supply_xy(self._supply_cell if self._supply_cell is not None else self.supply.next_index)
+        k = self._k + 1 if peek and STEP_INDEX[self._step.name] + 1 >= len(CYCLE) else self._k
+        cell = self.spec.cell_at(self.cells[k])
         return self.layout.work.machine_xy(cell.row, cell.col)
 
     # ---- alarms ------------------------------------------------------------------------------
@@ -334,6 +457,7 @@ class Sequencer:
         self._suspended_phase = None
         if not phase or self._k < 0 or self._k >= len(self.cells):
             return
+        self._zone_now = None  # after an alarm the head may be anywhere: no blending until it has moved
         holds = jaw_closed and gripping
         if phase == "place" and jaw_closed and not gripping:  # the seedling was lost on the way
             self._grip_missing(CHECKS["carry"])

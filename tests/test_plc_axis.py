@@ -5,10 +5,10 @@ import math
 import pytest
 
 from core.config import load_config
+from core.motion import MotionProfile
 from plc_emulator.axis import SEARCH_STROKES, Axis, AxisRefused
 from plc_emulator.drive import BeltModule
 from plc_emulator.gantry import Gantry, InterlockRefused
-from plc_emulator.profile import MotionProfile
 
 SCAN_S = 0.01
 

@@ -1,15 +1,29 @@
-"""Motion profiles: constant-acceleration segments, closed-form in time.
+"""The one move-time model: constant-acceleration segments, closed-form in time.
 
 A move from rest to rest is trapezoidal (accelerate, cruise, decelerate) or, when too short
 to reach the cruise speed, triangular. A stop decelerates from whatever speed the axis has.
 Because every segment is closed-form, the position at any instant is exact however coarse
 the scan, which keeps emulated moves identical at every speed factor.
+
+The PLC's axes run these profiles; the host's path planner and the operating-point model
+time their legs with `trapezoid_s`, the same formula as a profile's duration, so a plan and
+the machine can never disagree on how long a move takes.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+
+def trapezoid_s(distance_mm: float, speed_mm_s: float, accel_mm_s2: float) -> float:
+    """Time of a point-to-point move that starts and ends at rest (MotionProfile.trapezoid's duration)."""
+    d = abs(distance_mm)
+    if d == 0:
+        return 0.0
+    if d <= speed_mm_s**2 / accel_mm_s2:
+        return 2.0 * math.sqrt(d / accel_mm_s2)
+    return d / speed_mm_s + speed_mm_s / accel_mm_s2
 
 
 @dataclass(frozen=True)
@@ -89,8 +103,35 @@ class MotionProfile:
         dt = t_s - s.t0_s
         return s.x0_mm + s.v0_mm_s * dt + 0.5 * s.a_mm_s2 * dt * dt
 
+    def time_at(self, position_mm: float) -> float:
+        """First time the profile reaches position_mm: 0 if it starts there or beyond (in its
+        direction of travel), inf if it never gets there. Exact for the monotone moves the
+        sequencer issues (a trapezoid or a stop)."""
+        sign = 1.0 if self.end_mm >= self.start_mm else -1.0
+        if sign * (position_mm - self.start_mm) <= 0:
+            return 0.0
+        if sign * (position_mm - self.end_mm) > 1e-9:
+            return math.inf
+        for k, s in enumerate(self.segments):
+            t1 = self.segments[k + 1].t0_s if k + 1 < len(self.segments) else self.duration_s
+            dt = t1 - s.t0_s
+            x1 = s.x0_mm + s.v0_mm_s * dt + 0.5 * s.a_mm_s2 * dt * dt
+            if sign * (position_mm - x1) <= 1e-9:
+                return s.t0_s + _time_to_cover(position_mm - s.x0_mm, s.v0_mm_s, s.a_mm_s2, dt)
+        return self.duration_s
+
     def velocity(self, t_s: float) -> float:
         if t_s >= self.duration_s or t_s < 0 or not self.segments:
             return 0.0
         s = self._segment(t_s)
         return s.v0_mm_s + s.a_mm_s2 * (t_s - s.t0_s)
+
+
+def _time_to_cover(d_mm: float, v0_mm_s: float, a_mm_s2: float, limit_s: float) -> float:
+    """Least t in 0 .. limit_s with v0 t + a t^2 / 2 = d (the segment does reach d)."""
+    if abs(a_mm_s2) < 1e-12:
+        return min(limit_s, d_mm / v0_mm_s) if v0_mm_s else limit_s
+    disc = v0_mm_s * v0_mm_s + 2.0 * a_mm_s2 * d_mm
+    root = math.sqrt(max(0.0, disc))
+    candidates = [t for t in ((-v0_mm_s + root) / a_mm_s2, (-v0_mm_s - root) / a_mm_s2) if -1e-12 <= t <= limit_s + 1e-9]
+    return max(0.0, min(candidates)) if candidates else limit_s

@@ -1,0 +1,206 @@
+"""How long the PLC's cycle takes, without running it: the step table (core.cycle) timed with the
+axes' profiles (core.motion) and, for a blended cycle, the clearance rules solved for time
+(core.clearance), every step starting on a scan as the sequencer starts them.
+
+It times the cycle in which every grip holds: what a job costs when it goes well. The
+operating-point search (core.operating_point) and the host's path order use it; the emulator
+measures the real thing (bench/bench_speed.py compares the two).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from core.clearance import Clearances, Zone, enter_s, xy_start_after_s, z_start_after_s
+from core.config import MachineConfig
+from core.cycle import CYCLE, Step
+from core.motion import MotionProfile
+from core.tray import TraySpec
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Working:
+    """The working parameters a cycle runs at (the PLC's x/y/z_speed_mm_s and picking depth)."""
+
+    x_speed_mm_s: float
+    z_speed_mm_s: float
+    depth_mm: float
+    y_speed_mm_s: float | None = None  # None: as X
+
+    @classmethod
+    def from_config(cls, config: MachineConfig) -> Working:
+        a = config.axes
+        return cls(a.x.working_speed_mm_s, a.z.working_speed_mm_s, config.pick.picking_depth_mm, a.y.working_speed_mm_s)
+
+
+class CycleModel:
+    """One tray size on one machine: where everything is, and the time of each cycle."""
+
+    def __init__(self, config: MachineConfig, spec: TraySpec, working: Working, *, motion: str | None = None,
+                 supply_order: str | None = None) -> None:
+        self.config, self.spec, self.working = config, spec, working
+        self.motion = motion or config.plc.motion
+        self.supply_order = supply_order or config.cull.supply_order
+        self.scan_s = config.plc.scan_s
+        self.work = config.work_station.frame(spec, config.tray)
+        self.supply = config.supply.frame(spec, config.tray)
+        self.discard: Point = (config.discard.x_mm, config.discard.y_mm)
+        pick = config.pick
+        work_top, supply_top = config.work_station.z_top_mm, config.supply.z_top_mm
+        self.tops = {"cell": work_top, "supply": supply_top}
+        self.clearances = Clearances(min(work_top, supply_top), pick.safe_height_mm, pick.plug_clearance_mm,
+                                     max(0.0, spec.depth_mm - working.depth_mm))
+        self.travel_z = self.clearances.envelope(True).floor_z_mm  # the layout's travel plane
+        self.drop_z = max(self.travel_z, config.discard.z_open_mm)
+        axes = config.axes
+        self.axes = {"x": axes.x, "y": axes.y, "z": axes.z}
+        y_speed = working.y_speed_mm_s if working.y_speed_mm_s is not None else working.x_speed_mm_s
+        self.speeds = {
+            "travel": (axes.x.travel_speed_mm_s, axes.y.travel_speed_mm_s, axes.z.travel_speed_mm_s),
+            "working": (working.x_speed_mm_s, y_speed, working.z_speed_mm_s),
+        }
+        self.speeds["cull_carry"] = self.speeds[pick.cull_carry]
+        self.half = min(spec.cell_top_x_mm, spec.cell_top_y_mm) / 2
+        margin = 10.0  # plc_emulator.sequencer.DISCARD_MARGIN_MM
+        self.discard_half = (max(0.0, config.discard.size_x_mm / 2 - margin), max(0.0, config.discard.size_y_mm / 2 - margin))
+
+    # ---- geometry ------------------------------------------------------------------------------
+    def cell_xy(self, index: int) -> Point:
+        cell = self.spec.cell_at(index)
+        return self.work.machine_xy(cell.row, cell.col)
+
+    def supply_xy(self, index: int) -> Point:
+        cell = self.spec.cell_at(index)
+        return self.supply.machine_xy(cell.row, cell.col)
+
+    def _profile(self, axis: str, start: float, end: float, speed: float) -> MotionProfile:
+        cfg = self.axes[axis]
+        return MotionProfile.trapezoid(start, end, min(speed, cfg.max_speed_mm_s), cfg.accel_mm_s2)
+
+    def _ceil(self, t_s: float) -> float:
+        return math.ceil(t_s / self.scan_s - 1e-9) * self.scan_s
+
+    # ---- the supply choice (the PLC's rule) ----------------------------------------------------
+    def choose_supply(self, taken: set[int], cell_xy: Point, here: Point) -> int:
+        free = [i for i in range(self.spec.cell_count) if i not in taken]
+        if self.supply_order == "row-major" or len(free) == 1:
+            return free[0]
+
+        def leg(a: Point, b: Point, which: str) -> float:
+            sx, sy, _ = self.speeds[which]
+            return max(self._profile("x", a[0], b[0], sx).duration_s, self._profile("y", a[1], b[1], sy).duration_s)
+
+        return min(free, key=lambda i: (leg(here, self.supply_xy(i), "travel") + leg(self.supply_xy(i), cell_xy, "working"), i))
+
+    # ---- a job ---------------------------------------------------------------------------------
+    def job_s(self, cells: Sequence[int], *, start: tuple[float, float, float] | None = None,
+              taken: set[int] | None = None) -> list[float]:
+        """Each cell's cycle in seconds, cells worked in this order, every grip holding."""
+        taken = set(taken or ())
+        here = start or (*self.cell_xy(cells[0]), self.travel_z) if cells else (0.0, 0.0, 0.0)
+        state = _Timeline(self, here)
+        starts = []
+        for index in cells:
+            cell_xy = self.cell_xy(index)
+            if len(taken) >= self.spec.cell_count:
+                taken = set()  # a fresh supply tray
+            supply = None
+            for step in CYCLE:
+                if step.name == "to_supply":
+                    supply = self.choose_supply(taken, cell_xy, state.xy)
+                    taken.add(supply)
+                if step.target == "supply":
+                    x, y = self.supply_xy(supply)
+                    target, zone = (x, y), Zone(x, y, self.half, self.half, self.tops["supply"])
+                elif step.target == "cell":
+                    target, zone = cell_xy, Zone(*cell_xy, self.half, self.half, self.tops["cell"])
+                else:
+                    target, zone = self.discard, None
+                state.run(step, target, zone)
+                if step is CYCLE[0]:
+                    starts.append(state.step_start)
+        starts.append(state.end_s())
+        return [b - a for a, b in zip(starts, starts[1:], strict=False)]
+
+    def z_of(self, step: Step) -> float:
+        if step.target == "travel":
+            return self.travel_z
+        if step.target == "drop":
+            return self.drop_z
+        top = self.tops["supply"] if step.phase == "fetch" else self.tops["cell"]
+        return top + self.working.depth_mm
+
+
+class _Timeline:
+    """The sequencer's timing: each step starts on a scan once the last has ended, or earlier where a blend
+    rule allows; X/Y, Z and the jaw each run one thing at a time."""
+
+    def __init__(self, model: CycleModel, here: tuple[float, float, float]) -> None:
+        self.m = model
+        self.xy: Point = (here[0], here[1])
+        self.z = here[2]
+        self.step_start = 0.0  # when the step in hand started (the next one starts at or after it)
+        self.xy_free = self.z_free = self.jaw_free = 0.0
+        self.last: tuple[str, float, object] | None = None  # (action, start, profiles) of the last motion step
+        self.jaw_closed = False
+        self.zone_now: Zone | None = None
+        self.last_xy: tuple[str, float, tuple[MotionProfile, MotionProfile]] | None = None
+
+    def run(self, step: Step, target: Point, target_zone: Zone | None) -> None:
+        """Time one step; target and target_zone: where an XY step goes and that cell's zone."""
+        m = self.m
+        blended = m.motion == "blended"
+        idle = max(self.xy_free, self.z_free, self.jaw_free, self.step_start)
+        if step.action in ("close", "open"):
+            start = idle
+            if blended and step.action == "open" and step.phase == "discard" and self.last_xy is not None:
+                start = max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last_xy[1] + self._in_box_s()))
+            duration = m.config.jaw.close_time_s if step.action == "close" else m.config.jaw.open_time_s
+            if (step.action == "close") != self.jaw_closed:
+                self.jaw_free = m._ceil(start + duration)
+            self.jaw_closed = step.action == "close"
+            self.step_start = start
+            return
+        speeds = m.speeds[step.speed]
+        zone = self.zone_now
+        envelope = m.clearances.envelope(self.jaw_closed, (zone,) if zone else ())
+        start = idle
+        if step.action == "xy":
+            px = m._profile("x", self.xy[0], target[0], speeds[0])
+            py = m._profile("y", self.xy[1], target[1], speeds[1])
+            last = self.last
+            if blended and last and last[0] == "z" and zone is not None and last[2].end_mm < last[2].start_mm:
+                after = xy_start_after_s(envelope, last[2], px, py, zone)
+                start = max(self.xy_free, self.jaw_free, self.step_start, m._ceil(last[1] + after))
+            self.xy_free = m._ceil(start + max(px.duration_s, py.duration_s))
+            self.xy, self.zone_now = target, target_zone
+            self.last = self.last_xy = ("xy", start, (px, py))
+        else:
+            end = m.z_of(step)
+            pz = m._profile("z", self.z, end, speeds[2])
+            if blended and self.last and self.last[0] == "xy":
+                after = 0.0 if pz.end_mm <= envelope.floor_z_mm else None
+                if zone is not None:
+                    after = z_start_after_s(envelope, pz, *self.last[2], zone)
+                if after is not None:
+                    start = max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last[1] + after))
+            self.z_free = m._ceil(start + pz.duration_s)
+            self.z = end
+            self.last = ("z", start, pz)
+        self.step_start = start
+
+    def _in_box_s(self) -> float:
+        """When the last XY move is over the discard box's release area for good."""
+        _, _, (px, py) = self.last_xy
+        hx, hy = self.m.discard_half
+        x, y = self.m.discard
+        if abs(px.end_mm - x) > hx or abs(py.end_mm - y) > hy:
+            return max(px.duration_s, py.duration_s)
+        return max(enter_s(px, x, hx), enter_s(py, y, hy))
+
+    def end_s(self) -> float:
+        return max(self.xy_free, self.z_free, self.jaw_free, self.step_start)
