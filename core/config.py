@@ -92,16 +92,19 @@ class AxisConfig:
 
 @dataclass(frozen=True)
 class AxesConfig:
-    """The X, Y and Z belt modules: one axis class configured three times."""
+    """The X, Y and Z belt modules: one axis class configured three times.
+
+    Working speeds: `cullreplant plan-speeds --tray 50` (the most good replacements per hour with first-pass Q
+    within 2 points of the paper's optimum, 230 / 230 / 130 mm/s, which examples/paper-2023.toml keeps)."""
 
     x: AxisConfig = section(
-        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=230.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=260.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
     y: AxisConfig = section(
-        AxisConfig, stroke_mm=500.0, working_speed_mm_s=230.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+        AxisConfig, stroke_mm=500.0, working_speed_mm_s=260.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
     z: AxisConfig = section(
-        AxisConfig, stroke_mm=450.0, working_speed_mm_s=130.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
+        AxisConfig, stroke_mm=450.0, working_speed_mm_s=180.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
         home_speed_mm_s=50.0,
     )
     park_x_mm: float = opt(655.0, min=0, max=5000, unit="mm", doc="X the head waits at while the belt runs (off the belt)")
@@ -125,7 +128,7 @@ class JawConfig:
 class PickConfig:
     """How deep the jaw goes into a cell and how high it travels between stations."""
 
-    picking_depth_mm: float = opt(40.0, min=5, max=100, unit="mm", doc="insertion below the cell top (paper optimum 40)")
+    picking_depth_mm: float = opt(41.0, min=5, max=100, unit="mm", doc="insertion below the cell top (plan-speeds' best for 50 holes; paper optimum 40)")
     safe_height_mm: float = opt(15.0, min=0, max=300, unit="mm", doc="jaw tip clearance above the tray tops for XY travel")
     substrate_moisture_pct: float = opt(61.0, min=0, max=100, unit="%", doc="substrate water content for the pick model")
     plug_clearance_mm: float = opt(
@@ -400,7 +403,7 @@ class CullConfig:
     confidence_min: float = opt(0.6, min=0, max=1, doc="below this the classification is unsure and flagged for review")
     unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
     verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
-    path_order: str = opt("row-major", choices=("row-major", "optimized"))
+    path_order: str = opt("row-major", choices=("row-major", "optimized"), doc="row-major: the paper's order; optimized: the quickest tour")
     supply_order: str = opt(
         "nearest", choices=("row-major", "nearest"),
         doc="which supply seedling the PLC takes: the next row-major cell (the paper) or the quickest to fetch and carry",

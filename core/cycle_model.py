@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from core.clearance import Clearances, Zone, enter_s, xy_start_after_s, z_start_after_s
 from core.config import MachineConfig
 from core.cycle import CYCLE, Step
-from core.motion import MotionProfile
+from core.motion import MotionProfile, trapezoid_s
 from core.tray import TraySpec
 
 Point = tuple[float, float]
@@ -64,6 +64,7 @@ class CycleModel:
             "working": (working.x_speed_mm_s, y_speed, working.z_speed_mm_s),
         }
         self.speeds["cull_carry"] = self.speeds[pick.cull_carry]
+        self._supply_xy: list[Point] | None = None
         self.half = min(spec.cell_top_x_mm, spec.cell_top_y_mm) / 2
         margin = 10.0  # plc_emulator.sequencer.DISCARD_MARGIN_MM
         self.discard_half = (max(0.0, config.discard.size_x_mm / 2 - margin), max(0.0, config.discard.size_y_mm / 2 - margin))
@@ -74,8 +75,9 @@ class CycleModel:
         return self.work.machine_xy(cell.row, cell.col)
 
     def supply_xy(self, index: int) -> Point:
-        cell = self.spec.cell_at(index)
-        return self.supply.machine_xy(cell.row, cell.col)
+        if self._supply_xy is None:
+            self._supply_xy = [self.supply.machine_xy(c.row, c.col) for c in self.spec.cells()]
+        return self._supply_xy[index]
 
     def _profile(self, axis: str, start: float, end: float, speed: float) -> MotionProfile:
         cfg = self.axes[axis]
@@ -90,9 +92,12 @@ class CycleModel:
         if self.supply_order == "row-major" or len(free) == 1:
             return free[0]
 
+        ax, ay = self.axes["x"], self.axes["y"]
+
         def leg(a: Point, b: Point, which: str) -> float:
             sx, sy, _ = self.speeds[which]
-            return max(self._profile("x", a[0], b[0], sx).duration_s, self._profile("y", a[1], b[1], sy).duration_s)
+            return max(trapezoid_s(b[0] - a[0], min(sx, ax.max_speed_mm_s), ax.accel_mm_s2),
+                       trapezoid_s(b[1] - a[1], min(sy, ay.max_speed_mm_s), ay.accel_mm_s2))
 
         return min(free, key=lambda i: (leg(here, self.supply_xy(i), "travel") + leg(self.supply_xy(i), cell_xy, "working"), i))
 

@@ -35,6 +35,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("eval", "evaluate a classifier checkpoint on a data set", "cullreplant.commands.eval", 4),
     Command("tray", "print a tray's cells with their centres (tray mm, machine mm when taught)", "cullreplant.commands.tray", 2),
     Command("pick-model", "predicted pick success from the paper's response surface", "cullreplant.commands.pick_model", 5),
+    Command("plan-speeds", "the speeds and picking depth with the most good replacements per hour", "cullreplant.commands.plan_speeds", 15),
     Command("protocol", "print the bus contract (point map) as JSON, Markdown or EDS", "cullreplant.commands.protocol", 6),
     Command("conveyor", "print the conveyor's rule tables (--rules)", "cullreplant.commands.conveyor", 7),
     Command("passwd", "set the dashboard's operator or viewer password (stored hashed)", "cullreplant.commands.passwd", 9),

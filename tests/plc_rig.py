@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from core.config import MachineConfig, load_config
 from core.contract.vocabulary import Command, State
@@ -369,3 +370,14 @@ class WorldHost:
                 rt.stage_job(job_id=self.jobs, cull_mask=frozenset())
                 self.send(Command.START_JOB)
                 rt.run_until(lambda r: r.state != State.AUTO_WAIT_JOB, 60)
+
+
+PAPER_TOML = Path(__file__).resolve().parent.parent / "examples" / "paper-2023.toml"
+
+
+def paper_config(**sections) -> MachineConfig:
+    """The paper's machine (examples/paper-2023.toml: sequential, row-major, its optimum speeds) at factor 0."""
+    overrides = {"plc": {"speed_factor": 0.0}}
+    for key, value in sections.items():
+        overrides.setdefault(key, {}).update(value)
+    return load_config(PAPER_TOML, overrides=overrides)

@@ -1,6 +1,7 @@
 """The machine configuration: defaults from the paper, refusals a user can act on."""
 
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -17,9 +18,13 @@ def write(tmp_path, text: str):
 def test_defaults_are_the_papers_machine():
     cfg = load_config()
     assert (cfg.axes.x.stroke_mm, cfg.axes.y.stroke_mm, cfg.axes.z.stroke_mm) == (1700, 500, 450)
-    assert cfg.axes.x.working_speed_mm_s == 230 and cfg.axes.z.working_speed_mm_s == 130
+    # working speeds and depth: plan-speeds' best for the 50-hole tray; the paper's optimum is examples/paper-2023.toml
+    assert (cfg.axes.x.working_speed_mm_s, cfg.axes.z.working_speed_mm_s, cfg.pick.picking_depth_mm) == (260, 180, 41)
+    paper = load_config(Path(__file__).resolve().parent.parent / "examples" / "paper-2023.toml")
+    assert (paper.axes.x.working_speed_mm_s, paper.axes.y.working_speed_mm_s, paper.axes.z.working_speed_mm_s) == (230, 230, 130)
+    assert (paper.pick.picking_depth_mm, paper.plc.motion, paper.cull.supply_order) == (40, "sequential", "row-major")
     assert cfg.axes.x.max_speed_mm_s == 3000 and cfg.axes.x.step_angle_deg == 1.8
-    assert cfg.pick.picking_depth_mm == 40 and cfg.pick.substrate_moisture_pct == 61
+    assert cfg.pick.substrate_moisture_pct == 61
     assert cfg.cull.classes == ("empty", "weak")
     assert cfg.bus.word_order == "big" and cfg.bus.unit_id == 1
     assert cfg.web.bind == "127.0.0.1"
@@ -30,7 +35,7 @@ def test_defaults_are_the_papers_machine():
 def test_file_overrides_only_what_it_names(tmp_path):
     cfg = load_config(write(tmp_path, "[axes.x]\nworking_speed_mm_s = 300\n[cull]\nclasses = ['empty']\n"))
     assert cfg.axes.x.working_speed_mm_s == 300.0
-    assert cfg.axes.x.stroke_mm == 1700 and cfg.axes.y.working_speed_mm_s == 230
+    assert cfg.axes.x.stroke_mm == 1700 and cfg.axes.y.working_speed_mm_s == load_config().axes.y.working_speed_mm_s
     assert cfg.cull.classes == ("empty",)
 
 

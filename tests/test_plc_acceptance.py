@@ -11,7 +11,7 @@ scan length changes when a step is noticed as finished, not what the jaw grips.
 """
 
 import pytest
-from plc_rig import fast_config, run_trays
+from plc_rig import paper_config, run_trays
 
 from core.metrics import mean_pct
 from core.pick_model import CALIBRATION
@@ -20,7 +20,7 @@ from core.pick_model import CALIBRATION
 @pytest.mark.slow
 @pytest.mark.parametrize("cal", CALIBRATION, ids=lambda c: f"{c.holes}holes")
 def test_hundred_trays_reproduce_the_papers_tables(cal):
-    counts, rig = run_trays(str(cal.holes), 200, seed=0, config=fast_config(plc={"scan_s": 0.05}))
+    counts, rig = run_trays(str(cal.holes), 200, seed=0, config=paper_config(plc={"scan_s": 0.05}))
     q1 = mean_pct(c.q1_pct for c in counts)
     q2 = mean_pct(c.q2_pct for c in counts)
     q = mean_pct(c.q_pct for c in counts)

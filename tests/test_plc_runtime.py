@@ -4,7 +4,7 @@ import statistics
 import time
 
 import pytest
-from plc_rig import BAD, FALLEN, REPLANTED, Rig, ScriptedConveyor, ScriptedPlant, fast_config
+from plc_rig import BAD, FALLEN, REPLANTED, Rig, ScriptedConveyor, ScriptedPlant, fast_config, paper_config
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
@@ -73,7 +73,7 @@ def test_homing_raises_z_before_x_and_y_move():
 
 
 def test_a_job_culls_row_by_row_and_replants_from_the_supply_in_order():
-    rig = working_rig()
+    rig = working_rig(config=paper_config())
     assert rig.start_job([44, 0, 17, 5]) == R.ACCEPTED
     assert rig.rt.state == State.AUTO_WORKING and rig.rt.status().job_id_active == 1
     assert rig.finish_job()
@@ -93,7 +93,7 @@ def test_a_job_culls_row_by_row_and_replants_from_the_supply_in_order():
 
 
 def test_every_step_and_cycle_is_timed():
-    rig = working_rig(bad=(12, 13))
+    rig = working_rig(bad=(12, 13), config=paper_config())
     rig.start_job([12, 13])
     rig.finish_job()
     s = rig.rt.status()
@@ -133,7 +133,7 @@ def test_the_plc_learns_failed_picks_from_the_jaw_alone():
 
 
 def test_empty_supply_cells_are_skipped_not_failed():
-    rig = working_rig(bad=(3, 4))
+    rig = working_rig(bad=(3, 4), config=paper_config())
     rig.plant.load_supply(rig.spec, empty_cells=(0, 1, 2))
     rig.start_job([3, 4])
     rig.finish_job()
@@ -477,7 +477,7 @@ def test_the_same_logic_runs_in_real_time_scaled_and_as_fast_as_possible():
 
 def test_cycle_at_the_papers_optimum_is_five_to_six_seconds():
     """The default layout at 230 / 130 mm/s: a full-tray job's mean cull-discard-replant cycle (docs/plc.md)."""
-    rig = working_rig(bad=range(50))
+    rig = working_rig(bad=range(50), config=paper_config())
     rig.start_job(range(50))
     assert rig.finish_job()
     s = rig.rt.status()
