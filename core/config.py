@@ -403,7 +403,7 @@ class CullConfig:
     confidence_min: float = opt(0.6, min=0, max=1, doc="below this the classification is unsure and flagged for review")
     unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
     verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
-    path_order: str = opt("row-major", choices=("row-major", "optimized"), doc="row-major: the paper's order; optimized: the quickest tour")
+    path_order: str = opt("optimized", choices=("row-major", "optimized"), doc="row-major: the paper's order; optimized: the quickest tour by the PLC's cycle times")
     supply_order: str = opt(
         "nearest", choices=("row-major", "nearest"),
         doc="which supply seedling the PLC takes: the next row-major cell (the paper) or the quickest to fetch and carry",

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.config import MachineConfig
+from core.cycle_model import CycleModel, Working
 from core.motion import trapezoid_s
 from core.teach import TrayFrame
 from core.tray import TraySpec
@@ -110,12 +111,49 @@ def plan(cells: Iterable[int], order: str, layout: Layout, motion: Motion) -> li
 
 
 def plan_job(config: MachineConfig, spec: TraySpec, cells: Iterable[int], order: str, *, supply_remaining: int,
-             head_xy: Point, x_speed_mm_s: float | None = None, y_speed_mm_s: float | None = None) -> list[int]:
+             head_xy: Point, x_speed_mm_s: float | None = None, y_speed_mm_s: float | None = None,
+             z_speed_mm_s: float | None = None, depth_mm: float | None = None) -> list[int]:
     """The order for a job as the PLC reports itself: the supply seedlings left (the supply tray is of the job's
-    size, the PLC refuses another), where the head is, the carry speeds in force."""
-    layout = Layout.from_config(config, spec, supply_next=max(0, spec.cell_count - supply_remaining), start_xy=head_xy)
+    size, the PLC refuses another), where the head is, the working speeds in force.
+
+    "optimized" then times whole jobs with the PLC's own cycle (core.cycle_model: blended motion, the supply
+    choice, the discard box) and keeps whichever of row-major, the travel-time tour and its 2-opt refinement
+    on those real cycle times is quickest."""
+    supply_next = max(0, spec.cell_count - supply_remaining)
+    layout = Layout.from_config(config, spec, supply_next=supply_next, start_xy=head_xy)
     motion = Motion.from_config(config, x_speed_mm_s=x_speed_mm_s, y_speed_mm_s=y_speed_mm_s)
-    return plan(cells, order, layout, motion)
+    tour = plan(cells, order, layout, motion)
+    if order != "optimized" or len(tour) < 3:
+        return tour
+    a = config.axes
+    working = Working(x_speed_mm_s or a.x.working_speed_mm_s, z_speed_mm_s or a.z.working_speed_mm_s,
+                      depth_mm or config.pick.picking_depth_mm, y_speed_mm_s or a.y.working_speed_mm_s)
+    return refine_by_cycle(tour, CycleModel(config, spec, working), start=(head_xy[0], head_xy[1], 0.0),
+                           taken=set(range(supply_next)))
+
+
+def refine_by_cycle(tour: Sequence[int], model: CycleModel, *, start: tuple[float, float, float], taken: set[int],
+                    budget_s: float = 0.5) -> list[int]:
+    """2-opt on the cycle model's job time, never worse than row-major or the tour given; stops after budget_s."""
+
+    def job_s(order: Sequence[int]) -> float:
+        return sum(model.job_s(order, start=start, taken=taken))
+
+    best = min((list(tour), row_major(tour)), key=job_s)
+    best_s = job_s(best)
+    deadline = time.monotonic() + budget_s
+    improved = True
+    while improved and time.monotonic() < deadline:
+        improved = False
+        for i in range(len(best) - 1):
+            for j in range(i + 1, len(best)):
+                candidate = best[:i] + best[i : j + 1][::-1] + best[j + 1 :]
+                t = job_s(candidate)
+                if t < best_s - 1e-9:
+                    best, best_s, improved = candidate, t, True
+                if time.monotonic() >= deadline:
+                    return best
+    return best
 
 
 def tour_s(order: Sequence[int], layout: Layout, motion: Motion) -> float:

@@ -69,6 +69,14 @@ def _cycle_ms(s: PlcStatus) -> tuple[int, ...]:
     return tuple(values)
 
 
+def _supply_cells(s: PlcStatus) -> tuple[int, ...]:
+    """Per cell index: 1 + the supply cell its seedling came from, 0 for cells that got none."""
+    values = [0] * ARRAY_REGISTERS
+    for index, supply in s.cell_supply_cell.items():
+        values[index] = supply + 1
+    return tuple(values)
+
+
 # input register / coil / discrete input -> its value in engineering units from the status snapshot
 READERS: dict[str, Callable[[PlcStatus], float | int | bool | frozenset]] = {
     **{name: attrgetter(name) for name in (
@@ -78,6 +86,7 @@ READERS: dict[str, Callable[[PlcStatus], float | int | bool | frozenset]] = {
     "plc_time_ms": lambda s: s.now_s * 1000,
     "job_time_ms": lambda s: s.job_time_s * 1000,
     "cell_cycle_ms": _cycle_ms,
+    "cell_supply_cell": _supply_cells,
     "x_pos": attrgetter("x_mm"),
     "y_pos": attrgetter("y_mm"),
     "z_pos": attrgetter("z_mm"),

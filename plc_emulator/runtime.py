@@ -788,6 +788,7 @@ class PlcRuntime:
                 step=self.sequencer.step_name if self.sequencer is not None else "",
                 step_timings=self._timings(job),
                 cell_cycle_s=dict(job.cycle_s) if job is not None else {},
+                cell_supply_cell=dict(job.supply_cells) if job is not None else {},
             )
 
     def _timings(self, job: Sequencer | None) -> tuple[StepTiming, ...]:

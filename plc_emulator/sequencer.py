@@ -345,6 +345,8 @@ class Sequencer:
         step = self._step
         if self.options.motion != "blended" or step is None or step is RELEASE or (step.check and not gripping):
             return False
+        if self.pause_requested:  # a pause holds with the machine standing still after the step in hand
+            return False
         nxt = self._peek()
         if nxt is None:
             return False
@@ -375,7 +377,7 @@ class Sequencer:
         if i < len(CYCLE):
             return CYCLE[i]
         k = self._k + 1
-        if k >= len(self.cells) or self.stop_requested or self.pause_requested or self.cells[k] in self.replant_only:
+        if k >= len(self.cells) or self.stop_requested or self.cells[k] in self.replant_only:
             return None
         return CYCLE[0]
 

@@ -71,6 +71,7 @@ class PlcStatus:
     step: str  # the sequencer's step in progress ("" none)
     step_timings: tuple[StepTiming, ...] = ()
     cell_cycle_s: Mapping[int, float] = field(default_factory=dict)  # per cell: sum of its steps (waits excluded)
+    cell_supply_cell: Mapping[int, int] = field(default_factory=dict)  # per cell: the supply cell it was last given
 
     def step_breakdown_s(self) -> dict[str, float]:
         """Mean duration of each step over the cells worked (in the order first seen)."""

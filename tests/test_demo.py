@@ -7,7 +7,8 @@ import json
 import pytest
 
 TOTAL_KEYS = {"trays", "cells", "truth", "predicted", "classification_accuracy_pct", "culled", "replanted", "not_culled",
-              "replant_failed", "Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"}
+              "replant_failed", "Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean",
+              "good_replacements", "job_s", "work_s", "good_per_hour"}
 CLASSES = {"empty", "weak", "healthy"}
 
 
@@ -20,8 +21,10 @@ def test_headless_demo_prints_the_documented_summary(cli, tmp_path):
     totals = summary["totals"]
     assert set(totals) == TOTAL_KEYS
     assert totals["trays"] == 2 and len(summary["trays"]) == 2 and totals["cells"] == 42
+    assert totals["good_per_hour"] == pytest.approx(totals["good_replacements"] / totals["work_s"] * 3600)
     for tray in summary["trays"]:
-        assert TOTAL_KEYS - {"trays"} <= set(tray)
+        assert (TOTAL_KEYS - {"trays", "good_per_hour"}) <= set(tray)
+        assert tray["good_replacements"] <= tray["culled"] + tray["not_culled"] and tray["work_s"] >= tray["job_s"] >= 0
         assert set(tray["truth"]) == CLASSES and sum(tray["truth"].values()) == tray["cells"] == 21
         assert sum(tray["predicted"].values()) == 21
         # the paper's counts hold together: S = culled + not culled, replanted = culled - replant failures

@@ -25,7 +25,7 @@ from enum import IntEnum
 from core.contract.vocabulary import ALARMS, Command, CommandResult, State
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS
 
-CONTRACT_VERSION = 3  # 2: replant_mask; 3: cull order, PLC clock and cycle times, last_job_id
+CONTRACT_VERSION = 4  # 2: replant_mask; 3: cull order, PLC clock and cycle times, last_job_id; 4: cell_supply_cell
 WORD_ORDER_PROBE = 0x12345678  # input registers 0-1: 0x1234 then 0x5678 when the word order is "big"
 WORD_ORDERS = ("big", "little")
 TABLES = ("coil", "discrete_input", "input_register", "holding_register")
@@ -236,6 +236,10 @@ POINTS: tuple[Point, ...] = (
            "replant: the sum of its steps, waits excluded; 65535 = that or longer); 0 for a cell not worked. A "
            "value grows while its cell is worked (the release after a failed grip comes after the cell's result): "
            "it is final once the next cell has started or the job has ended"),
+    _i("cell_supply_cell", 1280, "u16_array", canopen=0x2600,
+       doc="per cell (register = cell index) of the job of last_job_id: 1 + the supply tray's cell index (row-major, "
+           "0-based as the bitmaps) of the seedling the cell was last given (the PLC chooses it by cull.supply_order: "
+           "the next row-major cell or the quickest to fetch and carry); 0 for a cell that got none"),
     # ---- coils and discrete inputs ---------------------------------------------------------------
     Point("estop", "coil", 0, "bool", doc="software e-stop: 1 stops everything at once (as the mushroom button); "
                                           "0 releases it, then RESET_ALARM and HOME"),

@@ -302,6 +302,10 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "H_pct": score["h_pct"],
         "cycle_s_mean": host["cycle_s_mean"],
         "tray_s_mean": host["tray_s"],
+        # bad cells made right after the last round; PLC job seconds at the work station plus the re-images
+        "good_replacements": sum(1 for c in truth["cells"] if c["intake"] in cull_classes and c["now"] == "healthy"),
+        "job_s": host["work_s"] or 0.0,
+        "work_s": host["tray_s"] or 0.0,
         "rounds": host["rounds"],
         "status": host["status"],
     }
@@ -335,8 +339,9 @@ def _totals(rows: list[dict]) -> dict:
         totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASS_NAMES}
     # of the cells the host classified (a tray it could not picture has no predictions)
     totals["classification_accuracy_pct"] = accuracy_pct(round(correct), sum(r["cells"] for r in classified))
-    for key in ("culled", "replanted", "not_culled", "replant_failed"):
+    for key in ("culled", "replanted", "not_culled", "replant_failed", "good_replacements", "job_s", "work_s"):
         totals[key] = sum(r[key] for r in rows)
+    totals["good_per_hour"] = totals["good_replacements"] / totals["work_s"] * 3600 if totals["work_s"] else None
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"):
         totals[key] = mean_pct(r[key] for r in rows)
     return totals
@@ -354,6 +359,8 @@ def summary_text(summary: dict) -> str:
     lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} %, "
                  f"Q1 {_f(t['Q1_pct'], 0)} %, Q2 {_f(t['Q2_pct'], 0)} %, Q {_f(t['Q_pct'], 0)} %, "
                  f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
+    lines.append(f"good replacements {t['good_replacements']} in {t['work_s']:.1f} s at the work station: "
+                 f"{_f(t['good_per_hour'], 0)} per hour")
     return "\n".join(lines)
 
 
