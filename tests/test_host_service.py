@@ -64,7 +64,8 @@ def test_changes_blocks_until_a_new_version(service):
 
 def test_parameters_follow_the_configurations_rules_and_are_recorded(service, tmp_path):
     params = service.parameters()
-    assert params["desired"]["pick.picking_depth_mm"] == 40.0
+    depth = load_config().pick.picking_depth_mm
+    assert params["desired"]["pick.picking_depth_mm"] == depth
     assert params["applied"]["pick.picking_depth_mm"] is None  # unknown while the PLC is down
     assert params["schema"]["pick.picking_depth_mm"]["unit"] == "mm" and params["schema"]["cull.path_order"]["choices"]
     assert params["desired"]["camera.source"] == str(tmp_path / "none.jpg")  # what the service was started with
@@ -73,7 +74,7 @@ def test_parameters_follow_the_configurations_rules_and_are_recorded(service, tm
     with pytest.raises(UserError, match="unknown parameter 'axes.x.stroke_mm'"):
         service.set_parameters({"axes.x.stroke_mm": 10}, user="ana")
     changed = service.set_parameters({"pick.picking_depth_mm": 42.5, "cull.verify_rounds": 1}, user="ana")
-    assert changed == {"pick.picking_depth_mm": {"old": 40.0, "new": 42.5}, "cull.verify_rounds": {"old": 2, "new": 1}}
+    assert changed == {"pick.picking_depth_mm": {"old": depth, "new": 42.5}, "cull.verify_rounds": {"old": 2, "new": 1}}
     assert service.parameters()["desired"]["cull.verify_rounds"] == 1
     assert service.parameters()["applied"]["cull.verify_rounds"] == 1  # the host's own: in force at the next tray
     assert [(c["name"], c["user"]) for c in service.records.parameter_changes()] == [
