@@ -141,8 +141,28 @@ def test_a_bad_parameter_is_refused_with_the_servers_message(page, line):
     assert page.inner_text("#param-message") == (
         "Not saved: pick.picking_depth_mm = 500 is out of range: allowed 5 .. 100 mm")
     assert "invalid" in depth.get_attribute("class")
-    assert line.service.parameters()["desired"]["pick.picking_depth_mm"] == 40.0
+    assert line.service.parameters()["desired"]["pick.picking_depth_mm"] == line.service.params.config.pick.picking_depth_mm
     shot(page, "parameter-refused")
+    page.click("#param-revert")
+
+
+def test_the_best_operating_point_fills_the_form_beside_good_replacements_per_hour(page, line):
+    from core.operating_point import OperatingPointModel
+
+    page.click('[data-tab="parameters"]')
+    x = page.locator('[id="param-axes.x.working_speed_mm_s"]')
+    x.fill("150")
+    page.wait_for_function("document.querySelector('#predict-good').textContent !== '–'")
+    slow = float(page.inner_text("#predict-good"))
+    page.click("#param-best")
+    page.wait_for_function("document.querySelector('#param-message').textContent.startsWith('Best for tray')")
+    config = line.service.params.config
+    best = OperatingPointModel(config, config.tray.tray_spec()).best().best
+    assert float(x.input_value()) == best.x_speed_mm_s and "changed" in x.get_attribute("class")
+    assert float(page.locator('[id="param-axes.z.working_speed_mm_s"]').input_value()) == best.z_speed_mm_s
+    page.wait_for_function(f"Number(document.querySelector('#predict-good').textContent) > {slow}")
+    assert float(page.inner_text("#predict-good")) == pytest.approx(best.good_per_hour, abs=1)
+    shot(page, "parameters-best")
     page.click("#param-revert")
 
 

@@ -277,6 +277,19 @@ def test_predicted_pick_success_follows_the_speeds(viewer):
     assert nan.status_code == 400 and "finite" in nan.get_json()["error"]
 
 
+def test_good_replacements_per_hour_beside_the_prediction_and_the_best_operating_point(viewer):
+    query = "x_speed_mm_s=230&z_speed_mm_s=130&depth_mm=40&moisture_pct=61&tray=50"
+    paper = viewer.get(f"/api/predict?{query}").get_json()
+    assert paper["tray"] == "50" and paper["good_per_hour"] > 0 and paper["verified_q_pct"] >= paper["first_pass_q_pct"]
+    plan = viewer.get("/api/operating-point?tray=50&moisture_pct=61").get_json()["plan"]
+    best = plan["best"]
+    assert best["good_per_hour"] > plan["paper"]["good_per_hour"] and best["first_pass_q_pct"] >= plan["q_floor_pct"]
+    again = viewer.get(f"/api/predict?x_speed_mm_s={best['x_speed_mm_s']}&z_speed_mm_s={best['z_speed_mm_s']}"
+                       f"&depth_mm={best['depth_mm']}&moisture_pct=61&tray=50").get_json()
+    assert again["good_per_hour"] == pytest.approx(best["good_per_hour"], rel=1e-3)
+    assert viewer.get("/api/operating-point?tray=51").status_code == 400
+
+
 def test_bad_inputs_get_clear_messages(operator, viewer):
     cases = [
         (viewer.get("/api/images/../../etc/passwd"), 404, "no image"),

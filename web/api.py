@@ -125,7 +125,35 @@ def set_parameters():
 def predict():
     names = {"x_speed_mm_s": "mm/s", "z_speed_mm_s": "mm/s", "depth_mm": "mm", "moisture_pct": "%"}
     values = {name: _query_number(name, unit, required=True) for name, unit in names.items()}
-    return dashboard().service.predict_pick(**values)
+    answer = dashboard().service.predict_pick(**values)
+    model = _operating_model(values["moisture_pct"])
+    if model is not None:  # good replacements per hour at these values (core.operating_point)
+        e = model.evaluate(values["x_speed_mm_s"], values["z_speed_mm_s"], values["depth_mm"])
+        answer.update(tray=model.spec.name, good_per_hour=round(e.good_per_hour, 1), cycle_s=round(e.cycle_s, 3),
+                      first_pass_q_pct=round(e.first_pass_q_pct, 2), verified_q_pct=round(e.verified_q_pct, 2))
+    return answer
+
+
+@api.get("/operating-point")
+@access.viewer
+def operating_point():
+    """The speeds and depth with the most good replacements per hour for the tray and moisture (plan-speeds)."""
+    model = _operating_model(_query_number("moisture_pct", "%"))
+    if model is None:
+        raise BadRequest(f"tray {request.args.get('tray')!r} cannot be planned")
+    return {"ok": True, "plan": model.best().as_dict()}
+
+
+def _operating_model(moisture_pct: float | None):
+    from core.operating_point import OperatingPointModel
+    from core.tray import TraySpecError
+
+    config = dashboard().service.params.config
+    try:
+        spec = config.tray.tray_spec(request.args.get("tray") or None)
+        return OperatingPointModel(config, spec, moisture_pct)
+    except (TraySpecError, ValueError):
+        return None
 
 
 # --- pictures --------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 // Parameters: a form built from the host's schema (type, range, unit, choices), desired vs in force, checked by
 // the server with the configuration's own rules (its message is shown as is), and the pick success the paper's
-// response surface predicts for the speeds, depth and moisture in the form, live as they change.
+// response surface predicts for the speeds, depth and moisture in the form, live as they change, with the good
+// replacements per hour they give (core.operating_point) and a button that fills in the best operating point.
 import { get, post, role } from "./api.js";
 import { $, el, reportTo, say } from "./ui.js";
 
@@ -45,7 +46,7 @@ function makeInput(key, info) {
   } else {
     input = el("input", { ...attrs, type: "text" });
   }
-  input.addEventListener("input", () => { markChanged(key); if (Object.values(PREDICT).includes(key)) schedulePredict(); });
+  input.addEventListener("input", () => { markChanged(key); if (Object.values(PREDICT).includes(key) || key === "tray.spec") schedulePredict(); });
   return input;
 }
 
@@ -116,15 +117,37 @@ async function predict() {
     $("#predict-value").textContent = "–";
     return;
   }
+  if (inputs["tray.spec"] && valueOf("tray.spec")) query.tray = valueOf("tray.spec");
   try {
     const p = await get("/api/predict", query);
     $("#predict-value").textContent = p.success_pct.toFixed(1);
+    $("#predict-good").textContent = p.good_per_hour === undefined ? "–" : p.good_per_hour.toFixed(0);
+    if (p.good_per_hour !== undefined) $("#predict-good-note").textContent = `Tray ${p.tray}: cycle ${p.cycle_s.toFixed(2)} s, first-pass Q ${p.first_pass_q_pct.toFixed(1)} %, after the retry rounds ${p.verified_q_pct.toFixed(1)} %.`;
     $("#predict-note").textContent = p.clamped.length
       ? `Outside the range the paper measured (${p.clamped.join(", ")}): the value at its edge is shown.`
       : "From the paper's response surface (Du, Gao & Si 2023), for the speeds, depth and moisture in the form.";
   } catch (err) {
     $("#predict-value").textContent = "–";
     $("#predict-note").textContent = err.message;
+  }
+}
+
+// fill the form with plan-speeds' best for the tray and moisture in the form; the operator still presses Apply
+async function useBest() {
+  const message = $("#param-message");
+  const query = { moisture_pct: valueOf("pick.substrate_moisture_pct") };
+  if (inputs["tray.spec"] && valueOf("tray.spec")) query.tray = valueOf("tray.spec");
+  say(message, "Planning…", "busy");
+  try {
+    const { plan } = await get("/api/operating-point", query);
+    const best = { "axes.x.working_speed_mm_s": plan.best.x_speed_mm_s, "axes.y.working_speed_mm_s": plan.best.x_speed_mm_s,
+      "axes.z.working_speed_mm_s": plan.best.z_speed_mm_s, "pick.picking_depth_mm": plan.best.depth_mm };
+    for (const [key, value] of Object.entries(best)) if (inputs[key]) { setValue(key, value); markChanged(key); }
+    schedulePredict();
+    const edge = plan.at_range_edge.length ? ` At the edge of the measured range: ${plan.at_range_edge.join(", ")}.` : "";
+    say(message, `Best for tray ${plan.tray}: ${plan.best.good_per_hour.toFixed(0)} good/h (paper optimum ${plan.paper.good_per_hour.toFixed(0)}). Press Apply to use it.${edge}`, "ok");
+  } catch (err) {
+    say(message, `No plan: ${err.message}`, "error");
   }
 }
 
@@ -152,6 +175,7 @@ async function apply(event) {
 export function init() {
   $("#param-form").addEventListener("submit", apply);
   $("#param-revert").addEventListener("click", () => { fill({ force: true }); schedulePredict(); say($("#param-message"), ""); });
+  $("#param-best").addEventListener("click", () => useBest());
   if (role() !== "operator") {
     $("#param-apply").disabled = true;
     $("#param-apply").title = "read-only login";
