@@ -126,9 +126,14 @@ class Gantry:
         self.move_xy(target[0], target[1], (speed_mm_s, speed_mm_s), travel_z_mm, now_s)
 
     def controlled_stop(self, now_s: float, lift_to_mm: float | None = None, lift_speed_mm_s: float = 0.0) -> None:
-        """Decelerate every axis; then, if asked, raise Z to lift_to_mm (the jaw keeps what it holds)."""
+        """Decelerate every axis; then, if asked, raise Z to lift_to_mm (the jaw keeps what it holds).
+
+        A Z that is rising while X or Y moves (a blend) keeps rising to its target: the blend rule counted on
+        it being clear of the trays before the head leaves the cell, and X and Y still need their stopping
+        distance. Rising is the safe way."""
+        rising_blend = self.xy_busy and self.z.mode == Axis.MOVE and self.z.velocity(now_s) < 0
         for axis in self.axes.values():
-            if axis.busy:
+            if axis.busy and not (axis is self.z and rising_blend):
                 axis.stop(now_s)
         self._lift_to = (lift_to_mm, lift_speed_mm_s) if lift_to_mm is not None else None
 

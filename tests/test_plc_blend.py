@@ -137,3 +137,22 @@ def test_nearest_supply_skips_empty_cells_and_stops_when_the_tray_is_exhausted()
     assert rig.send(Command.SUPPLY_REPLACED).name == "ACCEPTED"
     assert rig.finish_job()
     assert rig.rt.last_job.results[1] == rig.rt.last_job.results[2] == CellResult.OK
+
+
+def test_a_controlled_stop_mid_blend_lets_a_rising_z_finish_its_lift():
+    cfg = fast_config(**BLENDED)
+    rig = Rig(cfg.tray.tray_spec(), (12,), config=cfg, physics=Perfect(0))
+    rig.home()
+    rig.to_wait_job()
+    rig.start_job([12])
+    g, rt = rig.rt.gantry, rig.rt
+    rising = lambda r: g.z.busy and g.xy_busy and g.z.velocity(r.now_s) < 0  # noqa: E731
+    assert rt.run_until(rising, 30), "no blend out of a cell happened"
+    target = g.z.underway(rt.now_s).end_mm
+    g.controlled_stop(rt.now_s)
+    assert g.z.busy and "stopping" in (g.x.mode, g.y.mode)
+    for _ in range(200):
+        rt.gantry.update(rt.now_s)
+        rt.clock.begin_scan()
+        rt.clock.end_scan()
+    assert not g.busy and g.z.mm == pytest.approx(target, abs=0.05)  # Z went on to the travel plane
