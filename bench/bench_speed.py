@@ -5,7 +5,7 @@ Each profile works the same seeded trays of the real bench world (conveyor.world
 supply table, jaw and pick physics) under the product's PlcRuntime at speed factor 0. The bench plays
 the host with a perfect re-image: after each job it reads the world's truth and, for
 `cull.verify_rounds` rounds, sends the failed cells again (a plug still in place or a fallen seedling:
-cull and replant; an emptied cell: replant only), in the order host.path.plan_job gives; an empty job
+cull and replant; an emptied cavity: replant only), in the order host.path.plan_job gives; an empty job
 releases the tray. The classifier is out of the loop (it is the same in both profiles), so this
 measures motion, order and operating point alone.
 
@@ -113,8 +113,8 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
             if round_no == 0:
                 first_ok = first_ok + sum(1 for i in bad if now[i]["now"] == "healthy")
             failed = [i for i in bad if now[i]["now"] != "healthy"]
-            cull = [i for i in failed if now[i]["original_plug"] or now[i]["now"] == "weak"]
-            replant_only = [i for i in failed if i not in cull]
+            replant_only = [i for i in failed if now[i]["now"] == "no plug"]  # an emptied cavity
+            cull = [i for i in failed if i not in replant_only]  # a plug still in place, a fallen seedling
         good += sum(1 for i in bad if world.truth(tray_id)["cells"][i]["now"] == "healthy")
         job_id += 1
         rt.stage_job(job_id=job_id, cull_mask=frozenset())
