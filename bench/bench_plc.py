@@ -29,7 +29,7 @@ def _rig():
 
 def _job(holes: str, cells: list[int] | None, seed: int = 0) -> dict:
     rigs = _rig()
-    config = rigs.fast_config()
+    config = rigs.paper_config()  # the paper's machine (examples/paper-2023.toml)
     spec = config.tray.tray_spec(holes)
     cells = list(range(spec.cell_count)) if cells is None else cells
     rig = rigs.Rig(spec, cells, config=config, seed=seed)
@@ -113,7 +113,7 @@ def run(quick: bool = False) -> dict:
     for cal in CALIBRATION:
         per_seed = []
         for seed in seeds:
-            counts, _ = rigs.run_trays(str(cal.holes), 100, seed=seed, config=rigs.fast_config(plc={"scan_s": 0.05}))
+            counts, _ = rigs.run_trays(str(cal.holes), 100, seed=seed, config=rigs.paper_config(plc={"scan_s": 0.05}))
             per_seed.append(tuple(mean_pct(getattr(c, k) for c in counts) for k in ("q1_pct", "q2_pct", "q_pct")))
         paper = (cal.paper_q1_pct, cal.paper_q2_pct, cal.paper_q_pct)
         figures[f"q_{cal.holes}_seed0_q1_q2_q_pct"] = tuple(round(v, 2) for v in per_seed[0])
