@@ -28,13 +28,15 @@ from core.errors import UserError
 from core.plant_io import Plant, PlantInputs, PlantOutputs
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS, TraySpec, TraySpecError
 from plc_emulator.axis import AxisRefused
+from plc_emulator.blend import discard_release_half_mm
 from plc_emulator.clock import ScanClock
 from plc_emulator.faults import Faults
 from plc_emulator.gantry import AXIS_NAMES, Gantry
 from plc_emulator.layout import Layout, LayoutError
-from plc_emulator.sequencer import Sequencer, SequencerOptions, SupplyTray, discard_release_half_mm
+from plc_emulator.sequencer import Sequencer, SequencerOptions
 from plc_emulator.states import check_command
 from plc_emulator.status import PlcInputs, PlcStatus, StepTiming
+from plc_emulator.supply import SupplyTray
 
 _log = logging.getLogger(__name__)
 

@@ -34,16 +34,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from core.clearance import Clearances, Zone
 from core.contract.vocabulary import CellResult
 from core.cycle import CYCLE, RELEASE, STEP_INDEX, Step
 from core.motion import trapezoid_s
-from core.tray import TraySpec
-from plc_emulator.gantry import Blend, Gantry
+from plc_emulator.blend import BlendGuide
+from plc_emulator.gantry import Gantry
 from plc_emulator.layout import Layout
+from plc_emulator.supply import SUPPLY_ORDERS, SupplyTray
+
+__all__ = ["CYCLE", "RELEASE", "STEP_INDEX", "Sequencer", "SequencerOptions", "Step"]
 
 MOTIONS = ("sequential", "blended")
-SUPPLY_ORDERS = ("row-major", "nearest")
 
 
 
@@ -97,45 +98,6 @@ class SequencerOptions:
             raise ValueError(f"supply order {self.supply_order!r}: use one of {', '.join(SUPPLY_ORDERS)}")
 
 
-DISCARD_MARGIN_MM = 10.0  # a plug let go while the head still moves lands this far inside the box's walls at least
-
-
-def discard_release_half_mm(discard) -> tuple[float, float]:
-    """Half-sizes of the area over the discard box where a blended cycle may open the jaw."""
-    return (max(0.0, discard.size_x_mm / 2 - DISCARD_MARGIN_MM), max(0.0, discard.size_y_mm / 2 - DISCARD_MARGIN_MM))
-
-
-class SupplyTray:
-    """The PLC's count of the supply tray: which cells it has taken, how many are left, of what size."""
-
-    def __init__(self, spec: TraySpec) -> None:
-        self.replace(spec)
-
-    def replace(self, spec: TraySpec) -> None:
-        self.spec = spec
-        self.taken: set[int] = set()
-
-    @property
-    def remaining(self) -> int:
-        return self.spec.cell_count - len(self.taken)
-
-    @property
-    def next_index(self) -> int:
-        """The first cell not taken (the paper's row-major supply)."""
-        return next((i for i in range(self.spec.cell_count) if i not in self.taken), self.spec.cell_count)
-
-    @next_index.setter
-    def next_index(self, index: int) -> None:
-        """Count the cells before `index` as taken (an operator's count of a part-used tray)."""
-        self.taken = set(range(min(index, self.spec.cell_count)))
-
-    def untaken(self) -> list[int]:
-        return [i for i in range(self.spec.cell_count) if i not in self.taken]
-
-    def fits(self, spec: TraySpec) -> bool:
-        return (self.spec.rows, self.spec.cols) == (spec.rows, spec.cols)
-
-
 class Sequencer:
     """Works one job; `scan()` once per PLC scan returns None, "done" or an alarm name."""
 
@@ -172,11 +134,9 @@ class Sequencer:
         self._retries = {"cull_retries": 0, "replant_retries": 0}
         self._suspended_phase: str | None = None
         self._supply_cell: int | None = None  # the supply cell chosen for the fetch in hand
-        self._zone_now: Zone | None = None  # the cell the head is over (blending: where it may be low)
-        self.discard_box = Zone(*layout.discard_xy_mm, options.discard_half_mm[0], options.discard_half_mm[1], layout.drop_z_mm)
-        depth = options.picking_depth_mm
-        self.clearances = Clearances(min(layout.work_pick_z_mm, layout.supply_pick_z_mm) - depth,
-                                     options.safe_height_mm, options.plug_clearance_mm, max(0.0, self.spec.depth_mm - depth))
+        self.blending = BlendGuide(layout, gantry, enabled=options.motion == "blended", safe_height_mm=options.safe_height_mm,
+                                   plug_clearance_mm=options.plug_clearance_mm, picking_depth_mm=options.picking_depth_mm,
+                                   discard_half_mm=options.discard_half_mm)
 
     # ---- progress --------------------------------------------------------------------------
     @property
@@ -322,14 +282,12 @@ class Sequencer:
         elif step.action == "xy":
             speeds = self._speeds(step.speed)
             x, y = self._xy(step.target)
-            source, self._zone_now = self._zone_now, self._zone_of(step.target)
-            try:
-                g.move_xy(x, y, (speeds[0], speeds[1]), layout.travel_z_mm, now_s, self._blend(source))
-            except Exception:
-                self._zone_now = source
-                raise
+            b = self.blending
+            source = b.zone_now
+            g.move_xy(x, y, (speeds[0], speeds[1]), layout.travel_z_mm, now_s, b.blend(source))
+            b.zone_now = self._zone_of(step.target)
         else:
-            g.move_z(self._z(step), self._speeds(step.speed)[2], now_s, self._blend(self._zone_now))
+            g.move_z(self._z(step), self._speeds(step.speed)[2], now_s, self.blending.blend(self.blending.zone_now))
 
     def _z(self, step: Step) -> float:
         layout = self.layout
@@ -355,21 +313,13 @@ class Sequencer:
             speeds = self._speeds(nxt.speed)
             x, y = self._xy(nxt.target, peek=True)
             return g.xy_start_problem(x, y, (speeds[0], speeds[1]), self.layout.travel_z_mm, now_s,
-                                      self._blend(self._zone_now)) is None
+                                      self.blending.blend(self.blending.zone_now)) is None
         if step.action == "xy" and nxt.action == "z":
-            return g.z_start_problem(self._z(nxt), self._speeds(nxt.speed)[2], now_s, self._blend(self._zone_now)) is None
+            return g.z_start_problem(self._z(nxt), self._speeds(nxt.speed)[2], now_s,
+                                     self.blending.blend(self.blending.zone_now)) is None
         if step.name == "lower_discard" and nxt.action == "open":
-            return not g.z.busy and self._over_discard_for_good(now_s)
+            return not g.z.busy and self.blending.over_discard_for_good(now_s)
         return False
-
-    def _over_discard_for_good(self, now_s: float) -> bool:
-        """The head is over the discard box and stays over it until X and Y stop: the plug may be let go."""
-        d = self.discard_box
-        g = self.gantry
-        for axis, centre, half in ((g.x.underway(now_s), d.x_mm, d.half_x_mm), (g.y.underway(now_s), d.y_mm, d.half_y_mm)):
-            if abs(axis.position(0.0) - centre) > half or abs(axis.end_mm - centre) > half:
-                return False
-        return True
 
     def _peek(self) -> Step | None:
         """The step that follows the one in hand if it ends well (None: a new cell's start, or the end)."""
@@ -381,47 +331,27 @@ class Sequencer:
             return None
         return CYCLE[0]
 
-    def _blend(self, zone: Zone | None) -> Blend | None:
-        if self.options.motion != "blended":
-            return None
-        return Blend(self.clearances.envelope(self.gantry.jaw.closed, (zone,) if zone else ()), zone)
-
-    def _zone_of(self, target: str) -> Zone | None:
-        layout = self.layout
+    def _zone_of(self, target: str):
+        """The zone of an XY step's target: the cell in hand, the supply cell chosen, or none (the discard box)."""
         if target == "supply" and self._supply_cell is not None:
-            spec, frame, index, top = self.supply.spec, layout.supply, self._supply_cell, layout.supply_pick_z_mm
-        elif target == "cell" and 0 <= self._k < len(self.cells):
-            spec, frame, index, top = self.spec, layout.work, self.cells[self._k], layout.work_pick_z_mm
-        else:
-            return None
-        cell = spec.cell_at(index)
-        x, y = frame.machine_xy(cell.row, cell.col)
-        half = min(spec.cell_top_x_mm, spec.cell_top_y_mm) / 2
-        return Zone(x, y, half, half, top - self.options.picking_depth_mm)
+            return self.blending.cell_zone(self.supply.spec, "supply", self._supply_cell)
+        if target == "cell" and 0 <= self._k < len(self.cells):
+            return self.blending.cell_zone(self.spec, "cell", self.cells[self._k])
+        return None
 
     # ---- the supply seedling -------------------------------------------------------------------
     def _choose_supply(self) -> int:
-        """Row-major: the first cell not taken. Nearest: the one that makes the empty leg to it and the carry
-        from it to the cell in hand quickest (core.motion's move times; ties to the lower index)."""
-        cells = self.supply.untaken()
-        if self.options.supply_order == "row-major" or len(cells) == 1:
-            return cells[0]
+        """cull.supply_order's choice for the cell in hand: the fetch from here and the carry to the cell, timed."""
         g = self.gantry
-        here = (g.x.mm, g.y.mm)  # the discard box, or wherever a replant-only cycle starts
-        target = self._xy("cell")
-        travel = self._speeds("travel")
-        carry = self._speeds("working")
-        ax, ay = g.x.cfg.accel_mm_s2, g.y.cfg.accel_mm_s2
+        here, target = (g.x.mm, g.y.mm), self._xy("cell")  # the discard box, or wherever a replant-only cycle starts
+        travel, carry = self._speeds("travel"), self._speeds("working")
 
         def leg_s(a, b, speeds) -> float:
-            return max(trapezoid_s(b[0] - a[0], min(speeds[0], g.x.cfg.max_speed_mm_s), ax),
-                       trapezoid_s(b[1] - a[1], min(speeds[1], g.y.cfg.max_speed_mm_s), ay))
+            return max(trapezoid_s(b[0] - a[0], min(speeds[0], g.x.cfg.max_speed_mm_s), g.x.cfg.accel_mm_s2),
+                       trapezoid_s(b[1] - a[1], min(speeds[1], g.y.cfg.max_speed_mm_s), g.y.cfg.accel_mm_s2))
 
-        def cost(index: int) -> tuple[float, int]:
-            xy = self._supply_xy(index)
-            return (leg_s(here, xy, travel) + leg_s(xy, target, carry), index)
-
-        return min(cells, key=cost)
+        return self.supply.choose(self.options.supply_order, self._supply_xy,
+                                  lambda xy: leg_s(here, xy, travel) + leg_s(xy, target, carry))
 
     def _supply_xy(self, index: int) -> tuple[float, float]:
         cell = self.supply.spec.cell_at(index)
@@ -459,7 +389,7 @@ class Sequencer:
         self._suspended_phase = None
         if not phase or self._k < 0 or self._k >= len(self.cells):
             return
-        self._zone_now = None  # after an alarm the head may be anywhere: no blending until it has moved
+        self.blending.zone_now = None  # after an alarm the head may be anywhere: no blending until it has moved
         holds = jaw_closed and gripping
         if phase == "place" and jaw_closed and not gripping:  # the seedling was lost on the way
             self._grip_missing(CHECKS["carry"])
