@@ -124,8 +124,9 @@ class OperatingPointModel:
 
     # ---- the search ------------------------------------------------------------------------------
     def paper(self) -> Evaluation:
+        """The paper's optimum on this tray (its 40 mm depth no deeper than the cells)."""
         p = OPERATING_POINT
-        return self.evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], p["depth_mm"])
+        return self.evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], min(p["depth_mm"], self.spec.depth_mm))
 
     def best(self, q_floor_pct: float | None = None) -> Plan:
         paper = self.paper()
@@ -134,15 +135,17 @@ class OperatingPointModel:
         a0, b0 = OPERATING_POINT["x_speed_mm_s"], OPERATING_POINT["z_speed_mm_s"]
         candidates = []
         for depth in depths:
-            along_x = {x: self.cycle_s(Working(x, b0, depth)) for x in xs}  # X speed alone
-            along_z = {z: self.cycle_s(Working(a0, z, depth)) for z in zs}  # Z speed alone
+            # feasible by success alone first (cheap); time only the speeds that some feasible point uses
+            feasible = [(x, z) for x in xs for z in zs
+                        if self.evaluate(x, z, depth, cycle_s=1.0).first_pass_q_pct >= floor - 1e-9]
+            if not feasible:
+                continue
+            along_x = {x: self.cycle_s(Working(x, b0, depth)) for x in sorted({x for x, _ in feasible})}  # X speed alone
+            along_z = {z: self.cycle_s(Working(a0, z, depth)) for z in sorted({z for _, z in feasible})}  # Z speed alone
             both = self.cycle_s(Working(a0, b0, depth))
-            for x in xs:
-                for z in zs:
-                    estimate = along_x[x] + along_z[z] - both  # separable: refined exactly below
-                    e = self.evaluate(x, z, depth, cycle_s=estimate)
-                    if e.first_pass_q_pct >= floor - 1e-9:
-                        candidates.append(e)
+            for x, z in feasible:
+                estimate = along_x[x] + along_z[z] - both  # separable: refined exactly below
+                candidates.append(self.evaluate(x, z, depth, cycle_s=estimate))
         if not candidates:
             return Plan(self.spec.name, paper, paper, floor, (), ("no point of the measured range reaches the Q floor",))
         candidates.sort(key=lambda e: -e.good_per_hour)
@@ -171,6 +174,9 @@ class OperatingPointModel:
 
     def _notes(self, best: Evaluation) -> tuple[str, ...]:
         notes = []
+        if self.spec.depth_mm < OPERATING_POINT["depth_mm"]:
+            notes.append(f"the paper's 40 mm picking depth is deeper than these {self.spec.depth_mm:g} mm cells: "
+                         f"both points use at most {self.spec.depth_mm:g} mm")
         if best.clamped:
             notes.append(f"clamped to the paper's measured range: {', '.join(best.clamped)} "
                          f"(moisture {self.moisture_pct:g} % lies outside 44 .. 66 %)" if "moisture_pct" in best.clamped

@@ -1,0 +1,75 @@
+"""The operating point that pays (core.operating_point) and `cullreplant plan-speeds`."""
+
+import json
+
+import pytest
+
+from core.config import load_config
+from core.operating_point import OPERATING_POINT, OperatingPointModel
+from core.pick_model import FACTORS
+
+
+@pytest.fixture(scope="module")
+def plan50():
+    config = load_config()
+    return OperatingPointModel(config, config.tray.tray_spec("50"), 61.0).best()
+
+
+def test_the_best_point_pays_more_than_the_papers_within_the_floor_and_the_measured_range(plan50):
+    best, paper = plan50.best, plan50.paper
+    assert (paper.x_speed_mm_s, paper.z_speed_mm_s, paper.depth_mm) == (230, 130, 40)
+    assert plan50.q_floor_pct == pytest.approx(paper.first_pass_q_pct - 2)
+    assert best.first_pass_q_pct >= plan50.q_floor_pct and best.good_per_hour > paper.good_per_hour
+    assert best.cycle_s < paper.cycle_s  # faster cycles are what pays here, at a slightly lower success
+    for factor, value in zip(FACTORS, (best.x_speed_mm_s, best.z_speed_mm_s, best.depth_mm), strict=False):
+        assert factor.low <= value <= factor.high
+    assert not best.clamped and not plan50.notes
+
+
+def test_a_floor_at_the_papers_q_keeps_its_q_and_an_impossible_one_keeps_the_paper():
+    config = load_config()
+    model = OperatingPointModel(config, config.tray.tray_spec("50"), 61.0)
+    paper = model.paper()
+    strict = model.best(q_floor_pct=paper.first_pass_q_pct)
+    assert strict.best.first_pass_q_pct >= paper.first_pass_q_pct - 1e-9
+    assert strict.best.good_per_hour >= paper.good_per_hour
+    impossible = model.best(q_floor_pct=99.9)
+    assert impossible.best == paper and "no point" in impossible.notes[0]
+
+
+def test_the_retry_loop_recovers_failed_cells_and_costs_time():
+    config = load_config()
+    spec = config.tray.tray_spec("50")
+    p = OPERATING_POINT
+    open_loop = OperatingPointModel(config, spec, 61.0, rounds=0).evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], 40)
+    two = OperatingPointModel(config, spec, 61.0, rounds=2).evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], 40)
+    assert open_loop.verified_q_pct == pytest.approx(open_loop.first_pass_q_pct)
+    q = two.first_pass_q_pct / 100
+    assert two.verified_q_pct == pytest.approx(100 * (1 - (1 - q) ** 3))
+    assert two.first_pass_q_pct == pytest.approx(two.cull_pct * two.replant_pct / 100)
+
+
+def test_moisture_outside_the_measured_range_is_clamped_and_said():
+    config = load_config()
+    plan = OperatingPointModel(config, config.tray.tray_spec("50"), 75.0).best()
+    assert "moisture_pct" in plan.best.clamped and "75" in plan.notes[0]
+
+
+def test_a_tray_shallower_than_the_papers_depth_is_planned_within_its_cells():
+    config = load_config()
+    plan = OperatingPointModel(config, config.tray.tray_spec("200"), 61.0).best()
+    assert plan.paper.depth_mm == plan.best.depth_mm == 35 and "depth_mm" in plan.best.clamped
+
+
+def test_plan_speeds_prints_the_best_beside_the_paper_and_refuses_bad_input(cli):
+    result = cli("plan-speeds", "--tray", "50", "--moisture", "61", "--json")
+    assert result.returncode == 0, result.stderr
+    plan = json.loads(result.stdout)
+    assert plan["tray"] == "50" and plan["best"]["good_per_hour"] > plan["paper"]["good_per_hour"]
+    assert set(plan["best"]) >= {"x_speed_mm_s", "z_speed_mm_s", "depth_mm", "success_pct", "cycle_s", "first_pass_q_pct",
+                                 "verified_q_pct", "good_per_hour"}
+    text = cli("plan-speeds", "--tray", "32")
+    assert text.returncode == 0 and "paper optimum" in text.stdout and "good replacements / h" in text.stdout
+    for args, message in ((["--tray", "51"], "--tray 51"), (["--tray", "50", "--moisture", "120"], "--moisture")):
+        bad = cli("plan-speeds", *args)
+        assert bad.returncode == 2 and message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
