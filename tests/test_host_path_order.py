@@ -41,3 +41,39 @@ def test_an_order_that_is_not_the_masks_cells_is_refused_at_staging_and_a_new_ma
     assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
     assert rig.finish_job()
     assert work_order(rig.rt) == [2, 9]
+
+
+class AlwaysHolds(PickPhysics):
+    """Every pick succeeds: the order's own effect (with failures, the k-th pick's outcome lands on another cell)."""
+
+    def cull_succeeds(self, *args) -> bool:
+        return True
+
+    def replant_outcome(self, *args) -> str:
+        return "ok"
+
+
+def test_the_optimized_order_is_never_slower_than_row_major_by_the_plcs_cycle_and_the_emulator_agrees():
+    from core.cycle_model import CycleModel, Working
+    from host.path import plan_job
+
+    config = fast_config(tray={"spec": "50"})
+    spec = config.tray.tray_spec("50")
+    cells = [2, 7, 11, 24, 30, 38, 46]
+    head = (config.axes.park_x_mm, config.axes.park_y_mm)
+    order = plan_job(config, spec, cells, "optimized", supply_remaining=spec.cell_count, head_xy=head)
+    assert sorted(order) == cells and order != cells
+    model = CycleModel(config, spec, Working.from_config(config))
+    start = (*head, 0.0)
+    assert sum(model.job_s(order, start=start)) < sum(model.job_s(cells, start=start))
+    measured = {}
+    for name, worked in (("row-major", cells), ("optimized", order)):
+        rig = Rig(spec, cells, config=config, physics=AlwaysHolds(0), start_mm={"x": head[0], "y": head[1], "z": 0.0})
+        rig.home()
+        rig.to_wait_job()
+        rig.rt.stage_job(job_id=1, tray_rows=spec.rows, tray_cols=spec.cols, cull_mask=frozenset(cells),
+                         cull_order=tuple(worked))
+        assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED and rig.finish_job()
+        assert work_order(rig.rt) == list(worked)
+        measured[name] = sum(rig.rt.last_job.cycle_s.values())
+    assert measured["optimized"] <= measured["row-major"]
