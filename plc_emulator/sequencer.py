@@ -201,8 +201,9 @@ class Sequencer:
             self._after_release = None
             return
         if step.name == "lift_supply":
-            self.supply.taken.add(self._supply_cell)
-            self.supply_cells[cell] = self._supply_cell
+            self.supply.taken.add(self._supply_cell)  # looked at: taken, gripping or not
+            if gripping:
+                self.supply_cells[cell] = self._supply_cell
         if step.check and not gripping:
             self._grip_missing(CHECKS[step.check])
             return

@@ -156,3 +156,9 @@ def test_a_controlled_stop_mid_blend_lets_a_rising_z_finish_its_lift():
         rt.clock.begin_scan()
         rt.clock.end_scan()
     assert not g.busy and g.z.mm == pytest.approx(target, abs=0.05)  # Z went on to the travel plane
+
+
+def test_an_empty_supply_cell_is_not_named_as_the_cells_supply():
+    rig = run((20,), {"cull": {"supply_order": "row-major"}}, empty_supply=(0,))
+    job = rig.rt.last_job
+    assert job.supply_cells == {20: 1} and job.counts["supply_empty_cells"] == 1 and 0 in rig.rt.supply.taken
