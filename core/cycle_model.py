@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from core.clearance import Clearances, Zone, enter_s, xy_start_after_s, z_start_after_s
 from core.config import MachineConfig
 from core.cycle import CYCLE, Step
-from core.motion import MotionProfile, trapezoid_s
+from core.motion import MotionProfile, xy_move_s
 from core.tray import TraySpec
 
 Point = tuple[float, float]
@@ -93,20 +93,20 @@ class CycleModel:
             return free[0]
 
         ax, ay = self.axes["x"], self.axes["y"]
-
-        def leg(a: Point, b: Point, which: str) -> float:
-            sx, sy, _ = self.speeds[which]
-            return max(trapezoid_s(b[0] - a[0], min(sx, ax.max_speed_mm_s), ax.accel_mm_s2),
-                       trapezoid_s(b[1] - a[1], min(sy, ay.max_speed_mm_s), ay.accel_mm_s2))
-
-        return min(free, key=lambda i: (leg(here, self.supply_xy(i), "travel") + leg(self.supply_xy(i), cell_xy, "working"), i))
+        accels = (ax.accel_mm_s2, ay.accel_mm_s2)
+        travel, carry = ((min(s[0], ax.max_speed_mm_s), min(s[1], ay.max_speed_mm_s)) for s in
+                         (self.speeds["travel"], self.speeds["working"]))
+        return min(free, key=lambda i: (xy_move_s(here, self.supply_xy(i), travel, accels)
+                                        + xy_move_s(self.supply_xy(i), cell_xy, carry, accels), i))
 
     # ---- a job ---------------------------------------------------------------------------------
     def job_s(self, cells: Sequence[int], *, start: tuple[float, float, float] | None = None,
               taken: set[int] | None = None) -> list[float]:
         """Each cell's cycle in seconds, cells worked in this order, every grip holding."""
         taken = set(taken or ())
-        here = start or (*self.cell_xy(cells[0]), self.travel_z) if cells else (0.0, 0.0, 0.0)
+        if not cells:
+            return []
+        here = start or (*self.cell_xy(cells[0]), self.travel_z)  # default: over the first cell at the travel plane
         state = _Timeline(self, here)
         starts = []
         for index in cells:

@@ -26,6 +26,12 @@ def trapezoid_s(distance_mm: float, speed_mm_s: float, accel_mm_s2: float) -> fl
     return d / speed_mm_s + speed_mm_s / accel_mm_s2
 
 
+def xy_move_s(a: tuple[float, float], b: tuple[float, float], speeds_mm_s: tuple[float, float],
+              accels_mm_s2: tuple[float, float]) -> float:
+    """X and Y moving together from a to b, each its own trapezoid: the longer of the two."""
+    return max(trapezoid_s(b[0] - a[0], speeds_mm_s[0], accels_mm_s2[0]), trapezoid_s(b[1] - a[1], speeds_mm_s[1], accels_mm_s2[1]))
+
+
 @dataclass(frozen=True)
 class Segment:
     t0_s: float  # start, relative to the profile's start

@@ -23,7 +23,7 @@ import numpy as np
 
 from core.config import MachineConfig
 from core.cycle_model import CycleModel, Working
-from core.motion import trapezoid_s
+from core.motion import xy_move_s
 from core.teach import TrayFrame
 from core.tray import TraySpec
 
@@ -54,9 +54,9 @@ class Motion:
         )
 
     def move_s(self, a: Point, b: Point, *, carrying: bool) -> float:
-        tx = trapezoid_s(b[0] - a[0], self.x.carry_speed_mm_s if carrying else self.x.travel_speed_mm_s, self.x.accel_mm_s2)
-        ty = trapezoid_s(b[1] - a[1], self.y.carry_speed_mm_s if carrying else self.y.travel_speed_mm_s, self.y.accel_mm_s2)
-        return max(tx, ty)
+        speeds = (self.x.carry_speed_mm_s, self.y.carry_speed_mm_s) if carrying else \
+            (self.x.travel_speed_mm_s, self.y.travel_speed_mm_s)
+        return xy_move_s(a, b, speeds, (self.x.accel_mm_s2, self.y.accel_mm_s2))
 
 
 @dataclass(frozen=True)

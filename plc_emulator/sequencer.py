@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 from core.contract.vocabulary import CellResult
 from core.cycle import CYCLE, RELEASE, STEP_INDEX, Step
-from core.motion import trapezoid_s
+from core.motion import xy_move_s
 from plc_emulator.blend import BlendGuide
 from plc_emulator.gantry import Gantry
 from plc_emulator.layout import Layout
@@ -345,14 +345,15 @@ class Sequencer:
         """cull.supply_order's choice for the cell in hand: the fetch from here and the carry to the cell, timed."""
         g = self.gantry
         here, target = (g.x.mm, g.y.mm), self._xy("cell")  # the discard box, or wherever a replant-only cycle starts
-        travel, carry = self._speeds("travel"), self._speeds("working")
-
-        def leg_s(a, b, speeds) -> float:
-            return max(trapezoid_s(b[0] - a[0], min(speeds[0], g.x.cfg.max_speed_mm_s), g.x.cfg.accel_mm_s2),
-                       trapezoid_s(b[1] - a[1], min(speeds[1], g.y.cfg.max_speed_mm_s), g.y.cfg.accel_mm_s2))
-
+        accels = (g.x.cfg.accel_mm_s2, g.y.cfg.accel_mm_s2)
+        travel, carry = (self._xy_speeds(w) for w in ("travel", "working"))
         return self.supply.choose(self.options.supply_order, self._supply_xy,
-                                  lambda xy: leg_s(here, xy, travel) + leg_s(xy, target, carry))
+                                  lambda xy: xy_move_s(here, xy, travel, accels) + xy_move_s(xy, target, carry, accels))
+
+    def _xy_speeds(self, which: str) -> tuple[float, float]:
+        """The X and Y speeds a move will really run at (the axes' limits applied, as Axis.plan does)."""
+        speeds, g = self._speeds(which), self.gantry
+        return (min(speeds[0], g.x.cfg.max_speed_mm_s), min(speeds[1], g.y.cfg.max_speed_mm_s))
 
     def _supply_xy(self, index: int) -> tuple[float, float]:
         cell = self.supply.spec.cell_at(index)

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.config import CullConfig, load_config
+from core.motion import trapezoid_s
 from core.tray import parse_tray_spec
-from host.path import Layout, Motion, plan, tour_s, trapezoid_s
+from host.path import Layout, Motion, plan, tour_s
 from host.policy import CellDecision, cull_set, decide
 from host.verify import PlcCellResults, TrayLedger
 
