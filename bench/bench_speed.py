@@ -79,7 +79,7 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
     until(lambda r: r.state == State.IDLE)
     command(Command.AUTO_ON)
     classes = config.cull.classes
-    good = bad_total = jobs = first_ok = 0
+    good = bad_total = jobs = first_ok = cycles = 0
     cycle_s = 0.0
     job_id = 0
     for _ in range(trays):
@@ -109,6 +109,7 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
                 command(Command.SUPPLY_REPLACED)
             jobs += 1
             cycle_s += sum(rt.last_job.cycle_s.values())
+            cycles += len(rt.last_job.cycle_s)
             now = world.truth(tray_id)["cells"]
             if round_no == 0:
                 first_ok = first_ok + sum(1 for i in bad if now[i]["now"] == "healthy")
@@ -126,7 +127,7 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
             "work_s": round(work_s, 2), "good_per_hour": round(3600 * good / work_s, 1) if work_s else None,
             "first_pass_q_pct": round(100 * first_ok / bad_total, 2) if bad_total else None,
             "verified_q_pct": round(100 * good / bad_total, 2) if bad_total else None,
-            "cycle_s_per_worked_cell": round(cycle_s / max(1, bad_total), 3)}
+            "cycles": cycles, "cycle_s_mean": round(cycle_s / max(1, cycles), 3)}
 
 
 def predicted(config: MachineConfig, holes: str) -> dict:
