@@ -28,14 +28,16 @@ from core.errors import UserError
 from core.plant_io import Plant, PlantInputs, PlantOutputs
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS, TraySpec, TraySpecError
 from plc_emulator.axis import AxisRefused
+from plc_emulator.blend import discard_release_half_mm
 from plc_emulator.bus_image import BusImage, bus_entry
 from plc_emulator.clock import ScanClock
 from plc_emulator.faults import Faults
 from plc_emulator.gantry import AXIS_NAMES, Gantry
 from plc_emulator.layout import Layout, LayoutError
-from plc_emulator.sequencer import Sequencer, SequencerOptions, SupplyTray
+from plc_emulator.sequencer import Sequencer, SequencerOptions
 from plc_emulator.states import check_command
 from plc_emulator.status import PlcInputs, PlcStatus, StepTiming
+from plc_emulator.supply import SupplyTray
 
 _log = logging.getLogger(__name__)
 
@@ -578,6 +580,12 @@ class PlcRuntime:
             cull_carry=pick.cull_carry,
             cull_retries=pick.cull_retries,
             replant_retries=pick.replant_retries,
+            motion=self.config.plc.motion,
+            supply_order=self.config.cull.supply_order,
+            safe_height_mm=p["safe_height_mm"],
+            plug_clearance_mm=pick.plug_clearance_mm,
+            picking_depth_mm=p["picking_depth_mm"],
+            discard_half_mm=discard_release_half_mm(self.config.discard),
         )
         self.sequencer = Sequencer(staged["job_id"], layout, list(staged["cull_mask"]), self.gantry, self.supply, options,
                                    replant_only=staged["replant_mask"], order=staged["cull_order"] or None)
@@ -799,6 +807,7 @@ class PlcRuntime:
                 step=self.sequencer.step_name if self.sequencer is not None else "",
                 step_timings=self._timings(job),
                 cell_cycle_s=dict(job.cycle_s) if job is not None else {},
+                cell_supply_cell=dict(job.supply_cells) if job is not None else {},
             )
 
     def _timings(self, job: Sequencer | None) -> tuple[StepTiming, ...]:
