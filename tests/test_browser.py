@@ -151,14 +151,19 @@ def test_the_best_operating_point_fills_the_form_beside_good_replacements_per_ho
 
     page.click('[data-tab="parameters"]')
     x = page.locator('[id="param-axes.x.working_speed_mm_s"]')
-    x.fill("150")
     page.wait_for_function("document.querySelector('#predict-good').textContent !== '–'")
+    before = page.inner_text("#predict-good")
+    x.fill("150")  # slower than the best: fewer good replacements per hour, shown as typed
+    page.wait_for_function(f"document.querySelector('#predict-good').textContent !== '{before}'")
     slow = float(page.inner_text("#predict-good"))
+    assert slow < float(before)
     page.click("#param-best")
     page.wait_for_function("document.querySelector('#param-message').textContent.startsWith('Best for tray')")
     config = line.service.params.config
     best = OperatingPointModel(config, config.tray.tray_spec()).best().best
-    assert float(x.input_value()) == best.x_speed_mm_s and "changed" in x.get_attribute("class")
+    desired = line.service.parameters()["desired"]["axes.x.working_speed_mm_s"]
+    assert float(x.input_value()) == best.x_speed_mm_s
+    assert ("changed" in (x.get_attribute("class") or "")) == (best.x_speed_mm_s != desired)  # to Apply, if it differs
     assert float(page.locator('[id="param-axes.z.working_speed_mm_s"]').input_value()) == best.z_speed_mm_s
     page.wait_for_function(f"Number(document.querySelector('#predict-good').textContent) > {slow}")
     assert float(page.inner_text("#predict-good")) == pytest.approx(best.good_per_hour, abs=1)
