@@ -42,9 +42,29 @@ class PlantInputs:
     belt_moving: bool = False
 
 
-class Plant(Protocol):
-    """The emulated world seen through the terminal block."""
+class TerminalBlock(Protocol):
+    """The controlled machine (the bench world, or a scripted one) seen through the terminal block."""
 
     def exchange(self, outputs: PlantOutputs, dt_s: float) -> PlantInputs:
         """Apply the outputs for dt_s of (emulated) time and return the inputs at its end."""
         ...
+
+
+class ConveyorDecision(Protocol):
+    """What the conveyor's logic wants this scan (conveyor.controller.ConveyorDecision is the product's)."""
+
+    belt_run: bool
+    belt_speed_mm_s: float
+    capture: bool  # one scan per tray: it has just met sensor 1 (the camera station)
+    tray_at_station: bool
+    tray_released: bool  # one-scan pulse: the released tray has cleared sensor 2
+    alarm: str | None  # a core.contract.vocabulary alarm name; latched until reset_alarm
+    station_capture_no: int  # capture number of the tray at the work station (0: none, or never imaged)
+
+
+class Conveyor(Protocol):
+    """The conveyor's controller as the PLC scans it."""
+
+    def scan(self, now_s: float, inputs: PlantInputs, *, auto_on: bool, job_done: bool, stop: bool) -> ConveyorDecision: ...
+
+    def reset_alarm(self) -> None: ...

@@ -18,6 +18,7 @@ from operator import attrgetter
 
 from core.contract.points import (
     ARRAY_REGISTERS,
+    PARAMETER_POINTS,
     POINTS,
     Point,
     cells_to_registers,
@@ -29,24 +30,16 @@ from core.contract.points import (
     table_size,
 )
 from core.contract.vocabulary import CellResult
-from plc_emulator.runtime import PARAMETERS as RUNTIME_PARAMETERS
-from plc_emulator.runtime import PlcRuntime, Refused
+from plc_emulator.parameters import PARAMETERS as RUNTIME_PARAMETERS
+from plc_emulator.refused import Refused
+from plc_emulator.runtime import PlcRuntime
 from plc_emulator.status import PlcInputs, PlcStatus
 
 RawValue = int | frozenset | tuple  # a scalar's raw integer, a bitmap's set of cell indices, an array's entries
 Refusal = Refused  # one refusal type for the map's own checks and the runtime's: kind -> Modbus 02/03/06, SDO aborts
 
-# holding point -> runtime parameter (PlcRuntime.set_parameter name, PlcStatus.parameters key)
-PARAMETERS = {
-    "x_speed": "x_speed_mm_s",
-    "y_speed": "y_speed_mm_s",
-    "z_speed": "z_speed_mm_s",
-    "picking_depth": "picking_depth_mm",
-    "safe_height": "safe_height_mm",
-    "substrate_moisture": "substrate_moisture_pct",
-    "jog_axis": "jog_axis",
-    "jog_distance": "jog_distance_mm",
-}
+# holding point -> runtime parameter (PlcRuntime.set_parameter name, PlcStatus.parameters key): its engineering name
+PARAMETERS = {p.name: p.engineering_name for p in PARAMETER_POINTS}
 JOB_FIELDS = ("job_id", "tray_rows", "tray_cols", "cull_mask", "replant_mask")  # PlcRuntime.stage_job keywords
 # the order: its entries are kept here (written in several requests), the length commits them (stage_job(cull_order=))
 ORDER_FIELDS = ("cull_order", "cull_order_length")
@@ -70,17 +63,14 @@ def _cycle_ms(s: PlcStatus) -> tuple[int, ...]:
 
 
 # input register / coil / discrete input -> its value in engineering units from the status snapshot
+_STATUS_FIELDS = {f.name for f in fields(PlcStatus)}
 READERS: dict[str, Callable[[PlcStatus], float | int | bool | frozenset]] = {
-    **{name: attrgetter(name) for name in (
-        "state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
-        "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "capture_seq",
-        "station_capture_seq", "last_job_id")},
+    # an input register named (in engineering units) as a status field reads that field
+    **{p.name: attrgetter(p.engineering_name) for p in POINTS
+       if p.table == "input_register" and p.constant is None and p.engineering_name in _STATUS_FIELDS},
     "plc_time_ms": lambda s: s.now_s * 1000,
     "job_time_ms": lambda s: s.job_time_s * 1000,
     "cell_cycle_ms": _cycle_ms,
-    "x_pos": attrgetter("x_mm"),
-    "y_pos": attrgetter("y_mm"),
-    "z_pos": attrgetter("z_mm"),
     "cell_done_mask": attrgetter("cells_done_set"),
     "cell_cull_failed_mask": _cells_with(CellResult.CULL_FAILED),
     "cell_replant_failed_mask": _cells_with(CellResult.REPLANT_FAILED),

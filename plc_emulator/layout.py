@@ -9,6 +9,7 @@ starts if any of this falls outside the strokes or the picking depth exceeds the
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from core.config import MachineConfig
@@ -63,3 +64,34 @@ class Layout:
 
 class LayoutError(ValueError):
     """A tray this machine cannot work with the parameters in force; the message says what does not fit."""
+
+
+class Layouts:
+    """The layouts of the trays worked so far, per working parameters in force (a START_JOB, a jog and parking
+    ask for them; computing one checks every cell against the strokes)."""
+
+    def __init__(self, config: MachineConfig, params: Mapping[str, float]) -> None:
+        self.config = config
+        self.params = params
+        self._cache: dict[tuple, Layout] = {}
+
+    def for_tray(self, spec: TraySpec) -> Layout:
+        key = (spec, self.params["picking_depth_mm"], self.params["safe_height_mm"])
+        layout = self._cache.get(key)
+        if layout is None:
+            layout = Layout.for_tray(self.config, spec, picking_depth_mm=key[1], safe_height_mm=key[2])
+            self._cache[key] = layout
+        return layout
+
+    def travel_z(self, job_layout: Layout | None) -> float:
+        """The travel plane of the job in hand, else of the line's default tray."""
+        if job_layout is not None:
+            return job_layout.travel_z_mm
+        try:
+            return self.for_tray(self.config.tray.tray_spec()).travel_z_mm
+        except LayoutError:
+            return 0.0
+
+    def travel_speeds(self) -> tuple[float, float, float]:
+        axes = self.config.axes
+        return (axes.x.travel_speed_mm_s, axes.y.travel_speed_mm_s, axes.z.travel_speed_mm_s)

@@ -27,6 +27,7 @@ class Decision:
     tray_at_station: bool = False
     tray_released: bool = False
     alarm: str | None = None
+    station_capture_no: int = 0
 
 
 class ScriptedConveyor:
@@ -42,6 +43,7 @@ class ScriptedConveyor:
         self.last_s: float | None = None
         self.alarm: str | None = None
         self.released = 0
+        self.captures = 0  # numbered as the PLC counts its captures: the tray at the station keeps its number
 
     def scan(self, now_s, inputs, *, auto_on, job_done, stop) -> Decision:
         dt = 0.0 if self.last_s is None else now_s - self.last_s
@@ -52,6 +54,7 @@ class ScriptedConveyor:
         running = auto_on and not stop
         if self.phase == "empty" and running and self.trays > 0:
             self.trays -= 1
+            self.captures += 1
             self.phase, self.run_s, d.capture = "arriving", 0.0, True
         if self.phase == "arriving" and running:
             self.run_s += dt
@@ -61,6 +64,7 @@ class ScriptedConveyor:
                 d.belt_run = False
         if self.phase == "at_station":
             d.tray_at_station = True
+            d.station_capture_no = self.captures
             if job_done and running:
                 self.phase, self.run_s = "leaving", 0.0
         if self.phase == "leaving" and running:

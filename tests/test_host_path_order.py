@@ -8,7 +8,7 @@ from plc_rig import Rig, fast_config, work_order
 from core.contract.vocabulary import CellResult, Command, CommandResult
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
-from plc_emulator.runtime import Refused
+from plc_emulator.refused import Refused
 
 
 def _rig(bad):
@@ -36,7 +36,7 @@ def test_an_order_that_is_not_the_masks_cells_is_refused_at_staging_and_a_new_ma
     with pytest.raises(Refused, match=why) as refused:
         rig.rt.stage_job(cull_order=order)
     assert refused.value.kind == "illegal_value"  # Modbus exception 03
-    assert rig.rt._staged["cull_order"] == (9, 2)  # a refused order changes nothing
+    assert rig.rt.staged.cull_order == (9, 2)  # a refused order changes nothing
     rig.rt.stage_job(cull_mask=frozenset({9, 2}))  # clears the order: row-major again
     assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
     assert rig.finish_job()

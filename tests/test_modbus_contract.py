@@ -18,7 +18,7 @@ from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from host.bus import BusError, BusRefused, connect
 from plc_emulator.binding import PARAMETERS, RuntimeBinding
 from plc_emulator.modbus_server import ModbusService
-from plc_emulator.runtime import PARAMETERS as RUNTIME_PARAMETERS
+from plc_emulator.parameters import PARAMETERS as RUNTIME_PARAMETERS
 
 Y_MAX_SPEED_MM_S = 1500.0  # below the map's 3000 mm/s: the runtime's own limit must give 03 too
 
@@ -218,7 +218,7 @@ def test_a_long_cull_order_takes_several_requests_and_only_the_masks_cells_each_
         client.write_order(cells[::-1])  # the host client splits it: 123 + 91 registers
         assert client.read_points(["cull_order_length"])["cull_order_length"] == len(cells)
         assert list(client.read_points(["cull_order"])["cull_order"][:len(cells)]) == cells[::-1]
-        assert served.rt._staged["cull_order"] == tuple(cells[::-1])
+        assert served.rt.staged.cull_order == tuple(cells[::-1])
         # an entry past the map's cells is refused at once, 03
         assert raw.write_registers(order_at + 5, [1024], device_id=1).exception_code == 3
         # entries are free until the length commits them: a cell twice or one not in the mask is 03, and nothing changes
@@ -227,12 +227,12 @@ def test_a_long_cull_order_takes_several_requests_and_only_the_masks_cells_each_
         assert not raw.write_registers(order_at, [cells[-1], 1], device_id=1).isError()
         assert raw.write_register(length_at, len(cells), device_id=1).exception_code == 3
         assert raw.read_holding_registers(length_at, count=1, device_id=1).registers == [len(cells)]
-        assert served.rt._staged["cull_order"] == tuple(cells[::-1])
+        assert served.rt.staged.cull_order == tuple(cells[::-1])
         assert len(cells[::-1]) > MAX_WRITE_REGISTERS
         # a new mask puts the order back to row-major
         client.write_job(6, 16, 40, cells[:3])
         assert raw.read_holding_registers(length_at, count=1, device_id=1).registers == [0]
-        assert served.rt._staged["cull_order"] == ()
+        assert served.rt.staged.cull_order == ()
 
 
 def test_start_job_is_checked_and_a_refusal_changes_nothing(served):

@@ -9,7 +9,8 @@ from plc_rig import BAD, FALLEN, REPLANTED, Rig, ScriptedConveyor, ScriptedPlant
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
-from plc_emulator.runtime import PlcRuntime, Refused
+from plc_emulator.refused import Refused
+from plc_emulator.runtime import PlcRuntime
 
 R = CommandResult
 
@@ -512,10 +513,10 @@ def test_a_program_fault_halts_the_machine_but_the_scan_goes_on(caplog):
     rt.run_for(1.0)
     assert rt.status().state == State.AUTO_WORKING
 
-    def broken_handler(runtime, now, inputs):
+    def broken_handler(now_s, inputs):
         raise RuntimeError("bug in a handler")
 
-    rt._HANDLERS = {**rt._HANDLERS, State.AUTO_WORKING: broken_handler}
+    rt.handlers = {**rt.handlers, State.AUTO_WORKING: broken_handler}
     heartbeat = rt.status().plc_heartbeat
     rt.scan()  # must not raise
     status = rt.status()

@@ -72,6 +72,7 @@ class Point:
     constant: int | None = None  # a fixed raw value (the word-order probe, the contract version)
     count: int = field(default=0)  # registers (1 or 2) or bits (1); bitmaps: BITMAP_REGISTERS; arrays: ARRAY_REGISTERS
     canopen: int | None = None  # own CANopen index (points past address 255); None: table base + address
+    quantity: str = ""  # engineering name with its unit, as host and PLC call the value (x_speed_mm_s); "" = the name
 
     def __post_init__(self) -> None:
         if self.table not in TABLES or self.type not in TYPES:
@@ -83,6 +84,11 @@ class Point:
             raise ValueError(f"point {self.name}: bool points live in the bit tables and only there")
         if self.count == 2 and self.address % 2:
             raise ValueError(f"point {self.name}: 32-bit values sit on even addresses")
+
+    @property
+    def engineering_name(self) -> str:
+        """The value's name in engineering units on both sides of the bus (the runtime's parameter, the host's key)."""
+        return self.quantity or self.name
 
     @property
     def is_array(self) -> bool:
@@ -145,7 +151,7 @@ def _i(name, address, type_, **kw) -> Point:
 
 
 def _speed(name: str, address: int, axis: str) -> Point:
-    return _h(name, address, "u16", scale=0.1, unit="mm/s", min=1, max=3000,
+    return _h(name, address, "u16", scale=0.1, unit="mm/s", min=1, max=3000, quantity=f"{name}_mm_s",
               doc=f"{axis} cruise speed while the jaw carries a seedling (also capped by the axis' configured max_speed_mm_s)")
 
 
@@ -165,14 +171,17 @@ POINTS: tuple[Point, ...] = (
     _h("job_id", 4, "u32", min=1, doc="the host's id of the staged job (1 .. 2^32-1); echoed in job_id_active"),
     _h("tray_rows", 6, "u16", min=1, max=MAX_ROWS, doc="rows of the staged tray"),
     _h("tray_cols", 7, "u16", min=1, max=MAX_COLS, doc="columns of the staged tray"),
-    _h("jog_distance", 8, "i32", scale=0.01, unit="mm", min=-MAX_STROKE_MM, max=MAX_STROKE_MM,
+    _h("jog_distance", 8, "i32", scale=0.01, unit="mm", min=-MAX_STROKE_MM, max=MAX_STROKE_MM, quantity="jog_distance_mm",
        doc="relative move of the JOG command; must stay inside the stroke"),
     _speed("x_speed", 10, "X"),
     _speed("y_speed", 11, "Y"),
     _speed("z_speed", 12, "Z"),
-    _h("picking_depth", 13, "u16", scale=0.1, unit="mm", min=5, max=100, doc="jaw insertion below the cell top"),
-    _h("safe_height", 14, "u16", scale=0.1, unit="mm", min=0, max=300, doc="jaw tip clearance above the tray tops for XY travel"),
-    _h("substrate_moisture", 15, "u16", scale=0.1, unit="%", min=0, max=100, doc="substrate water content (pick model)"),
+    _h("picking_depth", 13, "u16", scale=0.1, unit="mm", min=5, max=100, quantity="picking_depth_mm",
+       doc="jaw insertion below the cell top"),
+    _h("safe_height", 14, "u16", scale=0.1, unit="mm", min=0, max=300, quantity="safe_height_mm",
+       doc="jaw tip clearance above the tray tops for XY travel"),
+    _h("substrate_moisture", 15, "u16", scale=0.1, unit="%", min=0, max=100, quantity="substrate_moisture_pct",
+       doc="substrate water content (pick model)"),
     _h("cull_order_length", 16, "u16", min=0, max=MAX_CELLS,
        doc="cells of cull_order to use: writing it commits the order, whose first cull_order_length entries must be "
            "the cull_mask's cells, each once (03 otherwise); 0 = row-major (the paper's order). Writing cull_mask "
@@ -212,9 +221,9 @@ POINTS: tuple[Point, ...] = (
        doc="cells culled whose replant was lost on the way (the cell is empty); a seedling that falls over after "
            "planting looks planted to the PLC, the host's re-image finds it"),
     _i("supply_remaining", 15, "u16", doc="seedlings left in the supply tray"),
-    _i("x_pos", 16, "i32", scale=0.01, unit="mm", pdo="TPDO3", doc="X position"),
-    _i("y_pos", 18, "i32", scale=0.01, unit="mm", pdo="TPDO3", doc="Y position"),
-    _i("z_pos", 20, "i32", scale=0.01, unit="mm", pdo="TPDO4", doc="Z position (down from home)"),
+    _i("x_pos", 16, "i32", scale=0.01, unit="mm", pdo="TPDO3", quantity="x_mm", doc="X position"),
+    _i("y_pos", 18, "i32", scale=0.01, unit="mm", pdo="TPDO3", quantity="y_mm", doc="Y position"),
+    _i("z_pos", 20, "i32", scale=0.01, unit="mm", pdo="TPDO4", quantity="z_mm", doc="Z position (down from home)"),
     _i("capture_seq", 22, "u16", pdo="TPDO4",
        doc="camera trigger: +1 each time a tray reaches the camera station (sensor 1); take a picture when it changes"),
     _i("station_capture_seq", 23, "u16", pdo="TPDO4",
@@ -251,6 +260,11 @@ POINTS: tuple[Point, ...] = (
 )
 
 BY_NAME: dict[str, Point] = {p.name: p for p in POINTS}
+# The PLC's working parameters: set by the host between jobs, read back in force; jog_* are the JOG command's
+# arguments (also parameters on the PLC, never part of the host's settings).
+PARAMETER_POINTS: tuple[Point, ...] = tuple(BY_NAME[n] for n in (
+    "x_speed", "y_speed", "z_speed", "picking_depth", "safe_height", "substrate_moisture", "jog_axis", "jog_distance"))
+SETTING_POINTS: tuple[Point, ...] = tuple(p for p in PARAMETER_POINTS if not p.name.startswith("jog_"))
 
 # PDO layout (CANopen): the points of each PDO in map order, with the event timer of the TPDOs.
 TPDO_EVENT_TIMER_MS = 50
