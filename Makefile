@@ -1,13 +1,13 @@
 # Two entry points do all the set-up on a fresh machine:
 #   make demo   - create .venv, install, run the whole line on embedded defaults
-#   make test   - same set-up plus the Debian tools the tests talk to, then the whole suite
+#   make test   - same set-up plus the Debian tools the tests talk to, then `ruff check` and the whole suite
 PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 APT_PACKAGES := socat mbpoll libmodbus-dev pkg-config chromium chromium-driver
 
-.PHONY: demo test venv system-deps clean bench
+.PHONY: demo test lint venv system-deps clean bench
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (Python >= 3.11 is required; set PYTHON=...)" >&2; exit 1; }
@@ -33,7 +33,11 @@ system-deps:
 demo: $(STAMP)
 	$(VENV)/bin/cullreplant demo
 
-test: $(STAMP) system-deps
+# ruff's configuration is in pyproject.toml; a finding fails `make test` before the suite runs
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint system-deps
 	$(PY) -m pytest
 
 bench: $(STAMP)

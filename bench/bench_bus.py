@@ -25,15 +25,13 @@ import time
 import urllib.request
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from pymodbus.client import ModbusTcpClient
 
-from pymodbus.client import ModbusTcpClient  # noqa: E402
+from core.config import load_config
+from core.contract.vocabulary import Command, CommandResult, State
+from host.bus import connect
 
-from core.config import load_config  # noqa: E402
-from core.contract.vocabulary import Command, CommandResult, State  # noqa: E402
-from host.bus import connect  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]  # where the emulator process starts (a checkout, or site-packages)
 
 FAST = 20.0
 _AXES = load_config().axes

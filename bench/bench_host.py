@@ -5,7 +5,7 @@ trays through the emulator with verification.
   optimized order's X/Y travel time against row-major under the axes' profiles (host/path.py's
   model) and the planning time.
 - over the bus: per tray spec, the same seeded jobs worked twice by the emulated PLC (PlcRuntime
-  with the scripted plant of tests/plc_rig.py, scanning in its thread at speed factor 0, served by
+  with the scripted plant of plc_emulator/virtual.py, scanning in its thread at speed factor 0, served by
   the emulator's Modbus TCP server), once row-major and once in the order the host plans from the
   PLC's status (host.path.plan_job, as the line does); the host's bus client writes each job and its
   order (cull_order, several requests where needed), starts it, and reads the job time
@@ -23,10 +23,8 @@ trays through the emulator with verification.
 from __future__ import annotations
 
 import statistics
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -94,20 +92,16 @@ def over_the_bus(quick: bool) -> dict:
 def bus_jobs(spec, jobs: list[list[int]], kind: str, *, picks: str = "calibrated", seed: int = 0) -> list[dict]:
     """The jobs (cells) one after another on an emulated PLC line over Modbus TCP, in `kind` order; per job the
     PLC's figures. picks: "calibrated" (core.pick_model, seeded) or "sure" (every pick succeeds)."""
-    tests = str(Path(__file__).resolve().parents[1] / "tests")
-    if tests not in sys.path:
-        sys.path.insert(0, tests)
-    from plc_rig import Rig, fast_config
-
     from core.contract.points import MAX_WRITE_REGISTERS
     from host.bus import connect
     from host.path import plan_job
     from plc_emulator.process import Emulator, EmulatorPlan
+    from plc_emulator.virtual import VirtualPlc, fast_config
 
     # deep enough to pull the plug, never into the bottom of a shallow tray (200 holes: 35 mm)
     config = fast_config(tray={"spec": f"{spec.rows}x{spec.cols}"}, pick={"picking_depth_mm": min(40.0, spec.depth_mm - 5)})
     physics = PickPhysics(seed) if picks == "calibrated" else SurePicks(seed)
-    rig = Rig(spec, (), config=config, physics=physics, start_mm={"x": 400.0, "y": 200.0, "z": 100.0})
+    rig = VirtualPlc(spec, (), config=config, physics=physics, start_mm={"x": 400.0, "y": 200.0, "z": 100.0})
     emulator = Emulator(config, EmulatorPlan(modbus_tcp=("127.0.0.1", 0), speed_factor=0.0), runtime=rig.rt,
                         world=rig.plant).start()
     host, port = emulator.modbus.tcp_address
@@ -126,8 +120,8 @@ def bus_jobs(spec, jobs: list[list[int]], kind: str, *, picks: str = "calibrated
                     _command(plc, Command.SUPPLY_REPLACED)
                     status = plc.read_status()
                 order = plan_job(config, spec, cells, kind, supply_remaining=status.supply_remaining,
-                                 head_xy=(status.x_mm, status.y_mm), x_speed_mm_s=speeds["x_speed"],
-                                 y_speed_mm_s=speeds["y_speed"])
+                                 head_xy=(status.x_mm, status.y_mm), x_speed_mm_s=speeds["x_speed_mm_s"],
+                                 y_speed_mm_s=speeds["y_speed_mm_s"])
                 plc.write_job(job_id, spec.rows, spec.cols, cells)
                 reordered = order != sorted(order)
                 if reordered:

@@ -1,38 +1,26 @@
 """PLC emulator: a 50-hole tray job as fast as possible (target <= 1 s wall), the cycle breakdown by
 step at the paper's optimum speeds, and the Q figures of 100 emulated trays per tray size.
 
-The plant is the scripted test plant (tests/plc_rig.py: work and supply tray truth, jaw physics
+The plant is the scripted test plant (plc_emulator/virtual.py: work and supply tray truth, jaw physics
 by core.pick_model.PickPhysics), so the figures are the controller's own.
 """
 
 from __future__ import annotations
 
 import statistics
-import sys
 import time
-from pathlib import Path
 
 from core.contract.vocabulary import CellResult, Command
 from core.metrics import mean_pct
 from core.pick_model import CALIBRATION, fit_report, operating_point_pct
-
-
-def _rig():
-    """The scripted plant and its drivers live with the tests (a source checkout)."""
-    tests = str(Path(__file__).resolve().parents[1] / "tests")
-    if tests not in sys.path:
-        sys.path.insert(0, tests)
-    import plc_rig
-
-    return plc_rig
+from plc_emulator import virtual
 
 
 def _job(holes: str, cells: list[int] | None, seed: int = 0) -> dict:
-    rigs = _rig()
-    config = rigs.fast_config()
+    config = virtual.fast_config()
     spec = config.tray.tray_spec(holes)
     cells = list(range(spec.cell_count)) if cells is None else cells
-    rig = rigs.Rig(spec, cells, config=config, seed=seed)
+    rig = virtual.VirtualPlc(spec, cells, config=config, seed=seed)
     rig.home()
     rig.rt.stage_job(tray_rows=spec.rows, tray_cols=spec.cols)
     rig.send(Command.SUPPLY_REPLACED)
@@ -65,11 +53,10 @@ def _job(holes: str, cells: list[int] | None, seed: int = 0) -> dict:
 
 def _world(quick: bool) -> dict:
     """The same through the real bench world and conveyor controller, scored at the outfeed."""
-    rigs = _rig()
     out: dict = {}
     trays = 10 if quick else 100
     for cal in CALIBRATION:
-        host = rigs.WorldHost(str(cal.holes), seed=cal.holes)
+        host = virtual.WorldHost(str(cal.holes), seed=cal.holes)
         host.start()
         worked, walls, jobs = [], [], []
         for _ in range(trays):
@@ -90,10 +77,9 @@ def _world(quick: bool) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    rigs = _rig()
     _rows, rms = fit_report()
     figures: dict = {"pick_model_rms_pct": round(rms, 3), "pick_model_optimum_pct": round(operating_point_pct(), 2)}
-    spec50 = rigs.fast_config().tray.tray_spec("50")
+    spec50 = virtual.fast_config().tray.tray_spec("50")
     typical = [i for i in range(spec50.cell_count) if i % 7 == 3]  # 7 of 50 cells, as in the paper's trays
     job = _job("50", typical)
     figures["job_50_typical_cells"] = job["cells"]
@@ -113,7 +99,7 @@ def run(quick: bool = False) -> dict:
     for cal in CALIBRATION:
         per_seed = []
         for seed in seeds:
-            counts, _ = rigs.run_trays(str(cal.holes), 100, seed=seed, config=rigs.fast_config(plc={"scan_s": 0.05}))
+            counts, _ = virtual.run_trays(str(cal.holes), 100, seed=seed, config=virtual.fast_config(plc={"scan_s": 0.05}))
             per_seed.append(tuple(mean_pct(getattr(c, k) for c in counts) for k in ("q1_pct", "q2_pct", "q_pct")))
         paper = (cal.paper_q1_pct, cal.paper_q2_pct, cal.paper_q_pct)
         figures[f"q_{cal.holes}_seed0_q1_q2_q_pct"] = tuple(round(v, 2) for v in per_seed[0])

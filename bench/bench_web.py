@@ -17,12 +17,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for path in (ROOT, ROOT / "tests"):
-    if str(path) not in sys.path:
-        sys.path.insert(0, str(path))
-
-from core.contract.vocabulary import Command  # noqa: E402
+from core.contract.vocabulary import Command
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -71,8 +66,8 @@ def _ms(samples: list[float]) -> dict:
 
 def run(quick: bool = False) -> dict:
     from playwright.sync_api import sync_playwright
-    from web_rig import LiveHost
 
+    from cullreplant.virtual_line import LiveHost
     from web.passwords import Passwords
     from web.server import DashboardServer
 

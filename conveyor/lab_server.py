@@ -20,10 +20,15 @@ import threading
 import time
 from typing import Any, Protocol
 
-from flask import Flask, Response, jsonify, request
+from flask import Flask, jsonify, request
 
 from conveyor.camera import BenchCamera
-from conveyor.scenario import FAULTS, fault_catalogue, load_scenario
+from conveyor.lab_camera import INDEX as CAMERA_INDEX
+from conveyor.lab_camera import camera_routes
+from conveyor.lab_context import EXTENSION
+from conveyor.lab_routes import INDEX as LAB_INDEX
+from conveyor.lab_routes import lab_routes
+from conveyor.scenario import FAULTS
 from conveyor.world import BenchWorld
 from core.errors import UserError
 from core.http_thread import HttpBindError, ThreadedHttpServer
@@ -34,6 +39,9 @@ BOUNDARY = "frame"
 
 class SpeedControl(Protocol):
     """What the lab's speed endpoint drives (the PLC runtime's clock)."""
+
+    @property
+    def speed_factor(self) -> float: ...
 
     def set_speed_factor(self, factor: float) -> None: ...
 
@@ -54,7 +62,9 @@ LabServerError = HttpBindError  # the server cannot start; the message names the
 
 
 class LabServer:
-    def __init__(self, world: BenchWorld, *, host: str = "127.0.0.1", port: int = 8081, speed: Any = None,
+    BOUNDARY = BOUNDARY
+
+    def __init__(self, world: BenchWorld, *, host: str = "127.0.0.1", port: int = 8081, speed: SpeedControl | None = None,
                  camera: BenchCamera | None = None, faults: FaultBoard | None = None) -> None:
         self.world, self.host, self.requested_port = world, host, port
         self.speed = speed
@@ -92,159 +102,25 @@ class LabServer:
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    # --- routes ---------------------------------------------------------------------------
+    # --- the app ---------------------------------------------------------------------------
     def _make_app(self) -> Flask:
+        """The camera's and the lab's blueprints (conveyor/lab_camera.py, conveyor/lab_routes.py) around this server."""
         app = Flask("cullreplant-lab")
-        world = self.world
-
-        @app.errorhandler(UserError)
-        def user_error(exc):
-            return jsonify(error=str(exc)), 400
-
-        @app.errorhandler(404)
-        def not_found(exc):
-            return jsonify(error=f"no such resource: {request.path}", see="/"), 404
-
-        @app.get("/")
-        def index():
-            return jsonify(
-                camera={"/snapshot.jpg": "latest triggered capture (?capture=N: that one)",
-                        "/station.jpg": "the tray at the work station as it is now (?capture=N: that tray)",
-                        "/stream.mjpg": "MJPEG stream of the captures",
-                        "/captures": "capture numbers with their tray ids", "/captures/<n>.jpg": "one capture"},
-                lab={"/lab/state": "GET", "/lab/trays": "GET", "/lab/trays/<id>": "GET truth",
-                     "/lab/trays/<id>/remove": "POST: lift a tray off the belt", "/lab/score": "GET, or POST {predictions}",
-                     "/lab/faults": "GET, POST {name: value}", "/lab/scenario": "POST TOML text, or JSON {path}",
-                     "/lab/supply/replace": "POST", "/lab/speed": "GET, POST {speed_factor}"},
-                faults=FAULTS if self.fault_board is None else
-                {name: entry["doc"] for name, entry in self.fault_board.describe()["catalogue"].items()},
-            )
-
-        @app.get("/snapshot.jpg")
-        def snapshot():
-            number = request.args.get("capture", default=0, type=int)  # the host's {capture_seq}; 0 = latest
-            return self._jpeg_response(number or None)
-
-        @app.get("/station.jpg")
-        def station():
-            number = request.args.get("capture", default=0, type=int)
-            try:
-                data, view = self.camera.station_jpeg(number)
-            except KeyError:
-                what = f"the tray of capture {number}" if number else "a tray"
-                return Response(f'{{"error": "{what} is not under the work-station camera"}}', status=404,
-                                mimetype="application/json")
-            headers = view.header()
-            headers.update({"X-View": "work-station", "Cache-Control": "no-store"})
-            return Response(data, mimetype="image/jpeg", headers=headers)
-
-        @app.get("/captures/<int:number>.jpg")
-        def capture_jpeg(number: int):
-            return self._jpeg_response(number)
-
-        @app.get("/captures")
-        def captures():
-            return jsonify([{"number": c.number, "tray_id": c.tray_id, "t_s": round(c.t_s, 3)} for c in list(world.captures)])
-
-        @app.get("/stream.mjpg")
-        def stream():
-            return Response(self._mjpeg(), mimetype=f"multipart/x-mixed-replace; boundary={BOUNDARY}")
-
-        @app.get("/lab/state")
-        def state():
-            return jsonify(world.state())
-
-        @app.get("/lab/trays")
-        def trays():
-            return jsonify(world.tray_summaries())
-
-        @app.get("/lab/trays/<int:tray_id>")
-        def tray(tray_id: int):
-            return jsonify(world.truth(tray_id))
-
-        @app.post("/lab/trays/<int:tray_id>/remove")
-        def remove(tray_id: int):
-            world.remove_tray(tray_id)
-            return jsonify(ok=True)
-
-        @app.route("/lab/score", methods=["GET", "POST"])
-        def score():
-            predictions = None
-            if request.method == "POST":
-                body = _json()
-                raw = body.get("predictions", {})
-                if not isinstance(raw, dict):
-                    raise UserError("predictions must be an object {tray_id: [class per cell]}")
-                try:
-                    predictions = {int(k): list(v) for k, v in raw.items()}
-                except (TypeError, ValueError):
-                    raise UserError("predictions must map tray ids to lists of classes") from None
-            try:
-                return jsonify(world.score_summary(predictions))
-            except ValueError as exc:
-                raise UserError(str(exc)) from None
-
-        @app.route("/lab/faults", methods=["GET", "POST"])
-        def faults():
-            board = self.fault_board
-            if request.method == "POST":
-                if board is not None:
-                    board.set_many(_json())
-                else:
-                    for name, value in _json().items():
-                        world.set_fault(name, value)
-            if board is not None:
-                return jsonify(board.describe())
-            body = world.faults()
-            return jsonify({**body, "catalogue": fault_catalogue(body)})
-
-        @app.post("/lab/scenario")
-        def scenario():
-            board = self.fault_board
-            extra = board.extra_checkers() if board is not None else None
-            if request.is_json:
-                path = _json().get("path")
-                if not isinstance(path, str):
-                    raise UserError("give the scenario as TOML text, or JSON {\"path\": FILE}")
-                loaded = load_scenario(path, bench=world.config.conveyor.bench, extra_faults=extra)
-            else:
-                loaded = load_scenario("posted scenario", text=request.get_data(as_text=True), bench=world.config.conveyor.bench,
-                                       extra_faults=extra)
-            world.load_scenario(loaded)
-            if board is not None:
-                board.schedule(loaded.extra_faults)
-            if loaded.speed_factor is not None and self.speed is not None:
-                self.speed.set_speed_factor(loaded.speed_factor)
-            return jsonify(loaded=loaded.name, trays=len(loaded.trays), faults=len(loaded.faults) + len(loaded.extra_faults))
-
-        @app.post("/lab/supply/replace")
-        def supply():
-            return jsonify(world.replace_supply())
-
-        @app.route("/lab/speed", methods=["GET", "POST"])
-        def speed():
-            if self.speed is None:
-                raise UserError("this server was started without a speed control (no PLC runtime attached)")
-            if request.method == "POST":
-                factor = _json().get("speed_factor")
-                if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not 0 <= factor <= 1000:
-                    raise UserError(f"speed_factor must be a number 0 .. 1000 (0 = as fast as possible), got {factor!r}")
-                self.speed.set_speed_factor(float(factor))
-            current = getattr(getattr(self.speed, "clock", None), "speed_factor", None)
-            return jsonify(speed_factor=current)
-
+        app.extensions[EXTENSION] = self
+        app.register_blueprint(camera_routes)
+        app.register_blueprint(lab_routes)
+        app.register_error_handler(UserError, lambda exc: (jsonify(error=str(exc)), 400))
+        app.register_error_handler(404, lambda exc: (jsonify(error=f"no such resource: {request.path}", see="/"), 404))
+        app.add_url_rule("/", "index", self._index)
         return app
 
-    def _jpeg_response(self, number: int | None) -> Response:
-        try:
-            data, capture = self.camera.jpeg(number)
-        except KeyError:
-            return Response(f'{{"error": "no capture {number} kept"}}', status=404, mimetype="application/json")
-        headers = capture.header() if capture else {"X-Capture-Seq": "0", "X-Tray-Id": "0"}
-        headers["Cache-Control"] = "no-store"
-        return Response(data, mimetype="image/jpeg", headers=headers)
+    def _index(self):
+        faults = FAULTS if self.fault_board is None else {
+            name: entry["doc"] for name, entry in self.fault_board.describe()["catalogue"].items()}
+        return jsonify(camera=CAMERA_INDEX, lab=LAB_INDEX, faults=faults)
 
-    def _mjpeg(self):
+    def mjpeg(self):
+        """The MJPEG stream's parts: the latest capture, again at the stream rate or at once for a new one."""
         period = 1.0 / self.camera.cfg.stream_fps
         while not self._stopping.is_set():
             data, capture = self.camera.jpeg(None)
@@ -257,8 +133,3 @@ class LabServer:
                     self.camera.new_frame.wait(max(0.0, deadline - time.monotonic()))
 
 
-def _json() -> dict:
-    body = request.get_json(silent=True)
-    if not isinstance(body, dict):
-        raise UserError("expected a JSON object in the request body")
-    return body

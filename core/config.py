@@ -456,6 +456,20 @@ class MachineConfig:
         return tomli_w.dumps(to_dict(self))
 
 
+def strokes_exceeded(axes: AxesConfig, bounds_mm: tuple[float, float, float, float]) -> str | None:
+    """The one stroke check of a station's cells (configuration load, and the PLC at START_JOB for the staged tray):
+    None when the bounds (x0, y0, x1, y1) lie inside the X/Y strokes, else what sticks out."""
+    x0, y0, x1, y1 = bounds_mm
+    if x0 < 0 or y0 < 0 or x1 > axes.x.stroke_mm or y1 > axes.y.stroke_mm:
+        return (f"cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
+                f"(X 0..{axes.x.stroke_mm:g}, Y 0..{axes.y.stroke_mm:g})")
+    return None
+
+
+def in_xy_strokes(axes: AxesConfig, x_mm: float, y_mm: float) -> bool:
+    return 0 <= x_mm <= axes.x.stroke_mm and 0 <= y_mm <= axes.y.stroke_mm
+
+
 def _check_layout(cfg: MachineConfig) -> str | None:
     """Every station the sequencer visits must lie inside the strokes."""
     spec = cfg.tray.tray_spec()
@@ -465,18 +479,15 @@ def _check_layout(cfg: MachineConfig) -> str | None:
             frame = station.frame(spec, cfg.tray)
         except (TeachError, TraySpecError) as exc:
             return f"{name}.teach: {exc}"
-        x0, y0, x1, y1 = frame.bounds_mm()
-        if x0 < 0 or x1 > cfg.axes.x.stroke_mm or y0 < 0 or y1 > cfg.axes.y.stroke_mm:
-            return (
-                f"{name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
-                f"(X 0..{cfg.axes.x.stroke_mm:g}, Y 0..{cfg.axes.y.stroke_mm:g})"
-            )
+        outside = strokes_exceeded(cfg.axes, frame.bounds_mm())
+        if outside:
+            return f"{name}: {outside}"
         bottom = station.z_top_mm + cfg.pick.picking_depth_mm
         if bottom > cfg.axes.z.stroke_mm:
             return f"{name}.z_top_mm {station.z_top_mm:g} + pick.picking_depth_mm {cfg.pick.picking_depth_mm:g} exceeds axes.z.stroke_mm"
         if station.z_top_mm - cfg.pick.safe_height_mm < 0:
             return f"{name}.z_top_mm {station.z_top_mm:g} - pick.safe_height_mm {cfg.pick.safe_height_mm:g} is above Z home"
-    if not (0 <= cfg.discard.x_mm <= cfg.axes.x.stroke_mm and 0 <= cfg.discard.y_mm <= cfg.axes.y.stroke_mm):
+    if not in_xy_strokes(cfg.axes, cfg.discard.x_mm, cfg.discard.y_mm):
         return "discard: the box lies outside the X/Y strokes"
     return None
 
@@ -525,6 +536,8 @@ __all__ = [
     "ConfigError",
     "MachineConfig",
     "StationConfig",
+    "in_xy_strokes",
     "load_config",
     "options",
+    "strokes_exceeded",
 ]

@@ -1,8 +1,7 @@
 """`cullreplant` entry point: a table of subcommands, each implemented in its own module.
 
-Commands are loaded lazily so that `cullreplant tray` does not pay for importing torch, and
-a command whose part of the suite is not built yet refuses to run with a clear message
-instead of printing anything that could be mistaken for a result.
+Each command's module keeps its `add_arguments` cheap (no torch, no cv2 at import) and imports
+its heavy parts inside `run`, so that `cullreplant tray` does not pay for importing torch.
 """
 
 from __future__ import annotations
@@ -20,26 +19,25 @@ from core.errors import UserError
 class Command:
     name: str
     summary: str
-    module: str | None  # "package.module" with add_arguments() and run(); None = not built yet
-    issue: int
+    module: str  # "package.module" with add_arguments() and run()
 
 
 COMMANDS: tuple[Command, ...] = (
-    Command("demo", "run emulator, host and dashboard together on embedded defaults", "cullreplant.commands.demo", 8),
-    Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", "cullreplant.commands.emulator", 6),
-    Command("host", "run the host: camera, classifier, job over the bus, records", "cullreplant.commands.host", 8),
-    Command("web", "run the host with the operator's dashboard (browser)", "cullreplant.commands.web", 9),
-    Command("classify", "classify the cells of a tray image", "cullreplant.commands.classify", 3),
-    Command("dataset", "build a cell-image data set from rendered scenes or photographs", "cullreplant.commands.dataset", 4),
-    Command("train", "train the EfficientNet-CBAM cell classifier", "cullreplant.commands.train", 4),
-    Command("eval", "evaluate a classifier checkpoint on a data set", "cullreplant.commands.eval", 4),
-    Command("tray", "print a tray's cells with their centres (tray mm, machine mm when taught)", "cullreplant.commands.tray", 2),
-    Command("pick-model", "predicted pick success from the paper's response surface", "cullreplant.commands.pick_model", 5),
-    Command("protocol", "print the bus contract (point map) as JSON, Markdown or EDS", "cullreplant.commands.protocol", 6),
-    Command("conveyor", "print the conveyor's rule tables (--rules)", "cullreplant.commands.conveyor", 7),
-    Command("passwd", "set the dashboard's operator or viewer password (stored hashed)", "cullreplant.commands.passwd", 9),
-    Command("bench", "run the benchmarks under bench/ and print their figures", "cullreplant.commands.bench", 2),
-    Command("config", "show the effective configuration or check a file", "cullreplant.commands.config", 2),
+    Command("demo", "run emulator, host and dashboard together on embedded defaults", "cullreplant.commands.demo"),
+    Command("emulator", "run the PLC emulator (Modbus TCP/RTU, CANopen) with the conveyor and bench world", "cullreplant.commands.emulator"),
+    Command("host", "run the host: camera, classifier, job over the bus, records", "cullreplant.commands.host"),
+    Command("web", "run the host with the operator's dashboard (browser)", "cullreplant.commands.web"),
+    Command("classify", "classify the cells of a tray image", "cullreplant.commands.classify"),
+    Command("dataset", "build a cell-image data set from rendered scenes or photographs", "cullreplant.commands.dataset"),
+    Command("train", "train the EfficientNet-CBAM cell classifier", "cullreplant.commands.train"),
+    Command("eval", "evaluate a classifier checkpoint on a data set", "cullreplant.commands.eval"),
+    Command("tray", "print a tray's cells with their centres (tray mm, machine mm when taught)", "cullreplant.commands.tray"),
+    Command("pick-model", "predicted pick success from the paper's response surface", "cullreplant.commands.pick_model"),
+    Command("protocol", "print the bus contract (point map) as JSON, Markdown or EDS", "cullreplant.commands.protocol"),
+    Command("conveyor", "print the conveyor's rule tables (--rules)", "cullreplant.commands.conveyor"),
+    Command("passwd", "set the dashboard's operator or viewer password (stored hashed)", "cullreplant.commands.passwd"),
+    Command("bench", "run the benchmarks under bench/ and print their figures", "cullreplant.commands.bench"),
+    Command("config", "show the effective configuration or check a file", "cullreplant.commands.config"),
 )
 
 
@@ -53,16 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cullreplant {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
-        if command.module is None:
-            help_text = f"{command.summary} [not built yet: issue #{command.issue}]"
-            sub = subparsers.add_parser(command.name, help=help_text, description=help_text, add_help=True)
-            sub.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-            sub.set_defaults(_command=command, _module=None)
-        else:
-            sub = subparsers.add_parser(command.name, help=command.summary, description=command.summary)
-            module = importlib.import_module(command.module)
-            module.add_arguments(sub)
-            sub.set_defaults(_command=command, _module=module)
+        sub = subparsers.add_parser(command.name, help=command.summary, description=command.summary)
+        module = importlib.import_module(command.module)
+        module.add_arguments(sub)
+        sub.set_defaults(_command=command, _module=module)
     return parser
 
 
@@ -73,12 +65,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     command: Command = args._command
-    if args._module is None:
-        print(
-            f"cullreplant {command.name}: not built yet (issue #{command.issue}); nothing was run.",
-            file=sys.stderr,
-        )
-        return 3
     try:
         return int(args._module.run(args) or 0)
     except UserError as exc:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.config import ClassifierConfig, CullConfig
+from core.config import CLASSES, ClassifierConfig, CullConfig
 from core.errors import UserError
 from core.tray import TraySpec
 from host.policy import CellDecision, decide
@@ -105,7 +105,7 @@ def analysis_dict(classified: Classified, *, image_id: str | None, raw_image_id:
             "flagged": decision.unsure,
             "reason": decision.reason,
         })
-    counts = {name: sum(1 for c in analysis.cells if c.cls == name) for name in ("empty", "weak", "healthy")}
+    counts = {name: sum(1 for c in analysis.cells if c.cls == name) for name in CLASSES}
     return {
         "image_id": image_id,
         "raw_image_id": raw_image_id,

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from core.config import MachineConfig, options
+from core.contract.points import point
 from core.errors import UserError
 from core.typedconfig import build, to_dict
 from host.records import Records
@@ -26,16 +27,20 @@ from host.records import Records
 @dataclass(frozen=True)
 class Parameter:
     key: str  # dotted configuration key
-    plc: str | None = None  # the PLC's parameter name (set_parameter / holding point) if the PLC applies it
+    plc: str | None = None  # the PLC's parameter (its point's engineering name) if the PLC applies it
+
+
+def _on_plc(key: str, point_name: str) -> Parameter:
+    return Parameter(key, point(point_name).engineering_name)
 
 
 PARAMETERS: tuple[Parameter, ...] = (
-    Parameter("axes.x.working_speed_mm_s", "x_speed_mm_s"),
-    Parameter("axes.y.working_speed_mm_s", "y_speed_mm_s"),
-    Parameter("axes.z.working_speed_mm_s", "z_speed_mm_s"),
-    Parameter("pick.picking_depth_mm", "picking_depth_mm"),
-    Parameter("pick.safe_height_mm", "safe_height_mm"),
-    Parameter("pick.substrate_moisture_pct", "substrate_moisture_pct"),
+    _on_plc("axes.x.working_speed_mm_s", "x_speed"),
+    _on_plc("axes.y.working_speed_mm_s", "y_speed"),
+    _on_plc("axes.z.working_speed_mm_s", "z_speed"),
+    _on_plc("pick.picking_depth_mm", "picking_depth"),
+    _on_plc("pick.safe_height_mm", "safe_height"),
+    _on_plc("pick.substrate_moisture_pct", "substrate_moisture"),
     Parameter("tray.spec"),
     Parameter("cull.classes"),
     Parameter("cull.confidence_min"),

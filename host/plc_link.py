@@ -52,14 +52,6 @@ class PlcView:
         return self.status.state
 
 
-# client parameter points (mm/s, mm, %) -> the PLC parameter names used by the host
-_PARAMETER_NAMES = {
-    "x_speed": "x_speed_mm_s", "y_speed": "y_speed_mm_s", "z_speed": "z_speed_mm_s",
-    "picking_depth": "picking_depth_mm", "safe_height": "safe_height_mm", "substrate_moisture": "substrate_moisture_pct",
-}
-_POINT_OF = {v: k for k, v in _PARAMETER_NAMES.items()}
-
-
 class PlcLink:
     def __init__(self, url: str, records: Records, *, status_rate_hz: float = 20.0, reconnect_max_s: float = 10.0,
                  heartbeat_every_s: float = 0.2, connect: Callable | None = None):
@@ -188,8 +180,7 @@ class PlcLink:
 
     def set_parameters(self, values: dict[str, float]) -> None:
         """PLC parameter names (x_speed_mm_s, ...) -> engineering values, in one write."""
-        points = {_POINT_OF[name]: value for name, value in values.items()}
-        self.call("parameters", lambda c: c.set_parameters(**points))
+        self.call("parameters", lambda c: c.set_parameters(**values))
 
     # --- the reading thread ----------------------------------------------------------------
     def _run(self) -> None:
@@ -252,7 +243,7 @@ class PlcLink:
             previous = self._view
             slow = now >= self._slow_due or previous is None or previous.connection != self._connections
             if slow:
-                parameters = {_PARAMETER_NAMES[k]: v for k, v in client.read_parameters().items()}
+                parameters = client.read_parameters()
                 inputs = client.read_inputs()
                 estop_coil = client.read_estop()
                 self._slow_due = now + 0.25

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from core import metrics
+from core.config import CLASSES
 from core.errors import UserError
 
 SCHEMA_VERSION = 1
@@ -155,7 +156,6 @@ CREATE TABLE IF NOT EXISTS entries (
 );
 """
 
-CLASS_NAMES = ("empty", "weak", "healthy")
 # What a cell's outcome can be after a round (None while the job has not reached it).
 OUTCOMES = ("ok", "not_culled", "replant_failed", "skipped")
 
@@ -642,7 +642,7 @@ def _tray_figures(tray: dict, class_counts: dict[str, int]) -> dict:
         "close_reason": tray["close_reason"],
         "captured_t_s": tray["captured_t_s"],
         "finished_t_s": tray["finished_t_s"],
-        **{name: class_counts.get(name, 0) for name in CLASS_NAMES},
+        **{name: class_counts.get(name, 0) for name in CLASSES},
         "flagged": tray["flagged"],
         "failed_cells": tray["failed_cells"],
         "culled": tray["culled"],

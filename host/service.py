@@ -22,7 +22,7 @@ from host.alarms import HOST_ALARMS
 from host.analysis import Analyser, analysis_dict
 from host.camera import CameraLink
 from host.images import ImageStore
-from host.line import ORDER_SUPPORTED, Line
+from host.line import Line
 from host.parameters import Parameters
 from host.plc_link import PlcLink
 from host.records import Records
@@ -177,8 +177,7 @@ class HostService:
             "trays_done": self.line.trays_done,
             "classifier": {"method": self.analyser.method, "note": self.analyser.note},
             "features": {"verification_rounds": self.params.config.cull.verify_rounds,
-                         "verify_camera": self.verify_camera is not None,
-                         "optimized_path": ORDER_SUPPORTED},
+                         "verify_camera": self.verify_camera is not None},
         }
 
     # --- commands ---------------------------------------------------------------------------

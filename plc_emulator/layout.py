@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from core.config import MachineConfig
+from core.config import MachineConfig, in_xy_strokes, strokes_exceeded
 from core.teach import TeachError, TrayFrame
 from core.tray import TraySpec, TraySpecError
 
@@ -40,12 +40,10 @@ class Layout:
             supply = config.supply.frame(spec, config.tray)
         except (TeachError, TraySpecError) as exc:
             raise LayoutError(f"tray {spec.name}: {exc}") from None
-        strokes = {a: getattr(config.axes, a).stroke_mm for a in ("x", "y", "z")}
         for name, frame in (("work station", work), ("supply", supply)):
-            x0, y0, x1, y1 = frame.bounds_mm()
-            if x0 < 0 or y0 < 0 or x1 > strokes["x"] or y1 > strokes["y"]:
-                raise LayoutError(f"tray {spec.name} at the {name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, "
-                                  f"outside the strokes (X 0..{strokes['x']:g}, Y 0..{strokes['y']:g})")
+            outside = strokes_exceeded(config.axes, frame.bounds_mm())
+            if outside:
+                raise LayoutError(f"tray {spec.name} at the {name}: {outside}")
         top = min(config.work_station.z_top_mm, config.supply.z_top_mm)
         lift = max(safe_height_mm, spec.depth_mm - picking_depth_mm + config.pick.plug_clearance_mm)
         travel = top - lift
@@ -53,10 +51,11 @@ class Layout:
             raise LayoutError(f"tray {spec.name}: the travel plane ({lift:g} mm above the tray tops) is above Z home")
         work_pick = config.work_station.z_top_mm + picking_depth_mm
         supply_pick = config.supply.z_top_mm + picking_depth_mm
-        if max(work_pick, supply_pick) > strokes["z"]:
-            raise LayoutError(f"picking depth {picking_depth_mm:g} mm puts the jaw below the Z stroke ({strokes['z']:g} mm)")
+        if max(work_pick, supply_pick) > config.axes.z.stroke_mm:
+            raise LayoutError(f"picking depth {picking_depth_mm:g} mm puts the jaw below the Z stroke "
+                              f"({config.axes.z.stroke_mm:g} mm)")
         d = config.discard
-        if not (0 <= d.x_mm <= strokes["x"] and 0 <= d.y_mm <= strokes["y"]):
+        if not in_xy_strokes(config.axes, d.x_mm, d.y_mm):
             raise LayoutError("the discard box lies outside the X/Y strokes")
         park = (config.axes.park_x_mm, config.axes.park_y_mm, 0.0)
         return cls(spec, work, supply, travel, work_pick, supply_pick, (d.x_mm, d.y_mm), max(travel, d.z_open_mm), park)

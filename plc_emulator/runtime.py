@@ -186,6 +186,10 @@ class PlcRuntime:
             self.clock.restart_pacing()
 
     @property
+    def speed_factor(self) -> float:
+        return self.clock.speed_factor
+
+    @property
     def now_s(self) -> float:
         return self.clock.now_s
 

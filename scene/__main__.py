@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from core.config import CLASSES
 from core.errors import UserError
 
 CLASS_COLOURS = {"empty": (200, 200, 200), "weak": (0, 0, 255), "healthy": (0, 220, 0)}
@@ -87,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
         raise UserError(f"cannot write {out} (unknown image extension or unwritable folder)")
     if args.json:
         out.with_suffix(".json").write_text(json.dumps(scene.to_dict(), indent=1))
-    counts = {cls: sum(1 for c in scene.truth if c.cls == cls) for cls in ("empty", "weak", "healthy")}
+    counts = {cls: sum(1 for c in scene.truth if c.cls == cls) for cls in CLASSES}
     print(
         f"{out}: tray {spec.name} {params.material}, {image.shape[1]}x{image.shape[0]} px, "
         f"{counts['healthy']} healthy / {counts['weak']} weak / {counts['empty']} empty, "

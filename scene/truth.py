@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.config import CLASSES  # the one class list (re-exported by scene)
 from core.tray import TraySpec
 from scene.params import SceneError, _is_number
 from scene.species import SPECIES
 
-CLASSES = ("empty", "weak", "healthy")
 WEAK_AREA_FRACTION = (0.003, 0.02)
 HEALTHY_AREA_FRACTION = (0.04, 0.30)
 WEAK_MAX_AREA_FRACTION = WEAK_AREA_FRACTION[1]

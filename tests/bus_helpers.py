@@ -21,9 +21,9 @@ import time
 from pathlib import Path
 
 import pytest
-from plc_rig import fast_config
 
 from core.contract.vocabulary import State
+from plc_emulator.virtual import fast_config
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAY_AT_STATION_S = 120.0  # emulated seconds: home, then the bench world's first tray reaches the work station

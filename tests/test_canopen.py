@@ -12,7 +12,6 @@ import uuid
 import can
 import pytest
 from bus_helpers import bench_plc, eventually, until_state
-from plc_rig import work_order
 
 from core.contract.eds import EMCY_ESTOP, SDO_ABORT
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
@@ -21,6 +20,7 @@ from host.bus.canopen_master import CanopenIO
 from host.bus.client import PlcClient
 from plc_emulator.binding import RuntimeBinding
 from plc_emulator.canopen_slave import CanopenSlave, parse_canopen_target
+from plc_emulator.virtual import work_order
 
 # The master's heartbeat arms the PLC's watchdog. A stepped runtime runs many times faster than wall time, which
 # the watchdog allows for: it waits for the timeout in wall-clock time too, so the default 2 s needs no override.
@@ -94,7 +94,7 @@ def test_mask_past_the_tray_is_an_invalid_value_and_busy_is_busy(bus):
     assert refused.value.code == SDO_ABORT["illegal_value"]
     _at_work_station(bus)
     assert client.submit_job(3, 5, 10, {1}) == CommandResult.ACCEPTED
-    for change in (lambda: client.set_parameters(x_speed=100), lambda: client.write_job(4, 5, 10, {2})):
+    for change in (lambda: client.set_parameters(x_speed_mm_s=100), lambda: client.write_job(4, 5, 10, {2})):
         with pytest.raises(BusRefused) as busy:
             change()
         assert busy.value.code == SDO_ABORT["busy"]

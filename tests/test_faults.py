@@ -3,12 +3,12 @@ at a time on the PLC's clock, forced pick failures by probability."""
 
 import numpy as np
 import pytest
-from plc_rig import Rig
 
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
 from plc_emulator.bench_faults import PLC_FAULTS, BenchFaults, check, parse_assignment
 from plc_emulator.faults import FaultError
+from plc_emulator.virtual import VirtualPlc
 
 
 def test_command_line_assignments_take_the_faults_own_values_and_name_what_is_allowed():
@@ -31,7 +31,7 @@ def test_command_line_assignments_take_the_faults_own_values_and_name_what_is_al
 
 
 def test_each_plc_fault_reads_back_what_was_set_and_reaches_the_machine():
-    rig = Rig()
+    rig = VirtualPlc()
     board = BenchFaults(rig.plant, rig.rt)  # a plant with pick physics but no world faults
     assert "sensor1" not in board.names() and "pick_fail_next" in board.names()
     values = {"y_stall": True, "z_missed_steps": 120, "x_home_switch": "stuck", "jaw_stuck": True,
@@ -56,7 +56,7 @@ def test_each_plc_fault_reads_back_what_was_set_and_reaches_the_machine():
 
 
 def test_scheduled_faults_take_effect_on_the_plc_clock_in_order():
-    rig = Rig()
+    rig = VirtualPlc()
     board = BenchFaults(rig.plant, rig.rt)
     board.schedule([(0.5, "jaw_stuck", True), (0.2, "bus_delay_s", 0.1), (0.5, "jaw_stuck", False)])
     assert rig.rt.faults.scheduled() == [(0.2, ("bus_delay_s", 0.1)), (0.5, ("jaw_stuck", True)),

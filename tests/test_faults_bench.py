@@ -11,11 +11,11 @@ import urllib.request
 
 import pytest
 from bus_helpers import emulator_process, eventually, free_port
-from plc_rig import fast_config
 
 from core.contract.vocabulary import ALARM_BY_NAME, Command, CommandResult, State
 from host.bus import connect
 from plc_emulator.process import Emulator, EmulatorPlan
+from plc_emulator.virtual import fast_config
 
 
 def http(url: str, body: dict | bytes | None = None, content_type: str = "application/json") -> tuple[int, dict]:

@@ -1,7 +1,7 @@
 """The host against the real PLC runtime over real Modbus TCP: one tray end to end, a host killed mid-job.
 
 The PLC side is the PLC engineer's runtime with the scripted plant and conveyor of
-tests/plc_rig.py (the truth of one work tray, pick physics from core.pick_model), served by
+plc_emulator/virtual.py (the truth of one work tray, pick physics from core.pick_model), served by
 the bus engineer's Modbus server; the camera is a rendered photograph of that same truth.
 The host sees only the bus and the picture.
 """
@@ -19,12 +19,12 @@ import time
 import cv2
 import numpy as np
 import pytest
-from plc_rig import Rig, ScriptedConveyor, fast_config, work_order
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.tray import parse_tray_spec
 from host.records import Records
 from host.service import HostService
+from plc_emulator.virtual import ScriptedConveyor, VirtualPlc, fast_config, work_order
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED = 10.0  # emulated seconds per wall second: fast, and the scan loop (which spins at factor 0) leaves the host CPU
@@ -57,7 +57,7 @@ class Bench:
         self.bad = rendered_tray(self.spec, seed, self.image)
         self.config = fast_config(plc={"speed_factor": SPEED, **(plc or {})}, cull=cull or {"verify_rounds": 0},
                                   tray={"spec": spec_name})
-        self.rig = Rig(self.spec, self.bad, config=self.config, conveyor=ScriptedConveyor(trays=trays), seed=seed)
+        self.rig = VirtualPlc(self.spec, self.bad, config=self.config, conveyor=ScriptedConveyor(trays=trays), seed=seed)
         self.rig.rt.set_speed_factor(SPEED)
         self.port = free_port()
         self.url = f"modbus-tcp://127.0.0.1:{self.port}"

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import pytest
-from plc_rig import Rig, fast_config, work_order
 
 from core.contract.vocabulary import CellResult, Command, CommandResult
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
 from plc_emulator.refused import Refused
+from plc_emulator.virtual import VirtualPlc, fast_config, work_order
 
 
 def _rig(bad):
     spec = parse_tray_spec("21")
-    rig = Rig(spec, bad, config=fast_config(tray={"spec": "21"}), physics=PickPhysics(1))
+    rig = VirtualPlc(spec, bad, config=fast_config(tray={"spec": "21"}), physics=PickPhysics(1))
     rig.home()
     rig.to_wait_job()
     return rig

@@ -7,7 +7,6 @@ replanted: without replant-only cells, half of all replant failures could never 
 from __future__ import annotations
 
 import pytest
-from plc_rig import EMPTY, Rig, fast_config
 from test_host_line import Bench, _start_line
 
 from core.contract.vocabulary import CellResult, Command, CommandResult
@@ -15,11 +14,12 @@ from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
 from host.records import Records
 from host.service import HostService
+from plc_emulator.virtual import EMPTY, VirtualPlc, fast_config
 
 
 def _rig(bad, empty=()):
     spec = parse_tray_spec("21")
-    rig = Rig(spec, bad, config=fast_config(plc={"hold_tray_after_job": True}, tray={"spec": "21"}),
+    rig = VirtualPlc(spec, bad, config=fast_config(plc={"hold_tray_after_job": True}, tray={"spec": "21"}),
               physics=PickPhysics(3))
     for index in empty:
         rig.plant.work[index] = EMPTY

@@ -10,7 +10,6 @@ import time
 
 import pytest
 from bus_helpers import bench_plc, until_state
-from plc_rig import work_order
 from pymodbus.client import ModbusTcpClient
 
 from core.contract.points import MAX_READ_REGISTERS, MAX_WRITE_REGISTERS, POINTS, point, raw_to_registers, table_size
@@ -19,6 +18,7 @@ from host.bus import BusError, BusRefused, connect
 from plc_emulator.binding import PARAMETERS, RuntimeBinding
 from plc_emulator.modbus_server import ModbusService
 from plc_emulator.parameters import PARAMETERS as RUNTIME_PARAMETERS
+from plc_emulator.virtual import work_order
 
 Y_MAX_SPEED_MM_S = 1500.0  # below the map's 3000 mm/s: the runtime's own limit must give 03 too
 
@@ -69,7 +69,7 @@ def test_parameters_read_what_the_runtime_has_in_force(served):
     with connect(served.url) as client:
         read = client.read_parameters()
     in_force = served.rt.status().parameters
-    assert read and all(read[name] == pytest.approx(in_force[PARAMETERS[name]]) for name in read)
+    assert read and all(read[name] == pytest.approx(in_force[name]) for name in read)
 
 
 LIMITED = [p for p in POINTS if p.writable and p.raw_range and p.type != "bool" and not p.is_array]
@@ -180,7 +180,7 @@ def test_whole_job_over_modbus_tcp_with_the_host_client(served):
         started_ms = client.read_status().plc_time_ms
         assert client.send_command(Command.START_JOB) == CommandResult.ACCEPTED
         assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_BUSY
-        for change in (lambda: client.write_job(8, 5, 10, {1}), lambda: client.set_parameters(x_speed=200),
+        for change in (lambda: client.write_job(8, 5, 10, {1}), lambda: client.set_parameters(x_speed_mm_s=200),
                        lambda: client.write_order(order[::-1])):
             with pytest.raises(BusRefused) as busy:
                 change()

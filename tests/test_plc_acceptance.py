@@ -2,7 +2,7 @@
 within 3 points of its Tables 5-7, scored against the plant's truth.
 
 The trays run through the real sequencer with PickPhysics deciding every grip in the scripted
-plant (tests/plc_rig.py), until the bench world is in place. 200 trays per size, not the
+plant (plc_emulator/virtual.py), until the bench world is in place. 200 trays per size, not the
 issue's 100: with ~15 % of the cells to work, a 100-tray mean of per-tray Q still scatters by
 about 2 points (one standard deviation, docs/plc.md), so 3 points would fail about one seed in
 five for a perfectly calibrated machine; 200 trays halve the variance. `cullreplant bench plc`
@@ -11,10 +11,10 @@ scan length changes when a step is noticed as finished, not what the jaw grips.
 """
 
 import pytest
-from plc_rig import fast_config, run_trays
 
 from core.metrics import mean_pct
 from core.pick_model import CALIBRATION
+from plc_emulator.virtual import fast_config, run_trays
 
 
 @pytest.mark.slow

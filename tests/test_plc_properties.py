@@ -10,11 +10,11 @@
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from plc_rig import BAD, EMPTY, FALLEN, REPLANTED, Rig, ScriptedPlant, fast_config
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
 from plc_emulator.sequencer import CYCLE
+from plc_emulator.virtual import BAD, EMPTY, FALLEN, REPLANTED, ScriptedPlant, VirtualPlc, fast_config
 
 pytestmark = pytest.mark.slow  # about 15 s: hypothesis drives ~90 jobs
 CONFIG = fast_config()
@@ -54,7 +54,7 @@ def jobs(draw):
 
 def make_rig(spec, cells, seed):
     plant = WatchedPlant(CONFIG, spec, cells, physics=PickPhysics(seed), supply_spec=spec)
-    rig = Rig(spec, config=CONFIG, plant=plant, start_mm=NEAR_HOME, seed=seed)
+    rig = VirtualPlc(spec, config=CONFIG, plant=plant, start_mm=NEAR_HOME, seed=seed)
     plant.runtime = rig.rt
     rig.home()
     rig.to_wait_job()

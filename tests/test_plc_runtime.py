@@ -1,16 +1,16 @@
-"""The PLC runtime through its bus-facing API, against the scripted plant (tests/plc_rig.py)."""
+"""The PLC runtime through its bus-facing API, against the scripted plant (plc_emulator/virtual.py)."""
 
 import statistics
 import time
 
 import pytest
-from plc_rig import BAD, FALLEN, REPLANTED, Rig, ScriptedConveyor, ScriptedPlant, fast_config
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
 from plc_emulator.refused import Refused
 from plc_emulator.runtime import PlcRuntime
+from plc_emulator.virtual import BAD, FALLEN, REPLANTED, ScriptedConveyor, ScriptedPlant, VirtualPlc, fast_config
 
 R = CommandResult
 
@@ -25,15 +25,15 @@ class Perfect(PickPhysics):
         return "ok"
 
 
-def working_rig(bad=(0, 5, 17, 44), physics=None, **kw) -> Rig:
-    rig = Rig(bad_cells=bad, physics=physics or Perfect(0), **kw)
+def working_rig(bad=(0, 5, 17, 44), physics=None, **kw) -> VirtualPlc:
+    rig = VirtualPlc(bad_cells=bad, physics=physics or Perfect(0), **kw)
     rig.home()
     rig.to_wait_job()
     return rig
 
 
 def test_refusals_carry_a_code_and_a_reason():
-    rig = Rig()
+    rig = VirtualPlc()
     rt = rig.rt
     assert rig.send(Command.AUTO_ON) == R.REFUSED_NOT_HOMED
     assert "not homed" in rt.status().command_message
@@ -49,7 +49,7 @@ def test_refusals_carry_a_code_and_a_reason():
 
 
 def test_a_repeated_sequence_number_is_not_executed_again():
-    rig = Rig()
+    rig = VirtualPlc()
     assert rig.rt.command(7, Command.HOME) == R.ACCEPTED
     assert rig.rt.state == State.HOMING
     rig.rt.run_until(lambda r: r.state == State.IDLE, 200)
@@ -60,7 +60,7 @@ def test_a_repeated_sequence_number_is_not_executed_again():
 
 
 def test_homing_raises_z_before_x_and_y_move():
-    rig = Rig(start_mm={"x": 800.0, "y": 300.0, "z": 200.0})
+    rig = VirtualPlc(start_mm={"x": 800.0, "y": 300.0, "z": 200.0})
     rig.send(Command.HOME)
     rt = rig.rt
     while rt.state == State.HOMING:
@@ -164,7 +164,7 @@ def test_a_supply_tray_of_another_size_stops_the_job():
     spec21 = parse_tray_spec("21")
     cfg = fast_config()
     plant = ScriptedPlant(cfg, spec21, (2,), physics=Perfect(0), supply_spec=spec21)
-    rig = Rig(spec21, config=cfg, plant=plant)
+    rig = VirtualPlc(spec21, config=cfg, plant=plant)
     rig.home()
     rig.to_wait_job()
     rig.start_job([2])
@@ -379,7 +379,7 @@ def test_an_empty_cull_mask_releases_the_tray():
 
 
 def test_manual_jog_and_jaw():
-    rig = Rig()
+    rig = VirtualPlc()
     rig.home()
     rt = rig.rt
     assert rig.send(Command.MANUAL_ON) == R.ACCEPTED
@@ -429,7 +429,7 @@ def test_a_stuck_jaw_raises_jaw_fault():
 
 
 def test_sensor_faults_change_what_the_plc_sees():
-    rig = Rig()
+    rig = VirtualPlc()
     rig.rt.faults.sensor("sensor2", "stuck")
     rig.rt.faults.sensor("supply_present", "dead")
     rig.rt.scan()
@@ -460,7 +460,7 @@ def test_the_same_logic_runs_in_real_time_scaled_and_as_fast_as_possible():
     results = []
     for factor in (0.0, 200.0):
         cfg = fast_config(plc={"speed_factor": factor})
-        rig = Rig(bad_cells=(4, 9), config=cfg, physics=Perfect(0))
+        rig = VirtualPlc(bad_cells=(4, 9), config=cfg, physics=Perfect(0))
         rig.home()
         rig.to_wait_job()
         rig.start_job([4, 9])

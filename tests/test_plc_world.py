@@ -2,9 +2,9 @@
 machine side, trays fed by the seeded source, scored at the outfeed against their truth."""
 
 import pytest
-from plc_rig import WorldHost
 
 from core.contract.vocabulary import CellResult
+from plc_emulator.virtual import WorldHost
 
 
 @pytest.mark.slow

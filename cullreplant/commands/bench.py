@@ -1,4 +1,6 @@
-"""`cullreplant bench`: run the benchmarks under bench/ (from a source checkout) and print their figures.
+"""`cullreplant bench`: run the benchmarks of the `bench` package and print their figures.
+
+The package is installed with the product (a wheel carries it), so no source checkout is needed.
 
 Speed and memory targets are measured here, never asserted in tests: the machines are shared.
 """
@@ -6,7 +8,7 @@ Speed and memory targets are measured here, never asserted in tests: the machine
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import importlib
 import json
 import sys
 import time
@@ -14,7 +16,14 @@ from pathlib import Path
 
 from core.errors import UserError
 
-BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
+
+def bench_dir() -> Path:
+    """Where the installed `bench` package lies."""
+    try:
+        package = importlib.import_module("bench")
+    except ImportError as exc:
+        raise UserError(f"the bench package is not installed ({exc}): reinstall cullreplant") from None
+    return Path(package.__file__).resolve().parent
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,16 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def discover() -> dict[str, Path]:
-    if not BENCH_DIR.is_dir():
-        raise UserError(f"no bench/ folder at {BENCH_DIR}: benchmarks run from a source checkout")
-    return {p.stem.removeprefix("bench_"): p for p in sorted(BENCH_DIR.glob("bench_*.py"))}
+    return {p.stem.removeprefix("bench_"): p for p in sorted(bench_dir().glob("bench_*.py"))}
 
 
 def run(args: argparse.Namespace) -> int:
     found = discover()
     if args.list:
         for name, path in found.items():
-            print(f"{name:24} {path.relative_to(BENCH_DIR.parent)}")
+            print(f"{name:24} bench/{path.name}")
         return 0
     names = args.names or list(found)
     unknown = [n for n in names if n not in found]
@@ -42,9 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"unknown benchmark {unknown[0]!r}; known: {', '.join(found) or 'none yet'}")
     results = {}
     for name in names:
-        spec = importlib.util.spec_from_file_location(f"bench_{name}", found[name])
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+        module = importlib.import_module(f"bench.bench_{name}")
         started = time.perf_counter()
         figures = module.run(quick=args.quick)
         figures["wall_s"] = round(time.perf_counter() - started, 3)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from core.config import CLASSES
 from core.errors import UserError
 from cullreplant.commands.common import add_config_option, config_from
 
@@ -83,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {summary['images']} cell images from {summary['trays']} trays to {args.out}")
     for split, counts in summary["images_per_split_and_class"].items():
         if counts:
-            print(f"  {split:5} {summary['trays_per_split'][split]:4} trays: " + ", ".join(f"{c} {counts.get(c, 0)}" for c in ("empty", "weak", "healthy")))
+            per_class = ", ".join(f"{c} {counts.get(c, 0)}" for c in CLASSES)
+            print(f"  {split:5} {summary['trays_per_split'][split]:4} trays: {per_class}")
     print(f"  review the labels in {args.out}/manifest.csv" if args.source == "photos" else f"  details in {args.out}/dataset.json")
     return 0

@@ -24,11 +24,11 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from core.config import CLASSES
 from core.errors import UserError
 from cullreplant.commands.common import add_config_option
 from cullreplant.commands.host import quiet_bus_logs
 
-CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
 BENCH_CAMERA_TIMEOUT_S = 20.0
 
@@ -288,8 +288,8 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "world_tray": truth["tray_id"],
         "spec": host["spec"],
         "cells": len(intake),
-        "truth": {k: intake.count(k) for k in CLASS_NAMES},
-        "predicted": {k: predicted.count(k) for k in CLASS_NAMES},
+        "truth": {k: intake.count(k) for k in CLASSES},
+        "predicted": {k: predicted.count(k) for k in CLASSES},
         "classification_accuracy_pct": score["accuracy_pct"],
         "culled": counts.failed_cells - counts.not_culled,
         "replanted": counts.failed_cells - counts.not_culled - counts.replant_failed,
@@ -332,7 +332,7 @@ def _totals(rows: list[dict]) -> dict:
     correct = sum(r["classification_accuracy_pct"] * r["cells"] / 100 for r in classified)
     totals = {"trays": len(rows), "cells": cells}
     for key in ("truth", "predicted"):
-        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASS_NAMES}
+        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASSES}
     # of the cells the host classified (a tray it could not picture has no predictions)
     totals["classification_accuracy_pct"] = accuracy_pct(round(correct), sum(r["cells"] for r in classified))
     for key in ("culled", "replanted", "not_culled", "replant_failed"):

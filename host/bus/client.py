@@ -15,7 +15,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
-from core.contract.points import BY_NAME, CONTRACT_VERSION, WORD_ORDER_PROBE, Axis, point
+from core.contract.job import JobRequest
+from core.contract.points import BY_NAME, CONTRACT_VERSION, SETTING_POINTS, WORD_ORDER_PROBE, Axis, point
 from core.contract.vocabulary import ALARM_BY_CODE, Command, CommandResult, State
 from host.bus.errors import BusError, BusTimeout
 
@@ -25,7 +26,7 @@ STATUS_POINTS = ("state", "alarm_code", "command_ack_seq", "command_result", "pl
                  "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos",
                  "capture_seq", "station_capture_seq", "plc_time_ms", "last_job_id", "job_time_ms")
 INPUT_POINTS = tuple(p.name for p in BY_NAME.values() if p.table == "discrete_input")
-PARAMETER_POINTS = ("x_speed", "y_speed", "z_speed", "picking_depth", "safe_height", "substrate_moisture")
+PARAMETER_POINTS = {p.engineering_name: p for p in SETTING_POINTS}  # x_speed_mm_s -> its point
 CELL_BITMAPS = ("cell_done_mask", "cell_cull_failed_mask", "cell_replant_failed_mask")
 
 
@@ -174,8 +175,9 @@ class PlcClient:
         return bool(self._read(["estop"])["estop"])
 
     def read_parameters(self) -> dict[str, float]:
-        raw = self._read(PARAMETER_POINTS)
-        return {name: point(name).from_raw(int(value)) for name, value in raw.items()}
+        """The working parameters in force, by engineering name (x_speed_mm_s, picking_depth_mm, ...)."""
+        raw = self._read([p.name for p in PARAMETER_POINTS.values()])
+        return {name: p.from_raw(int(raw[p.name])) for name, p in PARAMETER_POINTS.items()}
 
     def read_cell_results(self) -> CellResults:
         raw = self._read(CELL_BITMAPS)
@@ -199,8 +201,19 @@ class PlcClient:
             return self.io.read(names)
 
     # ---- writes -------------------------------------------------------------------------
+    def stage_job(self, job: JobRequest) -> None:
+        """Stage a job in the contract's order: the mask is cleared first so a smaller tray never meets the old
+        mask's bits; the tray, the mask (which resets the order and the replant mask on the PLC), the order if
+        it is not row-major, the replant mask if any, then the job id. START_JOB checks the whole."""
+        with self._lock:
+            self.write_job(job.job_id, job.tray_rows, job.tray_cols, job.cull_mask)
+            if job.reordered:
+                self.write_order(job.cull_order)
+            if job.replant_mask:
+                self.io.write({"replant_mask": frozenset(job.replant_mask)})
+
     def write_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> None:
-        """Stage a job: the mask is cleared first so a smaller tray never meets the old mask's bits."""
+        """The row-major part of a hand-over (stage_job is the whole): tray, cull mask, job id."""
         cells = frozenset(cells)
         with self._lock:
             self.io.write({"cull_mask": frozenset()})
@@ -219,17 +232,22 @@ class PlcClient:
             self.io.write({"cull_order_length": len(order)})
 
     def submit_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> CommandResult:
-        """Stage the job and start it; returns the PLC's answer (ACCEPTED or why not)."""
-        self.write_job(job_id, rows, cols, cells)
-        return self.send_command(Command.START_JOB)
+        """Stage a row-major job and start it; returns the PLC's answer (ACCEPTED or why not)."""
+        return self.start_job(JobRequest(job_id, rows, cols, frozenset(cells)))
 
-    def set_parameters(self, **values_mm: float) -> None:
-        """x_speed=..., picking_depth=... in the contract's engineering units (mm/s, mm, %)."""
-        unknown = set(values_mm) - set(PARAMETER_POINTS)
+    def start_job(self, job: JobRequest) -> CommandResult:
+        """stage_job, then START_JOB; the PLC's answer."""
+        with self._lock:
+            self.stage_job(job)
+            return self.send_command(Command.START_JOB)
+
+    def set_parameters(self, **values: float) -> None:
+        """x_speed_mm_s=..., picking_depth_mm=... (engineering names and units: mm/s, mm, %), in one write."""
+        unknown = set(values) - set(PARAMETER_POINTS)
         if unknown:
             raise BusError(f"unknown parameter {sorted(unknown)[0]!r}; known: {', '.join(PARAMETER_POINTS)}")
         with self._lock:
-            self.io.write({name: point(name).to_raw(value) for name, value in values_mm.items()})
+            self.io.write({PARAMETER_POINTS[name].name: PARAMETER_POINTS[name].to_raw(value) for name, value in values.items()})
 
     def jog(self, axis: str | Axis, distance_mm: float) -> CommandResult:
         axis = Axis[axis.upper()] if isinstance(axis, str) else Axis(axis)

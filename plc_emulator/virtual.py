@@ -1,9 +1,13 @@
-"""A small scripted plant and conveyor for the PLC tests: a test instrument, not product code.
+"""The virtual machine: the product's PlcRuntime on a scripted plant and conveyor, driven like a host would.
 
-The plant keeps the truth of one work tray and one supply tray and decides what the jaw grips
-with core.pick_model.PickPhysics, exactly as the bench world is asked to; the controller sees
-none of it, only PlantInputs. The conveyor double stands for conveyor.controller in tests that
-are about the gantry: a tray arrives after a few seconds of belt and leaves when released.
+As OctoPrint's virtual printer, it lets tests and benchmarks run the real controller without
+a bench world or a bus: the plant keeps the truth of one work tray and one supply tray and
+decides what the jaw grips with core.pick_model.PickPhysics, exactly as the bench world is
+asked to; the controller sees none of it, only PlantInputs. The scripted conveyor stands for
+conveyor.controller where the gantry is the subject: a tray arrives after a few seconds of
+belt and leaves when released. `VirtualPlc` drives one runtime by direct calls,
+`run_trays` scores trays of one size against the plant's truth, `WorldHost` drives the runtime
+over the real bench world and conveyor controller with a perfect classifier.
 """
 
 from __future__ import annotations
@@ -17,6 +21,15 @@ from core.pick_model import PickPhysics
 from core.plant_io import PlantInputs, PlantOutputs
 from core.tray import TraySpec
 from plc_emulator.runtime import PlcRuntime
+
+
+class VirtualMachineError(AssertionError):
+    """The virtual machine did not get where it was driven (the message says where it is instead)."""
+
+
+def _expect(ok: object, what: object) -> None:
+    if not ok:
+        raise VirtualMachineError(what)
 
 
 @dataclass
@@ -217,7 +230,7 @@ def fast_config(**sections) -> MachineConfig:
     return load_config(overrides=overrides)
 
 
-class Rig:
+class VirtualPlc:
     """A runtime wired to the scripted plant and conveyor, with helpers to drive it like a host."""
 
     def __init__(self, spec: TraySpec | None = None, bad_cells=(), *, config: MachineConfig | None = None, seed: int = 0,
@@ -237,12 +250,12 @@ class Rig:
         return self.rt.command(self.seq, command)
 
     def home(self) -> None:
-        assert self.send(Command.HOME).name == "ACCEPTED"
-        assert self.rt.run_until(lambda r: r.state == State.IDLE, 200), self.rt.status().alarm_name
+        _expect(self.send(Command.HOME).name == "ACCEPTED", f"HOME refused: {self.rt.status().command_message}")
+        _expect(self.rt.run_until(lambda r: r.state == State.IDLE, 200), self.rt.status().alarm_name)
 
     def to_wait_job(self) -> None:
         self.send(Command.AUTO_ON)
-        assert self.rt.run_until(lambda r: r.state == State.AUTO_WAIT_JOB, 60), self.rt.state
+        _expect(self.rt.run_until(lambda r: r.state == State.AUTO_WAIT_JOB, 60), self.rt.state)
 
     def start_job(self, cells, job_id: int = 1, spec: TraySpec | None = None):
         spec = spec or self.spec
@@ -267,7 +280,7 @@ class Rig:
 
 
 def run_trays(holes: str, trays: int, *, seed: int = 0, config: MachineConfig | None = None,
-              unqualified: float = 0.15) -> tuple[list, Rig]:
+              unqualified: float = 0.15) -> tuple[list, VirtualPlc]:
     """Trays of one size through the whole machine at the paper's operating point, scored against the plant's truth.
 
     Each tray gets ~`unqualified` bad cells (seeded); the job culls exactly those (a perfect classifier),
@@ -279,7 +292,7 @@ def run_trays(holes: str, trays: int, *, seed: int = 0, config: MachineConfig | 
     config = config or fast_config()
     spec = config.tray.tray_spec(holes)
     rng = np.random.default_rng(seed)
-    rig = Rig(spec, (), config=config, physics=PickPhysics(np.random.default_rng(seed + 1)), seed=seed,
+    rig = VirtualPlc(spec, (), config=config, physics=PickPhysics(np.random.default_rng(seed + 1)), seed=seed,
               plant=ScriptedPlant(config, spec, (), physics=PickPhysics(np.random.default_rng(seed + 1)), supply_spec=spec))
     rig.home()
     rig.rt.stage_job(tray_rows=spec.rows, tray_cols=spec.cols)
@@ -287,10 +300,10 @@ def run_trays(holes: str, trays: int, *, seed: int = 0, config: MachineConfig | 
     rig.send(Command.AUTO_ON)
     counts = []
     for job_id in range(1, trays + 1):
-        assert rig.rt.run_until(lambda r: r.state == State.AUTO_WAIT_JOB, 120), rig.rt.status().alarm_name
+        _expect(rig.rt.run_until(lambda r: r.state == State.AUTO_WAIT_JOB, 120), rig.rt.status().alarm_name)
         bad = [i for i in range(spec.cell_count) if rng.random() < unqualified]
         rig.plant.load_tray(spec, bad)
-        assert rig.start_job(bad, job_id=job_id).name == "ACCEPTED", rig.rt.status().command_message
+        _expect(rig.start_job(bad, job_id=job_id).name == "ACCEPTED", rig.rt.status().command_message)
         while True:
             rig.rt.run_until(lambda r: r.state != State.AUTO_WORKING, 3000)
             if rig.rt.state == State.ALARM and rig.rt.status().alarm_name == "SUPPLY_EXHAUSTED":
@@ -298,7 +311,7 @@ def run_trays(holes: str, trays: int, *, seed: int = 0, config: MachineConfig | 
                 rig.send(Command.SUPPLY_REPLACED)
                 continue
             break
-        assert rig.rt.sequencer is None, rig.rt.status().alarm_name
+        _expect(rig.rt.sequencer is None, rig.rt.status().alarm_name)
         work = rig.plant.work
         counts.append(CullCounts(len(bad), sum(work[i] == BAD for i in bad),
                                  sum(work[i] in (EMPTY, FALLEN) for i in bad)))
@@ -325,19 +338,19 @@ class WorldHost:
 
     def start(self) -> None:
         rt = self.rt
-        assert self.send(Command.HOME).name == "ACCEPTED"
-        assert rt.run_until(lambda r: r.state == State.IDLE, 300), rt.status().alarm_name
+        _expect(self.send(Command.HOME).name == "ACCEPTED", f"HOME refused: {self.rt.status().command_message}")
+        _expect(rt.run_until(lambda r: r.state == State.IDLE, 300), rt.status().alarm_name)
         spec = self.world.spec
         rt.stage_job(tray_rows=spec.rows, tray_cols=spec.cols)
         self.send(Command.SUPPLY_REPLACED)
-        assert self.send(Command.AUTO_ON).name == "ACCEPTED"
+        _expect(self.send(Command.AUTO_ON).name == "ACCEPTED", f"AUTO_ON refused: {rt.status().command_message}")
 
     def work_tray(self, timeout_s: float = 600.0) -> dict:
         """Wait for the next tray at the work station, cull its unqualified cells, return the PLC's report."""
         rt = self.rt
-        assert rt.run_until(lambda r: r.state in (State.AUTO_WAIT_JOB, State.ALARM), timeout_s), rt.state
+        _expect(rt.run_until(lambda r: r.state in (State.AUTO_WAIT_JOB, State.ALARM), timeout_s), rt.state)
         s = rt.status()
-        assert s.state == State.AUTO_WAIT_JOB, (s.alarm_name, s.command_message)
+        _expect(s.state == State.AUTO_WAIT_JOB, (s.alarm_name, s.command_message))
         capture = self.world.capture(s.station_capture_seq)
         truth = self.world.truth(capture.tray_id)
         cells = [c["index"] for c in truth["cells"] if c["intake"] in self.config.cull.classes]
@@ -348,16 +361,17 @@ class WorldHost:
 
         started = time.perf_counter()
         result = self.send(Command.START_JOB)
-        assert result.name == "ACCEPTED", rt.status().command_message
+        _expect(result.name == "ACCEPTED", rt.status().command_message)
         while True:
             rt.run_until(lambda r: r.state != State.AUTO_WORKING, timeout_s)
             if rt.state == State.ALARM and rt.status().alarm_name == "SUPPLY_EXHAUSTED":
-                assert rt.run_until(lambda r: self.world.supply.present and self.world.supply.tray.remaining, 120)
+                _expect(rt.run_until(lambda r: self.world.supply.present and self.world.supply.tray.remaining, 120),
+                        "the bench's operator brought no fresh supply tray in 120 s")
                 self.send(Command.SUPPLY_REPLACED)
                 continue
             break
         s = rt.status()
-        assert rt.sequencer is None and s.alarm_code == 0, s.alarm_name
+        _expect(rt.sequencer is None and s.alarm_code == 0, s.alarm_name)
         return {"tray_id": capture.tray_id, "cells": cells, "status": s, "job_wall_s": time.perf_counter() - started}
 
     def finish(self, trays: int, timeout_s: float = 600.0) -> None:
@@ -366,7 +380,7 @@ class WorldHost:
         rt = self.rt
         end = rt.now_s + timeout_s
         while len(self.world.finished) < trays:
-            assert rt.now_s < end, len(self.world.finished)
+            _expect(rt.now_s < end, len(self.world.finished))
             rt.run_until(lambda r: len(self.world.finished) >= trays or r.state == State.AUTO_WAIT_JOB, end - rt.now_s)
             if rt.state == State.AUTO_WAIT_JOB and len(self.world.finished) < trays:
                 self.jobs += 1

@@ -1,0 +1,127 @@
+"""The line's intake: capture -> analysis -> decision, for every tray that passes the camera.
+
+Owns the trays pictured and not yet at the work station (Pending, by capture number), the
+captures still being taken or analysed, why a capture failed, and the latest analysis for the
+dashboard. May use the camera, the classifier, the image store and the records (a new tray and
+its round 0); never the PLC (it only reads capture numbers from the readings it is handed).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from typing import TYPE_CHECKING
+
+from classifier.sources import Frame
+from core.errors import UserError
+from host.alarms import host_alarm
+from host.analysis import analysis_dict, cell_records
+from host.camera import CameraLink
+from host.plc_link import PlcView
+from host.work import Pending, unworked_summary
+
+if TYPE_CHECKING:
+    from host.line import Line
+
+GRAB_ATTEMPTS = 4  # a triggered capture is asked for again (with the camera's backoff) before the tray goes unseen
+
+
+class Intake:
+    def __init__(self, line: Line) -> None:
+        self.line = line
+        self.pending: dict[int, Pending] = {}
+        self.failed: dict[int, str] = {}  # capture -> why it has no picture
+        self.in_flight: set[int] = set()  # captures queued or being analysed
+        self.latest: dict | None = None  # latest analysis dict for the dashboard
+        self.last_capture: int | None = None
+        self._captures: queue.Queue[int | None] = queue.Queue()
+
+    # ---- from the readings ------------------------------------------------------------------------
+    def queue_captures(self, view: PlcView) -> None:
+        seq = view.status.capture_seq
+        if self.last_capture is None:
+            self.last_capture = seq
+        while self.last_capture != seq:
+            self.last_capture = (self.last_capture + 1) & 0xFFFF
+            if self.last_capture:
+                self.in_flight.add(self.last_capture)
+                self._captures.put(self.last_capture)
+
+    # ---- the capture thread -----------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            seq = self._captures.get()
+            if seq is None:
+                return
+            try:
+                self.capture(seq)
+            finally:
+                self.in_flight.discard(seq)
+                self.line.on_change()
+
+    def wake(self) -> None:
+        """Let the capture thread see the stop."""
+        self._captures.put(None)
+
+    def capture(self, capture_seq: int) -> None:
+        line = self.line
+        config = line.params.config
+        spec = config.tray.tray_spec()
+        line.camera.retarget(config.camera.source)
+        try:
+            frame = grab(line.camera, capture_seq, line.stopping)
+        except UserError as exc:
+            info = host_alarm("CAMERA_LOST")
+            line.records.raise_alarm("host", info.code, info.name, info.text.format(source=line.camera.text, error=exc))
+            self.failed[capture_seq] = f"no picture: {exc}"
+            return
+        line.records.clear_alarms("host", host_alarm("CAMERA_LOST").code)
+        try:
+            classified = line.analyser.classify(frame.image_bgr, spec, config.cull, source=frame.source,
+                                                roi=config.camera.roi)
+        except UserError as exc:
+            info = host_alarm("ANALYSIS_FAILED")
+            line.records.raise_alarm("host", info.code, info.name, info.text.format(capture=capture_seq, error=exc))
+            self.failed[capture_seq] = f"picture not analysed: {exc}"
+            return
+        tray_id = line.records.new_tray(
+            spec_name=spec.name, rows=spec.rows, cols=spec.cols, capture_seq=capture_seq, captured_t_s=frame.t_s,
+            method=classified.analysis.method, path_order=config.cull.path_order,
+            moisture_pct=config.pick.substrate_moisture_pct,
+        )
+        raw_id, raw_path = line.images.save(frame.image_bgr, f"t{tray_id:06d}-r0-capture", t_s=frame.t_s)
+        view_id, _ = line.images.save(classified.analysis.rectified, f"t{tray_id:06d}-r0-rectified", t_s=frame.t_s)
+        line.records.record_round(tray_id, 0, cell_records(classified), image_path=str(raw_path), purpose="capture",
+                                  t_s=frame.t_s)
+        pending = Pending(tray_id, capture_seq, spec, classified.decisions, classified)
+        with line.lock:
+            self.pending[capture_seq] = pending
+            self.latest = analysis_dict(classified, image_id=view_id, raw_image_id=raw_id, capture_seq=capture_seq,
+                                        tray_id=tray_id, t_s=frame.t_s)
+        line.on_change()
+
+    # ---- handing trays over -----------------------------------------------------------------------
+    def close_passed(self, seq: int) -> None:
+        """Trays pictured before the one now at the station never reached it (lifted off the belt, say)."""
+        for other in [s for s in self.pending if 0 < (seq - s) & 0xFFFF < 0x8000]:
+            self.close(self.pending.pop(other), f"never reached the work station (capture {seq} came first)")
+
+    def close(self, pending: Pending, reason: str) -> None:
+        self.line.records.close_tray(pending.tray_id, unworked_summary(pending), status="closed", reason=reason)
+
+    def close_all(self, reason: str) -> None:
+        for pending in list(self.pending.values()):
+            self.close(pending, reason)
+        self.pending.clear()
+
+
+def grab(camera: CameraLink, capture_seq: int, stop: threading.Event) -> Frame:
+    """A frame of this capture. A camera that holds its triggered frames (a {capture_seq} source) is asked again
+    after a failure - the tray waits at the station for its picture - a live one is not: later it shows another scene."""
+    for _ in range((GRAB_ATTEMPTS if camera.per_capture else 1) - 1):
+        try:
+            return camera.grab(capture_seq)
+        except UserError:
+            if stop.is_set():
+                raise
+    return camera.grab(capture_seq)

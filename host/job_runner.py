@@ -1,0 +1,199 @@
+"""The job runner: the tray at the work station, from its arrival to its last round.
+
+Owns the tray in hand (Work), the captures whose trays were worked, and the count of trays
+done. May stage jobs in the records, plan their order, hand them to the PLC (PlcClient.start_job)
+and record each cell as the PLC's masks report it; at the end of a round it hands over to the
+round's end (verify, retry, release) and closes the tray. A START_JOB is only sent for a job the
+PLC does not already hold (its job_id_active), so no cell is culled twice.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from typing import TYPE_CHECKING
+
+from core.contract.job import JobRequest
+from core.contract.vocabulary import CommandResult, State
+from host.alarms import host_alarm
+from host.path import plan_job
+from host.plc_link import PlcView
+from host.verify import TrayLedger
+from host.work import Pending, Phase, Work, name_of, results_of
+
+if TYPE_CHECKING:
+    from host.line import Line
+
+RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
+               CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
+JOB_RETRY_S = 1.0
+WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
+
+
+class JobRunner:
+    def __init__(self, line: Line) -> None:
+        self.line = line
+        self.work: Work | None = None
+        self.handled: collections.deque[int] = collections.deque(maxlen=64)  # captures whose tray was worked
+        self.fresh_epoch = 0
+        self.trays_done = 0
+        self._release_retry_t = 0.0
+
+    def station(self, view: PlcView) -> None:
+        status = view.status
+        work = self.work
+        if work is not None and work.phase != Phase.DONE:
+            self.follow(work, view)
+            work = self.work
+        if work is None and status.state == State.AUTO_WAIT_JOB and status.station_capture_seq:
+            self.arrive(view)
+
+    # ---- a tray arrives ------------------------------------------------------------------------------
+    def arrive(self, view: PlcView) -> None:
+        line = self.line
+        seq = view.status.station_capture_seq
+        if view.epoch < self.fresh_epoch:
+            return  # a reading older than the last tray's release
+        if seq in self.handled:
+            # a tray whose work is finished stands at the station waiting for a job: its release was lost
+            # (an alarm during AUTO_RELEASE sends the PLC back to IDLE, and auto on brings the tray back)
+            if time.monotonic() > self._release_retry_t:
+                self._release_retry_t = time.monotonic() + JOB_RETRY_S
+                line.round_end.send_empty_job(line.params.config.tray.tray_spec())
+            return
+        if seq in line.intake.in_flight:
+            return  # the picture is still being taken or analysed: the tray waits for it
+        line.intake.close_passed(seq)
+        pending = line.intake.pending.pop(seq, None)
+        if pending is None:
+            self.work = self._unseen(seq)
+            self.handled.append(seq)
+            self.start_round(self.work, view, cells=[])
+            return
+        self.handled.append(seq)
+        self.work = Work(pending, TrayLedger(pending.decisions))
+        self.start_round(self.work, view, cells=sorted(self.work.ledger.targets))
+
+    def _unseen(self, seq: int) -> Work:
+        """A tray with no picture: recorded, let through with an empty job, closed with the reason."""
+        line = self.line
+        reason = line.intake.failed.pop(seq, "no picture of this tray (taken before the host started?)")
+        info = host_alarm("NO_PICTURE")
+        line.records.raise_alarm("host", info.code, info.name, info.text.format(capture=seq))
+        spec = line.params.config.tray.tray_spec()
+        tray_id = line.records.new_tray(spec_name=spec.name, rows=spec.rows, cols=spec.cols, capture_seq=seq,
+                                        captured_t_s=time.time(), method="none", path_order="none")
+        return Work(Pending(tray_id, seq, spec, []), TrayLedger([]), note=reason, close_reason=reason)
+
+    # ---- a job round -------------------------------------------------------------------------------------
+    def start_round(self, work: Work, view: PlcView, *, cells: list[int], replant_only: frozenset[int] = frozenset()) -> None:
+        line = self.line
+        config = line.params.config
+        spec = work.pending.spec
+        work.order = plan_job(config, spec, cells, config.cull.path_order, supply_remaining=view.status.supply_remaining,
+                              head_xy=(view.status.x_mm, view.status.y_mm),
+                              x_speed_mm_s=view.parameters.get("x_speed_mm_s"),
+                              y_speed_mm_s=view.parameters.get("y_speed_mm_s"))
+        work.job_id = line.records.next_counter("job_id", modulo=2**32)
+        work.job_row = line.records.stage_job(work.pending.tray_id, work.round_no, job_id=work.job_id, cells=work.order)
+        work.phase = Phase.STARTING
+        work.recorded = set()
+        work.replant_only = frozenset(replant_only)
+        self.send_job(work, view)
+
+    def send_job(self, work: Work, view: PlcView) -> None:
+        line = self.line
+        if view.status.job_id_active == work.job_id:
+            self.accepted(work, view)  # the PLC already holds it: never send it twice
+            return
+        if time.monotonic() < work.next_try_t:
+            return
+        work.next_try_t = time.monotonic() + JOB_RETRY_S
+        spec = work.pending.spec
+        job = JobRequest(work.job_id, spec.rows, spec.cols, frozenset(work.order), work.replant_only, tuple(work.order))
+        result = line.plc.call("START_JOB", lambda client: client.start_job(job))
+        if result == CommandResult.ACCEPTED:
+            self.accepted(work, line.plc.view or view)
+            return
+        line.records.update_job(work.job_row, status="refused", result=name_of(result))
+        if result in RETRY_LATER:
+            work.note = f"the PLC refused the job ({name_of(result)}); retrying"
+            return
+        info = host_alarm("JOB_REFUSED")
+        line.records.raise_alarm("host", info.code, info.name,
+                                 info.text.format(tray=work.pending.tray_id, result=name_of(result)))
+        self.close_work(work, f"the PLC refused the job: {name_of(result)}")
+
+    def accepted(self, work: Work, view: PlcView) -> None:
+        work.phase = Phase.RUNNING
+        work.next_try_t = 0.0  # the retry delay is for refusals; the release may follow at once
+        work.fresh_epoch = self.line.plc.epoch
+        self.line.records.update_job(work.job_row, status="accepted", result="ACCEPTED",
+                                     command_seq=view.status.command_ack_seq)
+        self.line.on_change()
+
+    def follow(self, work: Work, view: PlcView) -> None:
+        status = view.status
+        at_station = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
+        if work.phase == Phase.STARTING:
+            if at_station:
+                self.send_job(work, view)
+            elif status.job_id_active == work.job_id:
+                self.accepted(work, view)
+            elif status.station_capture_seq != work.pending.capture_seq:
+                self.close_work(work, "the tray left the work station before its job was started")
+            return
+        if view.epoch < work.fresh_epoch:
+            return  # taken before the job was started
+        if work.phase == Phase.RELEASING:
+            if at_station:
+                self.line.round_end.release(work, view)
+            else:
+                self.finish(work)
+            return
+        if status.job_id_active == work.job_id:
+            if view.cells is not None:
+                self.record_cells(work, view)
+            if status.state in WORKING_STATES:
+                return  # working, paused, or stopped by an alarm: wait (the operator resets, resumes or stops)
+        # The PLC no longer holds our job: it finished, was stopped or abandoned (e-stop). No other job can have
+        # started since (only this host starts jobs), so its per-cell masks are still ours.
+        self.line.round_end.end_round(work, view)
+
+    def record_cells(self, work: Work, view: PlcView) -> None:
+        """One operation per cell as the masks report it; its cycle time comes with the round's end."""
+        cells = view.cells
+        new = sorted(set(cells.done) & set(work.order) - work.recorded)
+        for index in new:
+            self.line.records.record_operation(
+                work.job_row, idx=index, position=work.order.index(index),
+                cull_ok=index not in cells.cull_failed, replant_ok=index not in cells.cull_failed | cells.replant_failed,
+                cycle_s=None,
+            )
+            work.recorded.add(index)
+        if new:
+            self.line.on_change()
+
+    # ---- closing the tray -------------------------------------------------------------------------------
+    def finish(self, work: Work) -> None:
+        records = self.line.records
+        if work.close_reason:
+            records.close_tray(work.pending.tray_id, work.summary(), status="closed", reason=work.close_reason)
+        else:
+            records.close_tray(work.pending.tray_id, work.summary())
+        self.trays_done += 1
+        self._put_down(work)
+
+    def close_work(self, work: Work, reason: str) -> None:
+        records = self.line.records
+        if work.job_row is not None and work.phase != Phase.DONE:
+            records.update_job(work.job_row, status="abandoned", result=reason[:200])
+        work.ledger.record_job(results_of(records.operations(work.pending.tray_id), work.round_no))
+        records.close_tray(work.pending.tray_id, work.summary(), status="closed", reason=reason)
+        self._put_down(work)
+
+    def _put_down(self, work: Work) -> None:
+        work.phase = Phase.DONE
+        self.work = None
+        self.fresh_epoch = self.line.plc.epoch
+        self.line.on_change()

@@ -1,0 +1,108 @@
+"""Recovery: what the line does when it (re)connects to a PLC, and when the host itself starts again.
+
+The line remembers only what it sent and what it saw, written to the records before acting on
+it. So a host started again in the middle of a job (or after the PLC restarted) reads its open
+trays from the records, reads the PLC, and either follows the job it finds there, sends the one
+it had staged but never got acknowledged, or closes the tray with the reason. Owns the number
+of the connection the line last saw; may close trays, restore the intake's pending trays and
+the job runner's tray in hand.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from core.contract.vocabulary import State
+from core.tray import parse_tray_spec
+from host.alarms import host_alarm
+from host.plc_link import PlcView
+from host.policy import CellDecision
+from host.verify import TrayLedger
+from host.work import Pending, Phase, Work, name_of, results_of
+
+if TYPE_CHECKING:
+    from host.line import Line
+
+_FOLLOWED = ("accepted", "done", "stopped", "abandoned", "refused")  # a job in these states was once sent: follow it
+
+
+class Recovery:
+    def __init__(self, line: Line) -> None:
+        self.line = line
+        self.connection = 0
+
+    def on_reading(self, view: PlcView) -> None:
+        if view.connection != self.connection:
+            self._on_connection(view)
+
+    def _on_connection(self, view: PlcView) -> None:
+        line = self.line
+        status = view.status
+        first = self.connection == 0
+        self.connection = view.connection
+        last_capture = line.intake.last_capture
+        restarted = status.state in (State.BOOT, State.HOMING) or (
+            last_capture is not None and status.capture_seq < last_capture
+        )
+        if restarted and not first:
+            reason = f"the PLC restarted (state {name_of(status.state)}) while the tray was in hand; its job was lost"
+            self._close_everything(reason, view)
+        if restarted or (first and status.state == State.BOOT):
+            line.jobs.handled.clear()  # a fresh PLC numbers its captures from 1 again
+        if restarted or last_capture is None:
+            # captures before this connection were never ours to take
+            line.intake.last_capture = status.capture_seq
+
+    def _close_everything(self, reason: str, view: PlcView) -> None:
+        line = self.line
+        work = line.jobs.work
+        if work is not None:
+            info = host_alarm("PLC_RESTARTED")
+            line.records.raise_alarm("host", info.code, info.name,
+                                     info.text.format(state=name_of(view.status.state), tray=work.pending.tray_id))
+            line.jobs.close_work(work, reason)
+        line.intake.close_all("the PLC restarted before the tray reached the work station")
+
+    # ---- the host starts again ----------------------------------------------------------------------
+    def restore(self) -> None:
+        """Open trays from the records: pictured ones wait for the station; one with a job is followed."""
+        line = self.line
+        records, jobs = line.records, line.jobs
+        for tray in reversed(records.recent_trays(jobs.handled.maxlen)):
+            if tray["status"] != "open" and tray["capture_seq"]:
+                jobs.handled.append(tray["capture_seq"])
+        for tray in records.open_trays():
+            spec = parse_tray_spec(f"{tray['rows']}x{tray['cols']}").replace(name=tray["spec"])
+            decisions = [
+                CellDecision(c["idx"], c["action"], bool(c["unsure"]), c["reason"]) for c in records.cells(tray["id"], 0)
+            ]
+            pending = Pending(tray["id"], tray["capture_seq"] or 0, spec, decisions)
+            if not records.jobs(tray["id"]):
+                line.intake.pending[pending.capture_seq] = pending
+            elif jobs.work is not None:
+                line.intake.close(pending, "another tray was in hand when the host stopped")
+            else:
+                jobs.work = self._restored_work(pending)
+                jobs.handled.append(pending.capture_seq)
+                # a tray with a job in hand means the line was in auto when this host stopped: a watchdog alarm it
+                # finds on coming back is reset and auto restored, as if this host had seen the PLC working
+                line.supervisor.run_state = State.AUTO_WORKING
+
+    def _restored_work(self, pending: Pending) -> Work:
+        """The tray in hand as its rounds left it in the records: the ledger replayed, the last job followed."""
+        records = self.line.records
+        tray_id = pending.tray_id
+        jobs = records.jobs(tray_id)
+        work = Work(pending, TrayLedger(pending.decisions))
+        operations = records.operations(tray_id)
+        for job in jobs[:-1]:
+            following = jobs[job["round"] + 1]["cells"]
+            work.ledger.record_job(results_of(operations, job["round"]))
+            stored = {c["idx"]: c["outcome"] for c in records.cells(tray_id, job["round"]) if c["outcome"]}
+            work.ledger.restore(stored, following)
+            work.ledger.start_retry(following)
+        last = jobs[-1]
+        work.round_no, work.job_row, work.job_id, work.order = last["round"], last["id"], last["job_id"], last["cells"]
+        work.recorded = set(results_of(operations, last["round"]).done)
+        work.phase = Phase.RUNNING if last["status"] in _FOLLOWED else Phase.STARTING
+        return work
