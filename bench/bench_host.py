@@ -198,10 +198,10 @@ def line(quick: bool) -> dict:
                 continue
             plc_s = {}  # round -> the sum of its cells' cycle times, as the host read them from the PLC
             for op in records.operations(tray["tray_id"]):
-                plc_s[op["round"]] = plc_s.get(op["round"], 0.0) + (op["cycle_s"] or 0.0)
+                plc_s[op.round] = plc_s.get(op.round, 0.0) + (op.cycle_s or 0.0)
             first_s.append(plc_s.get(0, 0.0))
             retry_s.append(sum(v for r, v in plc_s.items() if r > 0))
-            retry_cells.append(sum(len(j["cells"]) for j in jobs[1:]))
+            retry_cells.append(sum(len(j.cells) for j in jobs[1:]))
             if tray["cycle_s_mean"] is not None:
                 cycle_means.append(tray["cycle_s_mean"])
             verify_wall.append(tray["verify_s"] or 0.0)

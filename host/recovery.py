@@ -69,15 +69,13 @@ class Recovery:
         line = self.line
         records, jobs = line.records, line.jobs
         for tray in reversed(records.recent_trays(jobs.handled.maxlen)):
-            if tray["status"] != "open" and tray["capture_seq"]:
-                jobs.handled.append(tray["capture_seq"])
+            if tray.status != "open" and tray.capture_seq:
+                jobs.handled.append(tray.capture_seq)
         for tray in records.open_trays():
-            spec = parse_tray_spec(f"{tray['rows']}x{tray['cols']}").replace(name=tray["spec"])
-            decisions = [
-                CellDecision(c["idx"], c["action"], bool(c["unsure"]), c["reason"]) for c in records.cells(tray["id"], 0)
-            ]
-            pending = Pending(tray["id"], tray["capture_seq"] or 0, spec, decisions)
-            if not records.jobs(tray["id"]):
+            spec = parse_tray_spec(f"{tray.rows}x{tray.cols}").replace(name=tray.spec)
+            decisions = [CellDecision(c.idx, c.action, bool(c.unsure), c.reason) for c in records.cells(tray.id, 0)]
+            pending = Pending(tray.id, tray.capture_seq or 0, spec, decisions)
+            if not records.jobs(tray.id):
                 line.intake.pending[pending.capture_seq] = pending
             elif jobs.work is not None:
                 line.intake.close(pending, "another tray was in hand when the host stopped")
@@ -96,13 +94,13 @@ class Recovery:
         work = Work(pending, TrayLedger(pending.decisions))
         operations = records.operations(tray_id)
         for job in jobs[:-1]:
-            following = jobs[job["round"] + 1]["cells"]
-            work.ledger.record_job(results_of(operations, job["round"]))
-            stored = {c["idx"]: c["outcome"] for c in records.cells(tray_id, job["round"]) if c["outcome"]}
+            following = list(jobs[job.round + 1].cells)
+            work.ledger.record_job(results_of(operations, job.round))
+            stored = {c.idx: c.outcome for c in records.cells(tray_id, job.round) if c.outcome}
             work.ledger.restore(stored, following)
             work.ledger.start_retry(following)
         last = jobs[-1]
-        work.round_no, work.job_row, work.job_id, work.order = last["round"], last["id"], last["job_id"], last["cells"]
-        work.recorded = set(results_of(operations, last["round"]).done)
-        work.phase = Phase.RUNNING if last["status"] in _FOLLOWED else Phase.STARTING
+        work.round_no, work.job_row, work.job_id, work.order = last.round, last.id, last.job_id, list(last.cells)
+        work.recorded = set(results_of(operations, last.round).done)
+        work.phase = Phase.RUNNING if last.status in _FOLLOWED else Phase.STARTING
         return work

@@ -12,7 +12,7 @@ from enum import Enum
 from core.tray import TraySpec
 from host.analysis import Classified
 from host.policy import CellDecision
-from host.records import TraySummary
+from host.records import OperationRow, TraySummary
 from host.verify import PlcCellResults, TrayLedger
 
 
@@ -76,13 +76,13 @@ def unworked_summary(pending: Pending) -> TraySummary:
                        flagged=len(ledger.flagged), rounds=0, cycle_s_mean=None, work_s=None, verify_s=None)
 
 
-def results_of(operations: list[dict], round_no: int) -> PlcCellResults:
+def results_of(operations: list[OperationRow], round_no: int) -> PlcCellResults:
     """The PLC's per-cell results of one round as the records kept them (one operation per cell worked)."""
-    ops = [op for op in operations if op["round"] == round_no]
+    ops = [op for op in operations if op.round == round_no]
     return PlcCellResults(
-        frozenset(op["idx"] for op in ops),
-        frozenset(op["idx"] for op in ops if op["cull_ok"] == 0),
-        frozenset(op["idx"] for op in ops if op["cull_ok"] == 1 and op["replant_ok"] == 0),
+        frozenset(op.idx for op in ops),
+        frozenset(op.idx for op in ops if op.cull_ok == 0),
+        frozenset(op.idx for op in ops if op.cull_ok == 1 and op.replant_ok == 0),
     )
 
 

@@ -154,9 +154,9 @@ def test_the_host_line_rides_through_dropped_and_slowed_replies_without_losing_a
     records = Records(tmp_path / "r.db")
     (tray,) = records.tray_rows()
     (job,) = records.jobs(tray["tray_id"])
-    decided = sorted(c["idx"] for c in records.cells(tray["tray_id"], 0) if c["action"] == "cull")
-    assert job["status"] == "done" and sorted(job["cells"]) == decided and len(decided) >= 1
-    assert sorted(op["idx"] for op in records.operations(tray["tray_id"])) == decided  # each cell once
+    decided = sorted(c.idx for c in records.cells(tray["tray_id"], 0) if c.action == "cull")
+    assert job.status == "done" and sorted(job.cells) == decided and len(decided) >= 1
+    assert sorted(op.idx for op in records.operations(tray["tray_id"])) == decided  # each cell once
     assert plc.cells_done == len(decided) and bench.rig.plant.tally.discarded == plc.culled_ok  # none culled twice
     assert tray["status"] == "done" and tray["not_culled"] == plc.cull_failed and tray["replant_failed"] == plc.replant_failed
     assert "HOST_WATCHDOG" not in [a["name"] for a in records.alarms()]

@@ -77,7 +77,7 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
         emulator.kill()
         _wait(lambda: any(a["name"] == "PLC_LINK_LOST" for a in service.alarms(active_only=True)), 20, "link loss seen")
         emulator.start()
-        _wait(lambda: service.records.tray(in_hand["tray_id"])["status"] == "closed", 30, "tray closed")
+        _wait(lambda: service.records.tray(in_hand["tray_id"]).status == "closed", 30, "tray closed")
         assert not any(a["name"] == "PLC_LINK_LOST" for a in service.alarms(active_only=True))
         # the line goes on with the fresh PLC
         assert service.command("home", user="t")["ok"]
@@ -89,11 +89,11 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
         emulator.stop()
     records = Records(tmp_path / "r.db")
     closed = records.tray(in_hand["tray_id"])
-    assert "restarted" in closed["close_reason"]
+    assert "restarted" in closed.close_reason
     (job,) = records.jobs(in_hand["tray_id"])
-    assert job["status"] == "abandoned"
-    ops = [op["idx"] for op in records.operations(in_hand["tray_id"])]
-    assert len(ops) == len(set(ops)) and set(ops) <= set(job["cells"])
+    assert job.status == "abandoned"
+    ops = [op.idx for op in records.operations(in_hand["tray_id"])]
+    assert len(ops) == len(set(ops)) and set(ops) <= set(job.cells)
     assert "PLC_RESTARTED" in [a["name"] for a in records.alarms()]
     assert any(t["status"] == "done" and t["tray_id"] > in_hand["tray_id"] for t in records.tray_rows())
     records.close()

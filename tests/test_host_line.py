@@ -117,19 +117,19 @@ def test_one_tray_open_loop_in_the_optimized_order_matches_the_plc(bench, tmp_pa
     records = Records(tmp_path / "r.db")
     (tray,) = records.tray_rows()
     (job,) = records.jobs(tray["tray_id"])
-    decided = [c["idx"] for c in records.cells(tray["tray_id"], 0) if c["action"] == "cull"]
-    assert sorted(job["cells"]) == decided and job["status"] == "done" and len(decided) >= 2
-    assert job["cells"] != decided and work_order(b.rig.rt) == job["cells"]  # the planned order went over the bus
+    decided = [c.idx for c in records.cells(tray["tray_id"], 0) if c.action == "cull"]
+    assert sorted(job.cells) == decided and job.status == "done" and len(decided) >= 2
+    assert list(job.cells) != decided and work_order(b.rig.rt) == list(job.cells)  # the planned order went over the bus
     assert len(set(decided) ^ set(b.bad)) <= 1  # the classifier (the default CNN) sees the rendered truth
     ops = records.operations(tray["tray_id"])
-    assert sorted(op["idx"] for op in ops) == decided  # every cell recorded exactly once
+    assert sorted(op.idx for op in ops) == decided  # every cell recorded exactly once
     # the paper's counts in the records are the PLC's own
     assert tray["failed_cells"] == len(decided)
     assert tray["not_culled"] == plc.cull_failed and tray["replant_failed"] == plc.replant_failed
     assert b.rig.plant.tally.discarded == plc.culled_ok
     # times by the PLC's clock, read over the bus: the job's, each cell's, and the mean of the full cycles
-    assert job["plc_s"] == pytest.approx(plc.job_time_s, abs=0.001)
-    assert all(op["cycle_s"] == pytest.approx(plc.cell_cycle_s[op["idx"]], abs=0.001) for op in ops)
+    assert job.plc_s == pytest.approx(plc.job_time_s, abs=0.001)
+    assert all(op.cycle_s == pytest.approx(plc.cell_cycle_s[op.idx], abs=0.001) for op in ops)
     full = [plc.cell_cycle_s[i] for i in decided if plc.cell_results[i] == CellResult.OK]
     assert tray["cycle_s_mean"] == (pytest.approx(sum(full) / len(full), abs=0.001) if full else None)
     assert tray["status"] == "done" and tray["rounds"] == 1 and tray["Q_pct"] == tray["Q_verified_pct"]
@@ -180,10 +180,10 @@ def test_a_host_killed_mid_job_loses_nothing_and_culls_nothing_twice(bench, tmp_
     plc = b.status()
     (tray,) = records.tray_rows()
     (job,) = records.jobs(tray["tray_id"])
-    assert job["job_id"] == job_id and job["status"] == "done"
+    assert job.job_id == job_id and job.status == "done"
     ops = records.operations(tray["tray_id"])
-    assert sorted(op["idx"] for op in ops) == sorted(job["cells"])
-    assert plc.cells_done == len(job["cells"]) and b.rig.plant.tally.discarded == plc.culled_ok  # no cell culled twice
+    assert sorted(op.idx for op in ops) == sorted(job.cells)
+    assert plc.cells_done == len(job.cells) and b.rig.plant.tally.discarded == plc.culled_ok  # no cell culled twice
     assert tray["status"] == "done" and tray["not_culled"] == plc.cull_failed
     names = [a["name"] for a in records.alarms()]
     assert "HOST_WATCHDOG" in names and records.alarms(active_only=True) == []

@@ -67,8 +67,8 @@ def test_the_host_retries_a_lost_replant_as_replant_only(tmp_path):
     records = Records(tmp_path / "r.db")
     (tray,) = records.tray_rows()
     first, retry = records.jobs(tray["tray_id"])
-    lost = [c["idx"] for c in records.cells(tray["tray_id"], 0) if c["outcome"] == "replant_failed"]
-    assert lost and set(lost) <= set(retry["cells"])
+    lost = [c.idx for c in records.cells(tray["tray_id"], 0) if c.outcome == "replant_failed"]
+    assert lost and set(lost) <= set(retry.cells)
     # the lost one was replanted straight from the supply: the PLC never reported it as a plug that stayed
     assert all(bench.rig.rt.status().cell_results[i] != CellResult.CULL_FAILED for i in lost)
     records.close()

@@ -74,10 +74,10 @@ def test_tray_rounds_outcomes_and_figures(records):
     assert row["Q1_pct"] == pytest.approx(200 / 3) and row["Q2_pct"] == pytest.approx(200 / 3)
     assert row["Q_pct"] == pytest.approx(100 / 3) and row["Q_verified_pct"] == 100.0
     assert row["tray_s"] == pytest.approx(34.0) and row["status"] == "done"
-    outcomes = {c["idx"]: c["outcome"] for c in records.cells(tray, 0)}
+    outcomes = {c.idx: c.outcome for c in records.cells(tray, 0)}
     assert outcomes[7] == "ok" and outcomes[8] == "not_culled" and outcomes[0] is None
-    assert len(records.operations(tray)) == 1 and records.operations(tray)[0]["steps"] == {"descend": 0.3}
-    assert records.jobs(tray)[0]["cells"] == [7, 8, 9] and records.jobs(tray)[0]["status"] == "done"
+    assert len(records.operations(tray)) == 1 and records.operations(tray)[0].steps == {"descend": 0.3}
+    assert list(records.jobs(tray)[0].cells) == [7, 8, 9] and records.jobs(tray)[0].status == "done"
 
 
 def test_a_second_job_for_the_same_round_is_refused(records):
@@ -89,12 +89,12 @@ def test_a_second_job_for_the_same_round_is_refused(records):
 
 def test_closed_tray_needs_a_reason_and_stays_listed(records):
     tray = _tray(records)
-    assert [t["id"] for t in records.open_trays()] == [tray]
+    assert [t.id for t in records.open_trays()] == [tray]
     with pytest.raises(ValueError):
         records.close_tray(tray, _summary(1, 1, 0), status="closed")
     records.close_tray(tray, _summary(1, 1, 0), status="closed", reason="PLC restarted: job lost")
     assert records.open_trays() == []
-    assert records.tray(tray)["close_reason"] == "PLC restarted: job lost"
+    assert records.tray(tray).close_reason == "PLC restarted: job lost"
 
 
 def test_survival_and_breakage_entered_later(records):
@@ -202,7 +202,7 @@ def test_a_killed_writer_loses_no_committed_event(tmp_path):
     after = Records(path)
     written = int(after.get_state("written"))
     assert written >= seen
-    ops = after.operations(after.open_trays()[0]["id"])
+    ops = after.operations(after.open_trays()[0].id)
     # each state write follows its operation in a later transaction: all those operations are there
     assert len(ops) >= min(50, written + 1)
     after.close()

@@ -266,7 +266,7 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> 
         world_of[seq] = world_id
         cells = records.cells(tray["tray_id"], 0)
         if cells:
-            predictions[world_id] = [c["cls"] for c in cells]
+            predictions[world_id] = [c.cls for c in cells]
     scored = {s["tray_id"]: s for s in lab.post("/lab/score", {"predictions": predictions})["trays"]}
     rows = []
     for seq, world_id in sorted(world_of.items()):

@@ -1,0 +1,243 @@
+"""The records' database: one SQLite file, one transaction per event, the schema, and the host's counters.
+
+Every event is written in its own transaction in WAL mode with synchronous=FULL before the host
+acts on it; rows are only ever added or completed, never deleted. The parts of the records
+(trays, jobs, the event log, the statistics) build on this.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+from collections.abc import Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+from core.errors import UserError
+
+SCHEMA_VERSION = 1
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS host_state (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS trays (
+    id INTEGER PRIMARY KEY,
+    spec TEXT NOT NULL,
+    rows INTEGER NOT NULL,
+    cols INTEGER NOT NULL,
+    capture_seq INTEGER,
+    captured_t_s REAL NOT NULL,
+    finished_t_s REAL,
+    status TEXT NOT NULL DEFAULT 'open',
+    close_reason TEXT,
+    method TEXT,
+    path_order TEXT,
+    moisture_pct REAL,
+    rounds INTEGER NOT NULL DEFAULT 0,
+    failed_cells INTEGER,
+    not_culled INTEGER,
+    replant_failed INTEGER,
+    final_failed_cells INTEGER,
+    final_not_culled INTEGER,
+    final_replant_failed INTEGER,
+    culled INTEGER,
+    replanted INTEGER,
+    flagged INTEGER,
+    cycle_s_mean REAL,
+    work_s REAL,
+    verify_s REAL,
+    breakage_pct REAL,
+    survival_alive INTEGER,
+    survival_by TEXT,
+    survival_t_s REAL
+);
+CREATE INDEX IF NOT EXISTS trays_by_time ON trays (captured_t_s);
+CREATE TABLE IF NOT EXISTS images (
+    id INTEGER PRIMARY KEY,
+    tray_id INTEGER NOT NULL REFERENCES trays (id),
+    round INTEGER NOT NULL,
+    purpose TEXT NOT NULL,
+    path TEXT NOT NULL,
+    t_s REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS cells (
+    tray_id INTEGER NOT NULL REFERENCES trays (id),
+    round INTEGER NOT NULL,
+    idx INTEGER NOT NULL,
+    row INTEGER NOT NULL,
+    col INTEGER NOT NULL,
+    cls TEXT,
+    confidence REAL,
+    p_empty REAL,
+    p_weak REAL,
+    p_healthy REAL,
+    leaf_area_mm2 REAL,
+    leaf_area_px REAL,
+    unsure INTEGER NOT NULL DEFAULT 0,
+    action TEXT NOT NULL,
+    reason TEXT NOT NULL DEFAULT '',
+    outcome TEXT,
+    PRIMARY KEY (tray_id, round, idx)
+);
+CREATE TABLE IF NOT EXISTS jobs (
+    id INTEGER PRIMARY KEY,
+    tray_id INTEGER NOT NULL REFERENCES trays (id),
+    round INTEGER NOT NULL,
+    job_id INTEGER NOT NULL,
+    command_seq INTEGER,
+    cells TEXT NOT NULL,
+    status TEXT NOT NULL,
+    result TEXT,
+    staged_t_s REAL NOT NULL,
+    accepted_t_s REAL,
+    finished_t_s REAL,
+    plc_s REAL,
+    UNIQUE (tray_id, round)
+);
+CREATE TABLE IF NOT EXISTS operations (
+    id INTEGER PRIMARY KEY,
+    job_row INTEGER NOT NULL REFERENCES jobs (id),
+    tray_id INTEGER NOT NULL REFERENCES trays (id),
+    round INTEGER NOT NULL,
+    idx INTEGER NOT NULL,
+    position INTEGER NOT NULL,
+    cull_ok INTEGER,
+    replant_ok INTEGER,
+    cycle_s REAL,
+    steps TEXT NOT NULL DEFAULT '{}',
+    t_s REAL NOT NULL,
+    UNIQUE (job_row, idx)
+);
+CREATE TABLE IF NOT EXISTS alarms (
+    id INTEGER PRIMARY KEY,
+    source TEXT NOT NULL,
+    code INTEGER NOT NULL,
+    name TEXT NOT NULL,
+    text TEXT NOT NULL,
+    raised_t_s REAL NOT NULL,
+    acknowledged_t_s REAL,
+    acknowledged_by TEXT,
+    cleared_t_s REAL
+);
+CREATE TABLE IF NOT EXISTS parameter_changes (
+    id INTEGER PRIMARY KEY,
+    t_s REAL NOT NULL,
+    user TEXT NOT NULL,
+    name TEXT NOT NULL,
+    old TEXT,
+    new TEXT
+);
+CREATE TABLE IF NOT EXISTS commands (
+    id INTEGER PRIMARY KEY,
+    t_s REAL NOT NULL,
+    user TEXT NOT NULL,
+    name TEXT NOT NULL,
+    args TEXT NOT NULL,
+    ok INTEGER NOT NULL,
+    result TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS entries (
+    id INTEGER PRIMARY KEY,
+    t_s REAL NOT NULL,
+    user TEXT NOT NULL,
+    tray_id INTEGER NOT NULL REFERENCES trays (id),
+    what TEXT NOT NULL,
+    value TEXT NOT NULL
+);
+"""
+
+
+class RecordsError(UserError):
+    """A request the records cannot honour (unknown tray, bad survival count, unreadable database)."""
+
+
+class RecordsDb:
+    """One SQLite database; thread-safe (the host loop and the dashboard's threads share it)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if str(path) != ":memory:":
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise RecordsError(f"records {self.path}: cannot create the folder: {exc.strerror}") from None
+        self._lock = threading.RLock()
+        try:
+            self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None, timeout=10.0)
+            self._db.row_factory = sqlite3.Row
+            self._db.execute("PRAGMA journal_mode=WAL")
+            # FULL: a committed event survives a power cut too, not only a killed process.
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            with self._transaction() as db:
+                for statement in SCHEMA.split(";"):
+                    if statement.strip():
+                        db.execute(statement)
+                db.execute(
+                    "INSERT OR IGNORE INTO host_state (key, value) VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
+                )
+        except sqlite3.DatabaseError as exc:
+            raise RecordsError(f"records {self.path}: not a usable SQLite database ({exc})") from None
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    @contextmanager
+    def _transaction(self):
+        """One event = one transaction: all of it is on disk, or none of it."""
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                yield _Cursor(self._db)
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+
+    def _query(self, sql: str, params: Sequence = ()) -> list[dict]:
+        with self._lock:
+            return [dict(row) for row in self._db.execute(sql, params).fetchall()]
+    def _require_tray(self, db, tray_id: int) -> dict:
+        row = db.execute("SELECT * FROM trays WHERE id = ?", (tray_id,)).fetchone()
+        if row is None:
+            raise RecordsError(f"no tray {tray_id} in the records")
+        return dict(row)
+
+    # --- host state (sequence numbers, job ids) ---------------------------------------------
+    def get_state(self, key: str, default: str | None = None) -> str | None:
+        rows = self._query("SELECT value FROM host_state WHERE key = ?", (key,))
+        return rows[0]["value"] if rows else default
+
+    def set_state(self, key: str, value) -> None:
+        with self._transaction() as db:
+            db.execute("INSERT OR REPLACE INTO host_state (key, value) VALUES (?, ?)", (key, str(value)))
+
+    def next_counter(self, key: str, *, at_least: int = 1, modulo: int = 65536) -> int:
+        """A number never handed out before (job ids, command sequence numbers), kept across restarts.
+
+        It wraps at `modulo` (16-bit registers) and skips 0, which the PLC reads as 'none'."""
+        with self._transaction() as db:
+            row = db.execute("SELECT value FROM host_state WHERE key = ?", (key,)).fetchone()
+            value = int(row["value"]) + 1 if row else 1
+            value = max(value, at_least)
+            value = value % modulo or 1
+            db.execute("INSERT OR REPLACE INTO host_state (key, value) VALUES (?, ?)", (key, str(value)))
+        return value
+
+class _Cursor:
+    """The connection inside a transaction (keeps `_transaction` users from committing by accident)."""
+
+    def __init__(self, db: sqlite3.Connection):
+        self._db = db
+
+    def execute(self, sql: str, params: Sequence = ()):
+        return self._db.execute(sql, params)
+
+    def executemany(self, sql: str, rows: Sequence[Sequence]):
+        return self._db.executemany(sql, rows)
+
+
+
+def _period(start_t_s: float | None, end_t_s: float | None) -> tuple[float, float]:
+    return (float("-inf") if start_t_s is None else start_t_s, float("inf") if end_t_s is None else end_t_s)
+
