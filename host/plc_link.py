@@ -19,12 +19,17 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
+from core.contract.status import PlcStatus
 from core.contract.vocabulary import Command, CommandResult, State
 from core.errors import UserError
 from host.alarms import host_alarm
 from host.links import Backoff, LinkHealth
 from host.records import Records
+
+if TYPE_CHECKING:
+    from host.bus.client import CellResults
 
 PLC_STALL_S = 2.0  # no plc_heartbeat change for this long: the PLC is not scanning
 SIDE_BEAT_S = 0.1  # heartbeat period on the side connection (the PLC's watchdog counts wall-clock time too)
@@ -38,8 +43,8 @@ class PlcUnavailable(UserError):
 class PlcView:
     """One reading of the PLC, as the host last saw it."""
 
-    status: object  # host.bus.PlcStatus
-    cells: object | None  # host.bus.CellResults (None until read)
+    status: PlcStatus
+    cells: CellResults | None  # None until read
     parameters: dict = field(default_factory=dict)  # PLC parameter names (x_speed_mm_s, ...) -> value in force
     inputs: dict = field(default_factory=dict)
     estop_coil: bool | None = None

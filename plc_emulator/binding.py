@@ -1,6 +1,6 @@
 """The point map bound onto PlcRuntime: raw point values in and out, the same for Modbus and CANopen.
 
-Everything a bus adapter needs goes through here. Reads come from one PlcStatus snapshot;
+Everything a bus adapter needs goes through here. Reads come from one EmulatorStatus snapshot;
 writes are checked against the map's ranges first and then handed to the runtime
 (set_parameter, stage_job, command, ...) so that a refused request changes nothing: the
 parameters of a request are put back if a later part of it is refused. Which status field
@@ -33,12 +33,12 @@ from core.contract.vocabulary import CellResult
 from plc_emulator.parameters import PARAMETERS as RUNTIME_PARAMETERS
 from plc_emulator.refused import Refused
 from plc_emulator.runtime import PlcRuntime
-from plc_emulator.status import PlcInputs, PlcStatus
+from plc_emulator.status import EmulatorStatus, PlcInputs
 
 RawValue = int | frozenset | tuple  # a scalar's raw integer, a bitmap's set of cell indices, an array's entries
 Refusal = Refused  # one refusal type for the map's own checks and the runtime's: kind -> Modbus 02/03/06, SDO aborts
 
-# holding point -> runtime parameter (PlcRuntime.set_parameter name, PlcStatus.parameters key): its engineering name
+# holding point -> runtime parameter (PlcRuntime.set_parameter name, EmulatorStatus.parameters key): its engineering name
 PARAMETERS = {p.name: p.engineering_name for p in PARAMETER_POINTS}
 JOB_FIELDS = ("job_id", "tray_rows", "tray_cols", "cull_mask", "replant_mask")  # PlcRuntime.stage_job keywords
 # the order: its entries are kept here (written in several requests), the length commits them (stage_job(cull_order=))
@@ -46,15 +46,15 @@ ORDER_FIELDS = ("cull_order", "cull_order_length")
 HELD = ("command", "command_seq", "host_heartbeat", *JOB_FIELDS, *ORDER_FIELDS)  # written values kept for read-back
 
 
-def _cells_with(result: CellResult) -> Callable[[PlcStatus], frozenset[int]]:
+def _cells_with(result: CellResult) -> Callable[[EmulatorStatus], frozenset[int]]:
     return lambda s: frozenset(i for i, r in enumerate(s.cell_results) if r == result)
 
 
-def _input(name: str) -> Callable[[PlcStatus], bool]:
+def _input(name: str) -> Callable[[EmulatorStatus], bool]:
     return lambda s: getattr(s.inputs, name)
 
 
-def _cycle_ms(s: PlcStatus) -> tuple[int, ...]:
+def _cycle_ms(s: EmulatorStatus) -> tuple[int, ...]:
     """Per cell index: its cycle in ms (saturating at the register's 65535), 0 for cells not worked."""
     values = [0] * ARRAY_REGISTERS
     for index, cycle_s in s.cell_cycle_s.items():
@@ -63,12 +63,11 @@ def _cycle_ms(s: PlcStatus) -> tuple[int, ...]:
 
 
 # input register / coil / discrete input -> its value in engineering units from the status snapshot
-_STATUS_FIELDS = {f.name for f in fields(PlcStatus)}
-READERS: dict[str, Callable[[PlcStatus], float | int | bool | frozenset]] = {
+_STATUS_FIELDS = {f.name for f in fields(EmulatorStatus)}
+READERS: dict[str, Callable[[EmulatorStatus], float | int | bool | frozenset]] = {
     # an input register named (in engineering units) as a status field reads that field
     **{p.name: attrgetter(p.engineering_name) for p in POINTS
        if p.table == "input_register" and p.constant is None and p.engineering_name in _STATUS_FIELDS},
-    "plc_time_ms": lambda s: s.now_s * 1000,
     "job_time_ms": lambda s: s.job_time_s * 1000,
     "cell_cycle_ms": _cycle_ms,
     "cell_done_mask": attrgetter("cells_done_set"),
@@ -114,7 +113,7 @@ class RuntimeBinding:
         self._held: dict[str, RawValue] = {name: _empty(point(name)) for name in HELD}
 
     # ---- points ------------------------------------------------------------------------
-    def _raw(self, p: Point, status: PlcStatus) -> RawValue:
+    def _raw(self, p: Point, status: EmulatorStatus) -> RawValue:
         if p.constant is not None:
             return p.constant
         if p.name in PARAMETERS:

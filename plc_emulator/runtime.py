@@ -40,7 +40,7 @@ from plc_emulator.refused import Refused
 from plc_emulator.safety import Safety
 from plc_emulator.sequencer import Sequencer, SupplyTray
 from plc_emulator.staged_job import NOTHING_STAGED, restage
-from plc_emulator.status import PlcStatus
+from plc_emulator.status import EmulatorStatus
 from plc_emulator.status_report import StatusReport
 
 _log = logging.getLogger(__name__)
@@ -121,7 +121,7 @@ class PlcRuntime:
         with self._lock:
             self.safety.estop_coil = bool(on)
 
-    def status(self) -> PlcStatus:
+    def status(self) -> EmulatorStatus:
         with self._lock:
             return self.report.build()
 

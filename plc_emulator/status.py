@@ -1,11 +1,12 @@
-"""The PLC's status as one immutable snapshot: what the bus adapters publish and tests read."""
+"""The emulated PLC's status as one immutable snapshot: what the bus adapters publish and tests read."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from core.contract.vocabulary import CellResult, CommandResult, State
+from core.contract.status import PlcStatus
+from core.contract.vocabulary import CellResult
 from plc_emulator.clock import ScanStats
 
 
@@ -32,37 +33,18 @@ class StepTiming:
     duration_s: float
 
 
-@dataclass(frozen=True)
-class PlcStatus:
-    state: State
-    alarm_code: int
-    alarm_name: str
-    alarm_text: str
+@dataclass(frozen=True, kw_only=True)
+class EmulatorStatus(PlcStatus):
+    """The contract's status (core.contract.status.PlcStatus) and what only the emulator can show."""
+
     homed: bool
-    job_id_active: int  # 0: no job in hand
-    last_job_id: int  # the job in hand, or the last one: whose counters, results and times these are (0: none yet)
-    job_time_s: float  # PLC time that job took from START_JOB to its end (so far, while it runs)
     job_tray: str  # "ROWSxCOLS" of the job in hand or the last job
-    cells_done: int
-    culled_ok: int
-    cull_failed: int
-    replanted_ok: int
-    replant_failed: int
-    supply_remaining: int
     supply_tray: str
-    x_mm: float
-    y_mm: float
-    z_mm: float
     jaw_closed: bool
     belt_run: bool
-    plc_heartbeat: int
-    command_ack_seq: int
-    command_result: CommandResult
     command_message: str  # why the last command was refused ("" when accepted)
     cell_results: tuple[CellResult, ...]  # per cell of the job in hand (or the last job), row-major
     cells_done_set: frozenset[int]
-    capture_seq: int
-    station_capture_seq: int
     estop_coil: bool
     inputs: PlcInputs
     parameters: Mapping[str, float]

@@ -1,4 +1,4 @@
-"""The status builder: one immutable PlcStatus from the runtime's parts, as the bus adapters publish it.
+"""The status builder: one immutable EmulatorStatus from the runtime's parts, as the bus adapters publish it.
 
 Reads everything, changes nothing but its cache of the job's step timings (rebuilt only when
 the job or its number of timings changes: a status is read every few milliseconds).
@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from core.contract.vocabulary import CellResult, State
 from plc_emulator.sequencer import Sequencer
-from plc_emulator.status import PlcInputs, PlcStatus, StepTiming
+from plc_emulator.status import EmulatorStatus, PlcInputs, StepTiming
 
 if TYPE_CHECKING:
     from plc_emulator.runtime import PlcRuntime
@@ -23,18 +23,15 @@ class StatusReport:
         self.rt = runtime
         self._timings_cache: tuple[int, int, tuple[StepTiming, ...]] = (0, 0, ())
 
-    def build(self) -> PlcStatus:
+    def build(self) -> EmulatorStatus:
         rt = self.rt
         g = rt.gantry
         job = rt.sequencer or rt.last_job
         results = tuple(job.results) if job is not None else ()
         x, y, z = g.position_mm()
-        alarm = rt.safety.alarm
-        return PlcStatus(
+        return EmulatorStatus(
             state=rt.state,
-            alarm_code=alarm.code,
-            alarm_name=alarm.name,
-            alarm_text=alarm.text,
+            alarm_code=rt.safety.alarm.code,
             homed=g.homed,
             job_id_active=rt.sequencer.job_id if rt.sequencer is not None else 0,
             supply_remaining=rt.supply.remaining,
@@ -57,6 +54,7 @@ class StatusReport:
             parameters=rt.params.snapshot(),
             scan=rt.clock.stats(),
             now_s=rt.clock.now_s,
+            plc_time_ms=round(rt.clock.now_s * 1000),
             step=rt.sequencer.step_name if rt.sequencer is not None else "",
             **self._job_figures(job),
         )

@@ -17,7 +17,8 @@ from typing import Protocol
 
 from core.contract.job import JobRequest
 from core.contract.points import BY_NAME, CONTRACT_VERSION, SETTING_POINTS, WORD_ORDER_PROBE, Axis, point
-from core.contract.vocabulary import ALARM_BY_CODE, Command, CommandResult, State
+from core.contract.status import PlcStatus
+from core.contract.vocabulary import Command, CommandResult, State
 from host.bus.errors import BusError, BusTimeout
 
 RawValue = int | frozenset | tuple
@@ -46,38 +47,6 @@ class PointIO(Protocol):
 
 
 @dataclass(frozen=True)
-class PlcStatus:
-    """One status read, in engineering units."""
-
-    state: State
-    alarm_code: int
-    command_ack_seq: int
-    command_result: CommandResult
-    plc_heartbeat: int
-    job_id_active: int
-    cells_done: int
-    culled_ok: int
-    cull_failed: int
-    replanted_ok: int
-    replant_failed: int
-    supply_remaining: int
-    x_mm: float
-    y_mm: float
-    z_mm: float
-    capture_seq: int
-    station_capture_seq: int
-    t_s: float  # host monotonic time of the read
-    plc_time_ms: int = 0  # the PLC's clock (u32 ms, wraps)
-    last_job_id: int = 0  # the job the counters, bitmaps and times belong to (in hand, or the last one)
-    job_time_s: float = 0.0  # PLC time of that job from START_JOB to its end (so far while it runs)
-
-    @property
-    def alarm_name(self) -> str:
-        info = ALARM_BY_CODE.get(self.alarm_code)
-        return info.name if info else f"UNKNOWN_{self.alarm_code}"
-
-
-@dataclass(frozen=True)
 class CellResults:
     done: frozenset[int]
     cull_failed: frozenset[int]
@@ -95,7 +64,7 @@ def _enum(enum_type, value: int):
         return value
 
 
-def status_from_raw(raw: Mapping[str, RawValue], t_s: float) -> PlcStatus:
+def status_from_raw(raw: Mapping[str, RawValue]) -> PlcStatus:
     return PlcStatus(
         state=_enum(State, int(raw["state"])),
         alarm_code=int(raw["alarm_code"]),
@@ -114,7 +83,6 @@ def status_from_raw(raw: Mapping[str, RawValue], t_s: float) -> PlcStatus:
         z_mm=point("z_pos").from_raw(int(raw["z_pos"])),
         capture_seq=int(raw["capture_seq"]),
         station_capture_seq=int(raw["station_capture_seq"]),
-        t_s=t_s,
         plc_time_ms=int(raw["plc_time_ms"]),
         last_job_id=int(raw["last_job_id"]),
         job_time_s=int(raw["job_time_ms"]) / 1000,
@@ -156,7 +124,7 @@ class PlcClient:
         beat = int(raw["plc_heartbeat"])
         if self._last_plc_heartbeat is None or self._last_plc_heartbeat[0] != beat:
             self._last_plc_heartbeat = (beat, now)
-        return status_from_raw(raw, now)
+        return status_from_raw(raw)
 
     def plc_heartbeat_age_s(self) -> float:
         """Seconds since the PLC last showed life: its CANopen heartbeat, or (Modbus) plc_heartbeat seen changing by
