@@ -29,7 +29,7 @@ from host.links import Backoff, LinkHealth
 from host.records import Records
 
 if TYPE_CHECKING:
-    from host.bus.client import CellResults
+    from host.bus.codec import CellResults
 
 PLC_STALL_S = 2.0  # no plc_heartbeat change for this long: the PLC is not scanning
 SIDE_BEAT_S = 0.1  # heartbeat period on the side connection (the PLC's watchdog counts wall-clock time too)

@@ -10,41 +10,24 @@ changed, so `changes()` can feed Server-Sent Events without polling.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Mapping
 from typing import Any
 
 from core.config import MachineConfig
-from core.contract.vocabulary import ALARM_BY_CODE, Command, CommandResult, State
+from core.contract.vocabulary import ALARM_BY_CODE, State
 from core.errors import UserError
 from host.alarms import HOST_ALARMS
 from host.analysis import Analyser, analysis_dict
 from host.camera import CameraLink
 from host.images import ImageStore
 from host.line import Line
+from host.operator_commands import CommandReply, OperatorCommands
 from host.parameters import Parameters
 from host.plc_link import PlcLink
 from host.records import Records
+from host.snapshot_publisher import SnapshotPublisher
 
-# dashboard command name -> PLC command (start_job, estop and jog are handled by the host itself)
-PLC_COMMANDS = {
-    "auto_on": Command.AUTO_ON,
-    "auto_off": Command.AUTO_OFF,
-    "pause": Command.PAUSE,
-    "resume": Command.RESUME,
-    "stop": Command.STOP,
-    "reset_alarm": Command.RESET_ALARM,
-    "home": Command.HOME,
-    "jog": Command.JOG,
-    "manual_on": Command.MANUAL_ON,
-    "manual_off": Command.MANUAL_OFF,
-    "jaw_open": Command.JAW_OPEN,
-    "jaw_close": Command.JAW_CLOSE,
-    "supply_replaced": Command.SUPPLY_REPLACED,
-}
-COMMAND_NAMES = ("start_job", "estop", *PLC_COMMANDS)
-PUBLISH_HZ = 10.0  # the dashboard wants >= 4 Hz
 HISTORY_KEYS = ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "M_pct", "cycle_s_mean", "tray_s",
                 "failed_cells", "culled", "replanted")
 
@@ -65,14 +48,13 @@ class HostService:
         self.db_path = db_path or config.host.db_path
         self.image_dir = image_dir or config.host.image_dir
         self._on_round = on_round
-        self._version = 0
-        self._snapshot: dict = {}
-        self._changed = threading.Condition()
-        self._dirty = threading.Event()
-        self._stop = threading.Event()
-        self._publisher: threading.Thread | None = None
+        self.publisher = SnapshotPublisher(self._build_snapshot)
         self.started_t_s: float | None = None
         self.records: Records | None = None
+        self.camera: CameraLink | None = None
+        self.verify_camera: CameraLink | None = None
+        self.plc: PlcLink | None = None
+        self.line: Line | None = None
 
     # --- lifetime ---------------------------------------------------------------------------
     def start(self) -> HostService:
@@ -96,25 +78,19 @@ class HostService:
         self.line = Line(params=self.params, records=self.records, plc=self.plc, camera=self.camera,
                          verify_camera=self.verify_camera, analyser=self.analyser, images=self.images,
                          on_round=self._on_round, on_change=self._poke)
+        self.commands = OperatorCommands(self.plc, self.line, self.records)
         self.started_t_s = time.time()
         self.plc.start()
         self.line.start()
-        self._stop.clear()
-        self._publisher = threading.Thread(target=self._publish_loop, name="host-publisher", daemon=True)
-        self._publisher.start()
+        self.publisher.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        self._poke()
-        with self._changed:
-            self._changed.notify_all()
-        if self._publisher is not None:
-            self._publisher.join(5)
-        for part in ("line", "plc"):
-            if hasattr(self, part):
-                getattr(self, part).stop()
-        for camera in (getattr(self, "camera", None), getattr(self, "verify_camera", None)):
+        self.publisher.stop()
+        for part in (self.line, self.plc):  # None where start() failed before making them
+            if part is not None:
+                part.stop()
+        for camera in (self.camera, self.verify_camera):
             if camera is not None:
                 camera.close()
         if self.records is not None:
@@ -128,34 +104,14 @@ class HostService:
 
     # --- live state -------------------------------------------------------------------------
     def snapshot(self) -> dict:
-        with self._changed:
-            if not self._snapshot:
-                self._snapshot = self._build_snapshot()
-            return dict(self._snapshot, version=self._version)
+        return self.publisher.snapshot()
 
     def changes(self, since_version: int, timeout_s: float = 15.0) -> tuple[int, dict]:
-        """Blocks until the snapshot's version passes since_version (or timeout_s); returns (version, snapshot).
-        The snapshot is always whole: a client that missed versions loses nothing."""
-        with self._changed:
-            self._changed.wait_for(lambda: self._version > since_version or self._stop.is_set(), max(0.0, timeout_s))
-            return self._version, dict(self._snapshot or self._build_snapshot(), version=self._version)
+        """Blocks until the snapshot's version passes since_version (or timeout_s); returns (version, snapshot)."""
+        return self.publisher.changes(since_version, timeout_s)
 
     def _poke(self) -> None:
-        self._dirty.set()
-
-    def _publish_loop(self) -> None:
-        """Rebuild the snapshot at PUBLISH_HZ (or at once when poked); a new version only when it changed."""
-        while not self._stop.is_set():
-            self._dirty.wait(1.0 / PUBLISH_HZ)
-            self._dirty.clear()
-            if self._stop.is_set():
-                break
-            snapshot = self._build_snapshot()
-            with self._changed:
-                if _comparable(snapshot) != _comparable(self._snapshot):
-                    self._version += 1
-                    self._snapshot = snapshot
-                    self._changed.notify_all()
+        self.publisher.poke()
 
     def _build_snapshot(self) -> dict:
         view = self.plc.view
@@ -181,31 +137,11 @@ class HostService:
         }
 
     # --- commands ---------------------------------------------------------------------------
-    def command(self, name: str, args: Mapping | None = None, *, user: str) -> dict:
-        args = dict(args or {})
-        if name not in COMMAND_NAMES:
-            return self._answer(name, args, user, False, "UNKNOWN_COMMAND",
-                                f"unknown command {name!r}; commands: {', '.join(COMMAND_NAMES)}")
-        try:
-            if name == "estop":
-                self.plc.estop()
-                return self._answer(name, args, user, True, "ACCEPTED", "e-stop coil set")
-            if name == "start_job":
-                return self._answer(name, args, user, *self.line.start_now())
-            if name == "jog":
-                args = _jog_args(args)
-            if name == "reset_alarm" and self.plc.view is not None and self.plc.view.estop_coil:
-                self.plc.release_estop_coil()
-            result = self.plc.command(PLC_COMMANDS[name], args=args)
-        except UserError as exc:
-            return self._answer(name, args, user, False, "NOT_SENT", str(exc))
-        ok = result == CommandResult.ACCEPTED
-        return self._answer(name, args, user, ok, getattr(result, "name", str(result)), _result_text(result))
-
-    def _answer(self, name, args, user, ok, result, message) -> dict:
-        self.records.record_command(name, args, user=user, ok=ok, result=result)
+    def command(self, name: str, args: Mapping | None = None, *, user: str) -> CommandReply:
+        """An operator's command by its dashboard name (host/operator_commands.py), recorded with the user."""
+        reply = self.commands.run(name, args, user=user)
         self._poke()
-        return {"ok": ok, "result": result, "message": message}
+        return reply
 
     # --- parameters -------------------------------------------------------------------------
     def parameters(self) -> dict:
@@ -332,43 +268,3 @@ def _analysis_brief(latest: dict | None) -> dict | None:
         return None
     return {k: latest[k] for k in ("image_id", "tray_id", "capture_seq", "round", "t_s", "counts", "cull", "flagged",
                                    "method")}
-
-
-def _comparable(snapshot: dict) -> dict:
-    """What counts as a change: everything except the times of the readings themselves."""
-    if not snapshot:
-        return {}
-    out = {k: v for k, v in snapshot.items() if k != "t_s"}
-    if out.get("machine"):
-        out["machine"] = {k: v for k, v in out["machine"].items() if k != "read_t_s"}
-    return out
-
-
-def _jog_args(args: dict) -> dict:
-    axis = str(args.get("axis", "")).lower()
-    if axis not in ("x", "y", "z"):
-        raise UserError(f"jog: axis must be x, y or z, got {args.get('axis')!r}")
-    distance = args.get("distance_mm")
-    if isinstance(distance, bool) or not isinstance(distance, (int, float)) or not math.isfinite(distance):
-        raise UserError(f"jog: distance_mm must be a number of millimetres, got {distance!r}")
-    return {"axis": axis, "distance_mm": float(distance)}
-
-
-_RESULT_TEXT = {
-    CommandResult.ACCEPTED: "accepted",
-    CommandResult.REFUSED_STATE: "not allowed in the machine's current state",
-    CommandResult.REFUSED_NOT_HOMED: "home the machine first",
-    CommandResult.REFUSED_BUSY: "a job is running",
-    CommandResult.REFUSED_INVALID_JOB: "the job does not describe a job this machine can do",
-    CommandResult.REFUSED_NO_SUPPLY: "no supply tray: put one in place and send 'supply tray replaced'",
-    CommandResult.REFUSED_ALARM: "an alarm is active: reset it first",
-    CommandResult.REFUSED_ESTOP: "e-stop is active: release it, reset the alarm, home",
-    CommandResult.REFUSED_UNKNOWN_COMMAND: "the PLC does not know this command",
-    CommandResult.REFUSED_BAD_ARGUMENT: "bad argument (e.g. a jog outside the stroke)",
-    CommandResult.REFUSED_TRAY_DOES_NOT_FIT: "the tray does not fit the work station's strokes",
-    CommandResult.REFUSED_NO_TRAY: "no tray at the work station",
-}
-
-
-def _result_text(result) -> str:
-    return _RESULT_TEXT.get(result, f"result {result}")

@@ -68,9 +68,9 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
                           verify_camera_source="", db_path=str(tmp_path / "r.db"), image_dir=str(tmp_path / "img")).start()
     try:
         _wait(lambda: _state(service) is not None, 30, "PLC link")
-        assert service.command("home", user="t")["ok"]
+        assert service.command("home", user="t").ok
         _wait(lambda: _state(service) and _state(service).state.name == "IDLE", 60, "homed")
-        assert service.command("auto_on", user="t")["ok"]
+        assert service.command("auto_on", user="t").ok
         _wait(lambda: _state(service) and _state(service).state.name == "AUTO_WORKING" and _state(service).cells_done >= 1,
               90, "a job under way")
         in_hand = service.line.tray_in_hand()
@@ -80,9 +80,9 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
         _wait(lambda: service.records.tray(in_hand["tray_id"]).status == "closed", 30, "tray closed")
         assert not any(a["name"] == "PLC_LINK_LOST" for a in service.alarms(active_only=True))
         # the line goes on with the fresh PLC
-        assert service.command("home", user="t")["ok"]
+        assert service.command("home", user="t").ok
         _wait(lambda: _state(service) and _state(service).state.name == "IDLE", 60, "homed again")
-        assert service.command("auto_on", user="t")["ok"]
+        assert service.command("auto_on", user="t").ok
         _wait(lambda: service.line.trays_done >= 1, 120, "a tray done after the restart")
     finally:
         service.stop()

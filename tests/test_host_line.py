@@ -95,10 +95,10 @@ def bench(tmp_path):
 
 def _start_line(service: HostService, bench: Bench) -> None:
     bench.wait(lambda: service.plc.health.ok, what="PLC link")
-    assert service.command("home", user="test")["ok"]
+    assert service.command("home", user="test").ok
     bench.wait(lambda: bench.status().state == State.IDLE, what="homed")
     answer = service.command("auto_on", user="test")
-    assert answer["ok"], answer
+    assert answer.ok, answer
 
 
 @pytest.mark.slow

@@ -47,8 +47,8 @@ def test_a_dead_plc_is_shown_and_alarmed_not_hidden(service):
     (alarm,) = service.alarms(active_only=True)
     assert alarm["name"] == "PLC_LINK_LOST" and alarm["source"] == "host" and alarm["clear"]
     answer = service.command("home", user="ana")
-    assert answer == {"ok": False, "result": "NOT_SENT", "message": answer["message"]} and "not connected" in answer["message"]
-    assert service.command("launch", user="ana")["result"] == "UNKNOWN_COMMAND"
+    assert answer.to_dict() == {"ok": False, "result": "NOT_SENT", "message": answer.message} and "not connected" in answer.message
+    assert service.command("launch", user="ana").result == "UNKNOWN_COMMAND"
     assert [c["name"] for c in service.records.commands()] == ["launch", "home"]
     service.acknowledge_alarm(alarm["id"], user="ana")
     assert service.alarms(active_only=True)[0]["acknowledged_by"] == "ana"

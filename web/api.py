@@ -95,10 +95,10 @@ def estop():
 
 def _send(name: str, args: dict):
     """To the host (which records it with the user); a refusal is 409, an unknown name 400."""
-    answer = dashboard().service.command(name, args, user=access.user_name())
-    if answer.get("ok"):
-        return answer
-    return answer, 400 if answer.get("result") == "UNKNOWN_COMMAND" else 409
+    reply = dashboard().service.command(name, args, user=access.user_name())
+    if reply.ok:
+        return reply.to_dict()
+    return reply.to_dict(), 400 if reply.result == "UNKNOWN_COMMAND" else 409
 
 
 # --- parameters ------------------------------------------------------------------------------

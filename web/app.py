@@ -11,6 +11,7 @@ import logging
 import secrets
 import threading
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from flask import Flask, current_app, request
 from werkzeug.exceptions import HTTPException
@@ -21,6 +22,9 @@ from web import access
 from web.jsonout import StrictJSONProvider
 from web.passwords import Passwords
 from web.ratelimit import LoginLimiter
+
+if TYPE_CHECKING:
+    from host.service import HostService
 
 log = logging.getLogger(__name__)
 MAX_UPLOAD_MB = 25
@@ -34,7 +38,7 @@ CONTENT_SECURITY_POLICY = (
 class Dashboard:
     """What every request handler reaches through `dashboard()`."""
 
-    service: object  # host.service.HostService
+    service: HostService
     config: MachineConfig
     passwords: Passwords
     limiter: LoginLimiter

@@ -222,15 +222,15 @@ class Demo:
         self._supply_next_t = time.monotonic() + 2.0
         self.lab.post("/lab/supply/replace", {})
         answer = self.service.command("supply_replaced", user="demo operator")
-        self.say(f"supply tray replaced ({answer['result']})")
+        self.say(f"supply tray replaced ({answer.result})")
 
     def _all_left(self) -> bool:
         return len(self.lab.get("/lab/score")["trays"]) >= self.trays
 
     def _command(self, name: str) -> None:
         answer = self.service.command(name, user="demo")
-        if not answer["ok"]:
-            raise DemoError(f"{name}: {answer['message']}")
+        if not answer.ok:
+            raise DemoError(f"{name}: {answer.message}")
 
     def _wait(self, predicate, timeout_s: float, message: str) -> None:
         deadline = time.monotonic() + timeout_s

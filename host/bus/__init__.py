@@ -10,7 +10,8 @@ URLs: modbus-tcp://HOST:PORT, modbus-rtu:///dev/ttyUSB0?baud=19200&parity=E, can
 
 from __future__ import annotations
 
-from host.bus.client import CellResults, PlcClient, PlcStatus
+from core.contract.status import PlcStatus
+from host.bus.client import CellResults, PlcClient
 from host.bus.errors import BadUrl, BusError, BusRefused, BusTimeout, LinkLost
 from host.bus.url import BusUrl, parse_url
 

@@ -2,94 +2,26 @@
 
 The transports only move raw point values (a PointIO); everything about the contract's
 meaning lives here once: the command sequence handshake, the job hand-over, scaling, the
-status record. A command is sent by writing `command` and a new `command_seq` in one
-request and waiting for the PLC to echo the sequence; a write is never repeated, so a
-timed-out command is checked by reading the echo, not by sending it again.
+status record (reads in host/bus/reads.py). A command is sent by writing `command` and a new
+`command_seq` in one request and waiting for the PLC to echo the sequence; a write is never
+repeated, so a timed-out command is checked by reading the echo, not by sending it again.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
-from typing import Protocol
+from collections.abc import Iterable
 
 from core.contract.job import JobRequest
-from core.contract.points import BY_NAME, CONTRACT_VERSION, SETTING_POINTS, WORD_ORDER_PROBE, Axis, point
-from core.contract.status import PlcStatus
-from core.contract.vocabulary import Command, CommandResult, State
+from core.contract.points import Axis, point
+from core.contract.vocabulary import Command, CommandResult
+from host.bus.codec import CellResults, PointIO, RawValue, decode_enum, status_from_raw
 from host.bus.errors import BusError, BusTimeout
-
-RawValue = int | frozenset | tuple
-
-STATUS_POINTS = ("state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
-                 "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos",
-                 "capture_seq", "station_capture_seq", "plc_time_ms", "last_job_id", "job_time_ms")
-INPUT_POINTS = tuple(p.name for p in BY_NAME.values() if p.table == "discrete_input")
-PARAMETER_POINTS = {p.engineering_name: p for p in SETTING_POINTS}  # x_speed_mm_s -> its point
-CELL_BITMAPS = ("cell_done_mask", "cell_cull_failed_mask", "cell_replant_failed_mask")
+from host.bus.reads import CELL_BITMAPS, INPUT_POINTS, PARAMETER_POINTS, STATUS_POINTS, PlcReads
 
 
-class PointIO(Protocol):
-    """A transport: raw values of named points; `write` keeps the order given (one request where it can).
-    An array's raw value is a tuple of entries: a write gives entries 0 .. n-1, `read_area` reads part of one."""
-
-    description: str
-
-    def read(self, names: Iterable[str]) -> dict[str, RawValue]: ...
-
-    def read_area(self, name: str, first: int, count: int) -> list[int]: ...
-
-    def write(self, values: Mapping[str, RawValue]) -> None: ...
-
-    def close(self) -> None: ...
-
-
-@dataclass(frozen=True)
-class CellResults:
-    done: frozenset[int]
-    cull_failed: frozenset[int]
-    replant_failed: frozenset[int]
-
-    @property
-    def ok(self) -> frozenset[int]:
-        return self.done - self.cull_failed - self.replant_failed
-
-
-def _enum(enum_type, value: int):
-    try:
-        return enum_type(value)
-    except ValueError:
-        return value
-
-
-def status_from_raw(raw: Mapping[str, RawValue]) -> PlcStatus:
-    return PlcStatus(
-        state=_enum(State, int(raw["state"])),
-        alarm_code=int(raw["alarm_code"]),
-        command_ack_seq=int(raw["command_ack_seq"]),
-        command_result=_enum(CommandResult, int(raw["command_result"])),
-        plc_heartbeat=int(raw["plc_heartbeat"]),
-        job_id_active=int(raw["job_id_active"]),
-        cells_done=int(raw["cells_done"]),
-        culled_ok=int(raw["culled_ok"]),
-        cull_failed=int(raw["cull_failed"]),
-        replanted_ok=int(raw["replanted_ok"]),
-        replant_failed=int(raw["replant_failed"]),
-        supply_remaining=int(raw["supply_remaining"]),
-        x_mm=point("x_pos").from_raw(int(raw["x_pos"])),
-        y_mm=point("y_pos").from_raw(int(raw["y_pos"])),
-        z_mm=point("z_pos").from_raw(int(raw["z_pos"])),
-        capture_seq=int(raw["capture_seq"]),
-        station_capture_seq=int(raw["station_capture_seq"]),
-        plc_time_ms=int(raw["plc_time_ms"]),
-        last_job_id=int(raw["last_job_id"]),
-        job_time_s=int(raw["job_time_ms"]) / 1000,
-    )
-
-
-class PlcClient:
+class PlcClient(PlcReads):
     """Typed methods over one transport. Not thread-safe by itself: one lock serialises callers."""
 
     def __init__(self, io: PointIO, *, command_timeout_s: float = 5.0, poll_s: float = 0.005):
@@ -102,71 +34,6 @@ class PlcClient:
         self._heartbeat_thread: threading.Thread | None = None
         self._heartbeat_stop = threading.Event()
         self._last_plc_heartbeat: tuple[int, float] | None = None
-
-    @property
-    def description(self) -> str:
-        return self.io.description
-
-    # ---- reads --------------------------------------------------------------------------
-    def check_contract(self) -> None:
-        """Refuse to work with a PLC of another contract version or word order, with a message that says which."""
-        raw = self._read(["word_order_probe", "contract_version"])
-        if raw["word_order_probe"] != WORD_ORDER_PROBE:
-            raise BusError(f"{self.description}: word-order probe reads 0x{raw['word_order_probe']:08X}, expected "
-                           f"0x{WORD_ORDER_PROBE:08X}: the PLC uses the other word order (set word_order= in the URL)")
-        if raw["contract_version"] != CONTRACT_VERSION:
-            raise BusError(f"{self.description}: PLC speaks contract version {raw['contract_version']}, "
-                           f"this host {CONTRACT_VERSION}")
-
-    def read_status(self) -> PlcStatus:
-        raw = self._read(STATUS_POINTS)
-        now = time.monotonic()
-        beat = int(raw["plc_heartbeat"])
-        if self._last_plc_heartbeat is None or self._last_plc_heartbeat[0] != beat:
-            self._last_plc_heartbeat = (beat, now)
-        return status_from_raw(raw)
-
-    def plc_heartbeat_age_s(self) -> float:
-        """Seconds since the PLC last showed life: its CANopen heartbeat, or (Modbus) plc_heartbeat seen changing by
-        read_status; inf before the first."""
-        link_age = getattr(self.io, "heartbeat_age_s", None)
-        if link_age is not None:
-            return link_age()
-        if self._last_plc_heartbeat is None:
-            return float("inf")
-        return time.monotonic() - self._last_plc_heartbeat[1]
-
-    def read_inputs(self) -> dict[str, bool]:
-        return {name: bool(value) for name, value in self._read(INPUT_POINTS).items()}
-
-    def read_estop(self) -> bool:
-        return bool(self._read(["estop"])["estop"])
-
-    def read_parameters(self) -> dict[str, float]:
-        """The working parameters in force, by engineering name (x_speed_mm_s, picking_depth_mm, ...)."""
-        raw = self._read([p.name for p in PARAMETER_POINTS.values()])
-        return {name: p.from_raw(int(raw[p.name])) for name, p in PARAMETER_POINTS.items()}
-
-    def read_cell_results(self) -> CellResults:
-        raw = self._read(CELL_BITMAPS)
-        return CellResults(*(frozenset(raw[name]) for name in CELL_BITMAPS))
-
-    def read_cell_cycles_s(self, cells: Iterable[int]) -> dict[int, float]:
-        """The PLC's cycle time (s) of these cells in the job of last_job_id; cells not worked are left out.
-        Only the registers from the lowest to the highest cell are read."""
-        cells = sorted(set(cells))
-        if not cells:
-            return {}
-        with self._lock:
-            entries = self.io.read_area("cell_cycle_ms", cells[0], cells[-1] - cells[0] + 1)
-        return {i: entries[i - cells[0]] / 1000 for i in cells if entries[i - cells[0]]}
-
-    def read_points(self, names: Iterable[str]) -> dict[str, RawValue]:
-        return self._read(list(names))
-
-    def _read(self, names) -> dict[str, RawValue]:
-        with self._lock:
-            return self.io.read(names)
 
     # ---- writes -------------------------------------------------------------------------
     def stage_job(self, job: JobRequest) -> None:
@@ -240,7 +107,7 @@ class PlcClient:
             while True:
                 raw = self.io.read(["command_ack_seq", "command_result"])
                 if raw["command_ack_seq"] == seq:
-                    return _enum(CommandResult, int(raw["command_result"]))
+                    return decode_enum(CommandResult, int(raw["command_result"]))
                 if time.monotonic() > deadline:
                     raise BusTimeout(f"{self.description}: {command.name} (seq {seq}) not acknowledged in {timeout_s:g} s")
                 time.sleep(self.poll_s)
@@ -281,18 +148,7 @@ class PlcClient:
             self._heartbeat_thread = None
 
     # ---- lifetime -----------------------------------------------------------------------
-    def wait_for(self, predicate, *, timeout_s: float, poll_s: float = 0.02) -> PlcStatus:
-        """Poll read_status until predicate(status) holds; BusTimeout with the last status otherwise."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            status = self.read_status()
-            if predicate(status):
-                return status
-            if time.monotonic() > deadline:
-                raise BusTimeout(f"{self.description}: condition not met in {timeout_s:g} s; last state "
-                                 f"{getattr(status.state, 'name', status.state)}, alarm {status.alarm_name}")
-            time.sleep(poll_s)
-
+    # ---- lifetime -----------------------------------------------------------------------
     def close(self) -> None:
         self.stop_heartbeat()
         self.io.close()
@@ -302,3 +158,7 @@ class PlcClient:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+__all__ = ["CELL_BITMAPS", "INPUT_POINTS", "PARAMETER_POINTS", "STATUS_POINTS", "CellResults", "PlcClient", "PointIO",
+           "RawValue", "status_from_raw"]
