@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from host.camera import CameraLink, CameraUnavailable
-from host.line import _grab
+from host.intake import grab
 
 
 def _write_later(path, delay_s):
@@ -24,7 +24,7 @@ def _write_later(path, delay_s):
 def test_a_triggered_capture_is_asked_again_until_it_is_there(tmp_path):
     camera = CameraLink(str(tmp_path / "capture-{capture_seq}.jpg"), reconnect_max_s=0.5)
     timer = _write_later(tmp_path / "capture-7.jpg", 0.15)
-    frame = _grab(camera, 7, threading.Event())
+    frame = grab(camera, 7, threading.Event())
     timer.join()
     assert frame.image_bgr.shape == (64, 96, 3)
     health = camera.health.to_dict()
@@ -35,7 +35,7 @@ def test_a_live_camera_is_not_asked_again_and_the_failure_is_kept(tmp_path):
     camera = CameraLink(str(tmp_path / "live.jpg"), reconnect_max_s=0.5)
     timer = _write_later(tmp_path / "live.jpg", 0.15)
     with pytest.raises(CameraUnavailable, match="no such file"):
-        _grab(camera, 7, threading.Event())
+        grab(camera, 7, threading.Event())
     timer.join()
     health = camera.health.to_dict()
     assert not health["ok"] and health["failures"] == 1 and "no such file" in health["last_error"]
