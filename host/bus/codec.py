@@ -26,6 +26,10 @@ class PointIO(Protocol):
 
     def write(self, values: Mapping[str, RawValue]) -> None: ...
 
+    def heartbeat_age_s(self) -> float | None:
+        """Seconds since the PLC's own link heartbeat (CANopen); None where the link has none (Modbus)."""
+        ...
+
     def close(self) -> None: ...
 
 

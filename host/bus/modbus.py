@@ -106,6 +106,10 @@ class ModbusIO:
                     values[p.name] = self._decode(p, words[p.address - first: p.end - first])
         return values
 
+    def heartbeat_age_s(self) -> None:
+        """Modbus has no heartbeat of its own: the client watches plc_heartbeat change instead."""
+        return None
+
     def read_area(self, name: str, first: int, count: int) -> list[int]:
         """Entries first .. first + count - 1 of a u16 array, in as few requests as the limit allows."""
         p = point(name)

@@ -54,9 +54,9 @@ class PlcReads:
     def plc_heartbeat_age_s(self) -> float:
         """Seconds since the PLC last showed life: its CANopen heartbeat, or (Modbus) plc_heartbeat seen changing by
         read_status; inf before the first."""
-        link_age = getattr(self.io, "heartbeat_age_s", None)
+        link_age = self.io.heartbeat_age_s()
         if link_age is not None:
-            return link_age()
+            return link_age
         if self._last_plc_heartbeat is None:
             return float("inf")
         return time.monotonic() - self._last_plc_heartbeat[1]
