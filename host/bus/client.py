@@ -16,9 +16,9 @@ from collections.abc import Iterable
 from core.contract.job import JobRequest
 from core.contract.points import Axis, point
 from core.contract.vocabulary import Command, CommandResult
-from host.bus.codec import CellResults, PointIO, RawValue, decode_enum, status_from_raw
+from host.bus.codec import STATUS_POINTS, CellResults, PointIO, RawValue, decode_enum, status_from_raw
 from host.bus.errors import BusError, BusTimeout
-from host.bus.reads import CELL_BITMAPS, INPUT_POINTS, PARAMETER_POINTS, STATUS_POINTS, PlcReads
+from host.bus.reads import CELL_BITMAPS, INPUT_POINTS, PARAMETER_POINTS, PlcReads
 
 
 class PlcClient(PlcReads):

@@ -4,10 +4,10 @@ engineering units (the status record, the per-cell results)."""
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Protocol
 
-from core.contract.points import point
+from core.contract.points import POINTS, point
 from core.contract.status import PlcStatus
 from core.contract.vocabulary import CommandResult, State
 
@@ -51,26 +51,18 @@ def decode_enum(enum_type, value: int):
         return value
 
 
+_STATUS_FIELDS = {f.name for f in fields(PlcStatus)}
+# the input registers a status read takes: each named (in engineering units) as a PlcStatus field, and the job's time
+STATUS_POINTS: tuple[str, ...] = tuple(
+    p.name for p in POINTS
+    if p.table == "input_register" and p.constant is None and (p.engineering_name in _STATUS_FIELDS or p.name == "job_time_ms"))
+_ENUMS = {"state": State, "command_result": CommandResult}
+
+
 def status_from_raw(raw: Mapping[str, RawValue]) -> PlcStatus:
-    return PlcStatus(
-        state=decode_enum(State, int(raw["state"])),
-        alarm_code=int(raw["alarm_code"]),
-        command_ack_seq=int(raw["command_ack_seq"]),
-        command_result=decode_enum(CommandResult, int(raw["command_result"])),
-        plc_heartbeat=int(raw["plc_heartbeat"]),
-        job_id_active=int(raw["job_id_active"]),
-        cells_done=int(raw["cells_done"]),
-        culled_ok=int(raw["culled_ok"]),
-        cull_failed=int(raw["cull_failed"]),
-        replanted_ok=int(raw["replanted_ok"]),
-        replant_failed=int(raw["replant_failed"]),
-        supply_remaining=int(raw["supply_remaining"]),
-        x_mm=point("x_pos").from_raw(int(raw["x_pos"])),
-        y_mm=point("y_pos").from_raw(int(raw["y_pos"])),
-        z_mm=point("z_pos").from_raw(int(raw["z_pos"])),
-        capture_seq=int(raw["capture_seq"]),
-        station_capture_seq=int(raw["station_capture_seq"]),
-        plc_time_ms=int(raw["plc_time_ms"]),
-        last_job_id=int(raw["last_job_id"]),
-        job_time_s=int(raw["job_time_ms"]) / 1000,
-    )
+    """A status read in engineering units: each point's value under its engineering name (x_pos -> x_mm)."""
+    values = {point(name).engineering_name: point(name).from_raw(int(raw[name])) for name in STATUS_POINTS}
+    values["job_time_s"] = values.pop("job_time_ms") / 1000
+    for name, enum_type in _ENUMS.items():
+        values[name] = decode_enum(enum_type, values[name])
+    return PlcStatus(**values)

@@ -11,12 +11,9 @@ from collections.abc import Iterable
 
 from core.contract.points import BY_NAME, CONTRACT_VERSION, SETTING_POINTS, WORD_ORDER_PROBE
 from core.contract.status import PlcStatus
-from host.bus.codec import CellResults, PointIO, RawValue, status_from_raw
+from host.bus.codec import STATUS_POINTS, CellResults, PointIO, RawValue, status_from_raw
 from host.bus.errors import BusError, BusTimeout
 
-STATUS_POINTS = ("state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
-                 "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos",
-                 "capture_seq", "station_capture_seq", "plc_time_ms", "last_job_id", "job_time_ms")
 INPUT_POINTS = tuple(p.name for p in BY_NAME.values() if p.table == "discrete_input")
 PARAMETER_POINTS = {p.engineering_name: p for p in SETTING_POINTS}  # x_speed_mm_s -> its point
 CELL_BITMAPS = ("cell_done_mask", "cell_cull_failed_mask", "cell_replant_failed_mask")
