@@ -29,6 +29,7 @@ from core.contract.vocabulary import Command, CommandResult, State
 from core.errors import UserError
 from core.plant_io import Conveyor, PlantInputs, PlantOutputs, TerminalBlock
 from plc_emulator.auto_cycle import AutoCycle
+from plc_emulator.bus_image import BusImage, bus_entry
 from plc_emulator.clock import ScanClock
 from plc_emulator.commands import CommandAnswer, execute
 from plc_emulator.conveyor_link import ConveyorLink, default_conveyor
@@ -78,8 +79,10 @@ class PlcRuntime:
         self.heartbeat = 0
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
+        self._bus = BusImage(self.report.build)  # what the bus reads while the loop runs (plc_emulator.bus_image)
 
     # ==== the bus-facing API =====================================================================
+    @bus_entry
     def command(self, seq: int, command: Command | int, args: Mapping | None = None) -> CommandResult:
         """Run `command` if `seq` differs from the last one handled; the (seq, answer) pair is kept for status.
 
@@ -103,25 +106,33 @@ class PlcRuntime:
             return CommandAnswer(CommandResult.REFUSED_BAD_ARGUMENT, f"{command.name} refused: {exc}")
         return execute(self, command, args)
 
+    @bus_entry
     def stage_job(self, **parts) -> None:
         """Update part of the staged job (job_id, tray_rows, tray_cols, cull_mask, replant_mask, cull_order);
         Refused and nothing changes if a part is wrong. START_JOB checks the job as a whole (staged_job.py)."""
         with self._lock:
             self.staged = restage(self.staged, **parts)
 
+    @bus_entry
     def set_parameter(self, name: str, value: float) -> None:
         with self._lock:
             self.params.set(name, value, job_in_hand=self.sequencer.job_id if self.sequencer is not None else 0)
 
+    @bus_entry
     def host_heartbeat(self, value: int) -> None:
         with self._lock:
             self.safety.host_heartbeat(value)
 
+    @bus_entry
     def set_estop_coil(self, on: bool) -> None:
         with self._lock:
             self.safety.estop_coil = bool(on)
 
     def status(self) -> EmulatorStatus:
+        """While the scan loop runs, the status it last published (lock-free for the bus threads); else a fresh one."""
+        published = self._bus.read()
+        if published is not None:
+            return published
         with self._lock:
             return self.report.build()
 
@@ -140,6 +151,8 @@ class PlcRuntime:
                 self.safety.program_fault(now_s)
             self._plant_inputs = self.plant.exchange(self._outputs(), self.clock.scan_s)
             self.clock.end_scan()
+            if self._thread is not None:
+                self._bus.publish_if_due()
 
     def run_for(self, seconds: float) -> None:
         end = self.clock.now_s + seconds
@@ -171,12 +184,15 @@ class PlcRuntime:
         self._stop_event.set()
         thread.join()
         self._thread = None
+        self._bus.withdraw()
 
     def _loop(self) -> None:
         while not self._stop_event.is_set():
             self.scan()
+            self._bus.give_way()
             self.clock.pace()
 
+    @bus_entry
     def set_speed_factor(self, factor: float) -> None:
         """1 real time, N scaled, 0 as fast as possible; the logic is the same at every factor."""
         if not 0 <= factor <= 1000:
