@@ -64,8 +64,8 @@ class AutoCycle:
             return
         if not self.park(now_s):
             return
-        if self.rt.belt.decision.tray_at_station:
-            self.rt.belt.tray_arrived()
+        if self.rt.conveyor_link.decision.tray_at_station:
+            self.rt.conveyor_link.tray_arrived()
             self.rt.state = State.AUTO_WAIT_JOB
 
     def wait_job(self, now_s: float, inputs: PlantInputs) -> None:
@@ -99,8 +99,8 @@ class AutoCycle:
     def release(self, now_s: float, inputs: PlantInputs) -> None:
         if not self.park(now_s):
             return
-        if self.rt.belt.decision.tray_released:
-            self.rt.belt.tray_left()
+        if self.rt.conveyor_link.decision.tray_released:
+            self.rt.conveyor_link.tray_left()
             if self.auto_off:
                 self.go_idle()
             else:

@@ -150,7 +150,7 @@ def _reset_devices(rt: PlcRuntime) -> None:
     for axis in rt.gantry.axes.values():
         axis.reset()
     rt.gantry.jaw.reset()
-    rt.belt.reset_alarm()
+    rt.conveyor_link.reset_alarm()
     rt.cycle.parked = False
 
 

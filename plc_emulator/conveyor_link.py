@@ -30,7 +30,7 @@ class ConveyorLink:
         self.rt = runtime
         self.conveyor = conveyor
         self.decision: ConveyorDecision | None = None
-        self.belt = (False, 0.0)  # (run, speed mm/s) as decided this scan
+        self.belt_command = (False, 0.0)  # (run, speed mm/s) as decided this scan
         self.captures = 0
         self.station_capture = 0
         self._alarm = False
@@ -42,7 +42,7 @@ class ConveyorLink:
         decision = self.conveyor.scan(now_s, inputs, auto_on=state.is_auto or state == State.PAUSED,
                                       job_done=state == State.AUTO_RELEASE and parked, stop=stopped)
         self.decision = decision
-        self.belt = (bool(decision.belt_run), float(decision.belt_speed_mm_s)) if not stopped else (False, 0.0)
+        self.belt_command = (bool(decision.belt_run), float(decision.belt_speed_mm_s)) if not stopped else (False, 0.0)
         if decision.capture:
             self.captures += 1
         if decision.alarm and not self._alarm:
@@ -50,7 +50,7 @@ class ConveyorLink:
             rt.safety.raise_alarm(decision.alarm, now_s)
 
     def stop_belt(self) -> None:
-        self.belt = (False, 0.0)
+        self.belt_command = (False, 0.0)
 
     def tray_arrived(self) -> None:
         """The tray now at the work station: its capture number as the conveyor tracked it."""

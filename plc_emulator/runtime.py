@@ -69,7 +69,7 @@ class PlcRuntime:
         self.supply = SupplyTray(config.tray.tray_spec())
         self.safety = Safety(self)
         self.cycle = AutoCycle(self)
-        self.belt = ConveyorLink(self, conveyor if conveyor is not None else default_conveyor(config))
+        self.conveyor_link = ConveyorLink(self, conveyor if conveyor is not None else default_conveyor(config))
         self.handlers = self.cycle.handlers()
         self.report = StatusReport(self)
         self._plant_inputs = PlantInputs()
@@ -215,23 +215,23 @@ class PlcRuntime:
         if self.safety.estop_active(inputs):
             if self.state != State.ESTOP:
                 self.safety.enter_estop()
-            self.belt.stop_belt()
+            self.conveyor_link.stop_belt()
             return
         if self.state == State.ESTOP:
-            self.belt.stop_belt()
+            self.conveyor_link.stop_belt()
             return
         self.safety.check_watchdog(now_s)
         self.safety.check_overruns(now_s)
         for name in self.gantry.update(now_s):
             self.safety.raise_alarm(name, now_s)
-        self.belt.scan(now_s, inputs)
+        self.conveyor_link.scan(now_s, inputs)
         handler = self.handlers.get(self.state)
         if handler is not None:
             handler(now_s, inputs)
 
     def _outputs(self) -> PlantOutputs:
         x, y, z = self.gantry.true_position_mm()
-        belt_run, belt_speed = self.belt.belt if self.state not in (State.ESTOP, State.ALARM) else (False, 0.0)
+        belt_run, belt_speed = self.conveyor_link.belt_command if self.state not in (State.ESTOP, State.ALARM) else (False, 0.0)
         return PlantOutputs(
             belt_run=belt_run,
             belt_speed_mm_s=belt_speed if belt_run else 0.0,
@@ -242,7 +242,7 @@ class PlcRuntime:
             carry_speed_x_mm_s=self.params["x_speed_mm_s"],
             carry_speed_z_mm_s=self.params["z_speed_mm_s"],
             picking_depth_mm=self.params["picking_depth_mm"],
-            capture_seq=self.belt.captures,
+            capture_seq=self.conveyor_link.captures,
         )
 
     # ==== what the parts share ============================================================================
