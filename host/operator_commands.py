@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 from core.contract.vocabulary import Command, CommandResult
 from core.errors import UserError
+from host.work import name_of
 
 if TYPE_CHECKING:
     from host.line import Line
@@ -74,7 +75,7 @@ class OperatorCommands:
         except UserError as exc:
             return self._reply(name, args, user, False, "NOT_SENT", str(exc))
         ok = result == CommandResult.ACCEPTED
-        return self._reply(name, args, user, ok, getattr(result, "name", str(result)), _result_text(result))
+        return self._reply(name, args, user, ok, name_of(result), _result_text(result))
 
     def _reply(self, name: str, args: Mapping, user: str, ok: bool, result: str, message: str) -> CommandReply:
         self.records.record_command(name, args, user=user, ok=ok, result=result)

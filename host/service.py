@@ -27,6 +27,7 @@ from host.parameters import Parameters
 from host.plc_link import PlcLink
 from host.records import Records
 from host.snapshot_publisher import SnapshotPublisher
+from host.work import name_of
 
 HISTORY_KEYS = ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "M_pct", "cycle_s_mean", "tray_s",
                 "failed_cells", "culled", "replanted")
@@ -238,7 +239,7 @@ def _machine(view) -> dict:
     alarm = ALARM_BY_CODE.get(status.alarm_code)
     cells = view.cells
     return {
-        "state": getattr(status.state, "name", str(status.state)),
+        "state": name_of(status.state),
         "auto": isinstance(status.state, State) and status.state.is_auto,
         # the bus has no homed flag: BOOT and HOMING are unhomed, and so is an alarm that lost the position
         "homed": status.state not in (State.BOOT, State.HOMING, State.ESTOP) and (alarm is None or alarm.position_trusted),
@@ -252,7 +253,7 @@ def _machine(view) -> dict:
         "supply_remaining": status.supply_remaining,
         "capture_seq": status.capture_seq, "station_capture_seq": status.station_capture_seq,
         "command_ack_seq": status.command_ack_seq,
-        "command_result": getattr(status.command_result, "name", str(status.command_result)),
+        "command_result": name_of(status.command_result),
         "cells": {
             "done": sorted(cells.done), "cull_failed": sorted(cells.cull_failed),
             "replant_failed": sorted(cells.replant_failed),
