@@ -128,7 +128,8 @@ class JawConfig:
 class PickConfig:
     """How deep the jaw goes into a cell and how high it travels between stations."""
 
-    picking_depth_mm: float = opt(41.0, min=5, max=100, unit="mm", doc="insertion below the cell top (plan-speeds' best for 50 holes; paper optimum 40)")
+    picking_depth_mm: float = opt(41.0, min=5, max=100, unit="mm", 
+                              doc="insertion below the cell top (plan-speeds' best for 50 holes; paper optimum 40)")
     safe_height_mm: float = opt(15.0, min=0, max=300, unit="mm", doc="jaw tip clearance above the tray tops for XY travel")
     substrate_moisture_pct: float = opt(61.0, min=0, max=100, unit="%", doc="substrate water content for the pick model")
     plug_clearance_mm: float = opt(
@@ -424,7 +425,8 @@ class CullConfig:
     confidence_min: float = opt(0.6, min=0, max=1, doc="below this the classification is unsure and flagged for review")
     unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
     verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
-    path_order: str = opt("optimized", choices=("row-major", "optimized"), doc="row-major: the paper's order; optimized: the quickest tour by the PLC's cycle times")
+    path_order: str = opt("optimized", choices=("row-major", "optimized"),
+                          doc="row-major: the paper's order; optimized: the quickest tour by the PLC's cycle times")
     supply_order: str = opt(
         "nearest", choices=("row-major", "nearest"),
         doc="which supply seedling the PLC takes: the next row-major cell (the paper) or the quickest to fetch and carry",
@@ -488,6 +490,20 @@ class MachineConfig:
         return tomli_w.dumps(to_dict(self))
 
 
+def strokes_exceeded(axes: AxesConfig, bounds_mm: tuple[float, float, float, float]) -> str | None:
+    """The one stroke check of a station's cells (configuration load, and the PLC at START_JOB for the staged tray):
+    None when the bounds (x0, y0, x1, y1) lie inside the X/Y strokes, else what sticks out."""
+    x0, y0, x1, y1 = bounds_mm
+    if x0 < 0 or y0 < 0 or x1 > axes.x.stroke_mm or y1 > axes.y.stroke_mm:
+        return (f"cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
+                f"(X 0..{axes.x.stroke_mm:g}, Y 0..{axes.y.stroke_mm:g})")
+    return None
+
+
+def in_xy_strokes(axes: AxesConfig, x_mm: float, y_mm: float) -> bool:
+    return 0 <= x_mm <= axes.x.stroke_mm and 0 <= y_mm <= axes.y.stroke_mm
+
+
 def _check_layout(cfg: MachineConfig) -> str | None:
     """Every station the sequencer visits must lie inside the strokes."""
     spec = cfg.tray.tray_spec()
@@ -497,18 +513,15 @@ def _check_layout(cfg: MachineConfig) -> str | None:
             frame = station.frame(spec, cfg.tray)
         except (TeachError, TraySpecError) as exc:
             return f"{name}.teach: {exc}"
-        x0, y0, x1, y1 = frame.bounds_mm()
-        if x0 < 0 or x1 > cfg.axes.x.stroke_mm or y0 < 0 or y1 > cfg.axes.y.stroke_mm:
-            return (
-                f"{name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
-                f"(X 0..{cfg.axes.x.stroke_mm:g}, Y 0..{cfg.axes.y.stroke_mm:g})"
-            )
+        outside = strokes_exceeded(cfg.axes, frame.bounds_mm())
+        if outside:
+            return f"{name}: {outside}"
         bottom = station.z_top_mm + cfg.pick.picking_depth_mm
         if bottom > cfg.axes.z.stroke_mm:
             return f"{name}.z_top_mm {station.z_top_mm:g} + pick.picking_depth_mm {cfg.pick.picking_depth_mm:g} exceeds axes.z.stroke_mm"
         if station.z_top_mm - cfg.pick.safe_height_mm < 0:
             return f"{name}.z_top_mm {station.z_top_mm:g} - pick.safe_height_mm {cfg.pick.safe_height_mm:g} is above Z home"
-    if not (0 <= cfg.discard.x_mm <= cfg.axes.x.stroke_mm and 0 <= cfg.discard.y_mm <= cfg.axes.y.stroke_mm):
+    if not in_xy_strokes(cfg.axes, cfg.discard.x_mm, cfg.discard.y_mm):
         return "discard: the box lies outside the X/Y strokes"
     return None
 
@@ -557,6 +570,8 @@ __all__ = [
     "ConfigError",
     "MachineConfig",
     "StationConfig",
+    "in_xy_strokes",
     "load_config",
     "options",
+    "strokes_exceeded",
 ]

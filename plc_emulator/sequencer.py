@@ -26,8 +26,8 @@ plc.motion = "blended" lets a rising Z overlap the XY move after it and a descen
 XY move before it, where core.clearance's rules prove the jaw and its load clear everything
 below (the gantry's interlock checks the same rules); a grip check that fails, a release or
 a supply problem always waits for the machine to stand still, as in the paper's sequential
-cycle ("sequential", which stays step for step what it was). A cell of the job's replant mask has no plug left (a replant lost on the way left it empty,
-and the host retries it): its cycle starts at the supply, with no cull and no discard.
+cycle ("sequential", which stays step for step what it was). A cell of the job's replant mask
+has no plug left (a replant lost on the way left it empty, and the host retries it): its cycle starts at the supply, with no cull and no discard.
 """
 
 from __future__ import annotations

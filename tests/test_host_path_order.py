@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import pytest
-from plc_rig import Rig, fast_config, work_order
 
 from core.contract.vocabulary import CellResult, Command, CommandResult
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
-from plc_emulator.runtime import Refused
+from plc_emulator.refused import Refused
+from plc_emulator.virtual import VirtualPlc, fast_config, work_order
 
 
 def _rig(bad):
     spec = parse_tray_spec("21")
-    rig = Rig(spec, bad, config=fast_config(tray={"spec": "21"}), physics=PickPhysics(1))
+    rig = VirtualPlc(spec, bad, config=fast_config(tray={"spec": "21"}), physics=PickPhysics(1))
     rig.home()
     rig.to_wait_job()
     return rig
@@ -36,7 +36,7 @@ def test_an_order_that_is_not_the_masks_cells_is_refused_at_staging_and_a_new_ma
     with pytest.raises(Refused, match=why) as refused:
         rig.rt.stage_job(cull_order=order)
     assert refused.value.kind == "illegal_value"  # Modbus exception 03
-    assert rig.rt._staged["cull_order"] == (9, 2)  # a refused order changes nothing
+    assert rig.rt.staged.cull_order == (9, 2)  # a refused order changes nothing
     rig.rt.stage_job(cull_mask=frozenset({9, 2}))  # clears the order: row-major again
     assert rig.send(Command.START_JOB) == CommandResult.ACCEPTED
     assert rig.finish_job()
@@ -68,7 +68,7 @@ def test_the_optimized_order_is_never_slower_than_row_major_by_the_plcs_cycle_an
     assert sum(model.job_s(order, start=start)) < sum(model.job_s(cells, start=start))
     measured = {}
     for name, worked in (("row-major", cells), ("optimized", order)):
-        rig = Rig(spec, cells, config=config, physics=AlwaysHolds(0), start_mm={"x": head[0], "y": head[1], "z": 0.0})
+        rig = VirtualPlc(spec, cells, config=config, physics=AlwaysHolds(0), start_mm={"x": head[0], "y": head[1], "z": 0.0})
         rig.home()
         rig.to_wait_job()
         rig.rt.stage_job(job_id=1, tray_rows=spec.rows, tray_cols=spec.cols, cull_mask=frozenset(cells),

@@ -10,12 +10,12 @@
 """
 
 import pytest
-from plc_rig import Rig, fast_config, paper_config
 
 from core.contract.vocabulary import CellResult, Command, State
 from core.cycle_model import CycleModel, Working
 from core.motion import trapezoid_s
 from core.pick_model import PickPhysics
+from plc_emulator.virtual import VirtualPlc, fast_config, paper_config
 
 PAPER = {"plc": {"motion": "sequential"}, "cull": {"supply_order": "row-major"}}  # over the defaults' speeds
 BLENDED = {"plc": {"motion": "blended"}, "cull": {"supply_order": "row-major"}}
@@ -33,7 +33,7 @@ class Perfect(PickPhysics):
 
 def run(cells, overrides, *, physics=None, holes="50", empty_supply=(), paper=False):
     cfg = (paper_config if paper else fast_config)(**overrides, tray={"spec": holes})
-    rig = Rig(cfg.tray.tray_spec(holes), cells, config=cfg, physics=physics or Perfect(0))
+    rig = VirtualPlc(cfg.tray.tray_spec(holes), cells, config=cfg, physics=physics or Perfect(0))
     rig.plant.load_supply(rig.spec, empty_cells=empty_supply)
     rig.home()
     rig.to_wait_job()
@@ -70,7 +70,7 @@ def test_blending_works_the_same_cells_faster_as_the_model_predicts(holes):
 
 def test_estop_while_z_and_xy_move_together_stops_all_within_one_scan():
     cfg = fast_config(**BLENDED)
-    rig = Rig(cfg.tray.tray_spec(), (12,), config=cfg, physics=Perfect(0))
+    rig = VirtualPlc(cfg.tray.tray_spec(), (12,), config=cfg, physics=Perfect(0))
     rig.home()
     rig.to_wait_job()
     rig.start_job([12])
@@ -126,7 +126,7 @@ def test_nearest_supply_skips_empty_cells_and_stops_when_the_tray_is_exhausted()
     assert job.supply_cells[20] != favourite
     # every cell but one taken: the second cell of the job finds the tray exhausted
     cfg = fast_config(cull={"supply_order": "nearest"})
-    rig = Rig(cfg.tray.tray_spec(), (1, 2), config=cfg, physics=Perfect(0))
+    rig = VirtualPlc(cfg.tray.tray_spec(), (1, 2), config=cfg, physics=Perfect(0))
     rig.home()
     rig.to_wait_job()
     rig.rt.supply.next_index = rig.spec.cell_count - 1
@@ -141,7 +141,7 @@ def test_nearest_supply_skips_empty_cells_and_stops_when_the_tray_is_exhausted()
 
 def test_a_controlled_stop_mid_blend_lets_a_rising_z_finish_its_lift():
     cfg = fast_config(**BLENDED)
-    rig = Rig(cfg.tray.tray_spec(), (12,), config=cfg, physics=Perfect(0))
+    rig = VirtualPlc(cfg.tray.tray_spec(), (12,), config=cfg, physics=Perfect(0))
     rig.home()
     rig.to_wait_job()
     rig.start_job([12])

@@ -24,11 +24,11 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from core.config import CLASSES
 from core.errors import UserError
 from cullreplant.commands.common import add_config_option
 from cullreplant.commands.host import quiet_bus_logs
 
-CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
 BENCH_CAMERA_TIMEOUT_S = 20.0
 
@@ -222,15 +222,15 @@ class Demo:
         self._supply_next_t = time.monotonic() + 2.0
         self.lab.post("/lab/supply/replace", {})
         answer = self.service.command("supply_replaced", user="demo operator")
-        self.say(f"supply tray replaced ({answer['result']})")
+        self.say(f"supply tray replaced ({answer.result})")
 
     def _all_left(self) -> bool:
         return len(self.lab.get("/lab/score")["trays"]) >= self.trays
 
     def _command(self, name: str) -> None:
         answer = self.service.command(name, user="demo")
-        if not answer["ok"]:
-            raise DemoError(f"{name}: {answer['message']}")
+        if not answer.ok:
+            raise DemoError(f"{name}: {answer.message}")
 
     def _wait(self, predicate, timeout_s: float, message: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -266,7 +266,7 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> 
         world_of[seq] = world_id
         cells = records.cells(tray["tray_id"], 0)
         if cells:
-            predictions[world_id] = [c["cls"] for c in cells]
+            predictions[world_id] = [c.cls for c in cells]
     scored = {s["tray_id"]: s for s in lab.post("/lab/score", {"predictions": predictions})["trays"]}
     rows = []
     for seq, world_id in sorted(world_of.items()):
@@ -288,8 +288,8 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "world_tray": truth["tray_id"],
         "spec": host["spec"],
         "cells": len(intake),
-        "truth": {k: intake.count(k) for k in CLASS_NAMES},
-        "predicted": {k: predicted.count(k) for k in CLASS_NAMES},
+        "truth": {k: intake.count(k) for k in CLASSES},
+        "predicted": {k: predicted.count(k) for k in CLASSES},
         "classification_accuracy_pct": score["accuracy_pct"],
         "culled": counts.failed_cells - counts.not_culled,
         "replanted": counts.failed_cells - counts.not_culled - counts.replant_failed,
@@ -336,7 +336,7 @@ def _totals(rows: list[dict]) -> dict:
     correct = sum(r["classification_accuracy_pct"] * r["cells"] / 100 for r in classified)
     totals = {"trays": len(rows), "cells": cells}
     for key in ("truth", "predicted"):
-        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASS_NAMES}
+        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASSES}
     # of the cells the host classified (a tray it could not picture has no predictions)
     totals["classification_accuracy_pct"] = accuracy_pct(round(correct), sum(r["cells"] for r in classified))
     for key in ("culled", "replanted", "not_culled", "replant_failed", "good_replacements", "job_s", "work_s"):
