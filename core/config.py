@@ -92,16 +92,19 @@ class AxisConfig:
 
 @dataclass(frozen=True)
 class AxesConfig:
-    """The X, Y and Z belt modules: one axis class configured three times."""
+    """The X, Y and Z belt modules: one axis class configured three times.
+
+    Working speeds: `cullreplant plan-speeds --tray 50` (the most good replacements per hour with first-pass Q
+    within 2 points of the paper's optimum, 230 / 230 / 130 mm/s, which examples/paper-2023.toml keeps)."""
 
     x: AxisConfig = section(
-        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=230.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=260.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
     y: AxisConfig = section(
-        AxisConfig, stroke_mm=500.0, working_speed_mm_s=230.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+        AxisConfig, stroke_mm=500.0, working_speed_mm_s=260.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
     z: AxisConfig = section(
-        AxisConfig, stroke_mm=450.0, working_speed_mm_s=130.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
+        AxisConfig, stroke_mm=450.0, working_speed_mm_s=180.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
         home_speed_mm_s=50.0,
     )
     park_x_mm: float = opt(655.0, min=0, max=5000, unit="mm", doc="X the head waits at while the belt runs (off the belt)")
@@ -125,7 +128,8 @@ class JawConfig:
 class PickConfig:
     """How deep the jaw goes into a cell and how high it travels between stations."""
 
-    picking_depth_mm: float = opt(40.0, min=5, max=100, unit="mm", doc="insertion below the cell top (paper optimum 40)")
+    picking_depth_mm: float = opt(41.0, min=5, max=100, unit="mm", 
+                              doc="insertion below the cell top (plan-speeds' best for 50 holes; paper optimum 40)")
     safe_height_mm: float = opt(15.0, min=0, max=300, unit="mm", doc="jaw tip clearance above the tray tops for XY travel")
     substrate_moisture_pct: float = opt(61.0, min=0, max=100, unit="%", doc="substrate water content for the pick model")
     plug_clearance_mm: float = opt(
@@ -336,6 +340,10 @@ class PlcConfig:
     overrun_alarm_scans: int = opt(
         100, min=0, max=100000, doc="in real time (factor 1): this many scans in a row over their cycle raise SCAN_OVERRUN (0 off)"
     )
+    motion: str = opt(
+        "blended", choices=("sequential", "blended"),
+        doc="sequential: each move waits for the last (the paper); blended: Z and XY overlap where the clearances allow",
+    )
     hold_tray_after_job: bool = opt(
         False, doc="after a job the tray stays at the work station (AUTO_WAIT_JOB) for the host's re-image and retry job; "
         "an empty job releases it (false: released at once, the paper's open loop)"
@@ -378,13 +386,34 @@ class ClassifierConfig:
     opening_mm: float = opt(1.0, min=0, max=20, unit="mm", doc="side of the speck-removing opening (Agronomy 2022: 5x5 px)")
     rectified_px_per_mm: float = opt(0.0, min=0, max=50, unit="px/mm", doc="scale of the top view (0 = the photograph's own)")
     grid_refine_pitch: float = opt(0.3, min=0, max=0.45, doc="how far the cell grid may move to the walls, in pitches (0 = nominal)")
-    min_grid_contrast: float = opt(0.8, min=0, max=100, doc="wall evidence below which the image shows no tray")
+    min_grid_contrast: float = opt(
+        0.8, min=0, max=100,
+        doc="wall evidence below which no walls are found: auto-finding refuses; a region given by hand is split on its nominal grid",
+    )
+    min_nominal_contrast: float = opt(
+        0.3, min=0, max=100, doc="below this even a region given by hand shows no cells at all (noise, bare soil) and is refused"
+    )
+    evidence_rule: bool = opt(
+        True, doc="hold the CNN's class against the measured leaf (classifier/evidence.py): overrule or doubt where they disagree"
+    )
+    evidence_seedling_fraction: float = opt(
+        0.002, min=0, max=1, doc="evidence rule: least share of the cell a leaf blob covers to count as a seedling"
+    )
+    evidence_faint_exg: float = opt(
+        20.0, min=0, max=255,
+        doc="evidence rule: excess green of a last look at cells the CNN calls empty where no leaf was found (finds weak at most)",
+    )
+    evidence_doubt_confidence: float = opt(
+        0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
+    )
 
     def validate(self) -> str | None:
         if self.weak_area_fraction > self.healthy_area_fraction:
             return "weak_area_fraction must not exceed healthy_area_fraction"
         if self.weak_area_mm2 and self.healthy_area_mm2 and self.weak_area_mm2 > self.healthy_area_mm2:
             return "weak_area_mm2 must not exceed healthy_area_mm2"
+        if self.min_nominal_contrast > self.min_grid_contrast:
+            return "min_nominal_contrast must not exceed min_grid_contrast"
         return None
 
 
@@ -396,7 +425,12 @@ class CullConfig:
     confidence_min: float = opt(0.6, min=0, max=1, doc="below this the classification is unsure and flagged for review")
     unsure_action: str = opt("cull", choices=("cull", "keep"), doc="what to do with an unsure cell")
     verify_rounds: int = opt(2, min=0, max=5, doc="re-image and retry rounds after a job (0 = the paper's open loop)")
-    path_order: str = opt("row-major", choices=("row-major", "optimized"))
+    path_order: str = opt("optimized", choices=("row-major", "optimized"),
+                          doc="row-major: the paper's order; optimized: the quickest tour by the PLC's cycle times")
+    supply_order: str = opt(
+        "nearest", choices=("row-major", "nearest"),
+        doc="which supply seedling the PLC takes: the next row-major cell (the paper) or the quickest to fetch and carry",
+    )
     review_action: str = opt(
         "hold", choices=("hold", "pass"),
         doc="a tray whose classes need a person's review (the analysis says why): hold it at the work station until "
@@ -464,6 +498,20 @@ class MachineConfig:
         return tomli_w.dumps(to_dict(self))
 
 
+def strokes_exceeded(axes: AxesConfig, bounds_mm: tuple[float, float, float, float]) -> str | None:
+    """The one stroke check of a station's cells (configuration load, and the PLC at START_JOB for the staged tray):
+    None when the bounds (x0, y0, x1, y1) lie inside the X/Y strokes, else what sticks out."""
+    x0, y0, x1, y1 = bounds_mm
+    if x0 < 0 or y0 < 0 or x1 > axes.x.stroke_mm or y1 > axes.y.stroke_mm:
+        return (f"cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
+                f"(X 0..{axes.x.stroke_mm:g}, Y 0..{axes.y.stroke_mm:g})")
+    return None
+
+
+def in_xy_strokes(axes: AxesConfig, x_mm: float, y_mm: float) -> bool:
+    return 0 <= x_mm <= axes.x.stroke_mm and 0 <= y_mm <= axes.y.stroke_mm
+
+
 def _check_layout(cfg: MachineConfig) -> str | None:
     """Every station the sequencer visits must lie inside the strokes."""
     spec = cfg.tray.tray_spec()
@@ -473,18 +521,15 @@ def _check_layout(cfg: MachineConfig) -> str | None:
             frame = station.frame(spec, cfg.tray)
         except (TeachError, TraySpecError) as exc:
             return f"{name}.teach: {exc}"
-        x0, y0, x1, y1 = frame.bounds_mm()
-        if x0 < 0 or x1 > cfg.axes.x.stroke_mm or y0 < 0 or y1 > cfg.axes.y.stroke_mm:
-            return (
-                f"{name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, outside the strokes "
-                f"(X 0..{cfg.axes.x.stroke_mm:g}, Y 0..{cfg.axes.y.stroke_mm:g})"
-            )
+        outside = strokes_exceeded(cfg.axes, frame.bounds_mm())
+        if outside:
+            return f"{name}: {outside}"
         bottom = station.z_top_mm + cfg.pick.picking_depth_mm
         if bottom > cfg.axes.z.stroke_mm:
             return f"{name}.z_top_mm {station.z_top_mm:g} + pick.picking_depth_mm {cfg.pick.picking_depth_mm:g} exceeds axes.z.stroke_mm"
         if station.z_top_mm - cfg.pick.safe_height_mm < 0:
             return f"{name}.z_top_mm {station.z_top_mm:g} - pick.safe_height_mm {cfg.pick.safe_height_mm:g} is above Z home"
-    if not (0 <= cfg.discard.x_mm <= cfg.axes.x.stroke_mm and 0 <= cfg.discard.y_mm <= cfg.axes.y.stroke_mm):
+    if not in_xy_strokes(cfg.axes, cfg.discard.x_mm, cfg.discard.y_mm):
         return "discard: the box lies outside the X/Y strokes"
     return None
 
@@ -533,6 +578,8 @@ __all__ = [
     "ConfigError",
     "MachineConfig",
     "StationConfig",
+    "in_xy_strokes",
     "load_config",
     "options",
+    "strokes_exceeded",
 ]

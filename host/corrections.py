@@ -51,15 +51,6 @@ class CorrectionError(RecordsError):
     """A correction the records cannot take (unknown tray or cell, a class that does not exist)."""
 
 
-def ensure_schema(records: Records, name: str, version: int, schema: str) -> None:
-    """Create a module's tables on the records' connection and note their version (host_state 'schema.NAME')."""
-    with records._transaction() as db:
-        for statement in schema.split(";"):
-            if statement.strip():
-                db.execute(statement)
-        db.execute("INSERT OR IGNORE INTO host_state (key, value) VALUES (?, ?)", (f"schema.{name}", str(version)))
-
-
 @dataclass(frozen=True)
 class Correction:
     tray_id: int
@@ -75,20 +66,20 @@ class Correction:
 class Corrections:
     def __init__(self, records: Records):
         self.records = records
-        ensure_schema(records, "corrections", SCHEMA_VERSION, SCHEMA)
+        records.add_tables("corrections", SCHEMA_VERSION, SCHEMA)
 
     # --- the dashboard's view of each tray -----------------------------------------------------
     def keep_view(self, tray_id: int, view: dict, image_path: str | Path | None) -> None:
         """The analysis the dashboard showed for the tray's capture (boxes in the stored rectified picture)."""
         blob = zlib.compress(json.dumps(view, separators=(",", ":")).encode())
         path = str(Path(image_path).resolve()) if image_path else None
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute("INSERT OR REPLACE INTO tray_views (tray_id, image_path, analysis) VALUES (?, ?, ?)",
                        (tray_id, path, blob))
 
     def view(self, tray_id: int) -> dict:
         """The tray's analysis as shown, with each corrected cell's class replaced and marked `corrected`."""
-        rows = self.records._query("SELECT * FROM tray_views WHERE tray_id = ?", (tray_id,))
+        rows = self.records.query("SELECT * FROM tray_views WHERE tray_id = ?", (tray_id,))
         if not rows:
             raise CorrectionError(f"no picture of tray {tray_id} is kept for the dashboard")
         view = json.loads(zlib.decompress(rows[0]["analysis"]))
@@ -106,7 +97,7 @@ class Corrections:
     def add(self, tray_id: int, index: int, new_cls: str, *, user: str, t_s: float | None = None) -> Correction:
         if new_cls not in CLASSES:
             raise CorrectionError(f"class must be one of {', '.join(CLASSES)}, got {new_cls!r}")
-        rows = self.records._query("SELECT * FROM tray_views WHERE tray_id = ?", (tray_id,))
+        rows = self.records.query("SELECT * FROM tray_views WHERE tray_id = ?", (tray_id,))
         if not rows:
             raise CorrectionError(f"no picture of tray {tray_id} is kept: there is nothing to correct")
         view = json.loads(zlib.decompress(rows[0]["analysis"]))
@@ -116,7 +107,7 @@ class Corrections:
         previous = self.latest(tray_id).get(index)
         old = previous.new_cls if previous else cell["class"]
         t_s = time.time() if t_s is None else t_s
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute(
                 "INSERT INTO corrections (tray_id, round, idx, row, col, old_cls, new_cls, user, t_s, image_id,"
                 " image_path, box_px) VALUES (?, 0, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -127,11 +118,11 @@ class Corrections:
 
     def mark_used(self, tray_id: int, how: str) -> None:
         """Say what the tray's corrections did (e.g. 'job 12'): the record shows whether they reached the machine."""
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute("UPDATE corrections SET used = ? WHERE tray_id = ? AND used = ''", (how, tray_id))
 
     def of_tray(self, tray_id: int) -> list[Correction]:
-        rows = self.records._query("SELECT * FROM corrections WHERE tray_id = ? ORDER BY id", (tray_id,))
+        rows = self.records.query("SELECT * FROM corrections WHERE tray_id = ? ORDER BY id", (tray_id,))
         return [_correction(r) for r in rows]
 
     def latest(self, tray_id: int) -> dict[int, Correction]:
@@ -139,10 +130,7 @@ class Corrections:
         return {c.index: c for c in self.of_tray(tray_id)}
 
     def tray_status(self, tray_id: int) -> str:
-        rows = self.records._query("SELECT status FROM trays WHERE id = ?", (tray_id,))
-        if not rows:
-            raise CorrectionError(f"no tray {tray_id} in the records")
-        return rows[0]["status"]
+        return self.records.tray(tray_id).status
 
 
 def _correction(row: dict) -> Correction:

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import UserError
-from host.corrections import ensure_schema
 from host.records import Records
 
 SCHEMA_VERSION = 1
@@ -64,7 +63,7 @@ class ModelShelf:
         self.current = Loaded(analyser.note, analyser.method, analyser.note, analyser._cnn)
         self.previous: Loaded | None = None
         self._pending: tuple[int, Loaded] | None = None  # (switch row, model)
-        ensure_schema(records, "models", SCHEMA_VERSION, SCHEMA)
+        records.add_tables("models", SCHEMA_VERSION, SCHEMA)
 
     def available(self) -> list[dict]:
         """The checkpoints in the models folder, each with the figures found beside it."""
@@ -87,7 +86,7 @@ class ModelShelf:
             model = self.previous
         else:
             model = self._load(name)
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             row = db.execute("INSERT INTO model_switches (t_s, user, old, new) VALUES (?, ?, ?, ?)",
                              (time.time(), user, self.current.name, model.name)).lastrowid
         with self._lock:
@@ -117,19 +116,19 @@ class ModelShelf:
         row, model = pending
         self.previous, self.current = self.current, model
         self.analyser.use(model.method, model.note, model.cnn)
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute("UPDATE model_switches SET applied_t_s = ? WHERE id = ?", (time.time(), row))
 
     def record_tray(self, tray_id: int) -> None:
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute("INSERT OR REPLACE INTO tray_models (tray_id, model) VALUES (?, ?)", (tray_id, self.current.name))
 
     def model_of(self, tray_id: int) -> str | None:
-        rows = self.records._query("SELECT model FROM tray_models WHERE tray_id = ?", (tray_id,))
+        rows = self.records.query("SELECT model FROM tray_models WHERE tray_id = ?", (tray_id,))
         return rows[0]["model"] if rows else None
 
     def switches(self) -> list[dict]:
-        return self.records._query("SELECT * FROM model_switches ORDER BY id DESC LIMIT 50")
+        return self.records.query("SELECT * FROM model_switches ORDER BY id DESC LIMIT 50")
 
 
 def figures_of(checkpoint: Path) -> dict:

@@ -19,12 +19,17 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
+from core.contract.status import PlcStatus
 from core.contract.vocabulary import Command, CommandResult, State
 from core.errors import UserError
 from host.alarms import host_alarm
 from host.links import Backoff, LinkHealth
 from host.records import Records
+
+if TYPE_CHECKING:
+    from host.bus.codec import CellResults
 
 PLC_STALL_S = 2.0  # no plc_heartbeat change for this long: the PLC is not scanning
 SIDE_BEAT_S = 0.1  # heartbeat period on the side connection (the PLC's watchdog counts wall-clock time too)
@@ -38,8 +43,8 @@ class PlcUnavailable(UserError):
 class PlcView:
     """One reading of the PLC, as the host last saw it."""
 
-    status: object  # host.bus.PlcStatus
-    cells: object | None  # host.bus.CellResults (None until read)
+    status: PlcStatus
+    cells: CellResults | None  # None until read
     parameters: dict = field(default_factory=dict)  # PLC parameter names (x_speed_mm_s, ...) -> value in force
     inputs: dict = field(default_factory=dict)
     estop_coil: bool | None = None
@@ -50,14 +55,6 @@ class PlcView:
     @property
     def state(self) -> State:
         return self.status.state
-
-
-# client parameter points (mm/s, mm, %) -> the PLC parameter names used by the host
-_PARAMETER_NAMES = {
-    "x_speed": "x_speed_mm_s", "y_speed": "y_speed_mm_s", "z_speed": "z_speed_mm_s",
-    "picking_depth": "picking_depth_mm", "safe_height": "safe_height_mm", "substrate_moisture": "substrate_moisture_pct",
-}
-_POINT_OF = {v: k for k, v in _PARAMETER_NAMES.items()}
 
 
 class PlcLink:
@@ -188,8 +185,7 @@ class PlcLink:
 
     def set_parameters(self, values: dict[str, float]) -> None:
         """PLC parameter names (x_speed_mm_s, ...) -> engineering values, in one write."""
-        points = {_POINT_OF[name]: value for name, value in values.items()}
-        self.call("parameters", lambda c: c.set_parameters(**points))
+        self.call("parameters", lambda c: c.set_parameters(**values))
 
     # --- the reading thread ----------------------------------------------------------------
     def _run(self) -> None:
@@ -252,7 +248,7 @@ class PlcLink:
             previous = self._view
             slow = now >= self._slow_due or previous is None or previous.connection != self._connections
             if slow:
-                parameters = {_PARAMETER_NAMES[k]: v for k, v in client.read_parameters().items()}
+                parameters = client.read_parameters()
                 inputs = client.read_inputs()
                 estop_coil = client.read_estop()
                 self._slow_due = now + 0.25

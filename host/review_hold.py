@@ -18,10 +18,11 @@ from dataclasses import replace
 
 from core.config import CullConfig
 from host.alarms import host_alarm
-from host.corrections import CorrectionError, Corrections, ensure_schema
+from host.corrections import CorrectionError, Corrections
 from host.policy import CellDecision
 from host.records import Records
 from host.verify import TrayLedger
+from host.work import Phase
 
 SCHEMA_VERSION = 1
 SCHEMA = """
@@ -50,7 +51,7 @@ class ReviewDesk:
         self.records = records
         self.params = params  # host.parameters.Parameters: the cull policy in force
         self.corrections = Corrections(records)
-        ensure_schema(records, "reviews", SCHEMA_VERSION, SCHEMA)
+        records.add_tables("reviews", SCHEMA_VERSION, SCHEMA)
 
     # --- at the capture -------------------------------------------------------------------
     def record(self, tray_id: int, classified, view: dict, image_path) -> None:
@@ -59,7 +60,7 @@ class ReviewDesk:
         review = analysis.review
         doubtful = [c.index for c in analysis.cells if getattr(c, "doubt", "")]
         self.corrections.keep_view(tray_id, view, image_path)
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute(
                 "INSERT OR REPLACE INTO reviews (tray_id, needed, reason, figures, grid_mode, grid_reason, doubtful,"
                 " image_id, raw_image_id, t_s) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -72,7 +73,7 @@ class ReviewDesk:
                                      info.text.format(tray=tray_id, reason=review.reason, image=view.get("image_id")))
 
     def review(self, tray_id: int) -> dict | None:
-        rows = self.records._query("SELECT * FROM reviews WHERE tray_id = ?", (tray_id,))
+        rows = self.records.query("SELECT * FROM reviews WHERE tray_id = ?", (tray_id,))
         if not rows:
             return None
         row = rows[0]
@@ -94,7 +95,7 @@ class ReviewDesk:
             review = self.review(work.pending.tray_id)
             self._clear_alarm_if_none_wait()
         if decision is None:
-            work.phase = "held"
+            work.phase = Phase.HELD
             work.note = f"held for review: {review['reason']}"
             return "hold"
         return self._apply(work, decision, review)
@@ -157,16 +158,16 @@ class ReviewDesk:
             self.records.clear_alarms("host", REVIEW_CODE)
 
     def _decide(self, tray_id: int, decision: str, user: str) -> str:
-        with self.records._transaction() as db:
+        with self.records.transaction() as db:
             db.execute("UPDATE reviews SET decision = ?, decided_by = ?, decided_t_s = ? WHERE tray_id = ?",
                        (decision, user, time.time(), tray_id))
         return decision
 
     def waiting(self) -> list[dict]:
         """Trays still open whose review is needed and not yet decided, oldest first."""
-        rows = self.records._query("SELECT tray_id FROM reviews WHERE needed = 1 AND decision IS NULL ORDER BY tray_id")
+        rows = self.records.query("SELECT tray_id FROM reviews WHERE needed = 1 AND decision IS NULL ORDER BY tray_id")
         open_ids = self._open()
         return [self.review(r["tray_id"]) for r in rows if r["tray_id"] in open_ids]
 
     def _open(self) -> set[int]:
-        return {r["id"] for r in self.records._query("SELECT id FROM trays WHERE status = 'open'")}
+        return {tray.id for tray in self.records.open_trays()}

@@ -1,16 +1,31 @@
-"""The HostService's part for reviews, corrections and model switching (the dashboard's way in to them).
+"""The service's part for reviews, corrections and model switching (the dashboard's way in to them).
 
-A mixin so the service keeps one face to the dashboard while these parts live in their own
-modules: host/review_hold.py (trays held for a person), host/corrections.py (a person's cell
-classes), host/models.py (switching checkpoints between trays). It expects the service's
-`line` (with `review` and `models`), `params` and `_poke`; it reads the records only through these modules.
+HostService composes one as `service.review` (so the service itself stays within issue 16's size) while
+these parts live in their own modules: host/review_hold.py (trays held for a person), host/corrections.py
+(a person's cell classes), host/models.py (switching checkpoints between trays). It uses the line's
+`review` desk and `models` shelf, the parameters in force and the service's poke; it reads the records
+only through those modules.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from host.work import Phase
+
+if TYPE_CHECKING:
+    from host.line import Line
+    from host.parameters import Parameters
+
 
 class ReviewService:
-    def review_state(self) -> dict:
+    def __init__(self, line: Line, params: Parameters, poke: Callable[[], None]) -> None:
+        self.line = line
+        self.params = params
+        self._poke = poke
+
+    def state(self) -> dict:
         """For the snapshot: the trays waiting for a person and the model in use."""
         return {"waiting": [_brief(r) for r in self.line.review.waiting()], "model": self.line.models.state(),
                 "review_action": self.params.config.cull.review_action}
@@ -28,7 +43,7 @@ class ReviewService:
         tray = self.line.tray_in_hand() or {}
         if status != "open":
             used = f"recorded for training; the tray is {status}"
-        elif tray.get("tray_id") == tray_id and tray.get("phase") == "held":
+        elif tray.get("tray_id") == tray_id and tray.get("phase") == Phase.HELD.value:
             used = "held tray: 'Cull as corrected' uses it"
         elif tray.get("tray_id") == tray_id:
             used = "recorded for training; this tray's job was already sent"

@@ -9,9 +9,10 @@ starts if any of this falls outside the strokes or the picking depth exceeds the
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
-from core.config import MachineConfig
+from core.config import MachineConfig, in_xy_strokes, strokes_exceeded
 from core.teach import TeachError, TrayFrame
 from core.tray import TraySpec, TraySpecError
 
@@ -39,12 +40,10 @@ class Layout:
             supply = config.supply.frame(spec, config.tray)
         except (TeachError, TraySpecError) as exc:
             raise LayoutError(f"tray {spec.name}: {exc}") from None
-        strokes = {a: getattr(config.axes, a).stroke_mm for a in ("x", "y", "z")}
         for name, frame in (("work station", work), ("supply", supply)):
-            x0, y0, x1, y1 = frame.bounds_mm()
-            if x0 < 0 or y0 < 0 or x1 > strokes["x"] or y1 > strokes["y"]:
-                raise LayoutError(f"tray {spec.name} at the {name}: cells span X {x0:.1f}..{x1:.1f}, Y {y0:.1f}..{y1:.1f} mm, "
-                                  f"outside the strokes (X 0..{strokes['x']:g}, Y 0..{strokes['y']:g})")
+            outside = strokes_exceeded(config.axes, frame.bounds_mm())
+            if outside:
+                raise LayoutError(f"tray {spec.name} at the {name}: {outside}")
         top = min(config.work_station.z_top_mm, config.supply.z_top_mm)
         lift = max(safe_height_mm, spec.depth_mm - picking_depth_mm + config.pick.plug_clearance_mm)
         travel = top - lift
@@ -52,10 +51,11 @@ class Layout:
             raise LayoutError(f"tray {spec.name}: the travel plane ({lift:g} mm above the tray tops) is above Z home")
         work_pick = config.work_station.z_top_mm + picking_depth_mm
         supply_pick = config.supply.z_top_mm + picking_depth_mm
-        if max(work_pick, supply_pick) > strokes["z"]:
-            raise LayoutError(f"picking depth {picking_depth_mm:g} mm puts the jaw below the Z stroke ({strokes['z']:g} mm)")
+        if max(work_pick, supply_pick) > config.axes.z.stroke_mm:
+            raise LayoutError(f"picking depth {picking_depth_mm:g} mm puts the jaw below the Z stroke "
+                              f"({config.axes.z.stroke_mm:g} mm)")
         d = config.discard
-        if not (0 <= d.x_mm <= strokes["x"] and 0 <= d.y_mm <= strokes["y"]):
+        if not in_xy_strokes(config.axes, d.x_mm, d.y_mm):
             raise LayoutError("the discard box lies outside the X/Y strokes")
         park = (config.axes.park_x_mm, config.axes.park_y_mm, 0.0)
         return cls(spec, work, supply, travel, work_pick, supply_pick, (d.x_mm, d.y_mm), max(travel, d.z_open_mm), park)
@@ -63,3 +63,34 @@ class Layout:
 
 class LayoutError(ValueError):
     """A tray this machine cannot work with the parameters in force; the message says what does not fit."""
+
+
+class Layouts:
+    """The layouts of the trays worked so far, per working parameters in force (a START_JOB, a jog and parking
+    ask for them; computing one checks every cell against the strokes)."""
+
+    def __init__(self, config: MachineConfig, params: Mapping[str, float]) -> None:
+        self.config = config
+        self.params = params
+        self._cache: dict[tuple, Layout] = {}
+
+    def for_tray(self, spec: TraySpec) -> Layout:
+        key = (spec, self.params["picking_depth_mm"], self.params["safe_height_mm"])
+        layout = self._cache.get(key)
+        if layout is None:
+            layout = Layout.for_tray(self.config, spec, picking_depth_mm=key[1], safe_height_mm=key[2])
+            self._cache[key] = layout
+        return layout
+
+    def travel_z(self, job_layout: Layout | None) -> float:
+        """The travel plane of the job in hand, else of the line's default tray."""
+        if job_layout is not None:
+            return job_layout.travel_z_mm
+        try:
+            return self.for_tray(self.config.tray.tray_spec()).travel_z_mm
+        except LayoutError:
+            return 0.0
+
+    def travel_speeds(self) -> tuple[float, float, float]:
+        axes = self.config.axes
+        return (axes.x.travel_speed_mm_s, axes.y.travel_speed_mm_s, axes.z.travel_speed_mm_s)

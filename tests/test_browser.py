@@ -155,7 +155,7 @@ def test_a_bad_parameter_is_refused_with_the_servers_message(page, line):
     assert page.inner_text("#param-message") == (
         "Not saved: pick.picking_depth_mm = 500 is out of range: allowed 5 .. 100 mm")
     assert "invalid" in depth.get_attribute("class")
-    assert line.service.parameters()["desired"]["pick.picking_depth_mm"] == 40.0
+    assert line.service.parameters()["desired"]["pick.picking_depth_mm"] == line.service.params.config.pick.picking_depth_mm
     shot(page, "parameter-refused")
     page.click("#param-revert")
 
@@ -182,7 +182,7 @@ def test_the_operator_corrects_a_cell_on_the_images_page_and_the_export_has_it(p
     assert page.get_attribute('#tray-image .cell-box[data-index="3"]', "data-class") == new
     assert page.inner_text("#image-title") == f"Tray #{tray_id}"
     shot(page, "images-corrected")
-    (correction,) = line.service.tray_view(tray_id)["corrections"]
+    (correction,) = line.service.review.tray_view(tray_id)["corrections"]
     assert (correction["index"], correction["old_cls"], correction["new_cls"]) == (3, old, new)
     assert correction["user"].startswith("operator@")
     out = tmp_path_factory.mktemp("export") / "cells"
@@ -238,9 +238,34 @@ def test_a_tray_held_for_review_shows_why_and_the_operator_culls_it_as_corrected
     deadline = time.monotonic() + 10  # trays pictured while the verdict was forced (one may still be in analysis)
     while time.monotonic() < deadline:
         for other in service.line.review.waiting():
-            service.decide_review(other["tray_id"], "cull", user="test")
+            service.review.decide_review(other["tray_id"], "cull", user="test")
         time.sleep(0.5)
     page.click("#show-latest")
+
+
+def test_the_best_operating_point_fills_the_form_beside_good_replacements_per_hour(page, line):
+    from core.operating_point import OperatingPointModel
+
+    page.click('[data-tab="parameters"]')
+    x = page.locator('[id="param-axes.x.working_speed_mm_s"]')
+    page.wait_for_function("document.querySelector('#predict-good').textContent !== '–'")
+    before = page.inner_text("#predict-good")
+    x.fill("150")  # slower than the best: fewer good replacements per hour, shown as typed
+    page.wait_for_function(f"document.querySelector('#predict-good').textContent !== '{before}'")
+    slow = float(page.inner_text("#predict-good"))
+    assert slow < float(before)
+    page.click("#param-best")
+    page.wait_for_function("document.querySelector('#param-message').textContent.startsWith('Best for tray')")
+    config = line.service.params.config
+    best = OperatingPointModel(config, config.tray.tray_spec()).best().best
+    desired = line.service.parameters()["desired"]["axes.x.working_speed_mm_s"]
+    assert float(x.input_value()) == best.x_speed_mm_s
+    assert ("changed" in (x.get_attribute("class") or "")) == (best.x_speed_mm_s != desired)  # to Apply, if it differs
+    assert float(page.locator('[id="param-axes.z.working_speed_mm_s"]').input_value()) == best.z_speed_mm_s
+    page.wait_for_function(f"Number(document.querySelector('#predict-good').textContent) > {slow}")
+    assert float(page.inner_text("#predict-good")) == pytest.approx(best.good_per_hour, abs=1)
+    shot(page, "parameters-best")
+    page.click("#param-revert")
 
 
 def test_every_page_reads_on_a_tablet_and_a_phone(page, line):

@@ -57,7 +57,7 @@ def test_photo_labels_are_a_persons_and_unnamed_cells_are_left_out(tmp_path):
 
 
 def _pictured_tray(tmp_path):
-    """A rendered tray classified as the host does, its pictures stored and its view kept, as host/line.py keeps them."""
+    """A rendered tray classified as the host does, its pictures stored and its view kept, as the line's intake (host/intake.py) keeps them."""
     from scene import SceneParams, random_truth, render_tray
 
     config = load_config()

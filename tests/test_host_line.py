@@ -1,7 +1,7 @@
 """The host against the real PLC runtime over real Modbus TCP: one tray end to end, a host killed mid-job.
 
 The PLC side is the PLC engineer's runtime with the scripted plant and conveyor of
-tests/plc_rig.py (the truth of one work tray, pick physics from core.pick_model), served by
+plc_emulator/virtual.py (the truth of one work tray, pick physics from core.pick_model), served by
 the bus engineer's Modbus server; the camera is a rendered photograph of that same truth.
 The host sees only the bus and the picture.
 """
@@ -19,12 +19,12 @@ import time
 import cv2
 import numpy as np
 import pytest
-from plc_rig import Rig, ScriptedConveyor, fast_config, work_order
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.tray import parse_tray_spec
 from host.records import Records
 from host.service import HostService
+from plc_emulator.virtual import ScriptedConveyor, VirtualPlc, fast_config, work_order
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED = 10.0  # emulated seconds per wall second: fast, and the scan loop (which spins at factor 0) leaves the host CPU
@@ -57,7 +57,7 @@ class Bench:
         self.bad = rendered_tray(self.spec, seed, self.image)
         self.config = fast_config(plc={"speed_factor": SPEED, **(plc or {})}, cull=cull or {"verify_rounds": 0},
                                   tray={"spec": spec_name})
-        self.rig = Rig(self.spec, self.bad, config=self.config, conveyor=ScriptedConveyor(trays=trays), seed=seed)
+        self.rig = VirtualPlc(self.spec, self.bad, config=self.config, conveyor=ScriptedConveyor(trays=trays), seed=seed)
         self.rig.rt.set_speed_factor(SPEED)
         self.port = free_port()
         self.url = f"modbus-tcp://127.0.0.1:{self.port}"
@@ -95,10 +95,10 @@ def bench(tmp_path):
 
 def _start_line(service: HostService, bench: Bench) -> None:
     bench.wait(lambda: service.plc.health.ok, what="PLC link")
-    assert service.command("home", user="test")["ok"]
+    assert service.command("home", user="test").ok
     bench.wait(lambda: bench.status().state == State.IDLE, what="homed")
     answer = service.command("auto_on", user="test")
-    assert answer["ok"], answer
+    assert answer.ok, answer
 
 
 @pytest.mark.slow
@@ -117,19 +117,19 @@ def test_one_tray_open_loop_in_the_optimized_order_matches_the_plc(bench, tmp_pa
     records = Records(tmp_path / "r.db")
     (tray,) = records.tray_rows()
     (job,) = records.jobs(tray["tray_id"])
-    decided = [c["idx"] for c in records.cells(tray["tray_id"], 0) if c["action"] == "cull"]
-    assert sorted(job["cells"]) == decided and job["status"] == "done" and len(decided) >= 2
-    assert job["cells"] != decided and work_order(b.rig.rt) == job["cells"]  # the planned order went over the bus
+    decided = [c.idx for c in records.cells(tray["tray_id"], 0) if c.action == "cull"]
+    assert sorted(job.cells) == decided and job.status == "done" and len(decided) >= 2
+    assert list(job.cells) != decided and work_order(b.rig.rt) == list(job.cells)  # the planned order went over the bus
     assert len(set(decided) ^ set(b.bad)) <= 1  # the classifier (the default CNN) sees the rendered truth
     ops = records.operations(tray["tray_id"])
-    assert sorted(op["idx"] for op in ops) == decided  # every cell recorded exactly once
+    assert sorted(op.idx for op in ops) == decided  # every cell recorded exactly once
     # the paper's counts in the records are the PLC's own
     assert tray["failed_cells"] == len(decided)
     assert tray["not_culled"] == plc.cull_failed and tray["replant_failed"] == plc.replant_failed
     assert b.rig.plant.tally.discarded == plc.culled_ok
     # times by the PLC's clock, read over the bus: the job's, each cell's, and the mean of the full cycles
-    assert job["plc_s"] == pytest.approx(plc.job_time_s, abs=0.001)
-    assert all(op["cycle_s"] == pytest.approx(plc.cell_cycle_s[op["idx"]], abs=0.001) for op in ops)
+    assert job.plc_s == pytest.approx(plc.job_time_s, abs=0.001)
+    assert all(op.cycle_s == pytest.approx(plc.cell_cycle_s[op.idx], abs=0.001) for op in ops)
     full = [plc.cell_cycle_s[i] for i in decided if plc.cell_results[i] == CellResult.OK]
     assert tray["cycle_s_mean"] == (pytest.approx(sum(full) / len(full), abs=0.001) if full else None)
     assert tray["status"] == "done" and tray["rounds"] == 1 and tray["Q_pct"] == tray["Q_verified_pct"]
@@ -180,10 +180,10 @@ def test_a_host_killed_mid_job_loses_nothing_and_culls_nothing_twice(bench, tmp_
     plc = b.status()
     (tray,) = records.tray_rows()
     (job,) = records.jobs(tray["tray_id"])
-    assert job["job_id"] == job_id and job["status"] == "done"
+    assert job.job_id == job_id and job.status == "done"
     ops = records.operations(tray["tray_id"])
-    assert sorted(op["idx"] for op in ops) == sorted(job["cells"])
-    assert plc.cells_done == len(job["cells"]) and b.rig.plant.tally.discarded == plc.culled_ok  # no cell culled twice
+    assert sorted(op.idx for op in ops) == sorted(job.cells)
+    assert plc.cells_done == len(job.cells) and b.rig.plant.tally.discarded == plc.culled_ok  # no cell culled twice
     assert tray["status"] == "done" and tray["not_culled"] == plc.cull_failed
     names = [a["name"] for a in records.alarms()]
     assert "HOST_WATCHDOG" in names and records.alarms(active_only=True) == []

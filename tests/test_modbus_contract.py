@@ -10,7 +10,6 @@ import time
 
 import pytest
 from bus_helpers import bench_plc, until_state
-from plc_rig import work_order
 from pymodbus.client import ModbusTcpClient
 
 from core.contract.points import MAX_READ_REGISTERS, MAX_WRITE_REGISTERS, POINTS, point, raw_to_registers, table_size
@@ -18,7 +17,8 @@ from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from host.bus import BusError, BusRefused, connect
 from plc_emulator.binding import PARAMETERS, RuntimeBinding
 from plc_emulator.modbus_server import ModbusService
-from plc_emulator.runtime import PARAMETERS as RUNTIME_PARAMETERS
+from plc_emulator.parameters import PARAMETERS as RUNTIME_PARAMETERS
+from plc_emulator.virtual import work_order
 
 Y_MAX_SPEED_MM_S = 1500.0  # below the map's 3000 mm/s: the runtime's own limit must give 03 too
 
@@ -69,7 +69,7 @@ def test_parameters_read_what_the_runtime_has_in_force(served):
     with connect(served.url) as client:
         read = client.read_parameters()
     in_force = served.rt.status().parameters
-    assert read and all(read[name] == pytest.approx(in_force[PARAMETERS[name]]) for name in read)
+    assert read and all(read[name] == pytest.approx(in_force[name]) for name in read)
 
 
 LIMITED = [p for p in POINTS if p.writable and p.raw_range and p.type != "bool" and not p.is_array]
@@ -180,7 +180,7 @@ def test_whole_job_over_modbus_tcp_with_the_host_client(served):
         started_ms = client.read_status().plc_time_ms
         assert client.send_command(Command.START_JOB) == CommandResult.ACCEPTED
         assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_BUSY
-        for change in (lambda: client.write_job(8, 5, 10, {1}), lambda: client.set_parameters(x_speed=200),
+        for change in (lambda: client.write_job(8, 5, 10, {1}), lambda: client.set_parameters(x_speed_mm_s=200),
                        lambda: client.write_order(order[::-1])):
             with pytest.raises(BusRefused) as busy:
                 change()
@@ -218,7 +218,7 @@ def test_a_long_cull_order_takes_several_requests_and_only_the_masks_cells_each_
         client.write_order(cells[::-1])  # the host client splits it: 123 + 91 registers
         assert client.read_points(["cull_order_length"])["cull_order_length"] == len(cells)
         assert list(client.read_points(["cull_order"])["cull_order"][:len(cells)]) == cells[::-1]
-        assert served.rt._staged["cull_order"] == tuple(cells[::-1])
+        assert served.rt.staged.cull_order == tuple(cells[::-1])
         # an entry past the map's cells is refused at once, 03
         assert raw.write_registers(order_at + 5, [1024], device_id=1).exception_code == 3
         # entries are free until the length commits them: a cell twice or one not in the mask is 03, and nothing changes
@@ -227,12 +227,12 @@ def test_a_long_cull_order_takes_several_requests_and_only_the_masks_cells_each_
         assert not raw.write_registers(order_at, [cells[-1], 1], device_id=1).isError()
         assert raw.write_register(length_at, len(cells), device_id=1).exception_code == 3
         assert raw.read_holding_registers(length_at, count=1, device_id=1).registers == [len(cells)]
-        assert served.rt._staged["cull_order"] == tuple(cells[::-1])
+        assert served.rt.staged.cull_order == tuple(cells[::-1])
         assert len(cells[::-1]) > MAX_WRITE_REGISTERS
         # a new mask puts the order back to row-major
         client.write_job(6, 16, 40, cells[:3])
         assert raw.read_holding_registers(length_at, count=1, device_id=1).registers == [0]
-        assert served.rt._staged["cull_order"] == ()
+        assert served.rt.staged.cull_order == ()
 
 
 def test_start_job_is_checked_and_a_refusal_changes_nothing(served):

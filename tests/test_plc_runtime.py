@@ -1,15 +1,16 @@
-"""The PLC runtime through its bus-facing API, against the scripted plant (tests/plc_rig.py)."""
+"""The PLC runtime through its bus-facing API, against the scripted plant (plc_emulator/virtual.py)."""
 
 import statistics
 import time
 
 import pytest
-from plc_rig import BAD, FALLEN, REPLANTED, Rig, ScriptedConveyor, ScriptedPlant, fast_config
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
 from core.tray import parse_tray_spec
-from plc_emulator.runtime import PlcRuntime, Refused
+from plc_emulator.refused import Refused
+from plc_emulator.runtime import PlcRuntime
+from plc_emulator.virtual import BAD, FALLEN, REPLANTED, ScriptedConveyor, ScriptedPlant, VirtualPlc, fast_config, paper_config
 
 R = CommandResult
 
@@ -24,15 +25,15 @@ class Perfect(PickPhysics):
         return "ok"
 
 
-def working_rig(bad=(0, 5, 17, 44), physics=None, **kw) -> Rig:
-    rig = Rig(bad_cells=bad, physics=physics or Perfect(0), **kw)
+def working_rig(bad=(0, 5, 17, 44), physics=None, **kw) -> VirtualPlc:
+    rig = VirtualPlc(bad_cells=bad, physics=physics or Perfect(0), **kw)
     rig.home()
     rig.to_wait_job()
     return rig
 
 
 def test_refusals_carry_a_code_and_a_reason():
-    rig = Rig()
+    rig = VirtualPlc()
     rt = rig.rt
     assert rig.send(Command.AUTO_ON) == R.REFUSED_NOT_HOMED
     assert "not homed" in rt.status().command_message
@@ -48,7 +49,7 @@ def test_refusals_carry_a_code_and_a_reason():
 
 
 def test_a_repeated_sequence_number_is_not_executed_again():
-    rig = Rig()
+    rig = VirtualPlc()
     assert rig.rt.command(7, Command.HOME) == R.ACCEPTED
     assert rig.rt.state == State.HOMING
     rig.rt.run_until(lambda r: r.state == State.IDLE, 200)
@@ -59,7 +60,7 @@ def test_a_repeated_sequence_number_is_not_executed_again():
 
 
 def test_homing_raises_z_before_x_and_y_move():
-    rig = Rig(start_mm={"x": 800.0, "y": 300.0, "z": 200.0})
+    rig = VirtualPlc(start_mm={"x": 800.0, "y": 300.0, "z": 200.0})
     rig.send(Command.HOME)
     rt = rig.rt
     while rt.state == State.HOMING:
@@ -73,7 +74,7 @@ def test_homing_raises_z_before_x_and_y_move():
 
 
 def test_a_job_culls_row_by_row_and_replants_from_the_supply_in_order():
-    rig = working_rig()
+    rig = working_rig(config=paper_config())
     assert rig.start_job([44, 0, 17, 5]) == R.ACCEPTED
     assert rig.rt.state == State.AUTO_WORKING and rig.rt.status().job_id_active == 1
     assert rig.finish_job()
@@ -93,7 +94,7 @@ def test_a_job_culls_row_by_row_and_replants_from_the_supply_in_order():
 
 
 def test_every_step_and_cycle_is_timed():
-    rig = working_rig(bad=(12, 13))
+    rig = working_rig(bad=(12, 13), config=paper_config())
     rig.start_job([12, 13])
     rig.finish_job()
     s = rig.rt.status()
@@ -133,7 +134,7 @@ def test_the_plc_learns_failed_picks_from_the_jaw_alone():
 
 
 def test_empty_supply_cells_are_skipped_not_failed():
-    rig = working_rig(bad=(3, 4))
+    rig = working_rig(bad=(3, 4), config=paper_config())
     rig.plant.load_supply(rig.spec, empty_cells=(0, 1, 2))
     rig.start_job([3, 4])
     rig.finish_job()
@@ -163,7 +164,7 @@ def test_a_supply_tray_of_another_size_stops_the_job():
     spec21 = parse_tray_spec("21")
     cfg = fast_config()
     plant = ScriptedPlant(cfg, spec21, (2,), physics=Perfect(0), supply_spec=spec21)
-    rig = Rig(spec21, config=cfg, plant=plant)
+    rig = VirtualPlc(spec21, config=cfg, plant=plant)
     rig.home()
     rig.to_wait_job()
     rig.start_job([2])
@@ -378,7 +379,7 @@ def test_an_empty_cull_mask_releases_the_tray():
 
 
 def test_manual_jog_and_jaw():
-    rig = Rig()
+    rig = VirtualPlc()
     rig.home()
     rt = rig.rt
     assert rig.send(Command.MANUAL_ON) == R.ACCEPTED
@@ -428,7 +429,7 @@ def test_a_stuck_jaw_raises_jaw_fault():
 
 
 def test_sensor_faults_change_what_the_plc_sees():
-    rig = Rig()
+    rig = VirtualPlc()
     rig.rt.faults.sensor("sensor2", "stuck")
     rig.rt.faults.sensor("supply_present", "dead")
     rig.rt.scan()
@@ -459,7 +460,7 @@ def test_the_same_logic_runs_in_real_time_scaled_and_as_fast_as_possible():
     results = []
     for factor in (0.0, 200.0):
         cfg = fast_config(plc={"speed_factor": factor})
-        rig = Rig(bad_cells=(4, 9), config=cfg, physics=Perfect(0))
+        rig = VirtualPlc(bad_cells=(4, 9), config=cfg, physics=Perfect(0))
         rig.home()
         rig.to_wait_job()
         rig.start_job([4, 9])
@@ -477,7 +478,7 @@ def test_the_same_logic_runs_in_real_time_scaled_and_as_fast_as_possible():
 
 def test_cycle_at_the_papers_optimum_is_five_to_six_seconds():
     """The default layout at 230 / 130 mm/s: a full-tray job's mean cull-discard-replant cycle (docs/plc.md)."""
-    rig = working_rig(bad=range(50))
+    rig = working_rig(bad=range(50), config=paper_config())
     rig.start_job(range(50))
     assert rig.finish_job()
     s = rig.rt.status()
@@ -512,10 +513,10 @@ def test_a_program_fault_halts_the_machine_but_the_scan_goes_on(caplog):
     rt.run_for(1.0)
     assert rt.status().state == State.AUTO_WORKING
 
-    def broken_handler(runtime, now, inputs):
+    def broken_handler(now_s, inputs):
         raise RuntimeError("bug in a handler")
 
-    rt._HANDLERS = {**rt._HANDLERS, State.AUTO_WORKING: broken_handler}
+    rt.handlers = {**rt.handlers, State.AUTO_WORKING: broken_handler}
     heartbeat = rt.status().plc_heartbeat
     rt.scan()  # must not raise
     status = rt.status()

@@ -63,7 +63,7 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
         tray_id = tray["tray_id"]
         assert service.records.jobs(tray_id) == [] and b.status().state == State.AUTO_WAIT_JOB  # no job staged
         (alarm,) = [a for a in service.alarms(active_only=True) if a["name"] == "REVIEW_NEEDED"]
-        view = service.tray_view(tray_id)
+        view = service.review.tray_view(tray_id)
         assert view["image_id"] in alarm["text"] and REASON in alarm["text"]
         assert view["review"]["needed"] and view["review"]["reason"] == REASON
         assert service.snapshot()["review"]["waiting"][0]["tray_id"] == tray_id
@@ -77,31 +77,31 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
         assert service.line.tray_in_hand()["tray_id"] == tray_id and service.records.jobs(tray_id) == []
         # the operator: the doubtful cell is healthy after all, and a bad cell is empty
         kept_bad = b.bad[0]
-        answer = service.correct_cell(tray_id, healthy, "healthy", user="operator@test")
+        answer = service.review.correct_cell(tray_id, healthy, "healthy", user="operator@test")
         assert answer["used"].startswith("held tray")
-        service.correct_cell(tray_id, kept_bad, "empty", user="operator@test")
+        service.review.correct_cell(tray_id, kept_bad, "empty", user="operator@test")
         with pytest.raises(Exception, match="class must be one of empty, weak, healthy"):
-            service.correct_cell(tray_id, 0, "dead", user="operator@test")
+            service.review.correct_cell(tray_id, 0, "dead", user="operator@test")
         assert service.records.jobs(tray_id) == []  # a correction alone starts nothing
-        service.decide_review(tray_id, "cull", user="operator@test")
+        service.review.decide_review(tray_id, "cull", user="operator@test")
         b.wait(lambda: service.line.trays_done >= 1, what="tray done")
         with pytest.raises(Exception, match="not waiting for a review"):
-            service.decide_review(tray_id, "pass", user="operator@test")
+            service.review.decide_review(tray_id, "pass", user="operator@test")
         assert not [a for a in service.alarms(active_only=True) if a["name"] == "REVIEW_NEEDED"]
     finally:
         service.stop()
         b.stop()
     records = Records(tmp_path / "r.db")
     (job,) = records.jobs(tray_id)
-    assert healthy not in job["cells"] and kept_bad in job["cells"]
-    assert records.tray(tray_id)["status"] == "done"
-    rows = records._query("SELECT * FROM corrections WHERE tray_id = ? ORDER BY id", (tray_id,))
+    assert healthy not in job.cells and kept_bad in job.cells
+    assert records.tray(tray_id).status == "done"
+    rows = records.query("SELECT * FROM corrections WHERE tray_id = ? ORDER BY id", (tray_id,))
     assert [(r["idx"], r["new_cls"], r["user"], r["used"]) for r in rows] == [
         (healthy, "healthy", "operator@test", "the tray's first job"), (kept_bad, "empty", "operator@test", "the tray's first job")]
     assert rows[0]["old_cls"] == view["cells"][healthy]["class"] and rows[0]["image_path"].endswith(".jpg")
-    (review,) = records._query("SELECT * FROM reviews WHERE tray_id = ?", (tray_id,))
+    (review,) = records.query("SELECT * FROM reviews WHERE tray_id = ?", (tray_id,))
     assert review["decision"] == "cull" and review["decided_by"] == "operator@test"
-    (model,) = records._query("SELECT model FROM tray_models WHERE tray_id = ?", (tray_id,))
+    (model,) = records.query("SELECT model FROM tray_models WHERE tray_id = ?", (tray_id,))
     assert model["model"] == "CNN default.pt"  # which model classified the tray
     records.close()
 
@@ -115,7 +115,7 @@ def test_with_review_action_pass_the_tray_passes_uncut_and_says_why(tmp_path):
     service = _service(b, tmp_path, models_dir=str(models))
     try:
         service.start()
-        service.switch_model("tuned.pt", user="operator@test")  # from the next capture on: this tray's
+        service.review.switch_model("tuned.pt", user="operator@test")  # from the next capture on: this tray's
         flag_every_tray(service, doubtful_cell=0)
         _start_line(service, b)
         b.wait(lambda: service.line.trays_done >= 1, what="tray passed")
@@ -128,10 +128,10 @@ def test_with_review_action_pass_the_tray_passes_uncut_and_says_why(tmp_path):
     (tray,) = records.tray_rows()
     assert tray["status"] == "passed" and REASON in tray["close_reason"] and "cull.review_action = pass" in tray["close_reason"]
     (job,) = records.jobs(tray["tray_id"])
-    assert job["cells"] == [] and tray["culled"] == 0  # released with an empty job: nothing culled
+    assert job.cells == () and tray["culled"] == 0  # released with an empty job: nothing culled
     assert len(alarms) == 1 and f"tray {tray['tray_id']}" in alarms[0]["text"]
-    (model,) = records._query("SELECT model FROM tray_models WHERE tray_id = ?", (tray["tray_id"],))
-    (switch,) = records._query("SELECT * FROM model_switches")
+    (model,) = records.query("SELECT model FROM tray_models WHERE tray_id = ?", (tray["tray_id"],))
+    (switch,) = records.query("SELECT * FROM model_switches")
     assert model["model"] == "tuned.pt" and switch["applied_t_s"] is not None and switch["user"] == "operator@test"
     records.close()
 

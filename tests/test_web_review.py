@@ -73,8 +73,8 @@ def test_a_viewer_sees_the_review_and_cannot_correct_decide_or_switch(viewer, tr
                        ("/api/models/switch", {"model": "tuned.pt"})):
         answer = post(viewer, path, body)
         assert answer.status_code == 403 and "operator" in answer.get_json()["error"], path
-    assert live.service.tray_view(tray_id)["corrections"] == []
-    assert live.service.models()["pending"] is None
+    assert live.service.review.tray_view(tray_id)["corrections"] == []
+    assert live.service.review.models()["pending"] is None
 
 
 def test_posts_without_the_csrf_token_or_from_another_site_are_refused(operator, tray, live):
@@ -84,7 +84,7 @@ def test_posts_without_the_csrf_token_or_from_another_site_are_refused(operator,
     foreign = post(operator, "/api/corrections", body, headers={"Origin": "http://evil.example"})
     assert foreign.status_code == 403 and "another site" in foreign.get_json()["error"]
     assert post(operator, "/api/reviews/decide", {"tray_id": tray_id, "decision": "pass"}, csrf=False).status_code == 403
-    assert live.service.tray_view(tray_id)["corrections"] == []
+    assert live.service.review.tray_view(tray_id)["corrections"] == []
 
 
 @pytest.mark.parametrize(("path", "body", "error"), [
@@ -135,7 +135,7 @@ def test_models_are_listed_with_their_figures_and_a_switch_waits_for_the_next_tr
     answer = post(operator, "/api/models/switch", {"model": "tuned.pt"})
     assert answer.status_code == 200 and answer.get_json()["models"]["pending"] == "tuned.pt"
     assert live.service.analyser.note.startswith("CNN default.pt")  # not before the next capture
-    (switch,) = live.service.models()["switches"]
+    (switch,) = live.service.review.models()["switches"]
     assert switch["new"] == "tuned.pt" and switch["user"].startswith("operator@") and switch["applied_t_s"] is None
     shelf = live.service.line.models
     shelf.apply_pending()  # what the line does before it classifies the next capture
@@ -144,4 +144,4 @@ def test_models_are_listed_with_their_figures_and_a_switch_waits_for_the_next_tr
     assert back.status_code == 200
     shelf.apply_pending()
     assert live.service.analyser.note.startswith("CNN default.pt") and shelf.state()["previous"] == "tuned.pt"
-    assert [s["new"] for s in live.service.models()["switches"]] == [listing["current"], "tuned.pt"]
+    assert [s["new"] for s in live.service.review.models()["switches"]] == [listing["current"], "tuned.pt"]

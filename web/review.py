@@ -20,7 +20,7 @@ review = Blueprint("review", __name__)
 @review.get("/trays/<int:tray_id>/view")
 @access.viewer
 def tray_view(tray_id: int):
-    return {"ok": True, "analysis": dashboard().service.tray_view(tray_id)}
+    return {"ok": True, "analysis": dashboard().service.review.tray_view(tray_id)}
 
 
 @review.post("/corrections")
@@ -31,7 +31,7 @@ def correct():
     cls = body.get("class")
     if cls not in CLASSES:
         raise BadRequest(f"class must be one of {', '.join(CLASSES)}, got {cls!r}")
-    answer = dashboard().service.correct_cell(tray_id, index, cls, user=access.user_name())
+    answer = dashboard().service.review.correct_cell(tray_id, index, cls, user=access.user_name())
     return {"ok": True} | answer
 
 
@@ -43,13 +43,13 @@ def decide():
     decision = body.get("decision")
     if decision not in ("cull", "pass"):
         raise BadRequest(f"decision must be cull or pass, got {decision!r}")
-    return {"ok": True, "review": dashboard().service.decide_review(tray_id, decision, user=access.user_name())}
+    return {"ok": True, "review": dashboard().service.review.decide_review(tray_id, decision, user=access.user_name())}
 
 
 @review.get("/models")
 @access.viewer
 def models():
-    return {"ok": True} | dashboard().service.models()
+    return {"ok": True} | dashboard().service.review.models()
 
 
 @review.post("/models/switch")
@@ -59,4 +59,4 @@ def switch_model():
     name = body.get("model")
     if not isinstance(name, str) or not name:
         raise BadRequest('model must be a checkpoint file name from GET /api/models, or "previous"')
-    return {"ok": True, "models": dashboard().service.switch_model(name, user=access.user_name())}
+    return {"ok": True, "models": dashboard().service.review.switch_model(name, user=access.user_name())}

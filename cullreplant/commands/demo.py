@@ -24,11 +24,11 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from core.config import CLASSES
 from core.errors import UserError
 from cullreplant.commands.common import add_config_option
 from cullreplant.commands.host import quiet_bus_logs
 
-CLASS_NAMES = ("empty", "weak", "healthy")
 READY_TIMEOUT_S = 90.0
 BENCH_CAMERA_TIMEOUT_S = 20.0
 
@@ -222,15 +222,15 @@ class Demo:
         self._supply_next_t = time.monotonic() + 2.0
         self.lab.post("/lab/supply/replace", {})
         answer = self.service.command("supply_replaced", user="demo operator")
-        self.say(f"supply tray replaced ({answer['result']})")
+        self.say(f"supply tray replaced ({answer.result})")
 
     def _all_left(self) -> bool:
         return len(self.lab.get("/lab/score")["trays"]) >= self.trays
 
     def _command(self, name: str) -> None:
         answer = self.service.command(name, user="demo")
-        if not answer["ok"]:
-            raise DemoError(f"{name}: {answer['message']}")
+        if not answer.ok:
+            raise DemoError(f"{name}: {answer.message}")
 
     def _wait(self, predicate, timeout_s: float, message: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -266,7 +266,7 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> 
         world_of[seq] = world_id
         cells = records.cells(tray["tray_id"], 0)
         if cells:
-            predictions[world_id] = [c["cls"] for c in cells]
+            predictions[world_id] = [c.cls for c in cells]
     scored = {s["tray_id"]: s for s in lab.post("/lab/score", {"predictions": predictions})["trays"]}
     rows = []
     for seq, world_id in sorted(world_of.items()):
@@ -288,8 +288,8 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "world_tray": truth["tray_id"],
         "spec": host["spec"],
         "cells": len(intake),
-        "truth": {k: intake.count(k) for k in CLASS_NAMES},
-        "predicted": {k: predicted.count(k) for k in CLASS_NAMES},
+        "truth": {k: intake.count(k) for k in CLASSES},
+        "predicted": {k: predicted.count(k) for k in CLASSES},
         "classification_accuracy_pct": score["accuracy_pct"],
         "culled": counts.failed_cells - counts.not_culled,
         "replanted": counts.failed_cells - counts.not_culled - counts.replant_failed,
@@ -302,6 +302,10 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "H_pct": score["h_pct"],
         "cycle_s_mean": host["cycle_s_mean"],
         "tray_s_mean": host["tray_s"],
+        # bad cells made right after the last round; PLC job seconds at the work station plus the re-images
+        "good_replacements": sum(1 for c in truth["cells"] if c["intake"] in cull_classes and c["now"] == "healthy"),
+        "job_s": host["work_s"] or 0.0,
+        "work_s": host["tray_s"] or 0.0,
         "rounds": host["rounds"],
         "status": host["status"],
     }
@@ -332,11 +336,12 @@ def _totals(rows: list[dict]) -> dict:
     correct = sum(r["classification_accuracy_pct"] * r["cells"] / 100 for r in classified)
     totals = {"trays": len(rows), "cells": cells}
     for key in ("truth", "predicted"):
-        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASS_NAMES}
+        totals[key] = {k: sum(r[key][k] for r in rows) for k in CLASSES}
     # of the cells the host classified (a tray it could not picture has no predictions)
     totals["classification_accuracy_pct"] = accuracy_pct(round(correct), sum(r["cells"] for r in classified))
-    for key in ("culled", "replanted", "not_culled", "replant_failed"):
+    for key in ("culled", "replanted", "not_culled", "replant_failed", "good_replacements", "job_s", "work_s"):
         totals[key] = sum(r[key] for r in rows)
+    totals["good_per_hour"] = totals["good_replacements"] / totals["work_s"] * 3600 if totals["work_s"] else None
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"):
         totals[key] = mean_pct(r[key] for r in rows)
     return totals
@@ -354,6 +359,8 @@ def summary_text(summary: dict) -> str:
     lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} % (on rendered trays), "
                  f"Q1 {_f(t['Q1_pct'], 0)} %, Q2 {_f(t['Q2_pct'], 0)} %, Q {_f(t['Q_pct'], 0)} %, "
                  f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
+    lines.append(f"good replacements {t['good_replacements']} in {t['work_s']:.1f} s at the work station: "
+                 f"{_f(t['good_per_hour'], 0)} per hour")
     return "\n".join(lines)
 
 

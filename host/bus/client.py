@@ -2,125 +2,26 @@
 
 The transports only move raw point values (a PointIO); everything about the contract's
 meaning lives here once: the command sequence handshake, the job hand-over, scaling, the
-status record. A command is sent by writing `command` and a new `command_seq` in one
-request and waiting for the PLC to echo the sequence; a write is never repeated, so a
-timed-out command is checked by reading the echo, not by sending it again.
+status record (reads in host/bus/reads.py). A command is sent by writing `command` and a new
+`command_seq` in one request and waiting for the PLC to echo the sequence; a write is never
+repeated, so a timed-out command is checked by reading the echo, not by sending it again.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
-from typing import Protocol
+from collections.abc import Iterable
 
-from core.contract.points import BY_NAME, CONTRACT_VERSION, WORD_ORDER_PROBE, Axis, point
-from core.contract.vocabulary import ALARM_BY_CODE, Command, CommandResult, State
+from core.contract.job import JobRequest
+from core.contract.points import Axis, point
+from core.contract.vocabulary import Command, CommandResult
+from host.bus.codec import STATUS_POINTS, CellResults, PointIO, RawValue, decode_enum, status_from_raw
 from host.bus.errors import BusError, BusTimeout
-
-RawValue = int | frozenset | tuple
-
-STATUS_POINTS = ("state", "alarm_code", "command_ack_seq", "command_result", "plc_heartbeat", "job_id_active", "cells_done",
-                 "culled_ok", "cull_failed", "replanted_ok", "replant_failed", "supply_remaining", "x_pos", "y_pos", "z_pos",
-                 "capture_seq", "station_capture_seq", "plc_time_ms", "last_job_id", "job_time_ms")
-INPUT_POINTS = tuple(p.name for p in BY_NAME.values() if p.table == "discrete_input")
-PARAMETER_POINTS = ("x_speed", "y_speed", "z_speed", "picking_depth", "safe_height", "substrate_moisture")
-CELL_BITMAPS = ("cell_done_mask", "cell_cull_failed_mask", "cell_replant_failed_mask")
+from host.bus.reads import CELL_BITMAPS, INPUT_POINTS, PARAMETER_POINTS, PlcReads
 
 
-class PointIO(Protocol):
-    """A transport: raw values of named points; `write` keeps the order given (one request where it can).
-    An array's raw value is a tuple of entries: a write gives entries 0 .. n-1, `read_area` reads part of one."""
-
-    description: str
-
-    def read(self, names: Iterable[str]) -> dict[str, RawValue]: ...
-
-    def read_area(self, name: str, first: int, count: int) -> list[int]: ...
-
-    def write(self, values: Mapping[str, RawValue]) -> None: ...
-
-    def close(self) -> None: ...
-
-
-@dataclass(frozen=True)
-class PlcStatus:
-    """One status read, in engineering units."""
-
-    state: State
-    alarm_code: int
-    command_ack_seq: int
-    command_result: CommandResult
-    plc_heartbeat: int
-    job_id_active: int
-    cells_done: int
-    culled_ok: int
-    cull_failed: int
-    replanted_ok: int
-    replant_failed: int
-    supply_remaining: int
-    x_mm: float
-    y_mm: float
-    z_mm: float
-    capture_seq: int
-    station_capture_seq: int
-    t_s: float  # host monotonic time of the read
-    plc_time_ms: int = 0  # the PLC's clock (u32 ms, wraps)
-    last_job_id: int = 0  # the job the counters, bitmaps and times belong to (in hand, or the last one)
-    job_time_s: float = 0.0  # PLC time of that job from START_JOB to its end (so far while it runs)
-
-    @property
-    def alarm_name(self) -> str:
-        info = ALARM_BY_CODE.get(self.alarm_code)
-        return info.name if info else f"UNKNOWN_{self.alarm_code}"
-
-
-@dataclass(frozen=True)
-class CellResults:
-    done: frozenset[int]
-    cull_failed: frozenset[int]
-    replant_failed: frozenset[int]
-
-    @property
-    def ok(self) -> frozenset[int]:
-        return self.done - self.cull_failed - self.replant_failed
-
-
-def _enum(enum_type, value: int):
-    try:
-        return enum_type(value)
-    except ValueError:
-        return value
-
-
-def status_from_raw(raw: Mapping[str, RawValue], t_s: float) -> PlcStatus:
-    return PlcStatus(
-        state=_enum(State, int(raw["state"])),
-        alarm_code=int(raw["alarm_code"]),
-        command_ack_seq=int(raw["command_ack_seq"]),
-        command_result=_enum(CommandResult, int(raw["command_result"])),
-        plc_heartbeat=int(raw["plc_heartbeat"]),
-        job_id_active=int(raw["job_id_active"]),
-        cells_done=int(raw["cells_done"]),
-        culled_ok=int(raw["culled_ok"]),
-        cull_failed=int(raw["cull_failed"]),
-        replanted_ok=int(raw["replanted_ok"]),
-        replant_failed=int(raw["replant_failed"]),
-        supply_remaining=int(raw["supply_remaining"]),
-        x_mm=point("x_pos").from_raw(int(raw["x_pos"])),
-        y_mm=point("y_pos").from_raw(int(raw["y_pos"])),
-        z_mm=point("z_pos").from_raw(int(raw["z_pos"])),
-        capture_seq=int(raw["capture_seq"]),
-        station_capture_seq=int(raw["station_capture_seq"]),
-        t_s=t_s,
-        plc_time_ms=int(raw["plc_time_ms"]),
-        last_job_id=int(raw["last_job_id"]),
-        job_time_s=int(raw["job_time_ms"]) / 1000,
-    )
-
-
-class PlcClient:
+class PlcClient(PlcReads):
     """Typed methods over one transport. Not thread-safe by itself: one lock serialises callers."""
 
     def __init__(self, io: PointIO, *, command_timeout_s: float = 5.0, poll_s: float = 0.005):
@@ -134,73 +35,20 @@ class PlcClient:
         self._heartbeat_stop = threading.Event()
         self._last_plc_heartbeat: tuple[int, float] | None = None
 
-    @property
-    def description(self) -> str:
-        return self.io.description
-
-    # ---- reads --------------------------------------------------------------------------
-    def check_contract(self) -> None:
-        """Refuse to work with a PLC of another contract version or word order, with a message that says which."""
-        raw = self._read(["word_order_probe", "contract_version"])
-        if raw["word_order_probe"] != WORD_ORDER_PROBE:
-            raise BusError(f"{self.description}: word-order probe reads 0x{raw['word_order_probe']:08X}, expected "
-                           f"0x{WORD_ORDER_PROBE:08X}: the PLC uses the other word order (set word_order= in the URL)")
-        if raw["contract_version"] != CONTRACT_VERSION:
-            raise BusError(f"{self.description}: PLC speaks contract version {raw['contract_version']}, "
-                           f"this host {CONTRACT_VERSION}")
-
-    def read_status(self) -> PlcStatus:
-        raw = self._read(STATUS_POINTS)
-        now = time.monotonic()
-        beat = int(raw["plc_heartbeat"])
-        if self._last_plc_heartbeat is None or self._last_plc_heartbeat[0] != beat:
-            self._last_plc_heartbeat = (beat, now)
-        return status_from_raw(raw, now)
-
-    def plc_heartbeat_age_s(self) -> float:
-        """Seconds since the PLC last showed life: its CANopen heartbeat, or (Modbus) plc_heartbeat seen changing by
-        read_status; inf before the first."""
-        link_age = getattr(self.io, "heartbeat_age_s", None)
-        if link_age is not None:
-            return link_age()
-        if self._last_plc_heartbeat is None:
-            return float("inf")
-        return time.monotonic() - self._last_plc_heartbeat[1]
-
-    def read_inputs(self) -> dict[str, bool]:
-        return {name: bool(value) for name, value in self._read(INPUT_POINTS).items()}
-
-    def read_estop(self) -> bool:
-        return bool(self._read(["estop"])["estop"])
-
-    def read_parameters(self) -> dict[str, float]:
-        raw = self._read(PARAMETER_POINTS)
-        return {name: point(name).from_raw(int(value)) for name, value in raw.items()}
-
-    def read_cell_results(self) -> CellResults:
-        raw = self._read(CELL_BITMAPS)
-        return CellResults(*(frozenset(raw[name]) for name in CELL_BITMAPS))
-
-    def read_cell_cycles_s(self, cells: Iterable[int]) -> dict[int, float]:
-        """The PLC's cycle time (s) of these cells in the job of last_job_id; cells not worked are left out.
-        Only the registers from the lowest to the highest cell are read."""
-        cells = sorted(set(cells))
-        if not cells:
-            return {}
-        with self._lock:
-            entries = self.io.read_area("cell_cycle_ms", cells[0], cells[-1] - cells[0] + 1)
-        return {i: entries[i - cells[0]] / 1000 for i in cells if entries[i - cells[0]]}
-
-    def read_points(self, names: Iterable[str]) -> dict[str, RawValue]:
-        return self._read(list(names))
-
-    def _read(self, names) -> dict[str, RawValue]:
-        with self._lock:
-            return self.io.read(names)
-
     # ---- writes -------------------------------------------------------------------------
+    def stage_job(self, job: JobRequest) -> None:
+        """Stage a job in the contract's order: the mask is cleared first so a smaller tray never meets the old
+        mask's bits; the tray, the mask (which resets the order and the replant mask on the PLC), the order if
+        it is not row-major, the replant mask if any, then the job id. START_JOB checks the whole."""
+        with self._lock:
+            self.write_job(job.job_id, job.tray_rows, job.tray_cols, job.cull_mask)
+            if job.reordered:
+                self.write_order(job.cull_order)
+            if job.replant_mask:
+                self.io.write({"replant_mask": frozenset(job.replant_mask)})
+
     def write_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> None:
-        """Stage a job: the mask is cleared first so a smaller tray never meets the old mask's bits."""
+        """The row-major part of a hand-over (stage_job is the whole): tray, cull mask, job id."""
         cells = frozenset(cells)
         with self._lock:
             self.io.write({"cull_mask": frozenset()})
@@ -219,17 +67,22 @@ class PlcClient:
             self.io.write({"cull_order_length": len(order)})
 
     def submit_job(self, job_id: int, rows: int, cols: int, cells: Iterable[int]) -> CommandResult:
-        """Stage the job and start it; returns the PLC's answer (ACCEPTED or why not)."""
-        self.write_job(job_id, rows, cols, cells)
-        return self.send_command(Command.START_JOB)
+        """Stage a row-major job and start it; returns the PLC's answer (ACCEPTED or why not)."""
+        return self.start_job(JobRequest(job_id, rows, cols, frozenset(cells)))
 
-    def set_parameters(self, **values_mm: float) -> None:
-        """x_speed=..., picking_depth=... in the contract's engineering units (mm/s, mm, %)."""
-        unknown = set(values_mm) - set(PARAMETER_POINTS)
+    def start_job(self, job: JobRequest) -> CommandResult:
+        """stage_job, then START_JOB; the PLC's answer."""
+        with self._lock:
+            self.stage_job(job)
+            return self.send_command(Command.START_JOB)
+
+    def set_parameters(self, **values: float) -> None:
+        """x_speed_mm_s=..., picking_depth_mm=... (engineering names and units: mm/s, mm, %), in one write."""
+        unknown = set(values) - set(PARAMETER_POINTS)
         if unknown:
             raise BusError(f"unknown parameter {sorted(unknown)[0]!r}; known: {', '.join(PARAMETER_POINTS)}")
         with self._lock:
-            self.io.write({name: point(name).to_raw(value) for name, value in values_mm.items()})
+            self.io.write({PARAMETER_POINTS[name].name: PARAMETER_POINTS[name].to_raw(value) for name, value in values.items()})
 
     def jog(self, axis: str | Axis, distance_mm: float) -> CommandResult:
         axis = Axis[axis.upper()] if isinstance(axis, str) else Axis(axis)
@@ -254,7 +107,7 @@ class PlcClient:
             while True:
                 raw = self.io.read(["command_ack_seq", "command_result"])
                 if raw["command_ack_seq"] == seq:
-                    return _enum(CommandResult, int(raw["command_result"]))
+                    return decode_enum(CommandResult, int(raw["command_result"]))
                 if time.monotonic() > deadline:
                     raise BusTimeout(f"{self.description}: {command.name} (seq {seq}) not acknowledged in {timeout_s:g} s")
                 time.sleep(self.poll_s)
@@ -295,18 +148,7 @@ class PlcClient:
             self._heartbeat_thread = None
 
     # ---- lifetime -----------------------------------------------------------------------
-    def wait_for(self, predicate, *, timeout_s: float, poll_s: float = 0.02) -> PlcStatus:
-        """Poll read_status until predicate(status) holds; BusTimeout with the last status otherwise."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            status = self.read_status()
-            if predicate(status):
-                return status
-            if time.monotonic() > deadline:
-                raise BusTimeout(f"{self.description}: condition not met in {timeout_s:g} s; last state "
-                                 f"{getattr(status.state, 'name', status.state)}, alarm {status.alarm_name}")
-            time.sleep(poll_s)
-
+    # ---- lifetime -----------------------------------------------------------------------
     def close(self) -> None:
         self.stop_heartbeat()
         self.io.close()
@@ -316,3 +158,7 @@ class PlcClient:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+__all__ = ["CELL_BITMAPS", "INPUT_POINTS", "PARAMETER_POINTS", "STATUS_POINTS", "CellResults", "PlcClient", "PointIO",
+           "RawValue", "status_from_raw"]
