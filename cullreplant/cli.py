@@ -66,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     command: Command = args._command
+    from classifier.memory import keep_freed_image_memory
+
+    keep_freed_image_memory()  # every command that analyses trays (host, demo, classify, dataset) runs in this process
     try:
         return int(args._module.run(args) or 0)
     except UserError as exc:

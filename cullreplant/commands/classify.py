@@ -35,10 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from classifier.memory import keep_freed_image_memory
     from core.typedconfig import build
 
-    keep_freed_image_memory()
     config = config_from(args)
     overrides = {}
     if args.weak_mm2 is not None:
