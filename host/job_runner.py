@@ -100,7 +100,8 @@ class JobRunner:
                               x_speed_mm_s=view.parameters.get("x_speed_mm_s"),
                               y_speed_mm_s=view.parameters.get("y_speed_mm_s"))
         work.job_id = line.records.next_counter("job_id", modulo=2**32)
-        work.job_row = line.records.stage_job(work.pending.tray_id, work.round_no, job_id=work.job_id, cells=work.order)
+        work.job_row = line.records.stage_job(work.pending.tray_id, work.round_no, job_id=work.job_id, cells=work.order,
+                                              parameters=view.parameters or None)
         work.phase = Phase.STARTING
         work.recorded = set()
         work.replant_only = frozenset(replant_only)
@@ -143,6 +144,9 @@ class JobRunner:
         if work.phase == Phase.HELD:  # review (issue 13): the tray waits at the station for the operator's decision
             self._work_or_hold(work, view, self.line.review.decision(work))
             return
+        if work.phase == Phase.INTERRUPTED:
+            self._after_cut(work, view, at_station)
+            return
         if work.phase == Phase.STARTING:
             if at_station:
                 self.send_job(work, view)
@@ -182,22 +186,81 @@ class JobRunner:
         if new:
             self.line.on_change()
 
+    # ---- a job cut off (issue 14) ------------------------------------------------------------------------
+    def interrupt(self, work: Work, view: PlcView, left: list[int]) -> None:
+        """The PLC ended the job with cells undone: the tray waits for the recovery, or the operator's choice."""
+        status = view.status
+        work.phase = Phase.INTERRUPTED
+        work.unworked = frozenset(left)
+        work.cut_reason = cut_reason(status)
+        work.resume_ok = not status.state.is_auto
+        work.note = (f"job {work.job_id} cut ({work.cut_reason}) with {len(left)} cell(s) undone: after the recovery"
+                     " (reset alarm, home, start) the host finishes them, unless the tray is let pass")
+        self.line.records.update_job(work.job_row, status="stopped", result=f"cut: {work.cut_reason}"[:200])
+        self.line.on_change()
+
+    def _after_cut(self, work: Work, view: PlcView, at_station: bool) -> None:
+        status = view.status
+        if not status.state.is_auto:
+            work.resume_ok = True  # e-stop, alarm, idle, homing: the way back goes through auto on
+            return
+        if at_station and work.let_pass:
+            work.close_status = "interrupted"
+            work.close_reason = f"{work.cut_reason}; let pass by the operator with cells {_cells(work.unworked)} undone"
+            self.line.round_end.release(work, view)
+        elif at_station and work.resume_ok:
+            self.resume(work, view)
+        elif status.station_capture_seq != work.pending.capture_seq:
+            self.close_work(work, f"{work.cut_reason}; the tray left the work station with cells "
+                                  f"{_cells(work.unworked)} undone")
+
+    def resume(self, work: Work, view: PlcView) -> None:
+        """The rest of a cut job as a new job round (the same pass continued: not a verification retry)."""
+        left = sorted(work.unworked)
+        self.line.records.note_recovery(
+            work.pending.tray_id, f"resumed after {work.cut_reason}: cells {_cells(left)} in round {work.round_no + 1}")
+        work.ledger.start_retry(left, resumes=True)
+        work.round_no += 1
+        work.resumes += 1
+        work.unworked = frozenset()
+        work.cut_reason = ""
+        self.start_round(work, view, cells=left)
+
+    def let_pass(self) -> tuple[bool, str, str]:
+        """The operator's 'let pass' for a tray whose job was cut: released with its undone cells, recorded so."""
+        work = self.work
+        if work is None or work.phase != Phase.INTERRUPTED:
+            return False, "NOTHING_TO_PASS", "no tray at the work station has a job cut off"
+        work.let_pass = True
+        return True, "ACCEPTED", (f"tray {work.pending.tray_id} is let pass with cells {_cells(work.unworked)} undone"
+                                  " once the machine is back in auto")
+
     # ---- closing the tray -------------------------------------------------------------------------------
     def finish(self, work: Work) -> None:
         records = self.line.records
         if work.close_reason:  # review (issue 13): close_status
-            records.close_tray(work.pending.tray_id, work.summary(), status=work.close_status, reason=work.close_reason)
+            records.close_tray(work.pending.tray_id, work.summary(), status=work.close_status, reason=work.close_reason,
+                               unworked=work.unworked if work.close_status == "interrupted" else None)
         else:
             records.close_tray(work.pending.tray_id, work.summary())
         self.trays_done += 1
         self._put_down(work)
 
     def close_work(self, work: Work, reason: str) -> None:
+        """Give up the tray in hand: `interrupted` with its undone cells if a job of it ran, else `closed`."""
         records = self.line.records
-        if work.job_row is not None and work.phase != Phase.DONE:
+        ran = work.phase in (Phase.RUNNING, Phase.INTERRUPTED) or work.round_no > 0
+        if work.job_row is not None and work.phase not in (Phase.DONE, Phase.INTERRUPTED):
             records.update_job(work.job_row, status="abandoned", result=reason[:200])
-        work.ledger.record_job(results_of(records.operations(work.pending.tray_id), work.round_no))
-        records.close_tray(work.pending.tray_id, work.summary(), status="closed", reason=reason)
+        if work.phase != Phase.INTERRUPTED:
+            results = results_of(records.operations(work.pending.tray_id), work.round_no)
+            work.ledger.record_job(results)
+            work.unworked = frozenset(set(work.order) - results.done)
+        if ran:
+            records.close_tray(work.pending.tray_id, work.summary(), status="interrupted", reason=reason,
+                               unworked=work.unworked)
+        else:
+            records.close_tray(work.pending.tray_id, work.summary(), status="closed", reason=reason)
         self._put_down(work)
 
     def _put_down(self, work: Work) -> None:
@@ -205,3 +268,18 @@ class JobRunner:
         self.work = None
         self.fresh_epoch = self.line.plc.epoch
         self.line.on_change()
+
+
+def cut_reason(status) -> str:
+    """What cut a job, in the operator's words, from the PLC's state when the host saw it end."""
+    if status.state == State.ESTOP:
+        return "e-stop"
+    if status.state == State.ALARM:
+        return f"alarm {status.alarm_name or status.alarm_code}"
+    if status.state == State.AUTO_WAIT_JOB:
+        return "stopped by the operator"
+    return f"the PLC dropped the job (state {name_of(status.state)})"
+
+
+def _cells(cells) -> str:
+    return ", ".join(str(i) for i in sorted(cells)) or "none"

@@ -127,8 +127,16 @@ class Line:
             if work is not None and work.phase == Phase.STARTING:
                 work.next_try_t = 0.0
                 return True, "ACCEPTED", f"the job for tray {work.pending.tray_id} is sent again"
+            if work is not None and work.phase == Phase.INTERRUPTED:
+                work.resume_ok = True
+                return True, "ACCEPTED", f"the cells left of tray {work.pending.tray_id} are worked as a new job"
         return (False, "NOTHING_TO_START",
                 "the host starts each tray's job by itself when the tray reaches the work station; none is waiting")
+
+    def let_pass(self) -> tuple[bool, str, str]:
+        """The operator lets a tray whose job was cut go with its cells undone (recorded `interrupted`)."""
+        with self.lock:
+            return self.jobs.let_pass()
 
     def tray_in_hand(self) -> dict | None:
         with self.lock:
@@ -148,6 +156,7 @@ class Line:
                 "cull": sorted(work.ledger.targets),
                 "flagged": sorted(work.ledger.flagged),
                 "recorded": sorted(work.recorded),
+                "unworked": sorted(work.unworked),
                 "note": work.note,
             }
 

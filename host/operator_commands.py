@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
-from core.contract.vocabulary import Command, CommandResult
+from core.contract.vocabulary import Command, CommandResult, State
 from core.errors import UserError
 from host.work import name_of
 
@@ -37,7 +37,7 @@ PLC_COMMANDS = {
     "jaw_close": Command.JAW_CLOSE,
     "supply_replaced": Command.SUPPLY_REPLACED,
 }
-COMMAND_NAMES = ("start_job", "estop", *PLC_COMMANDS)
+COMMAND_NAMES = ("start_job", "let_pass", "estop", *PLC_COMMANDS)
 
 
 @dataclass(frozen=True)
@@ -67,9 +67,13 @@ class OperatorCommands:
                 return self._reply(name, args, user, True, "ACCEPTED", "e-stop coil set")
             if name == "start_job":
                 return self._reply(name, args, user, *self.line.start_now())
+            if name == "let_pass":
+                return self._reply(name, args, user, *self.line.let_pass())
             if name == "jog":
                 args = _jog_args(args)
-            if name == "reset_alarm" and self.plc.view is not None and self.plc.view.estop_coil:
+            view = self.plc.view
+            if name == "reset_alarm" and view is not None and (view.estop_coil or view.status.state == State.ESTOP):
+                # the coil is read less often than the state: one set a moment ago may not show in the view yet
                 self.plc.release_estop_coil()
             result = self.plc.command(PLC_COMMANDS[name], args=args)
         except UserError as exc:

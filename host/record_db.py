@@ -48,7 +48,9 @@ CREATE TABLE IF NOT EXISTS trays (
     breakage_pct REAL,
     survival_alive INTEGER,
     survival_by TEXT,
-    survival_t_s REAL
+    survival_t_s REAL,
+    cells_unworked TEXT,
+    recovery TEXT
 );
 CREATE INDEX IF NOT EXISTS trays_by_time ON trays (captured_t_s);
 CREATE TABLE IF NOT EXISTS images (
@@ -91,6 +93,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     accepted_t_s REAL,
     finished_t_s REAL,
     plc_s REAL,
+    parameters TEXT,
     UNIQUE (tray_id, round)
 );
 CREATE TABLE IF NOT EXISTS operations (
@@ -145,6 +148,12 @@ CREATE TABLE IF NOT EXISTS entries (
 );
 """
 
+# Columns added after schema 1 (issue 14): a database written by an older host gets them on opening, empty.
+ADDED_COLUMNS = {
+    "trays": {"cells_unworked": "TEXT", "recovery": "TEXT"},  # JSON list of cells an interrupted job left; what the host did
+    "jobs": {"parameters": "TEXT"},  # JSON: the PLC's working parameters the job ran with
+}
+
 
 class RecordsError(UserError):
     """A request the records cannot honour (unknown tray, bad survival count, unreadable database)."""
@@ -170,6 +179,7 @@ class RecordsDb:
             self._db.execute("PRAGMA foreign_keys=ON")
             with self._transaction() as db:
                 _create(db, SCHEMA)
+                _add_columns(db, ADDED_COLUMNS)
                 db.execute(
                     "INSERT OR IGNORE INTO host_state (key, value) VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
                 )
@@ -237,6 +247,14 @@ class RecordsDb:
             value = value % modulo or 1
             db.execute("INSERT OR REPLACE INTO host_state (key, value) VALUES (?, ?)", (key, str(value)))
         return value
+
+def _add_columns(db, columns: dict[str, dict[str, str]]) -> None:
+    for table, added in columns.items():
+        have = {row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()}
+        for name, kind in added.items():
+            if name not in have:
+                db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
+
 
 def _create(db, schema: str) -> None:
     for statement in schema.split(";"):

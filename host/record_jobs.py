@@ -13,15 +13,18 @@ from host.record_rows import JobRow, OperationRow, job_row, operation_row
 
 class JobRecords(RecordsDb):
     def stage_job(self, tray_id: int, round_no: int, *, job_id: int, cells: Sequence[int],
-                  command_seq: int | None = None, t_s: float | None = None) -> int:
-        """Written BEFORE the start command is sent: a host killed right after sending finds the job here."""
+                  command_seq: int | None = None, t_s: float | None = None,
+                  parameters: Mapping[str, float] | None = None) -> int:
+        """Written BEFORE the start command is sent: a host killed right after sending finds the job here.
+        `parameters`: the PLC's working parameters in force as the job is staged (the job runs with them)."""
         t_s = time.time() if t_s is None else t_s
         with self._transaction() as db:
             self._require_tray(db, tray_id)
             cur = db.execute(
-                "INSERT INTO jobs (tray_id, round, job_id, command_seq, cells, status, staged_t_s)"
-                " VALUES (?, ?, ?, ?, ?, 'staged', ?)",
-                (tray_id, round_no, job_id, command_seq, json.dumps(list(cells)), t_s),
+                "INSERT INTO jobs (tray_id, round, job_id, command_seq, cells, status, staged_t_s, parameters)"
+                " VALUES (?, ?, ?, ?, ?, 'staged', ?, ?)",
+                (tray_id, round_no, job_id, command_seq, json.dumps(list(cells)), t_s,
+                 json.dumps(dict(parameters)) if parameters else None),
             )
             db.execute("UPDATE trays SET rounds = MAX(rounds, ?) WHERE id = ?", (round_no + 1, tray_id))
             return cur.lastrowid

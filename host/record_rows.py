@@ -58,7 +58,7 @@ class TrayRow:
     capture_seq: int | None
     captured_t_s: float
     finished_t_s: float | None
-    status: str  # open | done | closed | passed
+    status: str  # open | done | interrupted | closed | passed
     close_reason: str | None
     method: str | None
     path_order: str | None
@@ -80,6 +80,8 @@ class TrayRow:
     survival_alive: int | None
     survival_by: str | None
     survival_t_s: float | None
+    cells_unworked: str | None = None  # JSON list: the cells an interrupted job left undone (status interrupted)
+    recovery: str | None = None  # what the host did after an interruption (resumed, let pass, re-imaged after a restart)
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,7 @@ class JobRow:
     accepted_t_s: float | None
     finished_t_s: float | None
     plc_s: float | None
+    parameters: Mapping[str, float] | None = None  # the PLC's working parameters the job ran with
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,8 @@ def cell_row(row: Mapping[str, Any]) -> CellRow:
 
 
 def job_row(row: Mapping[str, Any]) -> JobRow:
-    return JobRow(**{**row, "cells": tuple(json.loads(row["cells"]))})
+    parameters = row.get("parameters")
+    return JobRow(**{**row, "cells": tuple(json.loads(row["cells"])), "parameters": json.loads(parameters) if parameters else None})
 
 
 def operation_row(row: Mapping[str, Any]) -> OperationRow:

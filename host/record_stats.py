@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import io
+import json
+from datetime import UTC, datetime
 
 from core import metrics
 from core.config import CLASSES
@@ -14,7 +16,9 @@ class Statistics(RecordsDb):
     def tray_rows(self, start_t_s: float | None = None, end_t_s: float | None = None) -> list[dict]:
         """Per-tray figures of the trays captured in [start, end): the paper's Table 5-7 rows."""
         trays = self._query(
-            "SELECT * FROM trays WHERE captured_t_s >= ? AND captured_t_s < ? ORDER BY id", _period(start_t_s, end_t_s)
+            "SELECT trays.*, (SELECT parameters FROM jobs WHERE jobs.tray_id = trays.id ORDER BY round LIMIT 1)"
+            " AS job_parameters FROM trays WHERE captured_t_s >= ? AND captured_t_s < ? ORDER BY id",
+            _period(start_t_s, end_t_s),
         )
         counts = self._class_counts([t["id"] for t in trays])
         return [_tray_figures(t, counts.get(t["id"], {})) for t in trays]
@@ -29,7 +33,8 @@ class Statistics(RecordsDb):
         writer = csv.DictWriter(out, fieldnames=CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: _csv_value(row.get(k)) for k in CSV_COLUMNS})
+            times = {"captured": _iso(row["captured_t_s"]), "finished": _iso(row["finished_t_s"])}
+            writer.writerow({k: times[k] if k in times else _csv_value(row.get(k)) for k in CSV_COLUMNS})
         return out.getvalue()
 
     def _class_counts(self, tray_ids: list[int]) -> dict[int, dict[str, int]]:
@@ -46,12 +51,16 @@ class Statistics(RecordsDb):
         return out
 
 
+# Times in the CSV are ISO 8601 in UTC (`captured`, `finished`); `tray_s` is the page's tray time (work + re-image).
 CSV_COLUMNS = [
-    "tray_id", "spec", "cells", "status", "close_reason", "captured_t_s", "finished_t_s", "empty", "weak", "healthy",
-    "flagged", "failed_cells", "culled", "replanted", "not_culled", "replant_failed", "Q1_pct", "Q2_pct", "Q_pct",
-    "Q_verified_pct", "rounds", "H_pct", "survival_alive", "M_pct", "cycle_s_mean", "work_s", "verify_s",
-    "throughput_trays_h",
+    "tray_id", "spec", "cells", "status", "close_reason", "cells_unworked", "recovery", "captured", "finished", "empty",
+    "weak", "healthy", "flagged", "failed_cells", "culled", "replanted", "not_culled", "replant_failed", "Q1_pct",
+    "Q2_pct", "Q_pct", "Q_verified_pct", "rounds", "H_pct", "survival_alive", "M_pct", "cycle_s_mean", "work_s",
+    "verify_s", "tray_s", "throughput_trays_h",
 ]
+# Only a finished tray has the paper's figures: one cut off (interrupted) or never worked (passed, closed) would read
+# as Q 0 / Q2 100 and a tray time of nothing; such trays are counted apart (totals' trays_by_status, interrupted).
+FINISHED = "done"
 
 
 def _tray_figures(tray: dict, class_counts: dict[str, int]) -> dict:
@@ -59,7 +68,11 @@ def _tray_figures(tray: dict, class_counts: dict[str, int]) -> dict:
     final = _counts(tray, "final_")
     cells = tray["rows"] * tray["cols"]
     m_pct = metrics.survival_pct(tray["survival_alive"], cells) if tray["survival_alive"] is not None else None
-    tray_s = (tray["work_s"] or 0.0) + (tray["verify_s"] or 0.0) if tray["work_s"] is not None else None
+    finished = tray["status"] == FINISHED
+    if not finished:
+        first = final = None
+    tray_s = (tray["work_s"] or 0.0) + (tray["verify_s"] or 0.0) if tray["work_s"] is not None and finished else None
+    parameters = tray.get("job_parameters")
     return {
         "tray_id": tray["id"],
         "capture_seq": tray["capture_seq"],
@@ -67,6 +80,9 @@ def _tray_figures(tray: dict, class_counts: dict[str, int]) -> dict:
         "cells": cells,
         "status": tray["status"],
         "close_reason": tray["close_reason"],
+        "cells_unworked": json.loads(tray["cells_unworked"]) if tray.get("cells_unworked") else [],
+        "recovery": tray.get("recovery"),
+        "parameters": json.loads(parameters) if parameters else None,
         "captured_t_s": tray["captured_t_s"],
         "finished_t_s": tray["finished_t_s"],
         **{name: class_counts.get(name, 0) for name in CLASSES},
@@ -81,10 +97,10 @@ def _tray_figures(tray: dict, class_counts: dict[str, int]) -> dict:
         "Q_pct": first.q_pct if first else None,
         "Q_verified_pct": final.q_pct if final else None,
         "rounds": tray["rounds"],
-        "H_pct": tray["breakage_pct"],
+        "H_pct": tray["breakage_pct"] if finished else None,
         "survival_alive": tray["survival_alive"],
         "M_pct": m_pct,
-        "cycle_s_mean": tray["cycle_s_mean"],
+        "cycle_s_mean": tray["cycle_s_mean"] if finished else None,
         "work_s": tray["work_s"],
         "verify_s": tray["verify_s"],
         "tray_s": tray_s,
@@ -100,19 +116,32 @@ def _counts(tray: dict, prefix: str) -> metrics.CullCounts | None:
 
 
 def totals(rows: list[dict]) -> dict:
-    """Over a period: counts summed; percentages as the paper's 'Average' row (mean of per-tray values)."""
+    """Over a period: counts summed and percentages as the paper's 'Average' row (mean of per-tray values), both over
+    the finished trays only; the others are counted by status, and the interrupted ones' unworked cells apart."""
     summed = ("cells", "empty", "weak", "healthy", "flagged", "failed_cells", "culled", "replanted", "not_culled",
               "replant_failed")
-    out: dict = {"trays": len(rows)}
+    finished = [r for r in rows if r["status"] == FINISHED]
+    by_status: dict[str, int] = {}
+    for r in rows:
+        by_status[r["status"]] = by_status.get(r["status"], 0) + 1
+    interrupted = [r for r in rows if r["status"] == "interrupted"]
+    out: dict = {"trays": len(rows), "trays_done": len(finished), "trays_by_status": by_status,
+                 "interrupted": {"trays": len(interrupted), "cells_unworked": sum(len(r["cells_unworked"]) for r in interrupted)}}
     for key in summed:
-        out[key] = sum(r[key] or 0 for r in rows)
+        out[key] = sum(r[key] or 0 for r in finished)
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "M_pct", "cycle_s_mean", "tray_s"):
-        out[key] = metrics.mean_pct(r[key] for r in rows)
+        out[key] = metrics.mean_pct(r[key] for r in finished)
     out["throughput_trays_h"] = 3600.0 / out["tray_s"] if out["tray_s"] else None
     return out
 
 
+def _iso(t_s: float | None) -> str:
+    return "" if t_s is None else datetime.fromtimestamp(t_s, UTC).isoformat(timespec="seconds")
+
+
 def _csv_value(value):
+    if isinstance(value, list):
+        return " ".join(str(v) for v in value)
     if isinstance(value, float):
         return f"{value:.4f}".rstrip("0").rstrip(".")
     return "" if value is None else value

@@ -13,6 +13,8 @@ from host.record_rows import CellRecord, CellRow, TrayRow, TraySummary, cell_row
 
 # What a cell's outcome can be after a round (None while the job has not reached it).
 OUTCOMES = ("ok", "not_culled", "replant_failed", "skipped")
+# How a tray's record ends (issue 14): its job completed, cut off, given up, or let pass unworked.
+TRAY_END_STATUSES = ("done", "interrupted", "closed", "passed")
 
 
 class TrayRecords(RecordsDb):
@@ -113,29 +115,38 @@ class TrayRecords(RecordsDb):
                 )
 
     def close_tray(self, tray_id: int, summary: TraySummary, *, status: str = "done", reason: str = "",
-                   t_s: float | None = None) -> None:
-        """The tray is finished (`done`), given up (`closed`) or let pass uncut after its review (`passed`); the last
-        two with a reason an operator can read."""
-        if status not in ("done", "closed", "passed"):  # review (issue 13): passed uncut after a review
-            raise ValueError("status is 'done', 'closed' or 'passed'")
-        if status in ("closed", "passed") and not reason:
-            raise ValueError("a closed tray needs a reason")
+                   t_s: float | None = None, unworked: Iterable[int] | None = None, recovery: str | None = None) -> None:
+        """The tray is finished (`done`), cut off with cells left undone (`interrupted`: e-stop, stop, PLC loss or
+        restart, with the cells `unworked`), given up (`closed`) or let pass uncut (`passed`); all but the first with a
+        reason an operator can read. `recovery` says what the host did after an interruption."""
+        if status not in TRAY_END_STATUSES:
+            raise ValueError(f"a tray ends as one of {', '.join(TRAY_END_STATUSES)}, not {status!r}")
+        if status != "done" and not reason:
+            raise ValueError(f"a tray that ends {status} needs a reason")
         t_s = time.time() if t_s is None else t_s
         fp, fin = summary.first_pass, summary.final
+        left = json.dumps(sorted(unworked)) if unworked is not None else None
         with self._transaction() as db:
             self._require_tray(db, tray_id)
             db.execute(
                 "UPDATE trays SET status = ?, close_reason = ?, finished_t_s = ?, rounds = ?, failed_cells = ?,"
                 " not_culled = ?, replant_failed = ?, final_failed_cells = ?, final_not_culled = ?,"
                 " final_replant_failed = ?, culled = ?, replanted = ?, flagged = ?, cycle_s_mean = ?, work_s = ?,"
-                " verify_s = ?, breakage_pct = COALESCE(?, breakage_pct) WHERE id = ?",
+                " verify_s = ?, breakage_pct = COALESCE(?, breakage_pct), cells_unworked = COALESCE(?, cells_unworked),"
+                " recovery = COALESCE(?, recovery) WHERE id = ?",
                 (
                     status, reason or None, t_s, summary.rounds, fp.failed_cells, fp.not_culled, fp.replant_failed,
                     fin.failed_cells, fin.not_culled, fin.replant_failed, summary.culled, summary.replanted,
                     summary.flagged, summary.cycle_s_mean, summary.work_s, summary.verify_s, summary.breakage_pct,
-                    tray_id,
+                    left, recovery, tray_id,
                 ),
             )
+
+    def note_recovery(self, tray_id: int, text: str) -> None:
+        """What the host did with a tray after an interruption or a restart (kept with the tray, appended)."""
+        with self._transaction() as db:
+            self._require_tray(db, tray_id)
+            db.execute("UPDATE trays SET recovery = COALESCE(recovery || '; ', '') || ? WHERE id = ?", (text, tray_id))
 
     def record_survival(self, tray_id: int, alive: int, *, user: str, t_s: float | None = None) -> None:
         """Seedlings alive in the whole tray three days after replanting (the paper's N of M = N / P)."""

@@ -50,6 +50,9 @@ class RoundEnd:
         complete = set(work.order) <= set(results.done)
         records.update_job(work.job_row, status="done" if complete else "stopped", plc_s=job_s)
         records.record_outcomes(work.pending.tray_id, work.round_no, outcomes)
+        if not complete:  # cut off (e-stop, stop, an alarm that lost the position): never closed as done
+            self.line.jobs.interrupt(work, view, sorted(set(work.order) - results.done))
+            return
         status = view.status
         holding = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
         if holding and self.verifying and work.order:
@@ -80,7 +83,7 @@ class RoundEnd:
         outcomes = work.ledger.record_check(decisions)
         line.records.record_outcomes(work.pending.tray_id, work.round_no, outcomes)
         retry = sorted(work.ledger.retry_targets())
-        more = bool(retry) and work.round_no < line.params.config.cull.verify_rounds
+        more = bool(retry) and work.round_no - work.resumes < line.params.config.cull.verify_rounds
         if classified is not None:
             self._record_verify_round(work, decisions, classified, retry if more else [])
         self._notify_round(work)

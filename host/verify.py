@@ -43,6 +43,7 @@ class PlcCellResults:
 @dataclass
 class _Round:
     targets: frozenset[int]
+    resumes: bool = False  # this round finishes the cells a cut job left: the same pass, continued
     outcomes: dict[int, str] = field(default_factory=dict)
     plc_replant_failed: frozenset[int] = frozenset()
     check: frozenset[int] | None = None  # cells the re-image after this round finds unqualified; None: no picture
@@ -108,8 +109,8 @@ class TrayLedger:
         current = self.rounds[-1]
         return frozenset(i for i in current.plc_replant_failed if current.outcomes.get(i) == "replant_failed")
 
-    def start_retry(self, targets: Iterable[int]) -> None:
-        self.rounds.append(_Round(frozenset(targets)))
+    def start_retry(self, targets: Iterable[int], *, resumes: bool = False) -> None:
+        self.rounds.append(_Round(frozenset(targets), resumes=resumes))
 
     @property
     def verified(self) -> bool:
@@ -118,8 +119,14 @@ class TrayLedger:
 
     # --- the paper's counts -----------------------------------------------------------------
     def first_pass(self) -> CullCounts:
+        """The first job's counts; a cut first job's cells finished after the recovery count as its own."""
         first = self.rounds[0]
-        outcomes = [first.outcomes.get(i, "skipped") for i in first.targets]
+        seen = {i: first.outcomes.get(i, "skipped") for i in first.targets}
+        for rnd in self.rounds[1:]:
+            if not rnd.resumes:
+                break
+            seen.update({i: o for i, o in rnd.outcomes.items() if seen.get(i) == "skipped"})
+        outcomes = list(seen.values())
         return CullCounts(
             len(first.targets),
             sum(o in NOT_CULLED for o in outcomes),

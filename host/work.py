@@ -22,6 +22,8 @@ class Phase(Enum):
     STARTING = "starting"  # the round's job is staged in the records, not yet accepted by the PLC
     HELD = "held"  # review (issue 13): no job staged; the tray waits at the station for the operator's decision
     RUNNING = "running"  # the PLC accepted the job: the line follows it
+    INTERRUPTED = "interrupted"  # the job was cut (e-stop, stop, an alarm, the PLC's state lost) with cells left: the
+    # tray waits at the station; after recovery (reset, home, auto on) or the operator's start the rest is a new job
     RELEASING = "releasing"  # the tray's work is over: an empty job lets it go, sent again until accepted
     DONE = "done"  # closed in the records
 
@@ -58,6 +60,11 @@ class Work:
     note: str = ""
     close_reason: str = ""  # set for a tray that passes without work (no picture): closed, not done
     close_status: str = "closed"  # review (issue 13): "passed" for a tray let pass uncut after its review
+    cut_reason: str = ""  # what cut the job in hand (INTERRUPTED): "e-stop", "stopped by the operator", ...
+    unworked: frozenset[int] = frozenset()  # the cells the cut job left undone, by the PLC's per-cell bitmaps
+    resume_ok: bool = False  # the PLC went out of auto since the cut (recovery), or the operator pressed start
+    let_pass: bool = False  # the operator chose to let the interrupted tray go with its cells undone
+    resumes: int = 0  # rounds that finished a cut job's cells (they do not count against cull.verify_rounds)
 
     def summary(self) -> TraySummary:
         culled, replanted = self.ledger.culled_replanted()

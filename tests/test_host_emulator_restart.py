@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -77,7 +78,7 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
         emulator.kill()
         _wait(lambda: any(a["name"] == "PLC_LINK_LOST" for a in service.alarms(active_only=True)), 20, "link loss seen")
         emulator.start()
-        _wait(lambda: service.records.tray(in_hand["tray_id"]).status == "closed", 30, "tray closed")
+        _wait(lambda: service.records.tray(in_hand["tray_id"]).status == "interrupted", 30, "tray interrupted")
         assert not any(a["name"] == "PLC_LINK_LOST" for a in service.alarms(active_only=True))
         # the line goes on with the fresh PLC
         assert service.command("home", user="t").ok
@@ -89,7 +90,8 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
         emulator.stop()
     records = Records(tmp_path / "r.db")
     closed = records.tray(in_hand["tray_id"])
-    assert "restarted" in closed.close_reason
+    assert "restarted" in closed.close_reason and closed.status == "interrupted"  # cut off, never `done` (issue 14)
+    assert closed.cells_unworked and set(json.loads(closed.cells_unworked)) <= set(records.jobs(in_hand["tray_id"])[0].cells)
     (job,) = records.jobs(in_hand["tray_id"])
     assert job.status == "abandoned"
     ops = [op.idx for op in records.operations(in_hand["tray_id"])]

@@ -122,6 +122,37 @@ def test_period_totals_are_the_papers_average(records):
     assert records.statistics(start_t_s=150, end_t_s=250)["totals"]["trays"] == 1
 
 
+def test_interrupted_trays_are_counted_apart_never_as_q_zero(records):
+    a, b = _tray(records, 100.0), _tray(records, 200.0)
+    records.close_tray(a, _summary(4, 0, 1))  # Q 75
+    records.close_tray(b, _summary(4, 3, 0), status="interrupted", reason="e-stop; let pass", unworked=[7, 2, 5])
+    (done, cut) = records.tray_rows()
+    assert cut["status"] == "interrupted" and cut["cells_unworked"] == [2, 5, 7]
+    assert cut["Q_pct"] is None and cut["Q2_pct"] is None and cut["throughput_trays_h"] is None
+    totals = records.statistics()["totals"]
+    assert totals["Q_pct"] == pytest.approx(75.0) and totals["failed_cells"] == 4 and totals["trays"] == 2
+    assert totals["trays_by_status"] == {"done": 1, "interrupted": 1} and totals["trays_done"] == 1
+    assert totals["interrupted"] == {"trays": 1, "cells_unworked": 3}
+    assert totals["throughput_trays_h"] == pytest.approx(3600 / 34.0)
+    with pytest.raises(ValueError, match="needs a reason"):
+        records.close_tray(a, _summary(1, 0, 0), status="interrupted")
+
+
+def test_an_older_database_gets_the_new_columns(tmp_path):
+    path = tmp_path / "old.db"
+    db = sqlite3.connect(path)
+    db.executescript("CREATE TABLE trays (id INTEGER PRIMARY KEY, spec TEXT NOT NULL, rows INTEGER NOT NULL,"
+                     " cols INTEGER NOT NULL, capture_seq INTEGER, captured_t_s REAL NOT NULL);"
+                     "CREATE TABLE jobs (id INTEGER PRIMARY KEY, tray_id INTEGER NOT NULL, round INTEGER NOT NULL,"
+                     " job_id INTEGER NOT NULL, command_seq INTEGER, cells TEXT NOT NULL, status TEXT NOT NULL,"
+                     " result TEXT, staged_t_s REAL NOT NULL, accepted_t_s REAL, finished_t_s REAL, plc_s REAL);")
+    db.close()
+    records = Records(path)
+    columns = {row["name"] for row in records.query("PRAGMA table_info(jobs)")}
+    assert "parameters" in columns and "recovery" in {r["name"] for r in records.query("PRAGMA table_info(trays)")}
+    records.close()
+
+
 def test_csv_export_has_a_row_per_tray(records):
     tray = _tray(records)
     records.record_round(tray, 0, _cells(["healthy"] * 9 + ["empty"], {9}), purpose="capture")
@@ -129,6 +160,7 @@ def test_csv_export_has_a_row_per_tray(records):
     rows = list(csv.DictReader(io.StringIO(records.export_csv())))
     assert len(rows) == 1 and rows[0]["tray_id"] == str(tray) and rows[0]["Q_pct"] == "100"
     assert rows[0]["empty"] == "1" and rows[0]["M_pct"] == ""
+    assert rows[0]["captured"] == "1970-01-01T00:16:40+00:00" and rows[0]["tray_s"] == "34"  # ISO times, the page's tray time
 
 
 def test_alarms_raised_once_acknowledged_and_cleared(records):
