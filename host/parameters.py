@@ -55,6 +55,8 @@ PARAMETERS: tuple[Parameter, ...] = (
 BY_KEY = {p.key: p for p in PARAMETERS}
 BY_PLC = {p.plc: p for p in PARAMETERS if p.plc}
 STATE_KEY = "desired_parameters"
+PARAMETER_TOLERANCE = 0.051  # a parameter read back within this of the desired value is in force (register scale 0.1)
+WAITING = "waiting for the job to end"  # why a PLC parameter is not in force yet: the PLC takes them between jobs
 
 
 class ParameterError(UserError):
@@ -129,6 +131,18 @@ class Parameters:
                 out[p.key] = None if value is None else round(float(value), 3)
             else:
                 out[p.key] = desired[p.key]
+        return out
+
+
+    def pending(self, plc_parameters: Mapping[str, float] | None) -> dict[str, dict]:
+        """The PLC's parameters desired but not in force yet (the PLC takes them between jobs): never dropped, the
+        host writes them at the next point the PLC accepts them."""
+        desired = self.desired()
+        out = {}
+        for p in PARAMETERS:
+            value = (plc_parameters or {}).get(p.plc) if p.plc else None
+            if value is not None and abs(float(value) - float(desired[p.key])) > PARAMETER_TOLERANCE:
+                out[p.key] = {"desired": desired[p.key], "in_force": round(float(value), 3), "status": WAITING}
         return out
 
 

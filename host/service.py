@@ -131,7 +131,8 @@ class HostService:
             "queued": self.line.queued(),
             "latest_analysis": _analysis_brief(self.line.latest),
             "parameters": {"desired": self.params.desired(),
-                           "applied": self.params.applied(view.parameters if view else None)},
+                           "applied": self.params.applied(view.parameters if view else None),
+                           "pending": self.params.pending(view.parameters if view else None)},
             "alarms": self.alarms(active_only=True),
             "totals": self.records.statistics(start_t_s=self.started_t_s)["totals"],
             "trays_done": self.line.trays_done,
@@ -152,7 +153,7 @@ class HostService:
     def parameters(self) -> dict:
         view = self.plc.view
         return {"desired": self.params.desired(), "applied": self.params.applied(view.parameters if view else None),
-                "schema": self.params.schema()}
+                "pending": self.params.pending(view.parameters if view else None), "schema": self.params.schema()}
 
     def set_parameters(self, changes: Mapping[str, Any], *, user: str) -> dict:
         changed = self.params.set(changes, user=user)

@@ -14,13 +14,14 @@ from typing import TYPE_CHECKING
 from core.contract.vocabulary import ALARM_BY_CODE, ALARM_BY_NAME, Command, State
 from host.alarms import host_alarm
 from host.bus.errors import BusRefused
+from host.parameters import PARAMETER_TOLERANCE
 from host.plc_link import PlcView
 
 if TYPE_CHECKING:
     from host.line import Line
 
 WATCHDOG_CODE = ALARM_BY_NAME["HOST_WATCHDOG"].code
-PARAMETER_TOLERANCE = 0.051  # a parameter read back within this of the desired value is in force (register scale 0.1)
+BUSY_STATES = (State.AUTO_WORKING, State.HOMING, State.PAUSED)  # the PLC refuses parameter writes in these (or with a job)
 
 
 class PlcSupervisor:
@@ -63,8 +64,11 @@ class PlcSupervisor:
         self._refused_parameters = None
 
     def apply_parameters(self, view: PlcView) -> None:
-        """Bring the PLC's working parameters to the desired values while it is not working a job."""
-        if view.status.state in (State.AUTO_WORKING, State.HOMING) or not view.parameters:
+        """Bring the PLC's working parameters to the desired values while it is not working a job. A change made
+        during a job stays pending (the dashboard shows it waiting) and is written between jobs; a write the PLC
+        still refuses as busy (a job started meanwhile) is simply written again at the next chance, no alarm."""
+        status = view.status
+        if status.state in BUSY_STATES or status.job_id_active or not view.parameters:
             return
         line = self.line
         desired = line.params.plc_desired()
@@ -77,6 +81,8 @@ class PlcSupervisor:
         try:
             line.plc.set_parameters(diff)
         except BusRefused as exc:
+            if exc.kind == "busy":
+                return  # pending: tried again with the next reading between jobs
             self._refused_parameters = desired
             info = host_alarm("PARAMETER_REFUSED")
             name, value = next(iter(diff.items()))
