@@ -147,6 +147,13 @@ class JobRunner:
         if work.phase == Phase.INTERRUPTED:
             self._after_cut(work, view, at_station)
             return
+        if work.phase == Phase.AWAITING_CHECK:
+            if at_station:
+                self.line.round_end.after_job(work, view)
+            elif status.state.is_auto and status.station_capture_seq != work.pending.capture_seq:
+                work.note = "the tray left the work station before its check"
+                self.line.round_end.after_job(work, view)
+            return
         if work.phase == Phase.STARTING:
             if at_station:
                 self.send_job(work, view)

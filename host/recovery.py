@@ -23,6 +23,7 @@ from host.work import Pending, Phase, Work, name_of, results_of
 if TYPE_CHECKING:
     from host.line import Line
 
+MISSED_CAPTURES_MAX = 64  # captures a restarted host fetches at most; more apart, the numbers are another PLC's
 _FOLLOWED = ("accepted", "done", "stopped", "abandoned", "refused")  # a job in these states was once sent: follow it
 
 
@@ -42,7 +43,7 @@ class Recovery:
         self.connection = view.connection
         last_capture = line.intake.last_capture
         restarted = status.state in (State.BOOT, State.HOMING) or (
-            last_capture is not None and status.capture_seq < last_capture
+            last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
         )
         if restarted and not first:
             reason = f"the PLC restarted (state {name_of(status.state)}) while the tray was in hand; its job was lost"
@@ -68,9 +69,14 @@ class Recovery:
         """Open trays from the records: pictured ones wait for the station; one with a job is followed."""
         line = self.line
         records, jobs = line.records, line.jobs
-        for tray in reversed(records.recent_trays(jobs.handled.maxlen)):
+        recent = records.recent_trays(jobs.handled.maxlen)
+        for tray in reversed(recent):
             if tray.status != "open" and tray.capture_seq:
                 jobs.handled.append(tray.capture_seq)
+        if recent and recent[0].capture_seq and line.camera.per_capture:
+            # the camera keeps its captures by number: those taken while this host was down are fetched, from the
+            # last one recorded on (unless the PLC turns out to have restarted: its numbers begin again)
+            line.intake.last_capture = recent[0].capture_seq
         for tray in records.open_trays():
             spec = parse_tray_spec(f"{tray.rows}x{tray.cols}").replace(name=tray.spec)
             decisions = [CellDecision(c.idx, c.action, bool(c.unsure), c.reason) for c in records.cells(tray.id, 0)]

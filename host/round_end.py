@@ -55,6 +55,18 @@ class RoundEnd:
             return
         status = view.status
         holding = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
+        if not holding and self._tray_comes_back(work, view):
+            # the job ended while the PLC was out of auto (a host restart's watchdog reset sends it to IDLE): the
+            # tray still stands at the station, and is checked when auto on brings it back (no job without its check)
+            work.phase = Phase.AWAITING_CHECK
+            work.note = "the job ended while the machine was out of auto: re-imaged when the tray is back"
+            return
+        self.after_job(work, view)
+
+    def after_job(self, work: Work, view: PlcView) -> None:
+        """The round's job has ended complete: the re-image and a retry, or the release."""
+        status = view.status
+        holding = status.state == State.AUTO_WAIT_JOB and status.station_capture_seq == work.pending.capture_seq
         if holding and self.verifying and work.order:
             self._verify(work, view)
             return
@@ -66,6 +78,11 @@ class RoundEnd:
             self.release(work, view)
         else:
             self.line.jobs.finish(work)
+
+    def _tray_comes_back(self, work: Work, view: PlcView) -> bool:
+        status = view.status
+        return (self.verifying and bool(work.order) and self.line.params.config.plc.hold_tray_after_job
+                and not status.state.is_auto and status.station_capture_seq == work.pending.capture_seq)
 
     def _plc_times(self, work: Work, view: PlcView) -> tuple[float | None, dict[int, float]]:
         """The ended job's time and its cells' cycle times by the PLC's clock, if the PLC still shows that job."""

@@ -21,13 +21,16 @@ if TYPE_CHECKING:
     from host.line import Line
 
 WATCHDOG_CODE = ALARM_BY_NAME["HOST_WATCHDOG"].code
+LINE_AUTO_KEY = "line_in_auto"  # host_state: whether the line last ran in auto (a restarted host restores it)
 BUSY_STATES = (State.AUTO_WORKING, State.HOMING, State.PAUSED)  # the PLC refuses parameter writes in these (or with a job)
 
 
 class PlcSupervisor:
     def __init__(self, line: Line) -> None:
         self.line = line
-        self.run_state = State.BOOT  # the last state seen outside ALARM and ESTOP
+        # the last state seen outside ALARM and ESTOP; a restarted host starts from the records' word on auto
+        self._stored_auto = line.records.get_state(LINE_AUTO_KEY) == "1"
+        self.run_state = State.AUTO_WAIT_TRAY if self._stored_auto else State.BOOT
         self._last_alarm = 0
         self._refused_parameters: dict | None = None
         self._watchdog_reset_t = 0.0
@@ -44,6 +47,7 @@ class PlcSupervisor:
             elif state != State.IDLE:
                 self._restore_auto = False
             self.run_state = state
+            self._remember_auto(state.is_auto)
         if code == WATCHDOG_CODE and line.params.config.host.reset_watchdog and time.monotonic() > self._watchdog_reset_t:
             # the host's own heartbeat was missing (it was down, cut off or starved) and beats again: the PLC may
             # go on; a PLC that was in auto without a job in hand goes back to IDLE on the reset, so auto is restored
@@ -59,6 +63,16 @@ class PlcSupervisor:
             line.records.raise_alarm("plc", code, info.name if info else f"UNKNOWN_{code}",
                                      info.text if info else "alarm code not in this host's table")
         self._last_alarm = code
+
+    def _remember_auto(self, auto: bool) -> None:
+        """Kept in the records, so a host started again turns auto back on when the line was in auto (whether or not
+        a tray was in hand); back in auto after homing, a PLC restart is over (its alarm cleared)."""
+        if auto == self._stored_auto:
+            return
+        self._stored_auto = auto
+        self.line.records.set_state(LINE_AUTO_KEY, int(auto))
+        if auto:
+            self.line.records.clear_alarms("host", host_alarm("PLC_RESTARTED").code)
 
     def parameters_changed(self) -> None:
         self._refused_parameters = None

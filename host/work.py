@@ -24,6 +24,7 @@ class Phase(Enum):
     RUNNING = "running"  # the PLC accepted the job: the line follows it
     INTERRUPTED = "interrupted"  # the job was cut (e-stop, stop, an alarm, the PLC's state lost) with cells left: the
     # tray waits at the station; after recovery (reset, home, auto on) or the operator's start the rest is a new job
+    AWAITING_CHECK = "awaiting check"  # the job ended while the PLC was out of auto: re-imaged once the tray is back
     RELEASING = "releasing"  # the tray's work is over: an empty job lets it go, sent again until accepted
     DONE = "done"  # closed in the records
 
