@@ -186,7 +186,9 @@ class JobRunner:
         for index in new:
             self.line.records.record_operation(
                 work.job_row, idx=index, position=work.order.index(index),
-                cull_ok=index not in cells.cull_failed, replant_ok=index not in cells.cull_failed | cells.replant_failed,
+                # a replant-only cell (its plug already gone) had no cull: none is recorded, so it never reads as a 2nd cull
+                cull_ok=None if index in work.replant_only else index not in cells.cull_failed,
+                replant_ok=index not in cells.cull_failed | cells.replant_failed,
                 cycle_s=None,
             )
             work.recorded.add(index)

@@ -92,7 +92,7 @@ def results_of(operations: list[OperationRow], round_no: int) -> PlcCellResults:
     return PlcCellResults(
         frozenset(op.idx for op in ops),
         frozenset(op.idx for op in ops if op.cull_ok == 0),
-        frozenset(op.idx for op in ops if op.cull_ok == 1 and op.replant_ok == 0),
+        frozenset(op.idx for op in ops if op.cull_ok != 0 and op.replant_ok == 0),  # cull_ok None: replant only
     )
 
 

@@ -85,6 +85,8 @@ def test_emulator_killed_mid_job_tray_closed_with_reason_then_the_line_goes_on(t
         _wait(lambda: _state(service) and _state(service).state.name == "IDLE", 60, "homed again")
         assert service.command("auto_on", user="t").ok
         _wait(lambda: service.line.trays_done >= 1, 120, "a tray done after the restart")
+        # homed and back in auto: the PLC restart is over (issue 14)
+        assert not any(a["name"] == "PLC_RESTARTED" for a in service.alarms(active_only=True))
     finally:
         service.stop()
         emulator.stop()

@@ -71,4 +71,6 @@ def test_the_host_retries_a_lost_replant_as_replant_only(tmp_path):
     assert lost and set(lost) <= set(retry.cells)
     # the lost one was replanted straight from the supply: the PLC never reported it as a plug that stayed
     assert all(bench.rig.rt.status().cell_results[i] != CellResult.CULL_FAILED for i in lost)
+    retried = [op for op in records.operations(tray["tray_id"]) if op.round == 1 and op.idx in lost]
+    assert retried and all(op.cull_ok is None for op in retried)  # no cull was tried: never read as a second cull
     records.close()

@@ -43,6 +43,12 @@ def test_no_password_file_means_a_random_token():
     assert first.role_for(first.token) == "operator" and first.role_for(second.token) is None
 
 
+def test_the_start_up_token_opens_one_session_only():
+    passwords = Passwords({}, token="abcd-efgh-jkmn-pqrs")
+    assert passwords.role_for("abcd-efgh-jkmn-pqrs") == "operator"
+    assert passwords.role_for("abcd-efgh-jkmn-pqrs") is None and passwords.token is None  # spent
+
+
 @pytest.mark.parametrize("password, words", [("short", "at least 8"), (" padded-password ", "spaces")])
 def test_weak_passwords_are_refused(tmp_path, password, words):
     with pytest.raises(PasswordError, match=words):

@@ -102,6 +102,7 @@ class Passwords:
                 found = role
         if self.token is not None and hmac.compare_digest(self.token.encode(), password.encode()) and found is None:
             found = "operator"
+            self.token = None  # one-time: spent by this login (the session it opens lasts; a password is for more)
         return found
 
 
