@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from core.config import load_config
-from web.controls import controls
+from web.controls import HOST_ONLY, controls
 from web.layout import machine_layout
 from web.passwords import PasswordError, Passwords, read_hashes, set_password
 from web.ratelimit import LoginLimiter
@@ -134,8 +134,10 @@ def test_a_button_is_enabled_exactly_when_the_plc_would_take_its_command(homed):
     for state in State:
         machine = {"state": state.name, "homed": homed}
         buttons = controls({"machine": machine, "links": {"plc": {"ok": True}}, "tray": {"phase": "starting"}})
-        assert set(buttons) == {c.name.lower() for c in Command} - {"none"}
+        assert set(buttons) - set(HOST_ONLY) == {c.name.lower() for c in Command} - {"none"}
         for name, button in buttons.items():
+            if name in HOST_ONLY:
+                continue
             result, _ = check_command(Command[name.upper()], state, homed=homed)
             assert button["enabled"] == (result == CommandResult.ACCEPTED), (state.name, name, button)
             assert button["enabled"] or button["why"], (state.name, name)
@@ -157,6 +159,13 @@ def test_reasons_say_what_to_do_instead():
 def test_send_job_again_only_when_the_host_holds_a_job_back():
     assert not controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "running"}))["start_job"]["enabled"]
     assert controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "starting"}))["start_job"]["enabled"]
+
+
+def test_a_tray_whose_job_was_cut_can_be_finished_now_or_let_pass():
+    cut = controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "interrupted"}))
+    assert cut["start_job"]["enabled"] and cut["let_pass"]["enabled"]
+    running = controls(snapshot("AUTO_WORKING", tray={"phase": "running"}))
+    assert not running["let_pass"]["enabled"] and running["let_pass"]["why"] == "no tray has its job cut off"
 
 
 def test_without_the_plc_only_the_estop_stays_enabled():

@@ -72,6 +72,7 @@ CONTROLS: tuple[Control, ...] = (
     Control("stop", "Stop job"),
     Control("auto_off", "Stop after this tray"),
     Control("start_job", "Send job again"),
+    Control("let_pass", "Let the tray pass"),  # the host's: a tray whose job was cut goes with its cells undone
     Control("reset_alarm", "Reset alarm", not_now="no alarm to reset"),
     Control("supply_replaced", "Supply tray replaced"),
     Control("manual_on", "Manual mode"),
@@ -94,9 +95,18 @@ def controls(snapshot: dict) -> dict[str, dict]:
     tray = snapshot.get("tray") or {}
     out = {"estop": {"label": ESTOP_LABEL, "enabled": True, "why": ""}}
     for control in CONTROLS:
-        why = NO_PLC if state is None else _why_not(control, state, bool(homed), tray)
+        if control.command in HOST_ONLY:
+            why = NO_PLC if state is None else HOST_ONLY[control.command](tray)
+        else:
+            why = NO_PLC if state is None else _why_not(control, state, bool(homed), tray)
         out[control.command] = {"label": control.label, "enabled": not why, "why": why}
     return out
+
+
+# the host's own commands (no PLC command behind them): why each is not available now, from the tray in hand
+HOST_ONLY = {
+    "let_pass": lambda tray: "" if tray.get("phase") == "interrupted" else "no tray has its job cut off",
+}
 
 
 def _why_not(control: Control, state: State, homed: bool, tray: dict) -> str:
@@ -104,7 +114,7 @@ def _why_not(control: Control, state: State, homed: bool, tray: dict) -> str:
     command = Command[control.command.upper()]
     result = first_refusal(command, state, homed=homed)
     if result == CommandResult.ACCEPTED:
-        if command == Command.START_JOB and tray.get("phase") != "starting":
+        if command == Command.START_JOB and tray.get("phase") not in ("starting", "interrupted"):
             return "no job is waiting: the host sends each tray's job by itself"
         return ""
     if result == CommandResult.REFUSED_NOT_HOMED and state == State.HOMING:

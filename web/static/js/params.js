@@ -29,6 +29,7 @@ const PREDICT = { x_speed_mm_s: "axes.x.working_speed_mm_s", z_speed_mm_s: "axes
 let schema = null;
 let desired = {};
 let applied = {};
+let pending = {}; // the host's word on PLC parameters not in force yet: {key: {desired, in_force, status}}
 const inputs = {};
 let predictTimer = null;
 
@@ -90,8 +91,8 @@ function fill({ force = false } = {}) {
   for (const key of Object.keys(schema)) {
     if (force || !inputs[key].classList.contains("changed")) { setValue(key, desired[key]); inputs[key].classList.remove("changed", "invalid"); }
     const cell = document.querySelector(`[data-applied="${key}"]`);
-    const waiting = JSON.stringify(applied[key]) !== JSON.stringify(desired[key]);
-    cell.textContent = show(applied[key]) + (waiting ? " (machine not updated yet)" : "");
+    const waiting = pending[key] ? pending[key].status : "";
+    cell.textContent = show(applied[key]) + (waiting ? ` (${waiting})` : "");
   }
 }
 
@@ -100,6 +101,7 @@ async function load() {
   schema = data.schema;
   desired = data.desired;
   applied = data.applied;
+  pending = data.pending || {};
   build();
   fill({ force: true });
   schedulePredict();
@@ -162,6 +164,7 @@ async function apply(event) {
     const answer = await post("/api/parameters", { changes });
     desired = answer.parameters.desired;
     applied = answer.parameters.applied;
+    pending = answer.parameters.pending || {};
     fill({ force: true });
     const done = Object.entries(answer.changed).map(([k, v]) => `${LABELS[k] || k}: ${show(v.old)} → ${show(v.new)}`);
     say(message, done.length ? `Saved. ${done.join("; ")}` : "Saved (no value differed).", "ok");
@@ -187,5 +190,6 @@ export function render(snapshot) {
   if (!schema || !snapshot.parameters) return;
   desired = snapshot.parameters.desired;
   applied = snapshot.parameters.applied;
+  pending = snapshot.parameters.pending || {};
   fill();
 }
