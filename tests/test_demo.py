@@ -8,7 +8,7 @@ import pytest
 
 TOTAL_KEYS = {"trays", "cells", "truth", "predicted", "classification_accuracy_pct", "culled", "replanted", "not_culled",
               "replant_failed", "Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean",
-              "good_replacements", "job_s", "work_s", "good_per_hour"}
+              "good_replacements", "job_s", "work_s", "good_per_hour", "trays_by_status"}
 CLASSES = {"empty", "weak", "healthy"}
 
 
@@ -21,9 +21,12 @@ def test_headless_demo_prints_the_documented_summary(cli, tmp_path):
     totals = summary["totals"]
     assert set(totals) == TOTAL_KEYS
     assert totals["trays"] == 2 and len(summary["trays"]) == 2 and totals["cells"] == 42
+    assert totals["trays_by_status"] == {"done": 2}
     assert totals["good_per_hour"] == pytest.approx(totals["good_replacements"] / totals["work_s"] * 3600)
     for tray in summary["trays"]:
-        assert (TOTAL_KEYS - {"trays", "good_per_hour"}) <= set(tray)
+        assert (TOTAL_KEYS - {"trays", "good_per_hour", "trays_by_status"}) <= set(tray)
+        # its true end and the PLC's working parameters its job ran with (issue 14)
+        assert tray["status"] == "done" and tray["close_reason"] is None and tray["parameters"]["picking_depth_mm"] > 0
         assert tray["good_replacements"] <= tray["culled"] + tray["not_culled"] and tray["work_s"] >= tray["job_s"] >= 0
         assert set(tray["truth"]) == CLASSES and sum(tray["truth"].values()) == tray["cells"] == 21
         assert sum(tray["predicted"].values()) == 21

@@ -254,8 +254,9 @@ class Demo:
 
 def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> dict:
     """Per tray and in total: truth vs predictions, first-pass and verified Q (truth-scored), H, times.
-    A tray the host could not picture is in the summary too: no predictions, nothing culled."""
-    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] in ("done", "closed")}
+    A tray the host could not picture is in the summary too: no predictions, nothing culled; so is one cut off
+    (`interrupted`) or let pass, each with its status and reason, and left out of the percentages."""
+    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] != "open"}
     captures = {c["number"]: c["tray_id"] for c in lab.get("/captures")}
     predictions: dict[int, list[str]] = {}
     world_of: dict[int, int] = {}
@@ -308,6 +309,9 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "work_s": host["tray_s"] or 0.0,
         "rounds": host["rounds"],
         "status": host["status"],
+        "close_reason": host["close_reason"],
+        "cells_unworked": host["cells_unworked"],
+        "parameters": host["parameters"],  # the PLC's working parameters its first job ran with
     }
 
 
@@ -342,8 +346,10 @@ def _totals(rows: list[dict]) -> dict:
     for key in ("culled", "replanted", "not_culled", "replant_failed", "good_replacements", "job_s", "work_s"):
         totals[key] = sum(r[key] for r in rows)
     totals["good_per_hour"] = totals["good_replacements"] / totals["work_s"] * 3600 if totals["work_s"] else None
+    totals["trays_by_status"] = {status: sum(r["status"] == status for r in rows) for status in {r["status"] for r in rows}}
+    finished = [r for r in rows if r["status"] == "done"]  # a tray cut off or not worked has no Q (issue 14)
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"):
-        totals[key] = mean_pct(r[key] for r in rows)
+        totals[key] = mean_pct(r[key] for r in finished)
     return totals
 
 
