@@ -161,6 +161,14 @@ def test_send_job_again_only_when_the_host_holds_a_job_back():
     assert controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "starting"}))["start_job"]["enabled"]
 
 
+def test_with_the_controller_lost_the_state_is_not_the_last_one_read():
+    from web.api import decorated
+
+    offline = decorated(snapshot("AUTO_WORKING", plc_ok=False))
+    assert offline["state_text"]["words"] == "unknown (no connection)"
+    assert decorated(snapshot("AUTO_WORKING"))["state_text"]["words"] != offline["state_text"]["words"]
+
+
 def test_a_tray_whose_job_was_cut_can_be_finished_now_or_let_pass():
     cut = controls(snapshot("AUTO_WAIT_JOB", tray={"phase": "interrupted"}))
     assert cut["start_job"]["enabled"] and cut["let_pass"]["enabled"]

@@ -45,7 +45,9 @@ def session_info():
 # --- live state ------------------------------------------------------------------------------
 def decorated(snapshot: dict) -> dict:
     """The host's snapshot plus what the page derives from it: button states and the state in words."""
-    state = (snapshot.get("machine") or {}).get("state")
+    plc_ok = bool(((snapshot.get("links") or {}).get("plc") or {}).get("ok"))
+    # the last state read says nothing once the controller stops answering (issue 14: no green "running" while offline)
+    state = (snapshot.get("machine") or {}).get("state") if plc_ok else None
     return dict(snapshot, controls=controls(snapshot), state_text=state_text(state))
 
 

@@ -2,7 +2,8 @@
 import { $, clock } from "./ui.js";
 
 export function render(snapshot) {
-  const state = snapshot.machine ? snapshot.machine.state : "unknown";
+  const plcOk = ((snapshot.links || {}).plc || {}).ok; // offline: the last state read is no longer the machine's
+  const state = snapshot.machine && plcOk ? snapshot.machine.state : "unknown";
   $("#state-badge").dataset.state = state;
   $("#state-words").textContent = snapshot.state_text ? snapshot.state_text.words : state;
   const links = snapshot.links || {};
