@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
                CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
 JOB_RETRY_S = 1.0
+CUT = "cut: "  # a job's result when the PLC ended it with cells undone; the next round of the tray finishes them
 WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
 
 
@@ -205,7 +206,7 @@ class JobRunner:
         work.resume_ok = not status.state.is_auto
         work.note = (f"job {work.job_id} cut ({work.cut_reason}) with {len(left)} cell(s) undone: after the recovery"
                      " (reset alarm, home, start) the host finishes them, unless the tray is let pass")
-        self.line.records.update_job(work.job_row, status="stopped", result=f"cut: {work.cut_reason}"[:200])
+        self.line.records.update_job(work.job_row, status="stopped", result=f"{CUT}{work.cut_reason}"[:200])
         self.line.on_change()
 
     def _after_cut(self, work: Work, view: PlcView, at_station: bool) -> None:

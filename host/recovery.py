@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 from core.contract.vocabulary import State
 from core.tray import parse_tray_spec
 from host.alarms import host_alarm
+from host.job_runner import CUT
 from host.plc_link import PlcView
 from host.policy import CellDecision
 from host.verify import TrayLedger
@@ -104,7 +105,9 @@ class Recovery:
             work.ledger.record_job(results_of(operations, job.round))
             stored = {c.idx: c.outcome for c in records.cells(tray_id, job.round) if c.outcome}
             work.ledger.restore(stored, following)
-            work.ledger.start_retry(following)
+            resumes = job.status == "stopped" and (job.result or "").startswith(CUT)  # the rest of a cut job
+            work.ledger.start_retry(following, resumes=resumes)
+            work.resumes += resumes
         last = jobs[-1]
         work.round_no, work.job_row, work.job_id, work.order = last.round, last.id, last.job_id, list(last.cells)
         work.recorded = set(results_of(operations, last.round).done)

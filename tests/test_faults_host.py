@@ -14,6 +14,7 @@ from test_host_line import _start_line
 from core.contract.vocabulary import State
 from host.records import Records
 from host.service import HostService
+from host.verify import PlcCellResults
 
 
 def _estop_mid_job(service: HostService, b) -> None:
@@ -86,3 +87,28 @@ def test_a_cut_tray_let_pass_is_interrupted_and_left_out_of_the_figures(rig, tmp
     assert totals["interrupted"] == {"trays": 1, "cells_unworked": len(tray["cells_unworked"])}
     assert totals["Q_pct"] is None and totals["failed_cells"] == 0
 
+
+
+def test_a_restarted_host_rebuilds_a_resumed_tray_as_one_pass(tmp_path):
+    """The rest of a cut job is the same pass continued, also for a host that reads it back from the records."""
+    from types import SimpleNamespace
+
+    from core.tray import parse_tray_spec
+    from host.policy import CellDecision
+    from host.recovery import Recovery
+    from host.work import Pending
+
+    records = Records(tmp_path / "r.db")
+    tray = records.new_tray(spec_name="21", rows=3, cols=7, capture_seq=1, captured_t_s=1.0, method="cnn",
+                            path_order="row-major")
+    cut = records.stage_job(tray, 0, job_id=1, cells=[3, 8, 12])
+    records.record_operation(cut, idx=3, position=0, cull_ok=True, replant_ok=True, cycle_s=5.0)
+    records.update_job(cut, status="stopped", result="cut: e-stop")
+    rest = records.stage_job(tray, 1, job_id=2, cells=[8, 12])
+    records.update_job(rest, status="accepted")
+    decisions = [CellDecision(i, "cull" if i in (3, 8, 12) else "keep", False, "") for i in range(21)]
+    work = Recovery(SimpleNamespace(records=records))._restored_work(Pending(tray, 1, parse_tray_spec("21"), decisions))
+    assert work.round_no == 1 and work.resumes == 1 and work.order == [8, 12]
+    work.ledger.record_job(PlcCellResults(frozenset({8, 12}), frozenset(), frozenset()))
+    assert work.ledger.first_pass().failed_cells == 3 and work.ledger.first_pass().not_culled == 0  # one pass, all culled
+    records.close()
