@@ -58,6 +58,28 @@ MATERIAL_TABLE: dict[str, Material] = {
         sheen=(15.0, 110.0),
         colour_jitter=0.10,
     ),
+    # grey injection-moulded trays (recycled plastic): mid-grey, less gloss than the black ones
+    "grey_plastic": Material(
+        top_bgr=(122.0, 122.0, 118.0),
+        inner_tone=0.8,
+        slope_darkening=0.35,
+        wall_frac=(0.03, 0.08),
+        wall_mm=(1.5, 4.0),
+        corner_radius_frac=0.18,
+        inner_wall_frac=0.025,
+        shadow_frac=0.06,
+        ambient_occlusion=0.4,
+        bead_mm=0.0,
+        gloss=0.35,
+        sheen=(0.0, 45.0),
+        colour_jitter=0.12,
+    ),
+}
+
+# The substrate's base colour, dry and wet (BGR): peat moss, and coir (coco), a redder, lighter brown fibre.
+SUBSTRATE_BASES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "peat": ((62.0, 78.0, 96.0), (33.0, 40.0, 50.0)),
+    "coco": ((62.0, 98.0, 142.0), (34.0, 56.0, 86.0)),
 }
 
 

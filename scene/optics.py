@@ -74,8 +74,26 @@ def lighting(view: View, params: SceneParams) -> np.ndarray:
     falloff = 1.0 + params.light_gradient * (gx * math.cos(angle) + gy * math.sin(angle)) / 0.5
     radius2 = (gx**2 + gy**2) / (0.25 * (1 + aspect**2))
     vignette = 1.0 - params.vignetting * radius2**1.5
-    gain = (falloff * vignette * params.exposure)[..., None] * np.asarray(params.white_balance)
+    gain = falloff * vignette * params.exposure
+    if params.shadow > 0:  # a soft-edged cast shadow over the side away from the light
+        across = -(gx * math.cos(angle) + gy * math.sin(angle)) - params.shadow_edge
+        gain = gain * (1.0 - params.shadow / (1.0 + np.exp(-across / 0.04)))
+    gain = gain[..., None] * np.asarray(params.white_balance)
     return cv2.resize(gain.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def _glare(view: View, params: SceneParams) -> np.ndarray:
+    """A specular hot spot on the light's side of the picture (a lamp mirrored in wet leaves or plastic), BGR uint8."""
+    width, height = view.image_size
+    small_w, small_h = max(2, width // 16), max(2, height // 16)
+    xs = (np.arange(small_w, dtype=np.float32) + 0.5) / small_w - 0.5
+    ys = ((np.arange(small_h, dtype=np.float32) + 0.5) / small_h - 0.5) * (height / width)
+    gx, gy = np.meshgrid(xs, ys)
+    angle = math.radians(params.light_dir_deg)
+    cx, cy = 0.28 * math.cos(angle), 0.28 * math.sin(angle) * (height / width)
+    spot = np.exp(-((gx - cx) ** 2 + (gy - cy) ** 2) / (2 * 0.12**2)) * (255.0 * params.glare)
+    spot = cv2.resize(spot.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
+    return cv2.convertScaleAbs(cv2.merge([spot, spot, spot]))
 
 
 @functools.lru_cache(maxsize=64)
@@ -88,11 +106,16 @@ def _noise_table(sigma: float) -> np.ndarray:
 def expose(image: np.ndarray, view: View, params: SceneParams, rng: np.random.Generator) -> tuple[np.ndarray, bytes]:
     """Lighting, optics, sensor and codec on a BGR uint8 image: (BGR uint8 as decoded, JPEG bytes or b"")."""
     image = cv2.multiply(image, lighting(view, params), dtype=cv2.CV_8U)
+    if params.glare > 0:
+        image = cv2.add(image, _glare(view, params), dtype=cv2.CV_8U)
     if params.haze > 0:  # veiling glare: stray light lifts the blacks towards the scene's mean colour
         mean = np.full_like(image, np.round(cv2.mean(image)[:3]).astype(np.uint8))
         image = cv2.addWeighted(image, 1.0 - params.haze, mean, params.haze, 0.0)
     if params.blur_px > 0.15:
         image = cv2.GaussianBlur(image, (0, 0), params.blur_px)
+    if params.sharpen > 0:  # the camera's unsharp mask: haloes along every edge, grit and noise lifted
+        soft = cv2.GaussianBlur(image, (0, 0), 1.2)
+        image = cv2.addWeighted(image, 1.0 + params.sharpen, soft, -params.sharpen, 0.0)
     if params.noise_sigma > 0:
         raw = np.frombuffer(rng.bytes(image.size), np.uint8).reshape(image.shape)
         image = cv2.add(image, cv2.LUT(raw, _noise_table(round(params.noise_sigma, 2))), dtype=cv2.CV_8U)

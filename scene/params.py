@@ -15,13 +15,16 @@ import numpy as np
 
 from core.errors import UserError
 
-MATERIALS = ("white_foam", "black_plastic")
+MATERIALS = ("white_foam", "black_plastic", "grey_plastic")
+RANDOM_MATERIALS = ("white_foam", "black_plastic")  # what random_params draws unless told (scene.looks widens it)
+SUBSTRATES = ("peat", "coco")
 BACKGROUNDS = ("belt_grey", "belt_black", "belt_green", "belt_white", "bench_steel")
 CUT_SIDES = ("left", "right", "top", "bottom")
 # a line is set up so the camera sees the tray against its belt: no white tray on a white belt
 CONTRASTING_BACKGROUNDS = {
     "white_foam": ("belt_grey", "belt_black", "belt_green", "bench_steel"),
     "black_plastic": ("belt_grey", "belt_green", "belt_white", "bench_steel"),
+    "grey_plastic": ("belt_black", "belt_green", "belt_white"),
 }
 
 
@@ -60,6 +63,12 @@ class SceneParams:
     grit_grade: float = 1.0  # size of the perlite and vermiculite grains (factor: < 1 finer, > 1 coarser)
     grit_cover: float = 1.0  # their share of the surface (factor)
     grit_pale: float = 0.0  # the vermiculite's colour: 0 golden flakes .. 1 pale tan grains
+    substrate: str = "peat"  # the mix's base fibre: peat or coco (coir)
+    stain: float = 0.0  # share of the tray's top smeared with soil (used foam trays; 0: clean)
+    shadow: float = 0.0  # a soft cast shadow (gantry, a person) darkening part of the picture by this share
+    shadow_edge: float = 0.0  # where its edge lies across the picture, from the centre (-0.5 .. 0.5)
+    glare: float = 0.0  # a bright specular spot (wet leaves, plastic, a lamp) of this strength (share of white)
+    sharpen: float = 0.0  # the camera's unsharp-mask amount (0: none)
     blur_px: float = 0.6  # Gaussian sigma of the optics in image px (0: sharp)
     noise_sigma: float = 2.0  # sensor noise, grey levels at mid-grey (0: none)
     haze: float = 0.0  # veiling glare of flat, diffuse light: share of the picture pulled to its mean (0: none)
@@ -70,6 +79,12 @@ class SceneParams:
         _choice("material", self.material, MATERIALS)
         _choice("background", self.background, BACKGROUNDS)
         _choice("cut_side", self.cut_side, CUT_SIDES)
+        _choice("substrate", self.substrate, SUBSTRATES)
+        _range("stain", self.stain, 0.0, 0.6)
+        _range("shadow", self.shadow, 0.0, 0.7)
+        _range("shadow_edge", self.shadow_edge, -0.5, 0.5)
+        _range("glare", self.glare, 0.0, 0.6)
+        _range("sharpen", self.sharpen, 0.0, 3.0)
         _range("tray_px", self.tray_px, 64, 20000)
         _range("margin_frac", self.margin_frac, 0.0, 1.0)
         _range("rotation_deg", self.rotation_deg, -180.0, 180.0)
@@ -122,7 +137,7 @@ def random_params(rng: np.random.Generator, **fixed) -> SceneParams:
     hazy, low-contrast photographs (diffuse light, veiling glare), and the substrate ranges from the
     standard mix to near-black peat with dense, fine, pale grit.
     """
-    material = str(fixed.get("material", rng.choice(MATERIALS)))
+    material = str(fixed.get("material", rng.choice(RANDOM_MATERIALS)))
     draw: dict = {
         "material": material,
         "rotation_deg": float(rng.uniform(-8.0, 8.0)),

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from scene.species import LEAF_SHAPES, SPECIES, LeafShape
+from scene.species import LEAF_COLOURS, LEAF_SHAPES, SPECIES, LeafShape
 from scene.truth import CellTruth, true_leaf_count
 
 GOLDEN_ANGLE = math.radians(137.508)
@@ -128,8 +128,9 @@ def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
     theta0 = math.radians(truth.rotation_deg)
     colour = PlantColour.draw(truth, rng)
     cotyledon_shape = vary_shape(LEAF_SHAPES[species.cotyledon], rng)
-    leaf_shape = vary_shape(LEAF_SHAPES[species.true_leaf], rng)
-    juvenile_shape = vary_shape(LEAF_SHAPES[species.juvenile_leaf], rng) if species.juvenile_leaf else leaf_shape
+    leaf_shape = vary_shape(LEAF_SHAPES[truth.leaf_shape or species.true_leaf], rng)
+    juvenile = species.juvenile_leaf if truth.leaf_shape is None else None  # an override shapes every true leaf
+    juvenile_shape = vary_shape(LEAF_SHAPES[juvenile], rng) if juvenile else leaf_shape
     leaves: list[Leaf] = []
     cot_age = max(truth.stage_days - EMERGENCE_DAY, 0.5)
     cot_len = species.cotyledon_length * (1.0 - math.exp(-cot_age / COTYLEDON_GROWTH_DAYS))
@@ -156,7 +157,7 @@ def grow(truth: CellTruth, rng: np.random.Generator) -> Plant:
                 angle=theta0 + math.pi / 2 + k * GOLDEN_ANGLE + rng.normal(0.0, 0.15),
                 length=(1.0 - math.exp(-age / LEAF_GROWTH_DAYS)) * rng.normal(1.0, 0.07),
                 shape=blend_shapes(juvenile_shape, leaf_shape, k / species.juvenile_leaves)
-                if k < species.juvenile_leaves else leaf_shape,
+                if juvenile and k < species.juvenile_leaves else leaf_shape,
                 foreshorten=float(rng.uniform(0.85, 1.0) if rosette else rng.uniform(0.6, 0.95) - 0.15 * youth),
                 bend=float(rng.normal(0.0, 0.08)),
                 hsv=colour.leaf(rng, age_rank=youth, cotyledon=False),
@@ -200,15 +201,21 @@ class PlantColour:
     saturation: float
     value: float
     pale: float
+    saturation_floor: float = 110.0
+    value_floor: float = 105.0
 
     @classmethod
     def draw(cls, truth: CellTruth, rng: np.random.Generator) -> PlantColour:
-        species = SPECIES[truth.species]
+        band = LEAF_COLOURS[truth.leaf_colour] or SPECIES[truth.species]
+        floors = {}
+        if LEAF_COLOURS[truth.leaf_colour] is not None:
+            floors = {"saturation_floor": band.saturation_floor, "value_floor": band.value_floor}
         return cls(
-            hue=float(rng.uniform(*species.hue)) + truth.hue_shift,
-            saturation=float(rng.uniform(*species.saturation)),
-            value=float(rng.uniform(*species.value)),
+            hue=float(rng.uniform(*band.hue)) + truth.hue_shift,
+            saturation=float(rng.uniform(*band.saturation)),
+            value=float(rng.uniform(*band.value)),
             pale=truth.pale,
+            **floors,
         )
 
     def leaf(self, rng: np.random.Generator, *, age_rank: float, cotyledon: bool) -> tuple[float, float, float]:
@@ -217,10 +224,14 @@ class PlantColour:
         hue = self.hue + rng.normal(0.0, 1.5) - 3.0 * age_rank - (2.0 if cotyledon else 0.0) - 16.0 * yellowing
         saturation = self.saturation * rng.normal(1.0, 0.05) * (1.0 - 0.3 * min(yellowing, 1.0))
         value = self.value * rng.normal(1.0, 0.04) * (1.0 + 0.08 * age_rank + 0.22 * min(yellowing, 1.0))
-        return (float(np.clip(hue, 24.0, 80.0)), float(np.clip(saturation, 110.0, 255.0)), float(np.clip(value, 105.0, 245.0)))
+        return (
+            float(np.clip(hue, 24.0, 86.0)),
+            float(np.clip(saturation, self.saturation_floor, 255.0)),
+            float(np.clip(value, self.value_floor, 245.0)),
+        )
 
     def stem(self) -> tuple[float, float, float]:
-        return (float(np.clip(self.hue - 8.0, 24.0, 80.0)), self.saturation * 0.55, min(235.0, self.value * 1.1))
+        return (float(np.clip(self.hue - 8.0, 24.0, 86.0)), self.saturation * 0.55, min(235.0, self.value * 1.1))
 
 
 def hsv_to_bgr(hsv: tuple[float, float, float]) -> tuple[float, float, float]:

@@ -29,12 +29,13 @@ from scene.tray_body import (
     cell_window_px,
     paint_cavity,
     paint_moss,
+    paint_stains,
     render_body,
     render_substrate,
 )
 from scene.truth import CellTruth
 
-_TRAY, _CELL, _PLANT, _BELT, _SENSOR, _LABEL = 1, 2, 3, 4, 5, 6
+_TRAY, _CELL, _PLANT, _BELT, _SENSOR, _LABEL, _STAIN = 1, 2, 3, 4, 5, 6, 7
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,9 +136,12 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
     scale = view.px_per_mm
     grid = _grid_of(spec, params)
     tray_rng = np.random.default_rng([seed, _TRAY])
-    mix = SubstrateMix(params.substrate_moisture_pct, params.peat_tone, params.grit_grade, params.grit_cover, params.grit_pale)
+    mix = SubstrateMix(params.substrate_moisture_pct, params.peat_tone, params.grit_grade, params.grit_cover, params.grit_pale,
+                       params.substrate)
     look = TrayLook.draw(material, mix, tray_rng)
     canvas, alpha = render_body(BodyStyle(grid, material, look, scale, params.light_dir_deg), view.canvas_size, tray_rng)
+    if params.stain > 0:
+        paint_stains(canvas, grid, look, params.stain, scale, np.random.default_rng([seed, _STAIN]))
 
     for index, cell in enumerate(truth):
         row0, col0 = divmod(index, spec.cols)

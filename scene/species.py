@@ -42,6 +42,33 @@ LEAF_SHAPES: dict[str, LeafShape] = {
     "heart": LeafShape(width=0.50, widest_at=0.55, bluntness=0.7, petiole=0.12, notch=0.12),
     "lobed": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.14, serration=0.35, teeth=5),
     "serrate": LeafShape(width=0.30, widest_at=0.45, bluntness=1.2, petiole=0.10, serration=0.12, teeth=9),
+    # narrow, strap-like true leaves (onion, leek, grasses, some brassica selections): the "elongated" look
+    "linear": LeafShape(width=0.09, widest_at=0.45, bluntness=1.8, petiole=0.03, petiole_width=0.03),
+}
+
+
+@dataclass(frozen=True)
+class LeafColour:
+    """A band of leaf colours (OpenCV HSV ranges) that overrides the species' own, and the floors the
+    per-leaf variation may reach (the species' floors keep the standard renders as they were)."""
+
+    hue: tuple[float, float]
+    saturation: tuple[float, float]
+    value: tuple[float, float]
+    saturation_floor: float
+    value_floor: float
+
+
+# Domain randomisation of the crop's colour, independent of its shape: from the pale, unsaturated
+# yellow-green of seedlings under high light (the real 200-cell trays) through glaucous blue-green
+# (brassicas' wax bloom) to dark green. "species" keeps the species' own range.
+LEAF_COLOURS: dict[str, LeafColour | None] = {
+    "species": None,
+    "pale_yellow_green": LeafColour((30.0, 42.0), (45.0, 115.0), (165.0, 238.0), 35.0, 140.0),
+    "yellow_green": LeafColour((36.0, 46.0), (90.0, 170.0), (135.0, 215.0), 70.0, 110.0),
+    "mid_green": LeafColour((44.0, 58.0), (100.0, 190.0), (105.0, 190.0), 80.0, 90.0),
+    "dark_green": LeafColour((54.0, 68.0), (120.0, 220.0), (60.0, 120.0), 90.0, 50.0),
+    "glaucous_blue_green": LeafColour((64.0, 82.0), (40.0, 120.0), (105.0, 185.0), 30.0, 85.0),
 }
 
 

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from core.tray import TraySpec
-from scene.materials import SUBSTRATE, Material
+from scene.materials import SUBSTRATE, SUBSTRATE_BASES, Material
 from scene.noise import fractal_noise, ramp, smooth_noise, smoothstep
 
 
@@ -102,6 +102,7 @@ class SubstrateMix:
     grit_grade: float = 1.0
     grit_cover: float = 1.0
     grit_pale: float = 0.0
+    base: str = "peat"  # scene.materials.SUBSTRATE_BASES
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,8 @@ class TrayLook:
         jitter = (1.0 + rng.normal(0.0, material.colour_jitter)) * (1.0 + rng.normal(0.0, 0.015, 3))
         tint = rng.uniform(0.9, 1.1)
         wet = float(np.clip((mix.moisture_pct - 30.0) / 50.0, 0.0, 1.0))
-        peat = (1 - wet) * np.array(s.peat_dry_bgr) + wet * np.array(s.peat_wet_bgr)
+        dry_bgr, wet_bgr = SUBSTRATE_BASES[mix.base]
+        peat = (1 - wet) * np.array(dry_bgr) + wet * np.array(wet_bgr)
         peat = peat * (rng.uniform(*s.peat_tone) * mix.peat_tone) * np.array([1.0, 1.0, tint])
         return cls(
             top_bgr=np.array(material.top_bgr) * jitter,
@@ -305,6 +307,22 @@ def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.
         cv2.scaleAdd(w_verm, float(look.grit_bgr[c]), acc, dst=acc)
         channels.append(cv2.convertScaleAbs(acc))
     return cv2.merge(channels)
+
+
+def paint_stains(canvas: np.ndarray, grid: CellGrid, look: TrayLook, amount: float, px_per_mm: float,
+                 rng: np.random.Generator) -> None:
+    """Soil smeared and dried on the tray's top (a used foam tray): blotches of thinned peat colour over
+    about `amount` of the walls, never inside the openings (the substrate is already soil)."""
+    height, width = canvas.shape[:2]
+    small_w, small_h = max(2, width // 4), max(2, height // 4)
+    field = fractal_noise(rng, small_w, small_h, 6.0 * px_per_mm / 4, octaves=3)
+    field = cv2.resize(field, (width, height), interpolation=cv2.INTER_LINEAR)
+    cut = float(np.quantile(field[::7, ::7], 1.0 - amount))
+    blot = smoothstep(cut, cut + 0.25, field) * np.float32(rng.uniform(0.35, 0.7))
+    xs, ys = pixel_axes_mm(0, 0, width, height, px_per_mm)
+    blot *= np.clip(grid.opening_sdf(xs, ys) * np.float32(px_per_mm), 0.0, 1.0)
+    colour = (look.peat_bgr * rng.uniform(1.1, 1.6)).astype(np.float32)
+    blend_into(canvas, (slice(0, height), slice(0, width)), colour, blot)
 
 
 def _outline_alpha(grid: CellGrid, width: int, height: int, px_per_mm: float) -> np.ndarray:

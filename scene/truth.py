@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.tray import TraySpec
+from core.typedconfig import ConfigError, build, opt
 from scene.params import SceneError, _is_number
-from scene.species import SPECIES
+from scene.species import LEAF_COLOURS, LEAF_SHAPES, SPECIES
 
 CLASSES = ("empty", "weak", "healthy")
 WEAK_AREA_FRACTION = (0.003, 0.02)
@@ -56,6 +57,8 @@ class CellTruth:
     fallen: bool = False
     plug: bool = True
     label: bool = False  # a white plant label stuck in the cell (a distractor: not a leaf)
+    leaf_colour: str = "species"  # a band of scene.species.LEAF_COLOURS ("species": the species' own)
+    leaf_shape: str | None = None  # a scene.species.LEAF_SHAPES name for the true leaves (None: the species')
     plant_seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -83,6 +86,10 @@ class CellTruth:
             raise SceneError(f"cell truth cross_dir_deg must be a number or None, got {self.cross_dir_deg!r}")
         if self.true_leaves is not None and (not isinstance(self.true_leaves, int) or not 0 <= self.true_leaves <= 16):
             raise SceneError(f"cell truth true_leaves must be an integer 0..16 or None, got {self.true_leaves!r}")
+        if self.leaf_colour not in LEAF_COLOURS:
+            raise SceneError(f"leaf colour {self.leaf_colour!r} is not one of {', '.join(LEAF_COLOURS)}")
+        if self.leaf_shape is not None and self.leaf_shape not in LEAF_SHAPES:
+            raise SceneError(f"leaf shape {self.leaf_shape!r} is not one of {', '.join(LEAF_SHAPES)}")
         if self.has_plant and self.size_frac <= 0:
             raise SceneError(f"a {self.cls} cell needs size_frac > 0")
         if self.has_plant and not self.plug and not self.fallen:
@@ -117,71 +124,78 @@ def healthy_size_frac(stage_days: float) -> float:
     return min(0.24, 0.05 + max(0.0, stage_days - 8.0) * 0.008)
 
 
-def random_truth(
-    spec: TraySpec,
-    rng: np.random.Generator,
-    *,
-    unqualified_fraction: float = 0.15,
-    stage_days: float | tuple[float, float] = (8.0, 30.0),
-    crossing_rate: float = 0.05,
-    weak_share: float = 0.55,
-    moss_rate: float = 0.10,
-    fallen_rate: float = 0.0,
-    offcentre_rate: float = 0.15,
-    tilt_rate: float = 0.15,
-    label_rate: float = 0.01,
-    species: str | None = None,
-    weak_size_frac: tuple[float, float] = WEAK_AREA_FRACTION,
-    late_weak_share: float = 0.0,
-    weak_offcentre_reach: float = 0.2,
-    sprout_rate: float = 0.0,
-) -> list[CellTruth]:
-    """A tray as a nursery sows it: one crop and age, about `unqualified_fraction` of the cells empty or weak.
+def _fraction(doc: str, default: float):
+    return opt(default, min=0.0, max=1.0, doc=doc)
 
-    Row-major, one CellTruth per cell. The unqualified count is the fraction of the cells rounded at
-    random (so 15% of 50 is 7 or 8), placed at random; of those, `weak_share` hold a weak seedling
-    (small, pale, often a single cotyledon, or a fallen plug at `fallen_rate`) and the rest are empty.
-    `crossing_rate` of the healthy seedlings that have true leaves reach into a neighbour cell.
-    `weak_size_frac` is the range weak seedlings' areas are drawn from (log-uniform), e.g. lower to
-    include the tiniest (the real photographs have one at 0.2%). `late_weak_share` of the weak
-    seedlings germinated late: a tiny compact rosette of cotyledons and first leaves (LATE_WEAK_DAYS
-    old), not a shrunken copy of its neighbours. Off-centre weak seedlings lie up to
-    `weak_offcentre_reach` pitch out (0.3: by the wall, a seed that rolled to the side; healthy ones
-    0.2). `sprout_rate` of the mossy cells carry an algal growth instead of plain moss (a dark film
-    with leaf-green sprouts, `CellTruth.sprouts`). The defaults (0, 0.2, 0) draw the standard trays.
+
+def _check_weak_size(value: tuple[float, float]) -> str | None:
+    low, high = value
+    if not 0 < low <= high <= HEALTHY_AREA_FRACTION[0]:
+        return f"must be 0 < low <= high <= {HEALTHY_AREA_FRACTION[0]}"
+    return None
+
+
+def _check_days(value: tuple[float, float]) -> str | None:
+    low, high = value
+    return None if 0 < low <= high <= 120 else "must be 0 < low <= high <= 120 days"
+
+
+@dataclass(frozen=True)
+class TruthOptions:
+    """How `random_truth` fills a tray: a typed options section (core.typedconfig), checked as a whole.
+
+    The unqualified count is the fraction of the cells rounded at random (so 15% of 50 is 7 or 8),
+    placed at random; of those, `weak_share` hold a weak seedling (small, pale, often a single
+    cotyledon, or a fallen plug at `fallen_rate`) and the rest are empty. The defaults draw the
+    standard trays (and, for the same seed, the same trays as before the options had a type).
     """
-    for name, value in (
-        ("unqualified_fraction", unqualified_fraction),
-        ("crossing_rate", crossing_rate),
-        ("weak_share", weak_share),
-        ("moss_rate", moss_rate),
-        ("fallen_rate", fallen_rate),
-        ("offcentre_rate", offcentre_rate),
-        ("tilt_rate", tilt_rate),
-        ("label_rate", label_rate),
-        ("late_weak_share", late_weak_share),
-        ("sprout_rate", sprout_rate),
-    ):
-        if not _is_number(value) or not 0.0 <= value <= 1.0:
-            raise SceneError(f"{name} must be a fraction 0..1, got {value!r}")
-    weak_low, weak_high = weak_size_frac
-    if not (_is_number(weak_low) and _is_number(weak_high) and 0 < weak_low <= weak_high <= HEALTHY_AREA_FRACTION[0]):
-        raise SceneError(f"weak_size_frac must be 0 < low <= high <= {HEALTHY_AREA_FRACTION[0]}, got {weak_size_frac!r}")
-    if not _is_number(weak_offcentre_reach) or not 0.08 <= weak_offcentre_reach <= 0.4:
-        raise SceneError(f"weak_offcentre_reach must be a share of the pitch in 0.08..0.4, got {weak_offcentre_reach!r}")
-    if species is None:
-        species = str(rng.choice(sorted(SPECIES)))
-    elif species not in SPECIES:
-        raise SceneError(f"species {species!r} is not one of {', '.join(SPECIES)}")
-    if isinstance(stage_days, tuple):
-        low, high = stage_days
-        if not (_is_number(low) and _is_number(high) and 0 < low <= high <= 120):
-            raise SceneError(f"stage_days range must be 0 < low <= high <= 120 days, got {stage_days!r}")
-        tray_days = float(rng.uniform(low, high))
-    elif _is_number(stage_days) and 0 < stage_days <= 120:
-        tray_days = float(stage_days)
-    else:
-        raise SceneError(f"stage_days must be days (0..120] or a (low, high) range, got {stage_days!r}")
+
+    unqualified_fraction: float = _fraction("share of the cells that are empty or weak", 0.15)
+    stage_days: tuple[float, float] = opt((8.0, 30.0), min=0.0, max=120.0, unit="days", check=_check_days,
+                                          doc="the tray's age is drawn from this range (low = high: that age)")
+    crossing_rate: float = _fraction("share of the healthy seedlings with true leaves that reach into a neighbour", 0.05)
+    weak_share: float = _fraction("share of the unqualified cells holding a weak seedling (the rest are empty)", 0.55)
+    moss_rate: float = _fraction("share of the cells with moss or algae on the substrate", 0.10)
+    fallen_rate: float = _fraction("share of the weak seedlings that are a fallen plug", 0.0)
+    offcentre_rate: float = _fraction("share of the seedlings away from the cell centre", 0.15)
+    tilt_rate: float = _fraction("share of the seedlings leaning", 0.15)
+    label_rate: float = _fraction("share of the cells with a white plant label (a distractor)", 0.01)
+    species: str = opt("", choices=("", *sorted(SPECIES)), doc="the crop ('' : drawn at random)")
+    weak_size_frac: tuple[float, float] = opt(WEAK_AREA_FRACTION, min=0.0, max=1.0, check=_check_weak_size,
+                                              doc="weak seedlings' own leaf area share of the cell, drawn log-uniformly")
+    late_weak_share: float = _fraction("share of the weak seedlings that germinated late: tiny compact rosettes "
+                                       "(LATE_WEAK_DAYS old), not shrunken copies of their neighbours", 0.0)
+    weak_offcentre_reach: float = opt(0.2, min=0.08, max=0.4, unit="pitch",
+                                      doc="how far off-centre weak seedlings lie (0.3: by the wall; healthy ones 0.2)")
+    sprout_rate: float = _fraction("share of the mossy cells with an algal growth (dark film, leaf-green specks)", 0.0)
+    leaf_colour: str = opt("species", choices=tuple(LEAF_COLOURS), doc="the tray's leaf colour band (scene.species)")
+    leaf_shape: str = opt("species", choices=("species", *LEAF_SHAPES), doc="true leaves' shape ('species': its own)")
+
+
+def truth_options(base: TruthOptions | None = None, **changes) -> TruthOptions:
+    """TruthOptions from keyword changes (a single age for stage_days, None for a random species), checked."""
+    if "stage_days" in changes and _is_number(changes["stage_days"]):
+        changes["stage_days"] = (changes["stage_days"], changes["stage_days"])
+    if "species" in changes and changes["species"] is None:
+        changes["species"] = ""
+    try:
+        return build(TruthOptions, changes, base=base)
+    except ConfigError as exc:
+        raise SceneError(str(exc)) from None
+
+
+def random_truth(spec: TraySpec, rng: np.random.Generator, options: TruthOptions | None = None, **changes) -> list[CellTruth]:
+    """A tray as a nursery sows it (one crop and age), one CellTruth per cell, row-major; see TruthOptions."""
+    o = truth_options(options, **changes) if changes or options is None else options
+    species = o.species or str(rng.choice(sorted(SPECIES)))
+    low, high = o.stage_days
+    tray_days = float(rng.uniform(low, high)) if low < high else float(low)
+    weak_low, weak_high = o.weak_size_frac
+    unqualified_fraction, crossing_rate, weak_share = o.unqualified_fraction, o.crossing_rate, o.weak_share
+    moss_rate, fallen_rate, offcentre_rate, tilt_rate = o.moss_rate, o.fallen_rate, o.offcentre_rate, o.tilt_rate
+    label_rate, late_weak_share, sprout_rate = o.label_rate, o.late_weak_share, o.sprout_rate
+    weak_offcentre_reach = o.weak_offcentre_reach
+    look = {"leaf_colour": o.leaf_colour, "leaf_shape": None if o.leaf_shape == "species" else o.leaf_shape}
 
     count = spec.cell_count
     expected = unqualified_fraction * count
@@ -197,6 +211,7 @@ def random_truth(
         days = max(1.0, tray_days + float(rng.normal(0.0, 0.8)))
         common = dict(
             species=species,
+            **look,
             rotation_deg=float(rng.uniform(0.0, 360.0)),
             hue_shift=float(np.clip(tray_hue + rng.normal(0.0, 2.0), -30, 30)),
             moss=float(rng.uniform(0.1, 0.6)) if rng.uniform() < moss_rate else 0.0,
@@ -211,7 +226,7 @@ def random_truth(
         if index in unqualified:
             if rng.uniform() >= weak_share:
                 cells.append(CellTruth.empty(moss=common["moss"], species=species, label=common["label"],
-                                             sprouts=common.get("sprouts", 0.0)))
+                                             sprouts=common.get("sprouts", 0.0)).replace(**look))
                 continue
             fallen = rng.uniform() < fallen_rate
             stage = days - float(rng.uniform(0.0, 8.0))

@@ -37,12 +37,13 @@ def test_splits_take_whole_trays_in_the_asked_shares():
 
 def test_recipe_covers_presets_materials_and_cell_sizes():
     recipe = SceneRecipe()
-    plans = [recipe.tray(i, seed=0) for i in range(2 * len(recipe.presets))]
+    plans = [recipe.tray(i, seed=0) for i in range(4 * len(recipe.presets))]
     assert {p["spec"].rows * p["spec"].cols for p in plans} == set(recipe.presets)
-    assert {p["material"] for p in plans} == {"white_foam", "black_plastic"}
+    assert {p["material"] for p in plans} == {"white_foam", "black_plastic", "grey_plastic"}
+    cells_px = []
     for plan in plans:
-        cell_px = plan["tray_px"] * max(plan["spec"].pitch_x_mm, plan["spec"].pitch_y_mm) / plan["spec"].outer_x_mm
-        assert 60 - 1e-6 <= cell_px <= 416 + 1e-6
+        cells_px.append(plan["tray_px"] * max(plan["spec"].pitch_x_mm, plan["spec"].pitch_y_mm) / plan["spec"].outer_x_mm)
+    assert 48 - 1e-6 <= min(cells_px) < 60 and max(cells_px) <= 420 + 1e-6
 
 
 def test_recipe_draws_no_weak_seedling_smaller_than_the_camera_resolves():

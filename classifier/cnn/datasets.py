@@ -28,6 +28,7 @@ from core.tray import PRESETS, TraySpec
 MANIFEST_FIELDS = (
     "split", "class", "path", "tray_id", "row", "col", "label_source", "leaf_area_px", "leaf_area_mm2",
     "leaf_fraction", "threshold_class", "cell_px", "tray", "material", "seed", "stage_days", "crossing_in", "source",
+    "looks",
 )
 MAX_TRAY_PX = 4000  # longest rendered tray side: keeps one render under a few seconds on 2 cores
 
@@ -93,11 +94,10 @@ class SceneRecipe:
     """What varies from one rendered tray to the next; the defaults cover what the default model must handle."""
 
     presets: tuple[int, ...] = tuple(sorted(PRESETS))
-    materials: tuple[str, ...] = ("white_foam", "black_plastic")
-    cell_px: tuple[float, float] = (60.0, 416.0)  # cell pitch in the photograph, drawn log-uniformly
-    stage_days: tuple[float, float] = (8.0, 35.0)  # cotyledons .. 4-5 true leaves
+    cell_px: tuple[float, float] = (48.0, 420.0)  # cell pitch in the photograph, drawn log-uniformly
+    stage_days: tuple[float, float] = (7.0, 35.0)  # emergence (a cotyledon pair) .. 4-5 true leaves
     unqualified_fraction: tuple[float, float] = (0.3, 0.6)  # more bad cells than a nursery has: class balance
-    crossing_rate: tuple[float, float] = (0.05, 0.35)
+    crossing_rate: tuple[float, float] = (0.05, 0.45)  # plants overflowing their cell into a neighbour
     label_rate: tuple[float, float] = (0.0, 0.08)  # white plant labels stuck in cells: distractors
     weak_size_frac: tuple[float, float] = (0.0015, 0.02)  # down to the tiniest weak seedlings of the real photos
     # ... but never below this own leaf area in the photograph (px^2): the Agronomy 2022 pipeline's 5 x 5 px
@@ -111,12 +111,28 @@ class SceneRecipe:
     late_weak_share: tuple[float, float] = (0.2, 0.7)  # weak seedlings that germinated late: tiny compact rosettes
     offcentre_rate: tuple[float, float] = (0.15, 0.4)  # seedlings away from the cell centre ...
     weak_offcentre_reach: tuple[float, float] = (0.3, 0.3)  # ... weak ones as far as the wall (pitch)
+    # looks (scene.looks, 'axis=value'): values never drawn, and, when given, the looks the trays show in turn
+    # (one per tray, the other axes drawn from what is not held out): the held-out robustness test set
+    hold_out: tuple[str, ...] = ()
+    show: tuple[str, ...] = ()
+    photo_extras: bool = True  # cast shadows, glare, sharpening, strong casts, hard JPEG (scene.looks.photo_extras)
+
+    def __post_init__(self) -> None:
+        from scene.looks import parse_looks
+
+        object.__setattr__(self, "hold_out", parse_looks(self.hold_out))
+        object.__setattr__(self, "show", parse_looks(self.show))
 
     def tray(self, index: int, seed: int) -> dict:
-        """The i-th tray: presets in turn, materials in turn per round of presets, the rest drawn from the seed."""
+        """The i-th tray: presets in turn, shown looks in turn, the rest drawn from the seed."""
+        from scene.looks import draw_looks, look_overrides
+
         rng = np.random.default_rng([seed, index])
         preset = self.presets[index % len(self.presets)]
-        material = self.materials[(index // len(self.presets)) % len(self.materials)]
+        show = self.show[index % len(self.show)] if self.show else None
+        looks = draw_looks(rng, self.hold_out, show)
+        truth_looks, param_looks = look_overrides(looks, rng)
+        material = str(param_looks["material"])
         spec = TrayConfig().tray_spec(str(preset))
         pitch_mm = max(spec.pitch_x_mm, spec.pitch_y_mm)
         low, high = self.cell_px
@@ -140,6 +156,9 @@ class SceneRecipe:
             "late_weak_share": float(rng.uniform(*self.late_weak_share)),
             "offcentre_rate": float(rng.uniform(*self.offcentre_rate)),
             "weak_offcentre_reach": float(rng.uniform(*self.weak_offcentre_reach)),
+            "looks": looks,
+            "truth_looks": truth_looks,
+            "param_looks": param_looks,
             "rng": rng,
         }
 
@@ -148,13 +167,16 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
     """(CellAnalysis, info) for every cell of the i-th rendered tray, labelled by the scene's truth."""
     from classifier.pipeline import analyse_tray
     from scene import random_params, random_truth, render_tray
+    from scene.looks import look_label, photo_extras
 
     plan = recipe.tray(index, seed)
     spec, rng = plan["spec"], plan["rng"]
     drawn = ("unqualified_fraction", "stage_days", "crossing_rate", "label_rate", "moss_rate", "sprout_rate", "late_weak_share",
              "offcentre_rate", "weak_offcentre_reach")
-    truth = random_truth(spec, rng, weak_size_frac=plan["weak_size_frac"], **{key: plan[key] for key in drawn})
-    params = random_params(rng, material=plan["material"], tray_px=plan["tray_px"])
+    truth = random_truth(spec, rng, weak_size_frac=plan["weak_size_frac"], **{key: plan[key] for key in drawn},
+                         **plan["truth_looks"])
+    extras = photo_extras(rng) if recipe.photo_extras else {}
+    params = random_params(rng, **{**extras, **plan["param_looks"]}, tray_px=plan["tray_px"])
     render_seed = int(rng.integers(2**31))
     scene = render_tray(spec, truth, params, seed=render_seed)
     # the tray's true outline: a data set must not inherit a region finder's rare miss as wrong labels
@@ -165,6 +187,7 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
             "material": plan["material"], "seed": f"{seed}:{index}:{render_seed}", "stage_days": round(cell_truth.stage_days, 1),
             # a neighbour's leaf reaches into this cell: the threshold method's failure mode
             "crossing_in": int(bool(scene.neighbour_crossing[cell.index])),
+            "looks": look_label(plan["looks"]),
         }
 
 
