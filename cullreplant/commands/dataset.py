@@ -21,7 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     scenes.add_argument("--trays", type=int, default=240, help="rendered trays (presets in turn, both materials)")
     scenes.add_argument("--seed", type=int, default=0, help="seed of the whole set; a held-out set needs one never trained on")
     scenes.add_argument("--presets", default="", help="comma list of hole counts (default: every preset)")
-    scenes.add_argument("--cell-px", default="60,416", metavar="MIN,MAX", help="cell pitch range in the photographs, px")
+    scenes.add_argument("--cell-px", default="48,420", metavar="MIN,MAX", help="cell pitch range in the photographs, px")
+    scenes.add_argument("--hold-out", default="", metavar="LOOKS",
+                        help="comma list of AXIS=VALUE looks (scene.looks) never drawn, e.g. substrate=coco")
+    scenes.add_argument("--show", default="", metavar="LOOKS",
+                        help="comma list of looks the trays show in turn (a held-out test set: same list as --hold-out)")
     _common(scenes, val=0.1, test=0.1)
     photos = sub.add_parser("photos", help="a folder of tray photographs, labelled by the leaf-area rule")
     photos.add_argument("folder", metavar="DIR", help="photographs (with labels.json files naming their trays, or --tray)")
@@ -73,7 +77,10 @@ def run(args: argparse.Namespace) -> int:
             unknown = [p for p in presets if p not in PRESETS]
             if unknown:
                 raise UserError(f"--presets: no preset with {unknown[0]} holes; presets are {', '.join(map(str, sorted(PRESETS)))}")
-        recipe = SceneRecipe(presets=presets, cell_px=_pair(args.cell_px, "--cell-px"))
+        from scene.looks import parse_looks
+
+        recipe = SceneRecipe(presets=presets, cell_px=_pair(args.cell_px, "--cell-px"),
+                             hold_out=parse_looks(args.hold_out), show=parse_looks(args.show))
         summary = build_scene_dataset(args.out, trays=args.trays, seed=args.seed, max_px=args.max_px, recipe=recipe,
                                       config=config.classifier, progress=progress, **fractions)
     else:
