@@ -129,7 +129,8 @@ class SceneRecipe:
 
         rng = np.random.default_rng([seed, index])
         preset = self.presets[index % len(self.presets)]
-        show = self.show[index % len(self.show)] if self.show else None
+        # shown looks step on once per round of presets too, so each look meets every preset
+        show = self.show[(index + index // len(self.presets)) % len(self.show)] if self.show else None
         looks = draw_looks(rng, self.hold_out, show)
         truth_looks, param_looks = look_overrides(looks, rng)
         material = str(param_looks["material"])
