@@ -9,7 +9,7 @@ import torch
 from cnn_synth import arrays, cell, write_folder
 
 from classifier.cnn.arch import variant
-from classifier.cnn.augment import AugmentConfig, augment
+from classifier.cnn.augment import AugmentConfig, augment, hue_turn
 from classifier.cnn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from classifier.cnn.evaluate import confusion_matrix, confusion_png, evaluate, metrics_from_confusion
 from classifier.cnn.inference import CellClassifier, ModelNotFoundError
@@ -103,12 +103,23 @@ def test_missing_or_foreign_checkpoint_is_a_clear_error(tmp_path):
 def test_quarter_turns_and_flips_only_permute_pixels():
     gen = torch.Generator().manual_seed(0)
     geometric_only = AugmentConfig(scale_min=1.0, scale_max=1.0, shift_fraction=0.0, brightness=0.0, contrast=0.0,
-                                   saturation=0.0, channel_gain=0.0, blur_probability=0.0, noise_std=0.0)
+                                   saturation=0.0, channel_gain=0.0, blur_probability=0.0, noise_std=0.0,
+                                   hue_deg=0.0, gamma=(1.0, 1.0), desaturate_probability=0.0)
     x = torch.rand(16, 3, 12, 12)
     out = augment(x.clone(), geometric_only, gen)
     for original, turned in zip(x, out, strict=True):
         candidates = [torch.rot90(o, k, (1, 2)) for k in range(4) for o in (original, original.flip(2))]
         assert min(float((c - turned).abs().max()) for c in candidates) < 1e-5
+
+
+def test_hue_turn_keeps_grey_and_luma_and_a_full_turn_is_identity():
+    x = torch.rand(4, 3, 8, 8)
+    x[0] = 0.4  # a grey image has no hue to turn
+    turned = hue_turn(x, torch.tensor([40.0, 40.0, 360.0, -25.0]))
+    luma = torch.tensor([0.114, 0.587, 0.299]).view(1, 3, 1, 1)
+    assert torch.allclose((turned * luma).sum(1), (x * luma).sum(1), atol=1e-5)
+    assert torch.allclose(turned[0], x[0], atol=1e-5) and torch.allclose(turned[2], x[2], atol=1e-4)
+    assert float((turned[1] - x[1]).abs().max()) > 0.01  # a coloured image does change
 
 
 def test_augmentation_is_seeded_and_stays_in_range():

@@ -1,5 +1,9 @@
 """Batched training augmentation in torch: flips, 90-degree turns, scale, shift, colour, brightness, blur, noise.
 
+Colour is jittered hard (hue turns, saturation down to near-grey, gamma, white balance) so that the
+network learns the seedlings' shape and size, not one green: real trays have leaves paler and
+yellower, or bluer, than any renderer's palette.
+
 A tray seen from above has no preferred orientation, so flips and quarter turns are free; scale
 and shift stand for a different camera height and an imperfect grid fit; colour, brightness,
 blur and noise for other lighting, lenses and compression. Scale stays modest because the size
@@ -24,10 +28,13 @@ class AugmentConfig:
     scale_min: float = 0.9
     scale_max: float = 1.1
     shift_fraction: float = 0.06
-    brightness: float = 0.25  # multiplicative, +-
-    contrast: float = 0.2
-    saturation: float = 0.3
-    channel_gain: float = 0.08  # white balance, per channel +-
+    brightness: float = 0.35  # multiplicative, +-
+    contrast: float = 0.3
+    saturation: float = 0.5
+    channel_gain: float = 0.12  # white balance, per channel +-
+    hue_deg: float = 25.0  # hue turned by up to this, +- (chroma rotated about the grey axis)
+    gamma: tuple[float, float] = (0.7, 1.45)  # drawn log-uniformly
+    desaturate_probability: float = 0.15  # share of the images made nearly grey (saturation 0..0.3)
     blur_probability: float = 0.3
     blur_sigma_max_px: float = 1.2
     noise_std: float = 0.02
@@ -55,12 +62,34 @@ def geometric(x: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator) -> torc
     return F.grid_sample(x, grid, mode="bilinear", padding_mode="reflection", align_corners=False)
 
 
+# BGR -> (luma, two chroma axes) of YIQ; turning the chroma plane turns the hue
+_BGR_TO_YIQ = torch.tensor([[0.114, 0.587, 0.299], [-0.322, -0.274, 0.596], [0.312, -0.523, 0.211]])
+_YIQ_TO_BGR = torch.linalg.inv(_BGR_TO_YIQ)
+
+
+def hue_turn(x: torch.Tensor, degrees: torch.Tensor) -> torch.Tensor:
+    """x: N x 3 (BGR) x H x W; each image's hue turned by its angle, luma kept."""
+    cos, sin = torch.cos(torch.deg2rad(degrees)), torch.sin(torch.deg2rad(degrees))
+    turn = torch.zeros(len(degrees), 3, 3)
+    turn[:, 0, 0] = 1.0
+    turn[:, 1, 1], turn[:, 1, 2], turn[:, 2, 1], turn[:, 2, 2] = cos, -sin, sin, cos
+    matrix = _YIQ_TO_BGR @ turn @ _BGR_TO_YIQ  # N x 3 x 3
+    return torch.einsum("nij,njhw->nihw", matrix, x)
+
+
 def photometric(x: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator) -> torch.Tensor:
     n = x.shape[0]
     shape = (n, 1, 1, 1)
+    if cfg.hue_deg > 0:
+        x = hue_turn(x, _uniform(n, -cfg.hue_deg, cfg.hue_deg, gen))
     gray = x.mean(1, keepdim=True)
-    saturation = _uniform(n, 1 - cfg.saturation, 1 + cfg.saturation, gen).view(shape)
+    saturation = _uniform(n, 1 - cfg.saturation, 1 + cfg.saturation, gen)
+    grey_ish = torch.rand(n, generator=gen) < cfg.desaturate_probability
+    saturation = torch.where(grey_ish, _uniform(n, 0.0, 0.3, gen), saturation).view(shape)
     x = gray + (x - gray) * saturation
+    low, high = cfg.gamma
+    if (low, high) != (1.0, 1.0):
+        x = x.clamp(1e-4, 1.0) ** torch.exp(_uniform(n, math.log(low), math.log(high), gen)).view(shape)
     mean = x.mean((1, 2, 3), keepdim=True)
     contrast = _uniform(n, 1 - cfg.contrast, 1 + cfg.contrast, gen).view(shape)
     x = mean + (x - mean) * contrast

@@ -11,6 +11,7 @@ split (train / val / test), chosen by a seeded shuffle of the trays.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from collections import Counter
@@ -180,8 +181,11 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
     params = random_params(rng, **{**extras, **plan["param_looks"]}, tray_px=plan["tray_px"])
     render_seed = int(rng.integers(2**31))
     scene = render_tray(spec, truth, params, seed=render_seed)
-    # the tray's true outline: a data set must not inherit a region finder's rare miss as wrong labels
-    analysis = analyse_tray(scene.image, spec, roi=np.asarray(scene.tray_corners_px), method="threshold", config=config)
+    # the tray's true outline: a data set must not inherit a region finder's rare miss as wrong labels; and no
+    # wall-contrast floor (that guards against regions without a tray: here the tray is there, if low-contrast,
+    # e.g. grey plastic on a dark belt, and the grid fit's shift is bounded by grid_refine_pitch)
+    cut = dataclasses.replace(config, min_grid_contrast=0.0)
+    analysis = analyse_tray(scene.image, spec, roi=np.asarray(scene.tray_corners_px), method="threshold", config=cut)
     for cell, cell_truth in zip(analysis.cells, scene.truth, strict=True):
         yield cell, {
             "label": cell_truth.cls, "label_source": "scene truth", "tray": spec.name or f"{spec.rows}x{spec.cols}",

@@ -91,7 +91,7 @@ def evaluate(classifier, images_u8: np.ndarray, labels: np.ndarray, batch_size: 
 
 
 def subset_report(samples, predicted: np.ndarray, manifest: dict, class_names: tuple[str, ...]) -> dict:
-    """Accuracy on the cells a manifest flags (neighbour leaves crossing in; per tray material), beside the
+    """Accuracy on the cells a manifest flags (neighbour leaves crossing in; per tray material; per look), beside the
     threshold method's accuracy on the same cells where the manifest holds its verdict."""
     rows = [manifest.get(s.path.resolve()) for s in samples]
     if not any(rows):
@@ -103,6 +103,8 @@ def subset_report(samples, predicted: np.ndarray, manifest: dict, class_names: t
         subsets["crossing_in" if row.get("crossing_in") == "1" else "no_crossing"].append(i)
         if row.get("material"):
             subsets.setdefault(f"material={row['material']}", []).append(i)
+        for look in filter(None, (row.get("looks") or "").split(";")):  # scene.looks: one subset per axis value
+            subsets.setdefault(f"look:{look}", []).append(i)
     report = {}
     for name, indices in subsets.items():
         if not indices:

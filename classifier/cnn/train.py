@@ -92,16 +92,23 @@ def train(
     progress: Callable[[int, int], object] | None = None,
     mean_bgr=DEFAULT_MEAN_BGR,
     std_bgr=DEFAULT_STD_BGR,
+    init_state: dict | None = None,
 ) -> TrainResult:
     """Train on uint8 N x 3 x S x S BGR images (S = model_config.resolution) with integer labels.
 
+    `init_state`: start from these weights (fine-tuning) instead of a random initialisation. With an
+    empty validation set (a single corrected tray) every epoch is run and the last one is kept.
     `progress(epoch, steps)` may return a wrapper for the step iterator (e.g. a tqdm bar)."""
     images, labels = train_data
-    if len(images) == 0 or len(val_data[0]) == 0:
-        raise ValueError("training and validation sets must not be empty")
+    if len(images) == 0:
+        raise ValueError("the training set must not be empty")
+    validate = len(val_data[0]) > 0
     gen = seed_everything(config.seed, config.threads)
+    model = build_model(model_config)
+    if init_state is not None:
+        model.load_state_dict(init_state)
     # channels-last halves the depthwise convolutions' backward time on CPU
-    model = build_model(model_config).to(memory_format=torch.channels_last)
+    model = model.to(memory_format=torch.channels_last)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(images) / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
@@ -140,21 +147,21 @@ def train(
             correct += int((logits.argmax(1) == y).sum())
             if hasattr(steps, "set_postfix"):
                 steps.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
-        val_loss, val_acc = _evaluate_loss(model, *val_data, config.batch_size, mean_bgr, std_bgr)
+        val_loss, val_acc = _evaluate_loss(model, *val_data, config.batch_size, mean_bgr, std_bgr) if validate else (0.0, 0.0)
         record = {
             "epoch": epoch,
             "train_loss": round(loss_sum / seen, 5),
             "train_acc": round(correct / seen, 5),
-            "val_loss": round(val_loss, 5),
-            "val_acc": round(val_acc, 5),
+            "val_loss": round(val_loss, 5) if validate else None,
+            "val_acc": round(val_acc, 5) if validate else None,
             "lr": schedule.get_last_lr()[0],
             "elapsed_s": round(time.perf_counter() - started, 1),
         }
         history.append(record)
-        key = (val_acc, -val_loss)
+        key = (val_acc, -val_loss) if validate else (epoch, 0.0)  # no validation: the last epoch
         if best_key is None or key > best_key:
             best_key, best_epoch, best_state = key, epoch, copy.deepcopy(model.state_dict())
-        if epoch - best_epoch >= config.patience:
+        if validate and epoch - best_epoch >= config.patience:
             stopped = f"early stop: no validation gain for {config.patience} epochs"
             break
         if config.max_minutes and time.perf_counter() - started > config.max_minutes * 60:
@@ -169,7 +176,8 @@ def train(
         "val_images": int(len(val_data[0])),
         "parameters": parameter_count(model),
         "best_epoch": best_epoch,
-        "best_val_acc": best_key[0],
+        "best_val_acc": best_key[0] if validate else None,
+        "fine_tuned": init_state is not None,
         "stopped": stopped,
         "train_s": round(train_s, 1),
     }

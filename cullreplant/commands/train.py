@@ -1,4 +1,9 @@
-"""`cullreplant train DATA --out MODEL.pt`: train an EfficientNet-CBAM cell classifier on an image-folder data set."""
+"""`cullreplant train DATA --out MODEL.pt`: train an EfficientNet-CBAM cell classifier on an image-folder data set.
+
+With `--init MODEL.pt` it fine-tunes that checkpoint instead (its architecture, a lower learning rate, a
+few epochs, no validation split needed: one corrected tray of 200 cells is enough), mixing replayed
+cells into every epoch so the model does not forget what it knew (`--replay DIR`, or rendered ones).
+"""
 
 from __future__ import annotations
 
@@ -18,24 +23,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=float, help="override the variant's width multiplier")
     parser.add_argument("--depth", type=float, help="override the variant's depth multiplier")
     parser.add_argument("--cbam", default="head", help="CBAM places: none or a comma list of replace_se, after_se, stem, head (default head)")
-    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--init", metavar="MODEL.pt", help="fine-tune this checkpoint (its architecture; --variant etc. ignored)")
+    parser.add_argument("--replay", metavar="DIR", help="with --init: data set whose cells are mixed in against forgetting "
+                        "(default: rendered now, without the looks the checkpoint's training held out)")
+    parser.add_argument("--replay-ratio", type=float, default=2.0, help="with --init: replayed cells per tuned cell (default 2)")
+    parser.add_argument("--epochs", type=int, help="default 30; with --init 8")
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--lr", type=float, default=3e-3)
+    parser.add_argument("--lr", type=float, help="default 3e-3; with --init 5e-4")
     parser.add_argument("--weight-decay", type=float, default=0.05)
     parser.add_argument("--label-smoothing", type=float, default=0.1)
     parser.add_argument("--patience", type=int, default=6, help="early stop after this many epochs without validation gain")
     parser.add_argument("--max-minutes", type=float, default=0.0, help="stop after this much training time (0 = no limit)")
-    parser.add_argument("--val-fraction", type=float, default=0.15, help="share of trays held out when DATA has no val/ split")
+    parser.add_argument("--val-fraction", type=float, help="share of trays held out when DATA has no val/ split "
+                        "(default 0.15; with --init 0: no validation, the last epoch is kept)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on shared cores 2 threads stall)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+FINE_TUNE_DEFAULTS = {"epochs": 8, "lr": 5e-4, "val_fraction": 0.0}
+TRAIN_DEFAULTS = {"epochs": 30, "lr": 3e-3, "val_fraction": 0.15}
+
+
 def _check(args: argparse.Namespace) -> None:
+    for key, value in (FINE_TUNE_DEFAULTS if args.init else TRAIN_DEFAULTS).items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    if args.replay and not args.init:
+        raise UserError("--replay mixes cells into a fine-tune: it needs --init MODEL.pt")
     if args.epochs < 1 or args.batch_size < 2 or args.patience < 1 or args.threads < 0:
         raise UserError("--epochs and --patience must be >= 1, --batch-size >= 2, --threads >= 0")
-    if not 0 < args.val_fraction < 1:
-        raise UserError(f"--val-fraction {args.val_fraction:g}: must lie between 0 and 1")
+    if not (0 <= args.val_fraction < 1 if args.init else 0 < args.val_fraction < 1):
+        raise UserError(f"--val-fraction {args.val_fraction:g}: must lie between 0 and 1 (0 only with --init)")
+    if args.replay_ratio < 0:
+        raise UserError(f"--replay-ratio {args.replay_ratio:g}: must be >= 0")
     if args.lr <= 0 or args.weight_decay < 0 or not 0 <= args.label_smoothing < 1:
         raise UserError("--lr must be > 0, --weight-decay >= 0, --label-smoothing in [0, 1)")
 
@@ -43,32 +64,44 @@ def _check(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     _check(args)
     from classifier.cnn.arch import parse_cbam, variant
-    from classifier.cnn.checkpoint import save_checkpoint
+    from classifier.cnn.checkpoint import load_checkpoint, save_checkpoint
     from classifier.cnn.data import dataset_hash, load_images, scan_image_folder, split_by_tray, split_roots
+    from classifier.cnn.preprocess import DEFAULT_MEAN_BGR, DEFAULT_STD_BGR
+    from classifier.cnn.replay import data_recipe
     from classifier.cnn.train import TrainConfig, train
     from core.config import CLASSES
 
-    overrides = {"num_classes": len(CLASSES), "cbam": parse_cbam(args.cbam)}
-    for key in ("resolution", "width", "depth"):
-        if getattr(args, key) is not None:
-            overrides[key] = getattr(args, key)
-    model_config = variant(args.variant, **overrides)
+    init = load_checkpoint(args.init) if args.init else None
+    if init is not None:
+        model_config = init.model_config
+    else:
+        overrides = {"num_classes": len(CLASSES), "cbam": parse_cbam(args.cbam)}
+        for key in ("resolution", "width", "depth"):
+            if getattr(args, key) is not None:
+                overrides[key] = getattr(args, key)
+        model_config = variant(args.variant, **overrides)
     roots = split_roots(args.data)
     if roots is not None:
-        if "train" not in roots or "val" not in roots:
+        if "train" not in roots or ("val" not in roots and not init):
             raise UserError(f"data set {args.data}: a built data set needs train/ and val/ (found {', '.join(roots)})")
-        train_samples, val_samples = scan_image_folder(roots["train"]), scan_image_folder(roots["val"])
+        train_samples = scan_image_folder(roots["train"])
+        val_samples = scan_image_folder(roots["val"]) if "val" in roots else []
         hashed = train_samples + val_samples
     else:
         hashed = scan_image_folder(args.data)
-        train_samples, val_samples = split_by_tray(hashed, args.val_fraction, args.seed)
+        train_samples, val_samples = split_by_tray(hashed, args.val_fraction, args.seed) if args.val_fraction else (hashed, [])
     size = model_config.resolution
     print(f"data: {len(train_samples)} training and {len(val_samples)} validation images, input {size} px", flush=True)
     digest = dataset_hash(hashed, args.data)
+    train_data = load_images(train_samples, size)
+    recipe = data_recipe(args.data)
+    if init is not None:
+        recipe = recipe or init.training.get("data_recipe", {})
+        train_data = _with_replay(args, init, train_data, size)
     config = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         label_smoothing=args.label_smoothing, patience=args.patience, seed=args.seed, threads=args.threads,
-        max_minutes=args.max_minutes,
+        max_minutes=args.max_minutes, warmup_epochs=0.5 if init else 1.0,
     )
     progress = None
     if not args.no_progress:
@@ -79,19 +112,46 @@ def run(args: argparse.Namespace) -> int:
 
     result = train(
         model_config,
-        load_images(train_samples, size),
+        train_data,
         load_images(val_samples, size),
         config,
-        class_names=CLASSES,
+        class_names=init.class_names if init else CLASSES,
         dataset_sha256=digest,
         progress=progress,
+        mean_bgr=init.mean_bgr if init else DEFAULT_MEAN_BGR,
+        std_bgr=init.std_bgr if init else DEFAULT_STD_BGR,
+        init_state=init.state_dict if init else None,
     )
+    result.checkpoint.training["data_recipe"] = recipe
+    if init is not None:
+        result.checkpoint.training["init"] = {"model": str(args.init), "dataset_sha256": init.dataset_sha256,
+                                              "replay": args.replay or "rendered", "replay_ratio": args.replay_ratio,
+                                              "tuned_images": len(train_samples)}
     out = save_checkpoint(args.out, result.checkpoint)
     metrics_path = Path(args.metrics) if args.metrics else out.with_suffix(".metrics.json")
     metrics = {"model": str(out), "dataset": str(args.data), "dataset_sha256": digest,
                "model_config": model_config.to_dict(), **result.checkpoint.training, **result.metrics()}
     metrics_path.write_text(json.dumps(metrics, indent=1) + "\n")
     best = result.history[result.best_epoch - 1]
-    print(f"best epoch {result.best_epoch}: validation accuracy {best['val_acc']:.4f} ({result.stopped}); "
+    verdict = f"validation accuracy {best['val_acc']:.4f}" if best["val_acc"] is not None else "no validation split"
+    print(f"kept epoch {result.best_epoch}: {verdict} ({result.stopped}); training accuracy {best['train_acc']:.4f}; "
           f"{result.train_s / 60:.1f} min; wrote {out} and {metrics_path}")
     return 0
+
+
+def _with_replay(args: argparse.Namespace, init, tuned, size: int):
+    """The tuned cells plus `replay_ratio` times as many replayed ones (from --replay or rendered now)."""
+    import numpy as np
+
+    from classifier.cnn.replay import replay_from_folder, replay_rendered
+
+    count = int(round(args.replay_ratio * len(tuned[0])))
+    if count == 0:
+        return tuned
+    if args.replay:
+        replay = replay_from_folder(args.replay, count, size, args.seed)
+    else:
+        hold_out = tuple(init.training.get("data_recipe", {}).get("hold_out", ()))
+        replay = replay_rendered(count, size, args.seed, hold_out)
+    print(f"replay: {len(replay[0])} cells from {args.replay or 'trays rendered now'}", flush=True)
+    return np.concatenate([tuned[0], replay[0]]), np.concatenate([tuned[1], replay[1]])

@@ -1,0 +1,65 @@
+"""`cullreplant train --init`: fine-tuning a checkpoint on one corrected tray, with replay against forgetting."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from cnn_synth import write_folder
+
+from classifier.cnn.checkpoint import load_checkpoint
+from classifier.cnn.replay import replay_rendered
+
+
+@pytest.fixture
+def base_model(cli, tmp_path):
+    data = write_folder(tmp_path / "base", trays=5, cells_per_tray=9)
+    model = tmp_path / "base.pt"
+    trained = cli("train", str(data), "--out", str(model), "--variant", "s2", "--resolution", "32", "--epochs", "2",
+                  "--batch-size", "16", "--val-fraction", "0.4", "--no-progress")
+    assert trained.returncode == 0, trained.stderr
+    return model, data
+
+
+@pytest.mark.slow
+def test_fine_tune_from_one_tray_without_validation_mixes_in_replay(cli, tmp_path, base_model):
+    model, replay = base_model
+    tray = write_folder(tmp_path / "tray", trays=1, cells_per_tray=12, seed=5)  # one tray: nothing to split
+    tuned = tmp_path / "tuned.pt"
+    run = cli("train", str(tray), "--init", str(model), "--out", str(tuned), "--replay", str(replay),
+              "--replay-ratio", "1.5", "--epochs", "3", "--batch-size", "8", "--no-progress")
+    assert run.returncode == 0, run.stderr
+    assert "replay: 18 cells" in run.stdout and "no validation split" in run.stdout
+    metrics = json.loads(tuned.with_suffix(".metrics.json").read_text())
+    assert metrics["fine_tuned"] and metrics["train_images"] == 12 + 18 and metrics["val_images"] == 0
+    assert metrics["best_epoch"] == 3 and metrics["history"][0]["val_acc"] is None  # the last epoch is kept
+    assert metrics["init"]["model"] == str(model) and metrics["init"]["tuned_images"] == 12
+    before, after = load_checkpoint(model), load_checkpoint(tuned)
+    assert before.model_config == after.model_config and before.mean_bgr == after.mean_bgr
+    changed = [k for k in before.state_dict if not torch.equal(before.state_dict[k], after.state_dict[k])]
+    assert changed  # the weights moved from the checkpoint's, not from a fresh start ...
+    fresh = cli("eval", str(tuned), str(tray), "--json")
+    assert fresh.returncode == 0 and json.loads(fresh.stdout)["images"] == 12
+
+
+@pytest.mark.slow
+def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
+    model, data = base_model
+    no_init = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--replay", str(data))
+    assert no_init.returncode == 2 and "needs --init" in no_init.stderr and "Traceback" not in no_init.stderr
+    bad_ratio = cli("train", str(data), "--init", str(model), "--out", str(tmp_path / "x.pt"), "--replay-ratio", "-1")
+    assert bad_ratio.returncode == 2 and "--replay-ratio" in bad_ratio.stderr
+    missing = cli("train", str(data), "--init", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.pt"))
+    assert missing.returncode == 2 and "file not found" in missing.stderr
+
+
+@pytest.mark.slow
+def test_rendered_replay_keeps_held_out_looks_out_and_is_seeded():
+    held = ("tray_material=white_foam", "tray_material=stained_foam", "tray_material=black_plastic")
+    images, labels = replay_rendered(12, 24, seed=3, hold_out=held, max_trays=1)
+    again, again_labels = replay_rendered(12, 24, seed=3, hold_out=held, max_trays=1)
+    assert images.shape == (12, 3, 24, 24) and set(labels.tolist()) <= {0, 1, 2}
+    assert np.array_equal(images, again) and np.array_equal(labels, again_labels)
+    # only grey plastic was left to draw: the rims around the cells are mid-grey, not white or black
+    rim = images[:, :, :2, :].reshape(12, 3, -1).mean(2).mean(1)
+    assert np.median(rim) < 170
