@@ -19,12 +19,17 @@ CLASSES = ("empty", "weak", "healthy")
 TINY = dict(resolution=32, bn_momentum=0.1, cbam=("head",))
 
 
-def _train(seed=0, epochs=2, n=12, n_val=4, lr=3e-3):
+# the colour jitter of the first recipe: the synthetic cells' one cue besides size is their green
+MILD = AugmentConfig(brightness=0.25, contrast=0.2, saturation=0.3, channel_gain=0.08, hue_deg=0.0, gamma=(1.0, 1.0),
+                     desaturate_probability=0.0)
+
+
+def _train(seed=0, epochs=2, n=12, n_val=4, lr=3e-3, augment=MILD):
     return train(
         variant("s2", **TINY),
         arrays(n, seed=1),
         arrays(n_val, seed=2),
-        TrainConfig(epochs=epochs, batch_size=16, seed=seed, patience=50, lr=lr),
+        TrainConfig(epochs=epochs, batch_size=16, seed=seed, patience=50, lr=lr, augment=augment),
         class_names=CLASSES,
         dataset_sha256="abc",
     )
