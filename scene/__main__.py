@@ -22,7 +22,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tray", default="50", help="preset hole count or ROWSxCOLS (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the truth and the render (default 0)")
     parser.add_argument("--out", required=True, help="output image (.png or .jpg)")
-    parser.add_argument("--material", choices=("white_foam", "black_plastic"), help="tray material (default black_plastic)")
+    parser.add_argument("--material", choices=("white_foam", "black_plastic", "grey_plastic"),
+                        help="tray material (default black_plastic)")
+    parser.add_argument("--look", default="", metavar="LOOKS",
+                        help="comma list of AXIS=VALUE looks (scene.looks), e.g. leaf_colour=pale_yellow_green,substrate=coco")
     parser.add_argument("--species", help="crop (default: drawn from the seed)")
     parser.add_argument("--stage", type=float, help="age of the seedlings in days (default: drawn, 8..30)")
     parser.add_argument("--tray-px", type=float, help="tray length in pixels (default 2548)")
@@ -49,16 +52,19 @@ def _run(args: argparse.Namespace) -> int:
 
     from core.tray import parse_tray_spec
     from scene import SceneParams, random_params, random_truth, render_tray
+    from scene.looks import look_overrides, parse_looks
 
     spec = parse_tray_spec(args.tray)
     rng = np.random.default_rng(args.seed)
-    truth_kwargs = {"crossing_rate": args.crossing_rate}
+    chosen = dict(name.split("=") for name in parse_looks(args.look))
+    truth_looks, param_looks = look_overrides(chosen, np.random.default_rng([args.seed, 1]))
+    truth_kwargs = {"crossing_rate": args.crossing_rate, **truth_looks}
     if args.species:
         truth_kwargs["species"] = args.species
     if args.stage is not None:
         truth_kwargs["stage_days"] = args.stage
     truth = random_truth(spec, rng, **truth_kwargs)
-    fixed = {}
+    fixed = dict(param_looks)
     if args.material:
         fixed["material"] = args.material
     if args.tray_px:
