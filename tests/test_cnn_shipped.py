@@ -13,6 +13,7 @@ import pytest
 
 from classifier.cnn.datasets import SceneRecipe, analyse_photo_tray, render_scene_cells, trays_from_labels
 from classifier.cnn.inference import CellClassifier
+from classifier.errors import RoiError
 from core.config import ClassifierConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,14 +35,17 @@ def test_shipped_model_is_small_and_complete(shipped):
 
 @pytest.mark.slow
 def test_every_clear_cell_of_the_real_photographs_is_right(shipped):
-    """Both photographs with their labelled regions; borderline cells (small plants a stricter standard could call
-    weak) are left out."""
+    """Every photograph with its labelled regions; borderline cells (small plants a stricter standard could call
+    weak) are left out, and so are trays the pipeline refuses (the 18 separate pots without shared walls)."""
     if not REAL.is_dir():
         pytest.skip("shared/data/real is not beside this checkout")
     clear, wrong = 0, []
     for labels in sorted(REAL.glob("*/labels.json")):
         for tray in trays_from_labels(labels):
-            analysis = analyse_photo_tray(tray, method="cnn", config=ClassifierConfig(), cnn=shipped)
+            try:
+                analysis = analyse_photo_tray(tray, method="cnn", config=ClassifierConfig(), cnn=shipped)
+            except RoiError:
+                continue
             for cell in analysis.cells:
                 truth = tray.truth[(cell.row, cell.col)]
                 if truth.get("borderline"):
@@ -49,7 +53,7 @@ def test_every_clear_cell_of_the_real_photographs_is_right(shipped):
                 clear += 1
                 if cell.cls != truth["class"]:
                     wrong.append((labels.parent.name, tray.spec.rows, cell.row, cell.col, truth["class"], cell.probabilities))
-    assert clear == 35
+    assert clear >= 73  # 35 cells of the first four trays, 38 of the 2016/2017 growth-chamber ones
     assert not wrong, wrong
 
 
