@@ -16,6 +16,7 @@ from scene.truth import (
     WEAK_AREA_FRACTION,
     WEAK_MAX_AREA_FRACTION,
     CellTruth,
+    TruthOptions,
     random_truth,
 )
 
@@ -31,6 +32,7 @@ __all__ = [
     "RenderedScene",
     "SceneError",
     "SceneParams",
+    "TruthOptions",
     "random_params",
     "random_truth",
     "render_tray",
