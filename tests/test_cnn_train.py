@@ -143,6 +143,8 @@ def test_metrics_from_a_worked_confusion_matrix(tmp_path):
     assert matrix.tolist() == [[2, 1, 0], [0, 1, 1], [1, 0, 3]]
     m = metrics_from_confusion(matrix, CLASSES)
     assert m["accuracy"] == pytest.approx(6 / 9, abs=1e-5)
+    # empty called weak keeps the machine's action (both culled); weak called healthy and healthy called empty do not
+    assert m["cull_decision_accuracy"] == pytest.approx(7 / 9, abs=1e-5)
     assert m["per_class"]["empty"]["precision"] == pytest.approx(2 / 3, abs=1e-5)
     assert m["per_class"]["weak"]["recall"] == pytest.approx(1 / 2, abs=1e-5)
     assert m["per_class"]["healthy"]["f1"] == pytest.approx(2 * 0.75 * 0.75 / 1.5, abs=1e-5)

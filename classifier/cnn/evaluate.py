@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+KEPT_CLASS = "healthy"
+
 
 def confusion_matrix(truth: np.ndarray, predicted: np.ndarray, n_classes: int) -> np.ndarray:
     """Rows are the true class, columns the predicted class (as in the paper's Fig. 4)."""
@@ -27,9 +29,14 @@ def metrics_from_confusion(matrix: np.ndarray, class_names: tuple[str, ...]) -> 
         recall = tp / actual if actual else 0.0
         f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
         per_class[name] = {"precision": round(precision, 5), "recall": round(recall, 5), "f1": round(f1, 5), "support": actual}
+    kept = [i for i, name in enumerate(class_names) if name == KEPT_CLASS]
+    # the machine's action: healthy cells kept, the others culled and replanted (cull.classes), so confusing
+    # empty with weak costs nothing, and healthy with either a seedling or a failed cell left
+    same_action = matrix[np.ix_(kept, kept)].sum() + np.delete(np.delete(matrix, kept, 0), kept, 1).sum()
     return {
         "images": total,
         "accuracy": round(float(np.trace(matrix)) / total, 5) if total else 0.0,
+        "cull_decision_accuracy": round(float(same_action) / total, 5) if total else 0.0,
         "per_class": per_class,
         "confusion_matrix": {"rows_true_cols_predicted": list(class_names), "counts": matrix.tolist()},
     }
@@ -109,8 +116,10 @@ def subset_report(samples, predicted: np.ndarray, manifest: dict, class_names: t
     for name, indices in subsets.items():
         if not indices:
             continue
-        truth = [samples[i].label for i in indices]
-        entry = {"images": len(indices), "cnn_accuracy": round(float(np.mean(predicted[indices] == truth)), 5)}
+        truth = np.array([samples[i].label for i in indices])
+        kept = class_names.index(KEPT_CLASS) if KEPT_CLASS in class_names else -1
+        entry = {"images": len(indices), "cnn_accuracy": round(float(np.mean(predicted[indices] == truth)), 5),
+                 "cull_decision_accuracy": round(float(np.mean((predicted[indices] == kept) == (truth == kept))), 5)}
         verdicts = [rows[i].get("threshold_class") for i in indices]
         if all(verdicts):
             entry["threshold_accuracy"] = round(float(np.mean([class_names.index(v) == t for v, t in zip(verdicts, truth, strict=True)])), 5)

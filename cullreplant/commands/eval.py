@@ -47,13 +47,15 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
-    print(f"{result['images']} images from {root}: accuracy {result['accuracy']:.4f}")
+    print(f"{result['images']} images from {root}: accuracy {result['accuracy']:.4f}, "
+          f"cull decision (healthy kept, empty and weak culled) {result['cull_decision_accuracy']:.4f}")
     for name, m in result["per_class"].items():
         print(f"  {name:8} precision {m['precision']:.4f}  recall {m['recall']:.4f}  F1 {m['f1']:.4f}  ({m['support']} images)")
     print(f"  confusion (rows true, columns predicted {', '.join(classifier.class_names)}): {result['confusion_matrix']['counts']}")
     for name, entry in result["subsets"].items():
         versus = f", threshold method {entry['threshold_accuracy']:.4f}" if "threshold_accuracy" in entry else ""
-        print(f"  {name}: {entry['images']} images, accuracy {entry['cnn_accuracy']:.4f}{versus}")
+        print(f"  {name}: {entry['images']} images, accuracy {entry['cnn_accuracy']:.4f}, "
+              f"cull decision {entry['cull_decision_accuracy']:.4f}{versus}")
     print(f"  latency {result['latency']['ms_per_image']} ms per image in batches of {result['latency']['batch_size']}")
     if args.out:
         print(f"  wrote {Path(args.out) / 'metrics.json'} and {Path(args.out) / 'confusion.png'}")
