@@ -38,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 0.15; with --init 0: no validation, the last epoch is kept)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on shared cores 2 threads stall)")
+    parser.add_argument("--augment", default="", metavar="KEY=VALUE,...",
+                        help="change the augmentation (classifier/cnn/augment.py AugmentConfig), e.g. hue_deg=12,gamma=0.8:1.25")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -98,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     if init is not None:
         recipe = recipe or init.training.get("data_recipe", {})
         train_data = _with_replay(args, init, train_data, size)
-    config = TrainConfig(
+    config = TrainConfig(augment=_augment(args.augment),
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         label_smoothing=args.label_smoothing, patience=args.patience, seed=args.seed, threads=args.threads,
         max_minutes=args.max_minutes, warmup_epochs=0.5 if init else 1.0,
@@ -137,6 +139,32 @@ def run(args: argparse.Namespace) -> int:
     print(f"kept epoch {result.best_epoch}: {verdict} ({result.stopped}); training accuracy {best['train_acc']:.4f}; "
           f"{result.train_s / 60:.1f} min; wrote {out} and {metrics_path}")
     return 0
+
+
+def _augment(text: str):
+    """AugmentConfig with KEY=VALUE changes (a pair as LOW:HIGH), each checked against the known fields."""
+    import dataclasses
+
+    from classifier.cnn.augment import AugmentConfig
+
+    base = AugmentConfig()
+    known = {f.name: f for f in dataclasses.fields(base)}
+    changes = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep or key not in known:
+            raise UserError(f"--augment {item!r}: expected KEY=VALUE with KEY one of {', '.join(known)}")
+        current = getattr(base, key)
+        try:
+            if isinstance(current, bool):
+                changes[key] = value.lower() in ("1", "true", "yes")
+            elif isinstance(current, tuple):
+                changes[key] = tuple(float(v) for v in value.split(":"))
+            else:
+                changes[key] = type(current)(value)
+        except ValueError:
+            raise UserError(f"--augment {item!r}: {value!r} is not a {type(current).__name__}") from None
+    return dataclasses.replace(base, **changes)
 
 
 def _with_replay(args: argparse.Namespace, init, tuned, size: int):
