@@ -73,6 +73,18 @@ def parse_looks(items: Iterable[str] | str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
+def all_but(*keep: str) -> tuple[str, ...]:
+    """The hold-out list that leaves only `keep` ('axis=value') on their axes (other axes untouched)."""
+    kept = parse_looks(list(keep))
+    axes = {name.partition("=")[0] for name in kept}
+    return tuple(f"{axis}={value}" for axis in AXES if axis in axes for value in LOOKS[axis] if f"{axis}={value}" not in kept)
+
+
+# the renderer's look before the looks (the previous default model's training pictures)
+STANDARD = all_but("leaf_colour=species", "leaf_shape=species", "substrate=peat", "tray_material=white_foam",
+                   "tray_material=black_plastic")
+
+
 def draw_looks(rng: np.random.Generator, hold_out: Iterable[str] = (), show: str | None = None) -> dict[str, str]:
     """One value per axis: `show` ('axis=value') fixed, the other axes drawn from the values not held out."""
     held = set(parse_looks(list(hold_out)))

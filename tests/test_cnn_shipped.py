@@ -15,6 +15,7 @@ from classifier.cnn.datasets import SceneRecipe, analyse_photo_tray, render_scen
 from classifier.cnn.inference import CellClassifier
 from classifier.errors import RoiError
 from core.config import ClassifierConfig
+from scene.looks import STANDARD
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "classifier" / "models" / "default.pt"
@@ -74,9 +75,11 @@ def test_classify_command_uses_the_shipped_cnn_by_default(cli):
 
 @pytest.mark.slow
 def test_fresh_rendered_trays_and_crossing_leaves(shipped):
-    recipe = SceneRecipe(presets=(21, 50, 200), crossing_rate=(0.4, 0.4))
+    # the look the shipped model was trained on (scene.looks.STANDARD; MODEL_CARD.md gives the wider looks' figures)
+    recipe = SceneRecipe(presets=(21, 50, 200), crossing_rate=(0.4, 0.4), cell_px=(60.0, 416.0), stage_days=(8.0, 35.0),
+                         hold_out=STANDARD, photo_extras=False)
     truth, cnn, threshold, crossing = [], [], [], []
-    for index in range(3):
+    for index in range(6):
         cells = list(render_scene_cells(index, 424242, recipe, ClassifierConfig()))
         predictions = shipped.predict([c.image for c, _ in cells])
         truth += [info["label"] for _, info in cells]

@@ -9,7 +9,7 @@ import pytest
 from classifier.cnn.datasets import SceneRecipe, build_scene_dataset
 from core.config import TrayConfig
 from scene import CellTruth, SceneError, SceneParams, random_truth, render_tray
-from scene.looks import AXES, LOOKS, draw_looks, parse_looks
+from scene.looks import AXES, LOOKS, STANDARD, all_but, draw_looks, parse_looks
 from scene.truth import TruthOptions
 
 HELD = ("leaf_colour=pale_yellow_green", "substrate=coco", "tray_material=grey_plastic", "leaf_shape=elongated")
@@ -31,6 +31,10 @@ def test_draw_never_picks_a_held_out_look_and_show_fixes_one():
         assert seen == {v for v in LOOKS[axis] if f"{axis}={v}" not in HELD}  # every other value is drawn
     shown = [draw_looks(rng, HELD, show="substrate=coco") for _ in range(50)]
     assert {d["substrate"] for d in shown} == {"coco"} and not any(d["tray_material"] == "grey_plastic" for d in shown)
+    standard = [draw_looks(rng, STANDARD) for _ in range(40)]
+    assert {d["substrate"] for d in standard} == {"peat"} and {d["leaf_colour"] for d in standard} == {"species"}
+    assert {d["tray_material"] for d in standard} == {"white_foam", "black_plastic"}
+    assert all_but("substrate=coco") == ("substrate=peat", "substrate=dark_peat", "substrate=perlite_rich")
     with pytest.raises(SceneError, match="every substrate look is held out"):
         draw_looks(rng, [f"substrate={v}" for v in LOOKS["substrate"]])
 
