@@ -49,6 +49,10 @@ def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     assert no_init.returncode == 2 and "needs --init" in no_init.stderr and "Traceback" not in no_init.stderr
     bad_ratio = cli("train", str(data), "--init", str(model), "--out", str(tmp_path / "x.pt"), "--replay-ratio", "-1")
     assert bad_ratio.returncode == 2 and "--replay-ratio" in bad_ratio.stderr
+    bad_augment = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--augment", "hue=10")
+    assert bad_augment.returncode == 2 and "KEY one of flips" in bad_augment.stderr
+    bad_value = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--augment", "hue_deg=lots")
+    assert bad_value.returncode == 2 and "'lots' is not a float" in bad_value.stderr
     missing = cli("train", str(data), "--init", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.pt"))
     assert missing.returncode == 2 and "file not found" in missing.stderr
 
