@@ -24,7 +24,9 @@ from classifier.cnn.evaluate import tray_latency_ms
 from classifier.cnn.inference import CellClassifier
 from classifier.cnn.model import build_model, parameter_count
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "classifier" / "models" / "default.pt"
+MODELS = Path(__file__).resolve().parents[1] / "classifier" / "models"
+DEFAULT_MODEL = MODELS / "default.pt"
+SHIPPED = MODELS / "shipped.json"  # the configured classifier: looks.pt, default.pt's second opinion on unsure cells
 TRAY_PX = 2548  # the IEEE Access camera's tray image width
 
 
@@ -64,6 +66,16 @@ def run(quick: bool = False) -> dict:
                 wall_ms, cpu_ms = tray_latency_ms(classifier, crops, 3 if quick else 10)
                 figures[f"tray_{cells}_ms_{n}thread"] = wall_ms
                 figures[f"tray_{cells}_cpu_ms_{n}thread"] = cpu_ms
+        if SHIPPED.is_file():
+            # random crops leave the first member unsure of most cells: the second opinion's worst case
+            shipped = CellClassifier.load(SHIPPED)
+            for n in threads:
+                torch.set_num_threads(n)
+                for cells, crops in trays.items():
+                    wall_ms, _ = tray_latency_ms(shipped, crops, 3 if quick else 10)
+                    figures[f"shipped_tray_{cells}_ms_{n}thread"] = wall_ms
+                    figures[f"shipped_tray_{cells}_second_opinions"] = sum(
+                        max(p.values()) < shipped.second_opinion_below for _, p in shipped.first.predict(crops))
     else:
         figures["default_model"] = f"missing: {DEFAULT_MODEL}"
     for n in threads:

@@ -51,8 +51,8 @@ _OFFSET_MAX = 0.4
 # ... and most of its leaf lies off the cell's border ring, where a neighbour's leaves come in.
 _BORDER_SHARE_MAX = 0.5
 # Leaf hues (OpenCV 0..180): from the yellow of a chlorotic cotyledon (22, as the pale second look)
-# through green to glaucous blue-green (100); peat, perlite and foam stains lie outside.
-_LEAF_HUE = (22.0, 100.0)
+# through green to glaucous and teal blue-green (110); peat, coir, perlite and foam stains lie outside.
+_LEAF_HUE = (22.0, 110.0)
 # Moss and algae: a green film over much of the cell, the "leaf" its scattered brighter specks.
 _MOSS_SHARE_MIN = 0.25
 _MOSS_LARGEST_SHARE_MAX = 0.5

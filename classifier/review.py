@@ -35,10 +35,11 @@ LOW_CONFIDENCE = 0.6  # the host's default cull.confidence_min
 LOW_CONFIDENCE_SHARE_MAX = 0.10
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
-# rendered range: OpenCV hue and saturation (the renderer draws hue 24..80 and saturation >= 110
-# before light, haze and the lens; what the pipeline measures on rendered trays lies inside these).
-LEAF_HUE_RANGE = (24.0, 80.0)
-LEAF_SATURATION_MIN = 92.0
+# rendered range: OpenCV hue and saturation as the pipeline measures them on rendered trays of every
+# leaf-colour look (scene/looks.py, pale yellow-green to glaucous blue-green, under casts, haze and
+# the lens: hue 29..95, saturation down to 62 over 36 trays), with a small margin.
+LEAF_HUE_RANGE = (26.0, 98.0)
+LEAF_SATURATION_MIN = 60.0
 # The cell pitch in the photograph: the renderer draws 48..420 px; a smaller cell has lost detail the
 # CNN relies on, a larger one is only shrunk further to the CNN's input, so the bound above is twice
 # the rendered one (the real photographs' 440-470 px cells are classified right).

@@ -367,7 +367,8 @@ class ClassifierConfig:
         "cnn", choices=("cnn", "threshold"),
         doc="cnn: the shipped EfficientNet-CBAM (model_path); threshold: leaf area against the standards below",
     )
-    model_path: str = opt("classifier/models/default.pt", doc="checkpoint of the CNN (relative to the package)")
+    model_path: str = opt("classifier/models/shipped.json",
+                          doc="checkpoint (.pt) or ensemble manifest (.json) of the CNN (relative to the package)")
     weak_area_fraction: float = opt(
         0.001, min=0, max=1, doc="threshold method: leaf area below this fraction of the cell opening is empty"
     )

@@ -1,4 +1,5 @@
-"""The shipped default model (loaded once): the real photographs, fresh rendered trays, crossing leaves.
+"""The shipped default classifier (classifier.model_path: the ensemble manifest classifier/models/shipped.json, looks.pt
+with default.pt's second opinion; loaded once): the real photographs, fresh rendered trays, crossing leaves.
 
 The real photographs (shared/data/real, PlantCV, Donald Danforth Plant Science Center; CC BY 4.0
 and MIT) are the judge: the model never saw them. Rendered trays here use seeds far from the
@@ -18,20 +19,23 @@ from core.config import ClassifierConfig
 from scene.looks import STANDARD
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = ROOT / "classifier" / "models" / "default.pt"
+SHIPPED = ROOT / ClassifierConfig().model_path
 REAL = ROOT.parent / "shared" / "data" / "real"
 
 
 @pytest.fixture(scope="module")
 def shipped() -> CellClassifier:
-    return CellClassifier.load(DEFAULT_MODEL)
+    return CellClassifier.load(SHIPPED)
 
 
 def test_shipped_model_is_small_and_complete(shipped):
-    assert DEFAULT_MODEL.stat().st_size <= 10 * 2**20
-    assert shipped.class_names == ("empty", "weak", "healthy")
-    assert len(shipped.checkpoint.dataset_sha256) == 64
-    assert shipped.input_size == shipped.checkpoint.model_config.resolution
+    assert [m.name for m in shipped.members] == ["looks.pt", "default.pt"]
+    for member in shipped.members:
+        assert (SHIPPED.parent / member.name).stat().st_size <= 10 * 2**20
+        model = member.classifier
+        assert model.class_names == ("empty", "weak", "healthy")
+        assert len(model.checkpoint.dataset_sha256) == 64
+        assert model.input_size == model.checkpoint.model_config.resolution
 
 
 @pytest.mark.slow
@@ -77,7 +81,7 @@ def test_classify_command_uses_the_shipped_cnn_by_default(cli):
 
 @pytest.mark.slow
 def test_fresh_rendered_trays_and_crossing_leaves(shipped):
-    # the look the shipped model was trained on (scene.looks.STANDARD; MODEL_CARD.md gives the wider looks' figures)
+    # the standard look (scene.looks.STANDARD), which both members were trained on; MODEL_CARD.md gives the wider looks'
     recipe = SceneRecipe(presets=(21, 50, 200), crossing_rate=(0.4, 0.4), cell_px=(60.0, 416.0), stage_days=(8.0, 35.0),
                          hold_out=STANDARD, photo_extras=False)
     truth, cnn, threshold, crossing = [], [], [], []

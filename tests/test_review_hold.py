@@ -102,7 +102,7 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
     (review,) = records.query("SELECT * FROM reviews WHERE tray_id = ?", (tray_id,))
     assert review["decision"] == "cull" and review["decided_by"] == "operator@test"
     (model,) = records.query("SELECT model FROM tray_models WHERE tray_id = ?", (tray_id,))
-    assert model["model"] == "CNN default.pt"  # which model classified the tray
+    assert model["model"] == "CNN shipped.json"  # which model classified the tray
     records.close()
 
 

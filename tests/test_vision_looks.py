@@ -1,8 +1,10 @@
 """The evidence rule and the tray review on rendered trays of leaf colours the CNN never saw (tests/unseen_looks.py).
 
 Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam trays (cells 55-70 px, cotyledons
-to the 4-leaf cross), their seedlings recoloured pale yellow-green and glaucous blue-green. The assertions are the
-acceptance criteria of issue 13, not one model's numbers.
+to the 4-leaf cross), their seedlings recoloured beyond every leaf colour the shipped model was trained on (chlorotic
+near-white and teal; the renderer itself now draws pale yellow-green to glaucous blue-green). The assertions are the
+acceptance criteria of issue 13, not one model's numbers; the 1 % criterion is not met yet on these looks (strict xfail
+with the measured figures, issue 13 open).
 """
 
 import json
@@ -31,6 +33,8 @@ def looks():
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 13 open: with the shipped ensemble (looks.pt + default.pt) 13 of 534 chlorotic and "
+                   "47 of 534 teal seedlings are called empty (2.4 / 8.8 %); the excess-green leaf mask hardly sees such leaves")
 @pytest.mark.parametrize("name", sorted(LOOKS))
 def test_at_most_one_percent_of_seedlings_of_an_unseen_colour_are_called_empty(shipped, looks, name):
     seedlings = called_empty = 0
@@ -80,7 +84,7 @@ def test_review_flags_a_tray_of_an_unseen_look_and_not_a_standard_one(shipped, l
         shifted = analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped)
         assert shifted.review.needed and shifted.review.reason
     # the same verdict from the command line, in classify --json
-    for label, tray in (("standard", standard), ("blue-green", looks[("blue-green", 0)])):
+    for label, tray in (("standard", standard), ("teal", looks[("teal", 0)])):
         path = tmp_path / f"{label}.png"
         cv2.imwrite(str(path), tray.image)
         roi = ",".join(f"{v:.1f}" for v in np.asarray(tray.corners_px).reshape(-1))

@@ -131,17 +131,17 @@ def test_models_are_listed_with_their_figures_and_a_switch_waits_for_the_next_tr
     listing = operator.get("/api/models").get_json()
     (tuned,) = listing["available"]
     assert tuned["name"] == "tuned.pt" and tuned["figures"]["eval"]["accuracy"] == pytest.approx(0.98475)
-    assert listing["current"].startswith("CNN default.pt") and listing["previous"] is None
+    assert listing["current"].startswith("CNN shipped.json") and listing["previous"] is None
     answer = post(operator, "/api/models/switch", {"model": "tuned.pt"})
     assert answer.status_code == 200 and answer.get_json()["models"]["pending"] == "tuned.pt"
-    assert live.service.analyser.note.startswith("CNN default.pt")  # not before the next capture
+    assert live.service.analyser.note.startswith("CNN shipped.json")  # not before the next capture
     (switch,) = live.service.review.models()["switches"]
     assert switch["new"] == "tuned.pt" and switch["user"].startswith("operator@") and switch["applied_t_s"] is None
     shelf = live.service.line.models
     shelf.apply_pending()  # what the line does before it classifies the next capture
-    assert live.service.analyser.note.startswith("CNN tuned.pt") and shelf.state()["previous"].startswith("CNN default.pt")
+    assert live.service.analyser.note.startswith("CNN tuned.pt") and shelf.state()["previous"].startswith("CNN shipped.json")
     back = post(operator, "/api/models/switch", {"model": "previous"})
     assert back.status_code == 200
     shelf.apply_pending()
-    assert live.service.analyser.note.startswith("CNN default.pt") and shelf.state()["previous"] == "tuned.pt"
+    assert live.service.analyser.note.startswith("CNN shipped.json") and shelf.state()["previous"] == "tuned.pt"
     assert [s["new"] for s in live.service.review.models()["switches"]] == [listing["current"], "tuned.pt"]

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from classifier.cnn.datasets import SceneRecipe
-from scene import random_params, random_truth, render_tray
+from classifier.cnn.datasets import SceneRecipe, draw_scene
+from scene import render_tray
+from scene.looks import STANDARD as STANDARD_LOOK
 from scene.truth import CellTruth
 
 
@@ -30,9 +31,11 @@ class Look:
 
 
 STANDARD = None
+# Beyond the renderer's leaf colours (scene/looks.py: pale yellow-green .. glaucous blue-green),
+# which the shipped model was trained on: chlorotic near-white leaves and teal ones.
 LOOKS = {
-    "pale-yellow-green": Look("pale-yellow-green", 33.0, 0.65, 1.15),
-    "blue-green": Look("blue-green", 88.0, 0.6, 1.0),
+    "chlorotic": Look("chlorotic", 30.0, 0.4, 1.25),
+    "teal": Look("teal", 104.0, 0.6, 1.0),
 }
 
 
@@ -47,13 +50,8 @@ class LookTray:
 
 def render_look(index: int, seed: int, look: Look | None, recipe: SceneRecipe = SceneRecipe()) -> LookTray:
     """The recipe's i-th tray (as the data set builder draws it), its leaves in `look` (None: as rendered)."""
-    plan = recipe.tray(index, seed)
-    spec, rng = plan["spec"], plan["rng"]
-    drawn = ("unqualified_fraction", "stage_days", "crossing_rate", "label_rate", "moss_rate", "sprout_rate", "late_weak_share",
-             "offcentre_rate", "weak_offcentre_reach")
-    truth = random_truth(spec, rng, weak_size_frac=plan["weak_size_frac"], **{key: plan[key] for key in drawn})
-    params = random_params(rng, material=plan["material"], tray_px=plan["tray_px"])
-    render_seed = int(rng.integers(2**31))
+    plan, truth, params, render_seed = draw_scene(recipe, index, seed)
+    spec = plan["spec"]
     if look is None:
         scene = render_tray(spec, truth, params, seed=render_seed)
         return LookTray(scene.image, scene.truth, spec, np.asarray(scene.tray_corners_px), scene.neighbour_crossing)
@@ -88,7 +86,9 @@ def _without_plant(truth: CellTruth) -> CellTruth:
 
 # The real failure of issue 13 as a recipe: 200-cell white-foam trays from above, cells under 70 px,
 # seedlings from the cotyledon pair to the 4-leaf cross.
-NURSERY_200 = SceneRecipe(presets=(200,), materials=("white_foam",), cell_px=(55.0, 70.0), stage_days=(8.0, 24.0),
+# The trays are of the standard look (species' leaf colours and shapes, peat, white foam): the
+# recolouring, not the renderer, gives their leaves the look.
+NURSERY_200 = SceneRecipe(presets=(200,), hold_out=STANDARD_LOOK, cell_px=(55.0, 70.0), stage_days=(8.0, 24.0),
                           unqualified_fraction=(0.15, 0.3))
 
 

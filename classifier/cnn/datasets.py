@@ -166,11 +166,10 @@ class SceneRecipe:
         }
 
 
-def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: ClassifierConfig) -> Iterator[tuple[object, dict]]:
-    """(CellAnalysis, info) for every cell of the i-th rendered tray, labelled by the scene's truth."""
-    from classifier.pipeline import analyse_tray
-    from scene import random_params, random_truth, render_tray
-    from scene.looks import look_label, photo_extras
+def draw_scene(recipe: SceneRecipe, index: int, seed: int) -> tuple[dict, list, object, int]:
+    """The i-th tray's plan, cell truths, scene parameters and render seed, as every rendered set draws them."""
+    from scene import random_params, random_truth
+    from scene.looks import photo_extras
 
     plan = recipe.tray(index, seed)
     spec, rng = plan["spec"], plan["rng"]
@@ -180,7 +179,17 @@ def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: Class
                          **plan["truth_looks"])
     extras = photo_extras(rng) if recipe.photo_extras else {}
     params = random_params(rng, **{**extras, **plan["param_looks"]}, tray_px=plan["tray_px"])
-    render_seed = int(rng.integers(2**31))
+    return plan, truth, params, int(rng.integers(2**31))
+
+
+def render_scene_cells(index: int, seed: int, recipe: SceneRecipe, config: ClassifierConfig) -> Iterator[tuple[object, dict]]:
+    """(CellAnalysis, info) for every cell of the i-th rendered tray, labelled by the scene's truth."""
+    from classifier.pipeline import analyse_tray
+    from scene import render_tray
+    from scene.looks import look_label
+
+    plan, truth, params, render_seed = draw_scene(recipe, index, seed)
+    spec = plan["spec"]
     scene = render_tray(spec, truth, params, seed=render_seed)
     # the tray's true outline: a data set must not inherit a region finder's rare miss as wrong labels; and no
     # wall-contrast floor (that guards against regions without a tray: here the tray is there, if low-contrast,

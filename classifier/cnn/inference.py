@@ -45,9 +45,14 @@ class CellClassifier:
 
     @classmethod
     def load(cls, path: str | Path) -> CellClassifier:
+        """A checkpoint (.pt), or an ensemble manifest (.json: classifier/cnn/ensemble.py)."""
         path = Path(path)
         if not path.exists():
             raise ModelNotFoundError(f"model {path}: file not found; {TRAIN_HINT}")
+        if path.suffix == ".json":
+            from classifier.cnn.ensemble import CellEnsemble
+
+            return CellEnsemble.load(path)
         checkpoint = load_checkpoint(path)
         return cls.from_checkpoint(checkpoint)
 
