@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from core.tray import TraySpec
-from scene.camera import canvas_to_tray, make_view
+from scene.camera import View, canvas_to_tray, make_view
 from scene.materials import MATERIAL_TABLE
 from scene.optics import background, expose, project
 from scene.params import SceneError, SceneParams
@@ -121,9 +121,7 @@ def _grid_of(spec: TraySpec, params: SceneParams) -> CellGrid:
     return CellGrid.from_spec(spec, MATERIAL_TABLE[params.material])
 
 
-def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams = SceneParams(), seed: int = 0) -> RenderedScene:
-    """Render one photograph of `spec` holding `truth` (row-major, one per cell)."""
-    truth = tuple(truth)
+def _check_inputs(spec: TraySpec, truth: tuple[CellTruth, ...], seed: int) -> None:
     if len(truth) != spec.cell_count:
         raise SceneError(f"tray {spec.name} has {spec.cell_count} cells but {len(truth)} cell truths were given")
     for index, cell in enumerate(truth):
@@ -131,10 +129,13 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
             raise SceneError(f"cell truth {index} is a {type(cell).__name__}, not a CellTruth")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SceneError(f"seed must be a non-negative integer, got {seed!r}")
+
+
+def _paint_tray(spec: TraySpec, truth: tuple[CellTruth, ...], params: SceneParams, seed: int, grid: CellGrid,
+                view: View) -> tuple[np.ndarray, np.ndarray, TrayLook]:
+    """Stage 1: the empty tray body, its stains, and each cell's cavity or moss (no plants yet)."""
     material = MATERIAL_TABLE[params.material]
-    view = make_view(spec, params)
     scale = view.px_per_mm
-    grid = _grid_of(spec, params)
     tray_rng = np.random.default_rng([seed, _TRAY])
     mix = SubstrateMix(params.substrate_moisture_pct, params.peat_tone, params.grit_grade, params.grit_cover, params.grit_pale,
                        params.substrate)
@@ -142,7 +143,6 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
     canvas, alpha = render_body(BodyStyle(grid, material, look, scale, params.light_dir_deg), view.canvas_size, tray_rng)
     if params.stain > 0:
         paint_stains(canvas, grid, look, params.stain, scale, np.random.default_rng([seed, _STAIN]))
-
     for index, cell in enumerate(truth):
         row0, col0 = divmod(index, spec.cols)
         cell_rng = np.random.default_rng([seed, _CELL, index])
@@ -150,50 +150,76 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
             paint_cavity(canvas, grid, look, row0, col0, scale, cell_rng)
         elif cell.moss > 0:
             paint_moss(canvas, grid, row0, col0, cell.moss, scale, cell_rng, cell.sprouts)
+    return canvas, alpha, look
 
+
+@dataclass
+class _LeafTally:
+    """Stage 2's bookkeeping: each cell's own leaf area, where neighbours' leaves cross in, all leaf pixels."""
+
+    boxes: list[tuple[int, int, int, int]]
+    own: np.ndarray
+    crossing: np.ndarray
+    leaf_mask: np.ndarray
+
+    def add(self, spec: TraySpec, index: int, drawn) -> None:
+        row0, col0 = divmod(index, spec.cols)
+        solid = drawn.mask >= 128
+        self.own[index] = int(np.count_nonzero(solid))
+        h, w = drawn.mask.shape
+        window = self.leaf_mask[drawn.y0 : drawn.y0 + h, drawn.x0 : drawn.x0 + w]
+        np.maximum(window, drawn.mask, out=window)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r, c = row0 + dr, col0 + dc
+                if (dr or dc) and 0 <= r < spec.rows and 0 <= c < spec.cols:
+                    x0, y0, x1, y1 = self.boxes[r * spec.cols + c]
+                    sub = solid[max(y0 - drawn.y0, 0) : max(y1 - drawn.y0, 0), max(x0 - drawn.x0, 0) : max(x1 - drawn.x0, 0)]
+                    if sub.any():
+                        self.crossing[r * spec.cols + c] = True
+
+    def green_in_boxes(self) -> np.ndarray:
+        return np.array([np.count_nonzero(self.leaf_mask[y0:y1, x0:x1] >= 128) for x0, y0, x1, y1 in self.boxes], np.int64)
+
+
+def _draw_plants(canvas: np.ndarray, spec: TraySpec, truth: tuple[CellTruth, ...], params: SceneParams, seed: int,
+                 grid: CellGrid, look: TrayLook, scale: float) -> _LeafTally:
+    """Stage 2: labels and seedlings onto the canvas, cell by cell, tallying their leaf pixels."""
     count = spec.cell_count
-    own = np.zeros(count, np.int64)
-    crossing = np.zeros(count, bool)
-    leaf_mask = np.zeros(canvas.shape[:2], np.uint8)
-    boxes = [cell_window_px(grid, *divmod(i, spec.cols), scale) for i in range(count)]
+    tally = _LeafTally([cell_window_px(grid, *divmod(i, spec.cols), scale) for i in range(count)],
+                       np.zeros(count, np.int64), np.zeros(count, bool), np.zeros(canvas.shape[:2], np.uint8))
     angle = math.radians(params.light_dir_deg)
     light = (math.cos(angle), math.sin(angle))
-
     opening_mm = (2 * grid.half_open_mm[0], 2 * grid.half_open_mm[1])
 
     def plug_texture(size, rng):
         return render_substrate(look, size[0], size[1], scale, rng) * np.float32(0.9)
 
     for index, cell in enumerate(truth):
+        row0, col0 = divmod(index, spec.cols)
+        site = CellSite(grid.cell_centre_mm(row0, col0), grid.pitch_mm, opening_mm, spec.depth_mm)
         if cell.label:
-            row0, col0 = divmod(index, spec.cols)
-            site = CellSite(grid.cell_centre_mm(row0, col0), grid.pitch_mm, opening_mm, spec.depth_mm)
             draw_label(canvas, site, scale, light, np.random.default_rng([seed, _LABEL, index]))
         if not cell.has_plant:
             continue
-        row0, col0 = divmod(index, spec.cols)
         plant_rng = np.random.default_rng(cell.plant_seed if cell.plant_seed is not None else [seed, _PLANT, index])
         plant = grow(cell, plant_rng)
-        site = CellSite(grid.cell_centre_mm(row0, col0), grid.pitch_mm, opening_mm, spec.depth_mm)
         placed = realise(cell, plant, site, scale, plant_rng)
         drawn = draw_plant(canvas, placed, scale, light, plant_rng, plug_texture)
-        if drawn is None:
-            continue
-        solid = drawn.mask >= 128
-        own[index] = int(np.count_nonzero(solid))
-        h, w = drawn.mask.shape
-        window = leaf_mask[drawn.y0 : drawn.y0 + h, drawn.x0 : drawn.x0 + w]
-        np.maximum(window, drawn.mask, out=window)
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                r, c = row0 + dr, col0 + dc
-                if (dr or dc) and 0 <= r < spec.rows and 0 <= c < spec.cols:
-                    x0, y0, x1, y1 = boxes[r * spec.cols + c]
-                    sub = solid[max(y0 - drawn.y0, 0) : max(y1 - drawn.y0, 0), max(x0 - drawn.x0, 0) : max(x1 - drawn.x0, 0)]
-                    if sub.any():
-                        crossing[r * spec.cols + c] = True
+        if drawn is not None:
+            tally.add(spec, index, drawn)
+    return tally
 
-    green = np.array([np.count_nonzero(leaf_mask[y0:y1, x0:x1] >= 128) for x0, y0, x1, y1 in boxes], np.int64)
+
+def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams = SceneParams(), seed: int = 0) -> RenderedScene:
+    """Render one photograph of `spec` holding `truth` (row-major, one per cell)."""
+    truth = tuple(truth)
+    _check_inputs(spec, truth, seed)
+    view = make_view(spec, params)
+    scale = view.px_per_mm
+    grid = _grid_of(spec, params)
+    canvas, alpha, look = _paint_tray(spec, truth, params, seed, grid, view)
+    tally = _draw_plants(canvas, spec, truth, params, seed, grid, look, scale)
     image = project(canvas, alpha, view, background(view, params, np.random.default_rng([seed, _BELT])))
     image, jpeg = expose(image, view, params, np.random.default_rng([seed, _SENSOR, params.frame]))
 
@@ -208,9 +234,9 @@ def render_tray(spec: TraySpec, truth: Sequence[CellTruth], params: SceneParams 
         cell_centres_px=view.project(centres_mm),
         tray_to_image=view.tray_to_image,
         px_per_mm=scale,
-        own_leaf_area_px=own,
-        green_in_box_px=green,
-        neighbour_crossing=crossing,
+        own_leaf_area_px=tally.own,
+        green_in_box_px=tally.green_in_boxes(),
+        neighbour_crossing=tally.crossing,
         moss=np.array([c.moss > 0 and c.plug and not c.fallen for c in truth]),
         jpeg=jpeg,
     )

@@ -219,15 +219,44 @@ def render_body(style: BodyStyle, canvas_size: tuple[int, int], rng: np.random.G
 
 
 def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.ndarray, rows: slice) -> np.ndarray:
-    grid, material, look = style.grid, style.material, style.look
+    """One strip of the body, in stages: shading, wall slope, reflected light, the four weights, colour.
+    The stages reuse each other's buffers (`out=`), so their order matters."""
     f32 = np.float32
-    inner = grid.inner_mm
-    shadow_mm = style.shadow_mm
     lx, ly = style.light_mm
-    d = grid.opening_sdf(xs, ys)
-    d_lit = grid.opening_sdf(xs + lx, ys + ly)
+    d = style.grid.opening_sdf(xs, ys)
+    d_lit = style.grid.opening_sdf(xs + lx, ys + ly)
+    shade, occlusion = _substrate_shade(style, d, d_lit)
+    facing, deep, slope_tone = _wall_slope(style, d, d_lit)  # facing takes d_lit's buffer
+    light = _reflected_light(style, textures.sheen[rows], d, facing, deep)  # spends facing
 
-    # substrate shade: the wall's shadow where the way towards the light runs into it, occlusion against every wall
+    t_open = _coverage(d, 0.0, style.px_per_mm)
+    w_sub = _coverage(d, style.grid.inner_mm, style.px_per_mm)
+    slope = np.subtract(t_open, w_sub, out=deep)
+    slope *= slope_tone
+    w_top = np.subtract(f32(1.0), t_open, out=t_open)
+    w_material = w_top * textures.beads[rows] if textures.beads is not None else w_top.copy()
+    w_material += slope
+    slope *= f32(0.8)  # the broad light falls on the slopes too
+    slope += w_top
+    neutral = np.multiply(slope, light, out=light)
+    w_sub *= shade
+    w_peat, w_verm = _substrate_weights(style.look, textures, rows, w_sub, neutral, spare=shade)
+
+    channels = []
+    look = style.look
+    for c in range(3):  # colour = weights x colours, one channel at a time
+        acc = cv2.scaleAdd(w_material, float(look.top_bgr[c]), neutral, dst=occlusion if c == 0 else None)
+        cv2.scaleAdd(w_peat, float(look.peat_bgr[c]), acc, dst=acc)
+        cv2.scaleAdd(w_verm, float(look.grit_bgr[c]), acc, dst=acc)
+        channels.append(cv2.convertScaleAbs(acc))
+    return cv2.merge(channels)
+
+
+def _substrate_shade(style: BodyStyle, d: np.ndarray, d_lit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The wall's shadow where the way towards the light runs into it, times occlusion against every wall;
+    and the occlusion buffer (free afterwards)."""
+    f32 = np.float32
+    grid, inner, shadow_mm = style.grid, style.grid.inner_mm, style.shadow_mm
     shade = ramp(d_lit, -inner - 0.35 * shadow_mm, -inner + 0.35 * shadow_mm)
     shade *= f32(-0.45)
     shade += f32(1.0)
@@ -236,21 +265,33 @@ def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.
     occlusion += f32(1.0)
     np.clip(occlusion, 0.0, 1.0, out=occlusion)
     occlusion *= occlusion
-    occlusion *= f32(-material.ambient_occlusion)
+    occlusion *= f32(-style.material.ambient_occlusion)
     occlusion += f32(1.0)
     shade *= occlusion
-    # the sloping inner wall: darker further down, brighter where it faces the light
+    return shade, occlusion
+
+
+def _wall_slope(style: BodyStyle, d: np.ndarray, d_lit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sloping inner wall: darker further down, brighter where it faces the light."""
+    f32 = np.float32
+    material = style.material
     facing = np.subtract(d, d_lit, out=d_lit)
-    facing *= f32(1.0 / shadow_mm)
+    facing *= f32(1.0 / style.shadow_mm)
     np.clip(facing, -1.0, 1.0, out=facing)
-    deep = d * f32(-1.0 / max(inner, 1.0 / style.px_per_mm))
+    deep = d * f32(-1.0 / max(style.grid.inner_mm, 1.0 / style.px_per_mm))
     np.clip(deep, 0.0, 1.0, out=deep)
     slope_tone = facing * f32(0.2)
     slope_tone += f32(1.0)
     slope_tone *= f32(1.0) - f32(material.slope_darkening) * deep
     slope_tone *= f32(material.inner_tone)
-    # broad reflected light, and for plastic highlights along the ridges and on slopes facing the light
-    light = textures.sheen[rows] * f32(0.2 * look.sheen)
+    return facing, deep, slope_tone
+
+
+def _reflected_light(style: BodyStyle, sheen: np.ndarray, d: np.ndarray, facing: np.ndarray, deep: np.ndarray) -> np.ndarray:
+    """Broad reflected light, and for plastic highlights along the ridges and on slopes facing the light."""
+    f32 = np.float32
+    grid, material, look = style.grid, style.material, style.look
+    light = sheen * f32(0.2 * look.sheen)
     light += f32(look.sheen)
     if material.gloss > 0:
         ridge_mm = (min(grid.pitch_mm) - 2 * max(grid.half_open_mm)) / 2
@@ -266,20 +307,13 @@ def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.
         glint *= f32(1.0) - deep
         glint *= f32(material.gloss * (30.0 + 0.5 * look.sheen))
         light += glint
+    return light
 
-    t_open = _coverage(d, 0.0, style.px_per_mm)
-    w_sub = _coverage(d, inner, style.px_per_mm)
-    slope = np.subtract(t_open, w_sub, out=deep)
-    slope *= slope_tone
-    w_top = np.subtract(f32(1.0), t_open, out=t_open)
-    w_material = w_top * textures.beads[rows] if textures.beads is not None else w_top.copy()
-    w_material += slope
-    slope *= f32(0.8)  # the broad light falls on the slopes too
-    slope += w_top
-    neutral = np.multiply(slope, light, out=light)
-    w_sub *= shade
 
-    s = SUBSTRATE
+def _substrate_weights(look: TrayLook, textures: BodyTextures, rows: slice, w_sub: np.ndarray, neutral: np.ndarray,
+                       spare: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Peat and vermiculite weights of the substrate; perlite (white) goes into `neutral`. `spare` is overwritten."""
+    f32 = np.float32
     grain = textures.grain[rows]
     peat_tone = textures.clumps[rows] * f32(0.16)
     peat_tone += f32(0.22) * grain
@@ -288,7 +322,7 @@ def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.
     specks = textures.specks[rows]
     perlite = ramp(specks[..., 0], _quantile(look.perlite_cover), _quantile(look.perlite_cover) + 0.45)
     vermiculite = ramp(specks[..., 1], _quantile(look.vermiculite_cover), _quantile(look.vermiculite_cover) + 0.45)
-    bare = np.add(perlite, vermiculite, out=shade)
+    bare = np.add(perlite, vermiculite, out=spare)
     np.subtract(f32(1.0), bare, out=bare)
     np.maximum(bare, f32(0.0), out=bare)
     peat_tone *= bare
@@ -297,17 +331,10 @@ def _body_rows(style: BodyStyle, textures: BodyTextures, xs: np.ndarray, ys: np.
     body += f32(0.85)
     body *= w_sub
     perlite *= body
-    perlite *= f32(np.mean(s.perlite_bgr))
+    perlite *= f32(np.mean(SUBSTRATE.perlite_bgr))
     neutral += perlite
     w_verm = np.multiply(vermiculite, body, out=vermiculite)
-
-    channels = []
-    for c in range(3):  # colour = weights x colours, one channel at a time
-        acc = cv2.scaleAdd(w_material, float(look.top_bgr[c]), neutral, dst=occlusion if c == 0 else None)
-        cv2.scaleAdd(w_peat, float(look.peat_bgr[c]), acc, dst=acc)
-        cv2.scaleAdd(w_verm, float(look.grit_bgr[c]), acc, dst=acc)
-        channels.append(cv2.convertScaleAbs(acc))
-    return cv2.merge(channels)
+    return w_peat, w_verm
 
 
 def paint_stains(canvas: np.ndarray, grid: CellGrid, look: TrayLook, amount: float, px_per_mm: float,
