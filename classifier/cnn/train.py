@@ -81,6 +81,54 @@ def _evaluate_loss(model, images: np.ndarray, labels: np.ndarray, batch_size: in
     return total_loss / max(1, len(images)), correct / max(1, len(images))
 
 
+def _optimiser_and_schedule(model: torch.nn.Module, config: TrainConfig, steps_per_epoch: int):
+    """AdamW with a linear warm-up and then a cosine decay to zero over the remaining steps."""
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    total_steps = steps_per_epoch * config.epochs
+    warmup = max(1, int(config.warmup_epochs * steps_per_epoch))
+
+    def lr_factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total_steps - warmup))))
+
+    return optimiser, torch.optim.lr_scheduler.LambdaLR(optimiser, lr_factor)
+
+
+def _train_epoch(model, optimiser, schedule, train_data, config: TrainConfig, gen: torch.Generator, steps, mean_bgr,
+                 std_bgr) -> tuple[int, float, int]:
+    """One pass over the shuffled training set: (images seen, summed loss, correct predictions)."""
+    images, labels = train_data
+    model.train()
+    order = torch.randperm(len(images), generator=gen).numpy()
+    seen, loss_sum, correct = 0, 0.0, 0
+    for step in steps:
+        index = order[step * config.batch_size : (step + 1) * config.batch_size]
+        x = augment(torch.from_numpy(images[index]).float().div_(255.0), config.augment, gen)
+        x = normalise_unit(x, mean_bgr, std_bgr).contiguous(memory_format=torch.channels_last)
+        y = torch.from_numpy(labels[index])
+        logits = model(x)
+        loss = F.cross_entropy(logits, y, label_smoothing=config.label_smoothing)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        seen += len(index)
+        loss_sum += loss.item() * len(index)
+        correct += int((logits.argmax(1) == y).sum())
+        if hasattr(steps, "set_postfix"):
+            steps.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
+    return seen, loss_sum, correct
+
+
+def _stop_reason(config: TrainConfig, validate: bool, epoch: int, best_epoch: int, started: float) -> str | None:
+    if validate and epoch - best_epoch >= config.patience:
+        return f"early stop: no validation gain for {config.patience} epochs"
+    if config.max_minutes and time.perf_counter() - started > config.max_minutes * 60:
+        return f"time budget of {config.max_minutes:g} min spent"
+    return None
+
+
 def train(
     model_config: ModelConfig,
     train_data: tuple[np.ndarray, np.ndarray],
@@ -109,46 +157,20 @@ def train(
         model.load_state_dict(init_state)
     # channels-last halves the depthwise convolutions' backward time on CPU
     model = model.to(memory_format=torch.channels_last)
-    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(images) / config.batch_size)
-    total_steps = steps_per_epoch * config.epochs
-    warmup = max(1, int(config.warmup_epochs * steps_per_epoch))
-
-    def lr_factor(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total_steps - warmup))))
-
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lr_factor)
+    optimiser, schedule = _optimiser_and_schedule(model, config, steps_per_epoch)
     history: list[dict] = []
     best_state, best_key, best_epoch = None, None, 0
     stopped = "epochs"
     started = time.perf_counter()
     for epoch in range(1, config.epochs + 1):
-        model.train()
-        order = torch.randperm(len(images), generator=gen).numpy()
         steps = range(steps_per_epoch)
         if progress is not None:
             steps = progress(epoch, steps_per_epoch) or steps
-        seen, loss_sum, correct = 0, 0.0, 0
-        for step in steps:
-            index = order[step * config.batch_size : (step + 1) * config.batch_size]
-            x = augment(torch.from_numpy(images[index]).float().div_(255.0), config.augment, gen)
-            x = normalise_unit(x, mean_bgr, std_bgr).contiguous(memory_format=torch.channels_last)
-            y = torch.from_numpy(labels[index])
-            logits = model(x)
-            loss = F.cross_entropy(logits, y, label_smoothing=config.label_smoothing)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            schedule.step()
-            seen += len(index)
-            loss_sum += loss.item() * len(index)
-            correct += int((logits.argmax(1) == y).sum())
-            if hasattr(steps, "set_postfix"):
-                steps.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
+        seen, loss_sum, correct = _train_epoch(model, optimiser, schedule, train_data, config, gen, steps, mean_bgr,
+                                               std_bgr)
         val_loss, val_acc = _evaluate_loss(model, *val_data, config.batch_size, mean_bgr, std_bgr) if validate else (0.0, 0.0)
-        record = {
+        history.append({
             "epoch": epoch,
             "train_loss": round(loss_sum / seen, 5),
             "train_acc": round(correct / seen, 5),
@@ -156,16 +178,13 @@ def train(
             "val_acc": round(val_acc, 5) if validate else None,
             "lr": schedule.get_last_lr()[0],
             "elapsed_s": round(time.perf_counter() - started, 1),
-        }
-        history.append(record)
+        })
         key = (val_acc, -val_loss) if validate else (epoch, 0.0)  # no validation: the last epoch
         if best_key is None or key > best_key:
             best_key, best_epoch, best_state = key, epoch, copy.deepcopy(model.state_dict())
-        if validate and epoch - best_epoch >= config.patience:
-            stopped = f"early stop: no validation gain for {config.patience} epochs"
-            break
-        if config.max_minutes and time.perf_counter() - started > config.max_minutes * 60:
-            stopped = f"time budget of {config.max_minutes:g} min spent"
+        reason = _stop_reason(config, validate, epoch, best_epoch, started)
+        if reason is not None:
+            stopped = reason
             break
     train_s = time.perf_counter() - started
     model.load_state_dict(best_state)
@@ -181,7 +200,13 @@ def train(
         "stopped": stopped,
         "train_s": round(train_s, 1),
     }
-    checkpoint = Checkpoint(
+    return TrainResult(_checkpoint(model, model_config, class_names, mean_bgr, std_bgr, dataset_sha256, training), history,
+                       best_epoch, stopped, train_s)
+
+
+def _checkpoint(model, model_config: ModelConfig, class_names, mean_bgr, std_bgr, dataset_sha256: str,
+                training: dict) -> Checkpoint:
+    return Checkpoint(
         model_config=model_config,
         state_dict={k: v.detach().contiguous().clone() for k, v in model.state_dict().items()},
         class_names=tuple(class_names),
@@ -191,4 +216,3 @@ def train(
         dataset_sha256=dataset_sha256,
         training=training,
     )
-    return TrainResult(checkpoint, history, best_epoch, stopped, train_s)
