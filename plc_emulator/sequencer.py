@@ -36,17 +36,16 @@ from dataclasses import dataclass
 
 from core.contract.vocabulary import CellResult
 from core.cycle import CYCLE, RELEASE, STEP_INDEX, Step
-from core.motion import xy_move_s
 from plc_emulator.blend import BlendGuide
+from plc_emulator.cycle_targets import CycleTargets
 from plc_emulator.gantry import Gantry
+from plc_emulator.job_ledger import JobLedger
 from plc_emulator.layout import Layout
 from plc_emulator.supply import SUPPLY_ORDERS, SupplyTray
 
 __all__ = ["CYCLE", "RELEASE", "STEP_INDEX", "Sequencer", "SequencerOptions", "Step"]
 
 MOTIONS = ("sequential", "blended")
-
-
 
 
 @dataclass(frozen=True)
@@ -113,13 +112,10 @@ class Sequencer:
         self.gantry = gantry
         self.supply = supply
         self.options = options
-        self.results = [CellResult.NOT_IN_JOB] * self.spec.cell_count
-        for index in self.cells:
-            self.results[index] = CellResult.PENDING
-        self.supply_cells: dict[int, int] = {}  # work cell -> supply cell of the seedling it was last given
-        self.counts = {"culled_ok": 0, "cull_failed": 0, "replanted_ok": 0, "replant_failed": 0, "supply_empty_cells": 0}
-        self.timings: list[tuple[int, str, float, float]] = []  # (cell index, step, start s, duration s)
-        self.cycle_s: dict[int, float] = {}
+        self.ledger = JobLedger(self.cells, self.spec.cell_count)
+        # the ledger's containers, under the names the status report and tests read (updated in place)
+        self.results, self.counts, self.timings = self.ledger.results, self.ledger.counts, self.ledger.timings
+        self.cycle_s, self.supply_cells = self.ledger.cycle_s, self.ledger.supply_cells
         self.started_s = 0.0  # PLC time of its START_JOB (set by the runtime)
         self.ended_s: float | None = None  # and of its end, once it has ended
         self.done = False
@@ -137,6 +133,7 @@ class Sequencer:
         self.blending = BlendGuide(layout, gantry, enabled=options.motion == "blended", safe_height_mm=options.safe_height_mm,
                                    plug_clearance_mm=options.plug_clearance_mm, picking_depth_mm=options.picking_depth_mm,
                                    discard_half_mm=options.discard_half_mm)
+        self.targets = CycleTargets(layout, gantry, supply, options, self.blending)
 
     # ---- progress --------------------------------------------------------------------------
     @property
@@ -149,7 +146,7 @@ class Sequencer:
 
     @property
     def cells_done(self) -> int:
-        return sum(1 for i in self.cells if self.results[i] not in (CellResult.PENDING, CellResult.ABANDONED))
+        return self.ledger.cells_done
 
     def elapsed_s(self, now_s: float) -> float:
         """PLC time from START_JOB to the end (so far, while it runs), waits included."""
@@ -161,9 +158,7 @@ class Sequencer:
 
     def abandon(self) -> None:
         """E-stop, lost position or stop: every cell not finished is abandoned."""
-        for index in self.cells:
-            if self.results[index] == CellResult.PENDING:
-                self.results[index] = CellResult.ABANDONED
+        self.ledger.abandon_pending()
         self._step = None
         self.done = True
 
@@ -194,8 +189,7 @@ class Sequencer:
         self._step = None
         cell = self.cells[self._k]
         duration = now_s - self._step_started
-        self.timings.append((cell, step.name, self._step_started, duration))
-        self.cycle_s[cell] = self.cycle_s.get(cell, 0.0) + duration
+        self.ledger.record_step(cell, step.name, self._step_started, duration)
         if step is RELEASE:
             self._next = self._after_release
             self._after_release = None
@@ -232,11 +226,7 @@ class Sequencer:
         self._next = -1  # the release step comes first
 
     def _cell_finished(self, result: CellResult) -> None:
-        cell = self.cells[self._k]
-        self.results[cell] = result
-        key = {CellResult.OK: "replanted_ok", CellResult.CULL_FAILED: "cull_failed",
-               CellResult.REPLANT_FAILED: "replant_failed"}[result]
-        self.counts[key] += 1
+        self.ledger.finish_cell(self.cells[self._k], result)
         self._next = len(CYCLE)
 
     def _issue_next(self, now_s: float, supply_present: bool) -> str | None:
@@ -253,19 +243,12 @@ class Sequencer:
                 self._next = STEP_INDEX["to_supply"]
         step = CYCLE[self._next]
         if step.name == "to_supply":
-            problem = self._supply_problem(supply_present)
+            problem = self.targets.supply_problem(supply_present)
             if problem:
                 self.waiting_for = problem
                 return problem
-            self._supply_cell = self._choose_supply()
+            self._supply_cell = self.targets.choose_supply(self.cells[self._k])
         return self._issue(step, now_s)
-
-    def _supply_problem(self, supply_present: bool) -> str | None:
-        if not self.supply.fits(self.spec):
-            return "SUPPLY_WRONG_SIZE"
-        if not supply_present or self.supply.remaining <= 0:
-            return "SUPPLY_EXHAUSTED"
-        return None
 
     def supply_replaced(self) -> None:
         self.waiting_for = None
@@ -281,21 +264,14 @@ class Sequencer:
         elif step.action == "open":
             g.jaw.command(False, now_s)
         elif step.action == "xy":
-            speeds = self._speeds(step.speed)
+            speeds = self.targets.speeds(step.speed)
             x, y = self._xy(step.target)
             b = self.blending
             source = b.zone_now
             g.move_xy(x, y, (speeds[0], speeds[1]), layout.travel_z_mm, now_s, b.blend(source))
-            b.zone_now = self._zone_of(step.target)
+            b.zone_now = self.targets.zone_of(step.target, self._supply_cell, self.cell_index)
         else:
-            g.move_z(self._z(step), self._speeds(step.speed)[2], now_s, self.blending.blend(self.blending.zone_now))
-
-    def _z(self, step: Step) -> float:
-        layout = self.layout
-        z = {"travel": layout.travel_z_mm, "drop": layout.drop_z_mm}.get(step.target)
-        if z is None:
-            z = layout.supply_pick_z_mm if step.phase == "fetch" else layout.work_pick_z_mm
-        return z
+            g.move_z(self.targets.z(step), self.targets.speeds(step.speed)[2], now_s, self.blending.blend(self.blending.zone_now))
 
     # ---- blending ------------------------------------------------------------------------------
     def _may_blend(self, now_s: float, gripping: bool) -> bool:
@@ -311,12 +287,12 @@ class Sequencer:
             return False
         g = self.gantry
         if step.action == "z" and nxt.action == "xy":
-            speeds = self._speeds(nxt.speed)
+            speeds = self.targets.speeds(nxt.speed)
             x, y = self._xy(nxt.target, peek=True)
             return g.xy_start_problem(x, y, (speeds[0], speeds[1]), self.layout.travel_z_mm, now_s,
                                       self.blending.blend(self.blending.zone_now)) is None
         if step.action == "xy" and nxt.action == "z":
-            return g.z_start_problem(self._z(nxt), self._speeds(nxt.speed)[2], now_s,
+            return g.z_start_problem(self.targets.z(nxt), self.targets.speeds(nxt.speed)[2], now_s,
                                      self.blending.blend(self.blending.zone_now)) is None
         if step.name == "lower_discard" and nxt.action == "open":
             return not g.z.busy and self.blending.over_discard_for_good(now_s)
@@ -332,47 +308,15 @@ class Sequencer:
             return None
         return CYCLE[0]
 
-    def _zone_of(self, target: str):
-        """The zone of an XY step's target: the cell in hand, the supply cell chosen, or none (the discard box)."""
-        if target == "supply" and self._supply_cell is not None:
-            return self.blending.cell_zone(self.supply.spec, "supply", self._supply_cell)
-        if target == "cell" and 0 <= self._k < len(self.cells):
-            return self.blending.cell_zone(self.spec, "cell", self.cells[self._k])
-        return None
-
-    # ---- the supply seedling -------------------------------------------------------------------
-    def _choose_supply(self) -> int:
-        """cull.supply_order's choice for the cell in hand: the fetch from here and the carry to the cell, timed."""
-        g = self.gantry
-        here, target = (g.x.mm, g.y.mm), self._xy("cell")  # the discard box, or wherever a replant-only cycle starts
-        accels = (g.x.cfg.accel_mm_s2, g.y.cfg.accel_mm_s2)
-        travel, carry = (self._xy_speeds(w) for w in ("travel", "working"))
-        return self.supply.choose(self.options.supply_order, self._supply_xy,
-                                  lambda xy: xy_move_s(here, xy, travel, accels) + xy_move_s(xy, target, carry, accels))
-
-    def _xy_speeds(self, which: str) -> tuple[float, float]:
-        """The X and Y speeds a move will really run at (the axes' limits applied, as Axis.plan does)."""
-        speeds, g = self._speeds(which), self.gantry
-        return (min(speeds[0], g.x.cfg.max_speed_mm_s), min(speeds[1], g.y.cfg.max_speed_mm_s))
-
-    def _supply_xy(self, index: int) -> tuple[float, float]:
-        cell = self.supply.spec.cell_at(index)
-        return self.layout.supply.machine_xy(cell.row, cell.col)
-
-    def _speeds(self, which: str) -> tuple[float, float, float]:
-        if which == "cull_carry":
-            which = self.options.cull_carry
-        return self.options.working_speeds_mm_s if which == "working" else self.options.travel_speeds_mm_s
-
+    # ---- the places ----------------------------------------------------------------------------
     def _xy(self, target: str, *, peek: bool = False) -> tuple[float, float]:
         """Where an XY step goes; peek: the step after the one in hand (a new cell's start is the next cell)."""
         if target == "discard":
             return self.layout.discard_xy_mm
         if target == "supply":
-            return self._supply_xy(self._supply_cell if self._supply_cell is not None else self.supply.next_index)
+            return self.targets.supply_xy(self._supply_cell if self._supply_cell is not None else self.supply.next_index)
         k = self._k + 1 if peek and STEP_INDEX[self._step.name] + 1 >= len(CYCLE) else self._k
-        cell = self.spec.cell_at(self.cells[k])
-        return self.layout.work.machine_xy(cell.row, cell.col)
+        return self.targets.work_xy(self.cells[k])
 
     # ---- alarms ------------------------------------------------------------------------------
     def suspend(self) -> None:
