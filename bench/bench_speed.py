@@ -16,13 +16,11 @@ Beside each measurement: core.operating_point's prediction for the same profile.
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from core.config import MachineConfig, load_config
+from core.config import PAPER_PROFILE_TOML, MachineConfig, load_config
 from core.contract.vocabulary import Command, State
 from core.operating_point import DEFAULT_REIMAGE_S, OperatingPointModel
 
-PAPER_TOML = Path(__file__).resolve().parents[1] / "examples" / "paper-2023.toml"
+PAPER_TOML = PAPER_PROFILE_TOML
 SPECS = ("21", "32", "50", "72", "200")
 SHARE_SPEC = "50"
 SEED = 11

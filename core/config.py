@@ -20,6 +20,10 @@ from core.teach import TeachError, TrayFrame
 from core.tray import TraySpec, TraySpecError, parse_tray_spec
 from core.typedconfig import ConfigError, build, describe, opt, section, to_dict
 
+# The paper's machine (sequential moves, row-major cells and supply, the paper's optimum speeds), shipped in the package
+# so that benches and tests run from an installed wheel; examples/paper-2023.toml links to it.
+PAPER_PROFILE_TOML = Path(__file__).resolve().parent / "profiles" / "paper-2023.toml"
+
 CLASSES = ("empty", "weak", "healthy")
 MICROSTEP_CHOICES = (1, 2, 4, 8, 16, 32, 64, 128, 256)
 

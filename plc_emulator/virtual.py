@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from core.config import MachineConfig, load_config
+from core.config import PAPER_PROFILE_TOML, MachineConfig, load_config
 from core.contract.vocabulary import Command, State
 from core.pick_model import PickPhysics
 from core.plant_io import PlantInputs, PlantOutputs
@@ -390,7 +389,7 @@ class WorldHost:
                 rt.run_until(lambda r: r.state != State.AUTO_WAIT_JOB, 60)
 
 
-PAPER_TOML = Path(__file__).resolve().parent.parent / "examples" / "paper-2023.toml"
+PAPER_TOML = PAPER_PROFILE_TOML
 
 
 def paper_config(**sections) -> MachineConfig:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from core.config import MachineConfig, load_config, options
+from core.config import PAPER_PROFILE_TOML, MachineConfig, load_config, options
 from core.typedconfig import ConfigError
 
 
@@ -20,7 +20,7 @@ def test_defaults_are_the_papers_machine():
     assert (cfg.axes.x.stroke_mm, cfg.axes.y.stroke_mm, cfg.axes.z.stroke_mm) == (1700, 500, 450)
     # working speeds and depth: plan-speeds' best for the 50-hole tray; the paper's optimum is examples/paper-2023.toml
     assert (cfg.axes.x.working_speed_mm_s, cfg.axes.z.working_speed_mm_s, cfg.pick.picking_depth_mm) == (260, 180, 41)
-    paper = load_config(Path(__file__).resolve().parent.parent / "examples" / "paper-2023.toml")
+    paper = load_config(PAPER_PROFILE_TOML)
     assert (paper.axes.x.working_speed_mm_s, paper.axes.y.working_speed_mm_s, paper.axes.z.working_speed_mm_s) == (230, 230, 130)
     assert (paper.pick.picking_depth_mm, paper.plc.motion, paper.cull.supply_order) == (40, "sequential", "row-major")
     assert cfg.axes.x.max_speed_mm_s == 3000 and cfg.axes.x.step_angle_deg == 1.8
@@ -97,7 +97,6 @@ def test_every_option_is_documented_with_a_type():
 
 
 def test_docs_configuration_is_generated_from_the_schema():
-    from pathlib import Path
 
     from core.config_docs import render_markdown
 
