@@ -96,3 +96,18 @@ def test_fresh_rendered_trays_and_crossing_leaves(shipped):
     assert np.mean(cnn == truth) >= 0.97
     assert crossing.sum() >= 10
     assert np.mean((cnn == truth)[crossing]) > np.mean((threshold == truth)[crossing])
+
+
+@pytest.mark.slow
+def test_classify_command_takes_another_model(cli, tmp_path):
+    if not REAL.is_dir():
+        pytest.skip("shared/data/real is not beside this checkout")
+    (tray,) = [t for t in trays_from_labels(REAL / "plantcv-arabidopsis-tray" / "labels.json") if t.spec.rows == 3]
+    args = ("classify", str(tray.image_path), "--tray", "3x5", "--tray-mm", f"{tray.spec.outer_x_mm}x{tray.spec.outer_y_mm}",
+            "--rim-mm", "0", "--roi", ",".join(f"{v:g}" for v in tray.roi), "--json")
+    previous_model = str(ROOT / "classifier" / "models" / "default.pt")
+    shipped, previous = (json.loads(cli(*args, *extra).stdout)["cells"] for extra in ((), ("--model", previous_model)))
+    # default.pt alone answers every cell itself: its probabilities are not the shipped ensemble's
+    assert [c["probabilities"] for c in shipped] != [c["probabilities"] for c in previous]
+    missing = cli(*args, "--model", str(tmp_path / "none.pt"))
+    assert missing.returncode == 2 and "--model" in missing.stderr and "none.pt" in missing.stderr

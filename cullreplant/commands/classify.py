@@ -24,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--roi", metavar="ROI", help="auto, full, x0,y0,x1,y1 or x,y,x,y,x,y,x,y (TL TR BR BL) (default: camera.roi)"
     )
     parser.add_argument("--method", choices=("threshold", "cnn"), help="classifier (default: classifier.method)")
+    parser.add_argument("--model", metavar="PATH", help="CNN checkpoint (.pt) or ensemble manifest (.json) to use "
+                        "(default: classifier.model_path); implies --method cnn")
     parser.add_argument("--weak-mm2", type=float, metavar="MM2", help="leaf area below which a cell is empty")
     parser.add_argument("--healthy-mm2", type=float, metavar="MM2", help="leaf area from which a seedling is healthy")
     parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
@@ -43,6 +45,13 @@ def run(args: argparse.Namespace) -> int:
         overrides["weak_area_mm2"] = args.weak_mm2
     if args.healthy_mm2 is not None:
         overrides["healthy_area_mm2"] = args.healthy_mm2
+    if args.model is not None:
+        if not Path(args.model).is_file():
+            raise UserError(f"--model {args.model}: no such checkpoint (train one with `cullreplant train`)")
+        if args.method == "threshold":
+            raise UserError("--model names a CNN: it cannot go with --method threshold")
+        overrides["model_path"] = str(Path(args.model).resolve())
+        args.method = "cnn"
     classifier_config = build(type(config.classifier), overrides, prefix="classifier.", base=config.classifier)
     spec = _tray_spec(args, config)
     for option, path in (("--overlay", args.overlay), ("--bubbles", args.bubbles)):
