@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bus_helpers import eventually
 from test_web import login, post
 from web_rig import OPERATOR_PASSWORD, VIEWER_PASSWORD, LiveHost, dashboard_app, line_config
 
@@ -119,7 +120,8 @@ def test_the_operator_corrects_a_cell_and_decides_the_held_tray(operator, tray, 
     assert shown["class"] == new and shown["classified_as"] == cell.cls and shown["corrected"]["by"].startswith("operator@")
     (row,) = view["corrections"]
     assert (row["index"], row["old_cls"], row["new_cls"]) == (5, cell.cls, new)
-    assert tray_id in [w["tray_id"] for w in live.service.snapshot()["review"]["waiting"]]
+    # the snapshot is republished at 10 Hz or when poked: wait for the one after the correction
+    assert eventually(lambda: tray_id in [w["tray_id"] for w in live.service.snapshot()["review"]["waiting"]])
     decided = post(operator, "/api/reviews/decide", {"tray_id": tray_id, "decision": "cull"})
     assert decided.status_code == 200 and decided.get_json()["review"]["decision"] == "cull"
     again = post(operator, "/api/reviews/decide", {"tray_id": tray_id, "decision": "pass"})
