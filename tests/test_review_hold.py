@@ -66,7 +66,9 @@ def test_a_tray_for_review_is_held_then_culled_as_corrected(tmp_path):
         view = service.review.tray_view(tray_id)
         assert view["image_id"] in alarm["text"] and REASON in alarm["text"]
         assert view["review"]["needed"] and view["review"]["reason"] == REASON
-        assert service.snapshot()["review"]["waiting"][0]["tray_id"] == tray_id
+        # the snapshot is republished at 10 Hz or when poked
+        b.wait(lambda: [w["tray_id"] for w in service.snapshot()["review"]["waiting"]][:1] == [tray_id],
+               what="the snapshot shows the held tray")
         # the doubtful cell counts as unsure: culled by the default unsure_action, and flagged
         doubtful = view["cells"][healthy]
         assert doubtful["doubt"] and doubtful["unsure"] and doubtful["action"] == "cull"
