@@ -286,12 +286,18 @@ class Sequencer:
         if nxt is None:
             return False
         g = self.gantry
+        # a blend overlaps two axes' moves, never two moves of one axis: a step that ends at once (a move to
+        # where the axis already is) must not let the next one start over its own axis still moving
         if step.action == "z" and nxt.action == "xy":
+            if g.xy_busy:
+                return False
             speeds = self.targets.speeds(nxt.speed)
             x, y = self._xy(nxt.target, peek=True)
             return g.xy_start_problem(x, y, (speeds[0], speeds[1]), self.layout.travel_z_mm, now_s,
                                       self.blending.blend(self.blending.zone_now)) is None
         if step.action == "xy" and nxt.action == "z":
+            if g.z.busy:
+                return False
             return g.z_start_problem(self.targets.z(nxt), self.targets.speeds(nxt.speed)[2], now_s,
                                      self.blending.blend(self.blending.zone_now)) is None
         if step.name == "lower_discard" and nxt.action == "open":

@@ -10,11 +10,12 @@
 """
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from core.contract.vocabulary import CellResult, Command, CommandResult, State
 from core.pick_model import PickPhysics
+from core.tray import TraySpec
 from plc_emulator.sequencer import CYCLE
 from plc_emulator.virtual import BAD, EMPTY, FALLEN, REPLANTED, ScriptedPlant, VirtualPlc, fast_config
 
@@ -105,8 +106,15 @@ def run_job(rig, timeout_s=2000.0):
     raise AssertionError("job did not end")
 
 
+# found by this test: in a 4x1 tray at a 6 mm picking depth an XY step ended at once (nothing to move) while Z
+# still rose, and the blend started the next Z move over the moving Z axis (program fault)
+SHALLOW_4X1 = TraySpec(rows=4, cols=1, outer_x_mm=540.0, outer_y_mm=280.0, pitch_x_mm=520.0, pitch_y_mm=65.0,
+                       cell_top_x_mm=457.6, cell_top_y_mm=57.2, depth_mm=68.2, name="4x1")
+
+
 @SETTINGS
 @given(jobs())
+@example(job=(SHALLOW_4X1, [0, 1], 6.0, 0))
 def test_any_job_ends_with_every_culled_cell_replanted_or_reported_failed(job):
     spec, cells, depth, seed = job
     rig = make_rig(spec, cells, seed)
