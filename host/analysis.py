@@ -50,6 +50,11 @@ class Analyser:
                                 cnn=self._cnn if method == "cnn" else None, source=source)
         return Classified(analysis, decide(analysis.cells, policy))
 
+    @property
+    def cnn(self):
+        """The loaded CNN (None with the threshold method): what a model switch returns to."""
+        return self._cnn
+
     def use(self, method: str, note: str, cnn) -> None:
         """review (issue 13): host/models.py switches the classifier between trays."""
         self.method, self.note, self._cnn = method, note, cnn

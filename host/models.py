@@ -60,7 +60,7 @@ class ModelShelf:
         self.analyser = analyser
         self.folder = Path(folder)
         self._lock = threading.Lock()
-        self.current = Loaded(analyser.note, analyser.method, analyser.note, analyser._cnn)
+        self.current = Loaded(analyser.note, analyser.method, analyser.note, analyser.cnn)
         self.previous: Loaded | None = None
         self._pending: tuple[int, Loaded] | None = None  # (switch row, model)
         records.add_tables("models", SCHEMA_VERSION, SCHEMA)
