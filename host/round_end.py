@@ -1,14 +1,22 @@
 """The end of a job round: the PLC's figures, the re-image at the work station, a retry or the release.
 
-Owns nothing of its own between rounds; works on the tray in hand (Work). May read the PLC's
-cycle times, use the verify camera and the classifier, record outcomes and the verify round,
-start the retry round through the job runner, and let the tray go with an empty job (the PLC's
-hold_tray_after_job contract), which it sends again until the PLC accepts it.
+Owns the check in flight (the re-image of the tray in hand, between the end of its round and the retry or release);
+works on the tray in hand (Work). May read the PLC's cycle times, use the verify camera and the classifier, record
+outcomes and the verify round, start the retry round through the job runner, and let the tray go with an empty job
+(the PLC's hold_tray_after_job contract), which it sends again until the PLC accepts it.
+
+The check's picture and classification take seconds (a CNN on a small CPU), so they run on a thread of their own,
+off the line's lock: the line goes on reading the PLC, mirroring its alarms and taking captures, and the dashboard's
+snapshot (which reads the tray in hand under that lock) goes on being published, so the machine view keeps moving
+through the round end instead of freezing and then jumping. The tray waits in phase AWAITING_CHECK meanwhile; each
+reading at the station looks whether the check is back and then decides the retry or the release, as before.
 """
 
 from __future__ import annotations
 
+import threading
 import time
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from core.contract.job import JobRequest
@@ -28,9 +36,32 @@ if TYPE_CHECKING:
     from host.line import Line
 
 
+@dataclass
+class _Check:
+    """The re-image of one tray after one round, running off the line's lock."""
+
+    work: Work
+    round_no: int
+    started_t: float = field(default_factory=time.monotonic)
+    seconds: float = 0.0
+    decisions: list[CellDecision] | None = None
+    classified: Classified | None = None
+    done: threading.Event = field(default_factory=threading.Event)
+
+    def of(self, work: Work) -> bool:
+        return self.work is work and self.round_no == work.round_no
+
+
 class RoundEnd:
     def __init__(self, line: Line) -> None:
         self.line = line
+        self._check: _Check | None = None
+
+    @property
+    def checking(self) -> bool:
+        """A check picture is being taken or classified (for tests and the dashboard's words)."""
+        check = self._check
+        return check is not None and not check.done.is_set()
 
     @property
     def verifying(self) -> bool:
@@ -70,6 +101,7 @@ class RoundEnd:
         if holding and self.verifying and work.order:
             self._verify(work, view)
             return
+        self._check = None  # the tray left before its check came back: the picture would show another tray
         if self.verifying and work.order and not holding:
             work.note = "the PLC released the tray at once (plc.hold_tray_after_job is off): no re-image, no retry"
         work.ledger.record_check(None)
@@ -93,10 +125,17 @@ class RoundEnd:
 
     # ---- verification --------------------------------------------------------------------------------
     def _verify(self, work: Work, view: PlcView) -> None:
+        """Start the tray's check, or, once it is back, record it and decide the retry or the release."""
+        check = self._check
+        if check is None or not check.of(work):
+            self._start_check(work)
+            return
+        if not check.done.is_set():
+            return  # still taking or classifying the picture; the next reading looks again
+        self._check = None
         line = self.line
-        started = time.monotonic()
-        decisions, classified = self._check_picture(work)
-        work.verify_s += time.monotonic() - started
+        decisions, classified = check.decisions, check.classified
+        work.verify_s += check.seconds
         outcomes = work.ledger.record_check(decisions)
         line.records.record_outcomes(work.pending.tray_id, work.round_no, outcomes)
         retry = sorted(work.ledger.retry_targets())
@@ -111,6 +150,24 @@ class RoundEnd:
             line.jobs.start_round(work, line.plc.view or view, cells=retry, replant_only=holes)
             return
         self.release(work, line.plc.view or view)
+
+    def _start_check(self, work: Work) -> None:
+        check = _Check(work, work.round_no)
+        self._check = check
+        work.phase = Phase.AWAITING_CHECK
+        work.note = "the tray is re-imaged at the work station (the check after its job)"
+
+        def run() -> None:
+            try:
+                check.decisions, check.classified = self._check_picture(work)
+            except Exception as exc:  # noqa: BLE001 - any failure is a check without a picture, never a dead line
+                self.line.note(f"the check picture failed: {exc}")
+            finally:
+                check.seconds = time.monotonic() - check.started_t
+                check.done.set()
+                self.line.on_change()
+
+        threading.Thread(target=run, name=f"host-check-t{work.pending.tray_id}", daemon=True).start()
 
     def _record_verify_round(self, work: Work, decisions: list[CellDecision], classified: Classified,
                              retry: list[int]) -> None:
