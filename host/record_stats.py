@@ -1,4 +1,12 @@
-"""The statistics of the records: per-tray figures (the paper's Q1, Q2, Q, H, M), totals over a period, CSV."""
+"""The statistics of the records: per-tray figures (the paper's Q1, Q2, Q, H, M), totals over a period, CSV.
+
+H (substrate breakage, core.metrics: (m - m1) / m of the replanted plugs' mass) and M (survival) are not the machine's to
+measure: the PLC cannot weigh plugs nor count living seedlings days later. Both come from what a person enters for
+a finished tray (Records.record_breakage: the plugs weighed before and after; record_survival), and stay None (the
+page's "not weighed" / "not counted") until then. The word "failed" names S alone, as in the paper: `failed_cells`,
+the cells the first picture found unqualified (to cull and replant); what the work did not put right is S1
+(`not_culled`) and S2 (`replant_failed`), never "failed".
+"""
 
 from __future__ import annotations
 
@@ -131,6 +139,8 @@ def totals(rows: list[dict]) -> dict:
         out[key] = sum(r[key] or 0 for r in finished)
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "M_pct", "cycle_s_mean", "tray_s"):
         out[key] = metrics.mean_pct(r[key] for r in finished)
+    out["H_trays"] = sum(r["H_pct"] is not None for r in finished)  # finished trays whose plugs were weighed
+    out["M_trays"] = sum(r["M_pct"] is not None for r in finished)  # ... whose living seedlings were counted
     out["throughput_trays_h"] = 3600.0 / out["tray_s"] if out["tray_s"] else None
     return out
 

@@ -209,6 +209,22 @@ class HostService:
         self._poke()
         return next(r for r in self.records.tray_rows() if r["tray_id"] == tray_id)
 
+    def record_breakage(self, tray_id: int, mass_before_g: float, mass_after_g: float, *, user: str) -> dict:
+        """The replanted plugs of a finished tray weighed before and after (the paper's H, which the machine cannot
+        measure itself); answers the tray's row with H_pct filled in."""
+        row = next((r for r in self.records.tray_rows() if r["tray_id"] == tray_id), None)
+        if row is None:
+            raise UserError(f"no tray {tray_id} in the records")
+        if row["status"] != "done":
+            raise UserError(f"tray {tray_id} is {row['status']}, not finished: only a finished tray's replanted plugs "
+                            "are weighed for H")
+        if mass_after_g > mass_before_g:
+            raise UserError(f"mass_after_g ({mass_after_g:g} g) is more than mass_before_g ({mass_before_g:g} g): "
+                            "the plugs cannot gain substrate in handling; weigh them again")
+        self.records.record_breakage(tray_id, mass_before_g, mass_after_g, user=user)
+        self._poke()
+        return next(r for r in self.records.tray_rows() if r["tray_id"] == tray_id)
+
     def export_csv(self, start_t_s: float | None = None, end_t_s: float | None = None) -> str:
         return self.records.export_csv(start_t_s, end_t_s)
 

@@ -111,6 +111,25 @@ def test_survival_and_breakage_entered_later(records):
         records.record_survival(99, 1, user="ana")
 
 
+def test_h_is_the_mean_over_the_weighed_finished_trays_and_says_when_none_was_weighed(records):
+    """H (issue 14: always "-"): the machine cannot weigh plugs, so H is what was weighed; totals say over how many."""
+    a, b, cut = (_tray(records, t) for t in (100.0, 200.0, 300.0))
+    for tray in (a, b):
+        records.close_tray(tray, _summary(2, 0, 0))
+    records.close_tray(cut, _summary(2, 1, 0), status="interrupted", reason="e-stop; let pass", unworked=[1])
+    totals = records.statistics()["totals"]
+    assert totals["H_pct"] is None and totals["H_trays"] == 0 and totals["M_trays"] == 0  # nothing weighed yet
+    records.record_breakage(a, 50.0, 45.0, user="ana")  # H 10
+    records.record_breakage(cut, 50.0, 25.0, user="ana")  # an unfinished tray's H is no figure of the period
+    totals = records.statistics()["totals"]
+    assert totals["H_pct"] == pytest.approx(10.0) and totals["H_trays"] == 1
+    records.record_breakage(b, 40.0, 38.0, user="ana")  # H 5
+    totals = records.statistics()["totals"]
+    assert totals["H_pct"] == pytest.approx(7.5) and totals["H_trays"] == 2
+    rows = {int(r["tray_id"]): r for r in csv.DictReader(io.StringIO(records.export_csv()))}
+    assert rows[a]["H_pct"] == "10" and rows[b]["H_pct"] == "5" and rows[cut]["H_pct"] == ""
+
+
 def test_period_totals_are_the_papers_average(records):
     a, b, c = (_tray(records, t) for t in (100.0, 200.0, 300.0))
     records.close_tray(a, _summary(4, 0, 1))  # Q 75

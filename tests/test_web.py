@@ -418,3 +418,35 @@ def test_docs_api_md_documents_every_api_route(app):
     served = {(method, str(rule).replace("<path:", "<").replace("<int:", "<")) for rule, method, _url, _level in routes(app)
               if str(rule).startswith("/api/")}
     assert served == documented
+
+
+def test_plugs_weighed_for_a_finished_tray_give_its_h(live, operator, viewer):
+    """H (issue 14: always "-"): the machine cannot weigh; the operator enters the plug masses of a finished tray."""
+    from core import metrics
+    from host.records import TraySummary
+
+    records = live.service.records
+    trays = [records.new_tray(spec_name="2x5", rows=2, cols=5, capture_seq=None, captured_t_s=time.time(),
+                              method="threshold", path_order="row-major") for _ in range(2)]
+    done, still_open = trays
+    records.close_tray(done, TraySummary(metrics.CullCounts(2, 0, 0), metrics.CullCounts(2, 0, 0), culled=2, replanted=2,
+                                         flagged=0, rounds=1, cycle_s_mean=5.0, work_s=20.0, verify_s=2.0))
+    body = {"tray_id": done, "mass_before_g": 50.0, "mass_after_g": 45.0}
+    assert post(viewer, "/api/breakage", body).status_code == 403
+    cases = [
+        ({**body, "mass_before_g": "heavy"}, "mass_before_g must be a mass in g above 0"),
+        ({**body, "mass_after_g": 0}, "mass_after_g must be a mass in g above 0"),
+        ({**body, "mass_after_g": 51.0}, "more than mass_before_g"),
+        ({**body, "tray_id": still_open}, f"tray {still_open} is open, not finished"),
+        ({**body, "tray_id": 99999}, "no tray 99999"),
+    ]
+    for sent, words in cases:
+        answer = post(operator, "/api/breakage", sent)
+        assert answer.status_code == 400 and words in answer.get_json()["error"], answer.get_json()
+    assert records.tray(done).breakage_pct is None  # a refused weighing changes nothing
+    answer = post(operator, "/api/breakage", body)
+    assert answer.status_code == 200 and answer.get_json()["tray"]["H_pct"] == 10.0
+    totals = viewer.get("/api/statistics").get_json()["totals"]
+    assert totals["H_pct"] is not None and totals["H_trays"] >= 1
+    (entry,) = records.query("SELECT user, value FROM entries WHERE tray_id = ? AND what = 'breakage_g'", (done,))
+    assert entry["user"].startswith("operator@") and json.loads(entry["value"]) == [50.0, 45.0]

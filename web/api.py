@@ -231,6 +231,16 @@ def survival():
     return {"ok": True, "tray": row}
 
 
+@api.post("/breakage")
+@access.operator
+def breakage():
+    body = _json_object()
+    tray_id = _whole(body, "tray_id")
+    before, after = _grams(body, "mass_before_g"), _grams(body, "mass_after_g")
+    row = dashboard().service.record_breakage(tray_id, before, after, user=access.user_name())
+    return {"ok": True, "tray": row}
+
+
 # --- alarms ----------------------------------------------------------------------------------
 @api.get("/alarms")
 @access.viewer
@@ -262,6 +272,13 @@ def _whole(body: dict, key: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise BadRequest(f"{key} must be a whole number, got {value!r}")
     return value
+
+
+def _grams(body: dict, key: str) -> float:
+    value = body.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise BadRequest(f"{key} must be a mass in g above 0, got {value!r}")
+    return float(value)
 
 
 def _query_number(name: str, unit: str, *, required: bool = False) -> float | None:

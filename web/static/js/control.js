@@ -1,5 +1,7 @@
 // The Control panel and the always-visible e-stop: buttons enabled from the snapshot's `controls`,
-// each with the reason it is greyed out; every press goes to POST /api/command and its answer is shown.
+// each with the reason it is greyed out; every press goes to POST /api/command and its answer is shown right under
+// the buttons that gave it (the group's [data-answer] line, a live region), so it is in sight on a tablet; the
+// e-stop's just under the top bar, on every page.
 // The e-stop goes to POST /api/estop, which every login may use (a viewer's too): stopping is never harder than starting.
 import { post, role } from "./api.js";
 import { $, $$, fmt, figures, say } from "./ui.js";
@@ -8,8 +10,14 @@ import { isOnline } from "./live.js";
 const READ_ONLY = "read-only login"; // the note above the buttons says the rest
 let pending = null; // the one ordinary command waiting for its answer (the e-stop never waits)
 
+// the answer line for a press: the one of the button's group (a card, or the jog's fieldset), else the e-stop's
+export function answerLine(button) {
+  const group = button?.closest("[data-answers]");
+  return (group && $(":scope > [data-answer]", group)) || $("#answer-estop");
+}
+
 export async function sendCommand(command, args = {}, { button = null, urgent = false } = {}) {
-  const message = $("#command-message");
+  const message = answerLine(button);
   if (!urgent && pending) { say(message, `still waiting for "${pending}"…`, "busy"); return null; }
   if (!urgent) pending = command;
   button?.classList.add("pending");
@@ -17,9 +25,11 @@ export async function sendCommand(command, args = {}, { button = null, urgent = 
     const answer = command === "estop"
       ? await post("/api/estop", {}, { keepalive: true })
       : await post("/api/command", { command, ...args }, { keepalive: urgent });
+    for (const other of $$("[data-answer]")) if (other !== message) say(other, ""); // one answer in sight: the latest
     say(message, `${label(command)}: ${answer.message}`, "ok");
     return answer;
   } catch (err) {
+    for (const other of $$("[data-answer]")) if (other !== message) say(other, "");
     say(message, `${label(command)} refused: ${err.message}`, "error");
     return null;
   } finally {
@@ -47,7 +57,7 @@ export function init() {
       event.preventDefault();
       if (!button.disabled) sendCommand(command, {}, { button, urgent });
     });
-    if (urgent) button.addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") sendCommand("estop", {}, { urgent: true }); });
+    if (urgent) button.addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") sendCommand("estop", {}, { button, urgent: true }); });
   }
   for (const button of $$("[data-jog]")) {
     button.addEventListener("click", () => {
@@ -81,7 +91,7 @@ export function render(snapshot) {
     ["Tray at the work station", tray ? `#${tray.tray_id} (${tray.rows * tray.cols} cells): ${phaseWords(tray)}` : "none"],
     ["Cells to replace in it", tray ? String(tray.cull.length) : "–"],
     ["Cells worked so far", fmt(m.cells_done, 0)],
-    ["Culled / failed", m.state ? `${m.culled_ok} / ${m.cull_failed}` : "–"],
+    ["Culled / cull failed", m.state ? `${m.culled_ok} / ${m.cull_failed}` : "–"],
     ["Replanted / lost", m.state ? `${m.replanted_ok} / ${m.replant_failed}` : "–"],
     ["Supply seedlings left", fmt(m.supply_remaining, 0)],
     ["Trays pictured, on their way", String((snapshot.queued || []).length)],
@@ -92,7 +102,7 @@ export function render(snapshot) {
 
 const PHASES = {
   starting: "job being sent", running: "being worked", releasing: "leaving the station", done: "done",
-  held: "held for your look: see Images",
+  held: "held for your look: see Images", "awaiting check": "its check by the camera after the job",
 };
 
 function phaseWords(tray) {

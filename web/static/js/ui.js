@@ -39,9 +39,12 @@ export function clock(t_s) {
   return d.toLocaleString(undefined, { dateStyle: "short", timeStyle: "medium" });
 }
 
+// a message line's text and kind (ok, error, busy); its other classes (where it sits) are kept
 export function say(node, text, kind = "") {
   node.textContent = text || "";
-  node.className = "message" + (kind ? " " + kind : "");
+  node.classList.remove("ok", "error", "busy");
+  node.classList.add("message");
+  if (kind) node.classList.add(kind);
 }
 
 export function figures(dl, rows) {
