@@ -3,10 +3,11 @@ the head really moved (issue 14 point 4: "the machine view freezes 1.3-4.7 s at 
 
 The virtual line with the check after each job (cull.verify_rounds = 1, the tray held at the station, the bench
 camera's work-station view as the verify camera): the emulator in this process, the HostService reading it over
-Modbus TCP. A watcher polls the runtime's true head position every 10 ms; a subscriber takes every snapshot version
-the host publishes. For each gap between two published snapshots whose head position differs, the head's true
-travel within the gap says whether the view stood still while the machine moved (a freeze) or the head was at rest.
-The publisher's builds are timed too (the longest build: how long one snapshot took to make).
+Modbus TCP. A watcher polls the runtime's true head position every 10 ms; the publisher's builds are stamped as
+they are made (a snapshot is published the moment it is built, when it differs from the last). For each gap between
+two snapshots whose head position differs, the head's true travel within the gap (less the last LATENCY_S, a
+reading's latency) says whether the view stood still while the machine moved (a freeze) or the head was at rest.
+The builds are timed too (the longest build: how long one snapshot took to make, lock waits included).
 """
 
 from __future__ import annotations
@@ -66,18 +67,21 @@ def run(quick: bool = False, *, rounds: int | None = None, speed_factor: float =
         live = _line(Path(folder), config)
         service, runtime = live.service, live.runtime
         builds: list[tuple[float, float]] = []  # (start, seconds) of every snapshot the publisher built
+        published: list[tuple[float, tuple[float, float, float]]] = []  # (when built, head position) of each
         build = service.publisher._build
 
         def timed_build():
             t0 = time.monotonic()
-            try:
-                return build()
-            finally:
-                builds.append((t0, time.monotonic() - t0))
+            snapshot = build()
+            t1 = time.monotonic()
+            builds.append((t0, t1 - t0))
+            machine = snapshot.get("machine")
+            if machine:  # published the moment it is built (a version whenever it differs from the last)
+                published.append((t1, (machine["x_mm"], machine["y_mm"], machine["z_mm"])))
+            return snapshot
 
         service.publisher._build = timed_build
         truth: list[tuple[float, tuple[float, float, float]]] = []
-        published: list[tuple[float, tuple[float, float, float]]] = []
         round_ends: list[float] = []
         readings: list[float] = []  # when each new PLC reading of the host was first seen
         stop = threading.Event()
@@ -95,15 +99,7 @@ def run(quick: bool = False, *, rounds: int | None = None, speed_factor: float =
                 last_state = status.state
                 time.sleep(0.01)
 
-        def subscribe():
-            version = 0
-            while not stop.is_set():
-                version, snapshot = service.changes(version, 1.0)
-                machine = snapshot.get("machine")
-                if machine:
-                    published.append((time.monotonic(), (machine["x_mm"], machine["y_mm"], machine["z_mm"])))
-
-        threads = [threading.Thread(target=watch, daemon=True), threading.Thread(target=subscribe, daemon=True)]
+        threads = [threading.Thread(target=watch, daemon=True)]
         try:
             for thread in threads:
                 thread.start()
@@ -133,7 +129,7 @@ def run(quick: bool = False, *, rounds: int | None = None, speed_factor: float =
         "rounds_ended": len(round_ends),
         "wall_s": round(wall_s, 1),
         "speed_factor": speed_factor,
-        "snapshots_published": len(published),
+        "snapshots_built": len(published),
         "longest_gap_between_published_positions_s": round(max(gaps), 3) if gaps else None,  # head at rest too
         "longest_gap_while_head_moved_s": round(max(freezes), 3) if freezes else None,
         "gaps_over_0_5_s_while_head_moved": sum(g > 0.5 for g in freezes),

@@ -117,7 +117,7 @@ def test_log_in_home_and_start_the_line(page, line):
     page.wait_for_function("document.querySelector('#state-words').textContent === 'stopped (homed)'", timeout=60_000)
     page.click('[data-command="auto_on"]')
     page.wait_for_function("document.querySelector('#state-words').textContent.startsWith('running')", timeout=10_000)
-    assert page.inner_text("#command-message") == "Start: accepted"
+    assert page.inner_text("#answer-run") == "Start: accepted"  # under the Run buttons (issue 14: it was far below)
     shot(page, "control-running")
 
 
