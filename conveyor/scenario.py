@@ -25,7 +25,16 @@
     [supply]
     replace_s = 10
 
-Every key is checked when the file is loaded; a refusal names the file, the entry and the key.
+    [[operator]]                   # what the operator does, through the host (`cullreplant demo --scenario`)
+    at_s = 120                     # on the PLC's clock (seconds since the emulator started)
+    action = "estop"               # estop, reset_alarm, home, auto_on, pause, resume, stop, set, let_pass
+    when = "AUTO_WORKING"          # optional: then wait until the PLC is in this state ...
+    cells_done = 2                 # ... and its job has worked this many cells ("mid-job")
+    # action = "set" takes values = { "pick.picking_depth_mm" = 38 } (configuration keys)
+
+Every key is checked when the file is loaded; a refusal names the file, the entry and the key. This package
+only describes the operator's entries: the bench world never acts on them (it has no host); the runner that
+performs them through the host's command API lives in the `cullreplant` package (demo).
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ import numpy as np
 from conveyor.line import SENSOR_FAULTS
 from conveyor.source import SourceError, TrayPlan, truth_from_letters
 from core.config import BenchWorldConfig, MachineConfig
+from core.contract.vocabulary import State
 from core.errors import UserError
 from core.tray import TraySpec, parse_tray_spec
 from core.typedconfig import ConfigError, build, opt
@@ -67,6 +77,18 @@ FAULT_ALLOWED: dict[str, str] = {  # the values each takes, as a bad value's mes
     "estop": "true or false",
     "supply_present": "true or false",
 }
+OPERATOR_ACTIONS: dict[str, str] = {  # the dashboard's command names, as the host's command API takes them
+    "estop": "press E-STOP",
+    "reset_alarm": "Reset alarm (releases the e-stop coil too)",
+    "home": "Home the axes",
+    "auto_on": "Start: auto on, the belt runs and trays flow",
+    "pause": "Pause the job",
+    "resume": "Resume the paused job",
+    "stop": "Stop: finish the cell in hand, abandon the job",
+    "set": "change parameters: values = { \"pick.picking_depth_mm\" = 38 }",
+    "let_pass": "let the tray whose job was cut go with its cells undone",
+}
+OPERATOR_KEYS = ("at_s", "action", "when", "cells_done", "values")
 ExtraFaults = Mapping[str, Callable[[Any], Any]]  # fault name -> checker (the value it takes, or UserError)
 
 
@@ -130,6 +152,27 @@ class SupplyEntry:
 
 
 @dataclass(frozen=True)
+class OperatorEntry:
+    """One operator action: at `at_s` on the PLC's clock, once the PLC is in state `when` (if given) with at least
+    `cells_done` cells of its job worked; `values` are the configuration keys a `set` changes."""
+
+    at_s: float
+    action: str
+    when: str = ""
+    cells_done: int = 0
+    values: tuple[tuple[str, Any], ...] = ()
+    label: str = ""  # operator[i], for messages
+
+    def describe(self) -> str:
+        text = f"{self.label} at {self.at_s:g} s: {self.action}"
+        if self.values:
+            text += " " + ", ".join(f"{k} = {v!r}" for k, v in self.values)
+        if self.when:
+            text += f" (when {self.when}" + (f", {self.cells_done} cells done)" if self.cells_done else ")")
+        return text
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str = "scenario"
     description: str = ""
@@ -141,6 +184,12 @@ class Scenario:
     faults: tuple[tuple[float, str, Any], ...] = ()  # (at_s, name, value), in time order
     extra_faults: tuple[tuple[float, str, Any], ...] = ()  # the same for faults the world does not own (the PLC's)
     supply: SupplyEntry | None = None
+    operators: tuple[OperatorEntry, ...] = ()  # in time order (file order among equal times)
+
+    @property
+    def tray_count(self) -> int:
+        """Every tray the scenario puts on the line: scripted, already on the belt, and seeded."""
+        return len(self.trays) + len(self.on_belt) + self.source.trays
 
     def plans(self, config: MachineConfig, rng: np.random.Generator) -> tuple[list[TrayPlan], list[tuple[float, TrayPlan]]]:
         """Scripted trays to feed and trays to place on the belt, with their truth drawn from rng where not given."""
@@ -167,7 +216,7 @@ def line_spec(config: MachineConfig, text: str = "") -> TraySpec:
     return config.tray.tray_spec(text or config.conveyor.bench.tray_spec or None)
 
 
-SCENARIO_KEYS = ("description", "seed", "speed_factor", "tray", "on_belt", "source", "fault", "supply")
+SCENARIO_KEYS = ("description", "seed", "speed_factor", "tray", "on_belt", "source", "fault", "supply", "operator")
 
 
 def load_scenario(source: str | Path, *, text: str | None = None, bench: BenchWorldConfig | None = None,
@@ -242,7 +291,57 @@ def _parse(name: str, data: dict, bench: BenchWorldConfig, extra: ExtraFaults) -
         faults=tuple(sorted(faults, key=lambda f: f[0])),
         extra_faults=tuple(sorted(extra_faults, key=lambda f: f[0])),
         supply=build(SupplyEntry, _table(name, "supply", None, data["supply"]), prefix="supply.") if "supply" in data else None,
+        operators=tuple(sorted((_operator(name, i, _table(name, "operator", i, entry))
+                                for i, entry in enumerate(_list(name, data, "operator"))), key=lambda o: o.at_s)),
     )
+
+
+def _operator(name: str, index: int, entry: dict) -> OperatorEntry:
+    where = f"scenario {name}: operator[{index}]"
+    unknown = [k for k in entry if k not in OPERATOR_KEYS]
+    if unknown:
+        raise ScenarioError(f"{where}: unknown key {unknown[0]!r}; keys: {', '.join(OPERATOR_KEYS)}")
+    at_s = entry.get("at_s")
+    if isinstance(at_s, bool) or not isinstance(at_s, (int, float)) or at_s < 0:
+        raise ScenarioError(f"{where}.at_s must be a time >= 0 s on the PLC's clock, got {at_s!r}")
+    action = entry.get("action")
+    if action not in OPERATOR_ACTIONS:
+        raise ScenarioError(f"{where}.action = {action!r}: one of {', '.join(OPERATOR_ACTIONS)}")
+    when = entry.get("when", "")
+    if when and when not in State.__members__:
+        raise ScenarioError(f"{where}.when = {when!r}: a PLC state, one of {', '.join(State.__members__)}")
+    cells_done = entry.get("cells_done", 0)
+    if isinstance(cells_done, bool) or not isinstance(cells_done, int) or cells_done < 0:
+        raise ScenarioError(f"{where}.cells_done must be a whole number >= 0, got {cells_done!r}")
+    if cells_done and when != "AUTO_WORKING":
+        raise ScenarioError(f"{where}.cells_done needs when = \"AUTO_WORKING\" (cells are done while a job runs)")
+    values = entry.get("values")
+    if action == "set":
+        if not isinstance(values, dict) or not values:
+            raise ScenarioError(f"{where}: action \"set\" needs values = {{ \"section.option\" = value, ... }}")
+        _check_settings(where, values)
+    elif values is not None:
+        raise ScenarioError(f"{where}.values: only action \"set\" takes values")
+    return OperatorEntry(float(at_s), action, when, cells_done, tuple((values or {}).items()), f"operator[{index}]")
+
+
+def _check_settings(where: str, values: dict) -> None:
+    """Each key a configuration option and each value one it takes (the host checks again that it may change it)."""
+    nested: dict[str, Any] = {}
+    for key, value in values.items():
+        *sections, option = key.split(".")
+        if not sections:
+            raise ScenarioError(f"{where}.values: {key!r} is not a configuration key (section.option, e.g. pick.picking_depth_mm)")
+        node = nested
+        for section in sections:
+            node = node.setdefault(section, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"{where}.values: {key!r} is not a configuration key")
+        node[option] = value
+    try:
+        build(MachineConfig, nested)
+    except ConfigError as exc:
+        raise ScenarioError(f"{where}.values: {exc}") from None
 
 
 def _list(name: str, data: dict, key: str) -> list:

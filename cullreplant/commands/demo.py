@@ -7,6 +7,13 @@ well the line did, per tray and in total.
 
     cullreplant demo                                   # trays keep flowing until Ctrl-C
     cullreplant demo --headless --trays 10 --tray 50 --speed-factor 0 --seed 1 --json
+    cullreplant demo --headless --scenario conveyor/scenarios/estop_recovery.toml --json
+
+A scenario's [[operator]] entries are performed through the host's command API on the PLC's clock
+(cullreplant.scripted_operator). The host and the dashboard outlive the controller: an emulator process
+that dies is reported and started again on the same ports (a "PLC power cycle"); the bench world dies with
+it (its trays and their truth are lost), so the summary covers the trays of the world running at the end.
+The dashboard's session secret is kept in the work folder, so its logins outlast a restart of the demo.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -47,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--path-order", choices=("row-major", "optimized"), help="job order (default cull.path_order)")
     parser.add_argument("--verify-rounds", type=int, metavar="N", help="re-image and retry rounds (default cull.verify_rounds)")
     parser.add_argument("--workdir", metavar="DIR", help="keep records, images and logs here (default: a temporary folder)")
+    parser.add_argument("--scenario", metavar="FILE", help="scenario TOML: trays, faults and operator actions (conveyor/scenarios/)")
     parser.add_argument("--timeout-s", type=float, default=1800.0, metavar="S", help="give up after S seconds of wall time")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_config_option(parser)
@@ -58,15 +67,19 @@ def run(args: argparse.Namespace) -> int:
     quiet_bus_logs()
     if args.trays < 0:
         raise DemoError(f"--trays {args.trays}: give 0 (until stopped) or a number of trays")
-    if args.headless and not args.trays:
-        raise DemoError("--headless needs --trays N (there is no dashboard to stop it from)")
-    speed = args.speed_factor if args.speed_factor is not None else (0.0 if args.headless else 1.0)
     base = load_config(args.config)
+    scenario = _load_scenario(args.scenario, base) if args.scenario else None
+    trays = args.trays or (scenario.tray_count if scenario else 0)
+    if args.headless and not trays:
+        raise DemoError("--headless needs --trays N (there is no dashboard to stop it from)")
+    speed = args.speed_factor if args.speed_factor is not None else (
+        scenario.speed_factor if scenario and scenario.speed_factor is not None else (0.0 if args.headless else 1.0))
     # the bench camera renders each picture (about a second at 2548 px, more on a busy CPU): give it time
     overrides: dict = {"plc": {"speed_factor": speed, "seed": args.seed}, "cull": {},
                        "camera": {"timeout_s": max(base.camera.timeout_s, BENCH_CAMERA_TIMEOUT_S)}}
-    if args.tray:
-        overrides["tray"] = {"spec": args.tray}
+    tray_spec = args.tray or (_scenario_spec(scenario) if scenario else None)
+    if tray_spec:
+        overrides["tray"] = {"spec": tray_spec}
     if args.path_order:
         overrides["cull"]["path_order"] = args.path_order
     if args.verify_rounds is not None:
@@ -75,17 +88,17 @@ def run(args: argparse.Namespace) -> int:
     # closed-loop verification needs the PLC to keep the tray at the station after each job
     config = load_config(args.config, overrides=overrides | {
         "plc": overrides["plc"] | {"hold_tray_after_job": config.cull.verify_rounds > 0 or base.plc.hold_tray_after_job}})
-    workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="cullreplant-demo-"))
+    workdir = Path(args.workdir) if args.workdir else default_workdir(args.headless)
     workdir.mkdir(parents=True, exist_ok=True)
-    demo = Demo(config, workdir, trays=args.trays, speed=speed, seed=args.seed, headless=args.headless,
-                quiet=args.json)
+    demo = Demo(config, workdir, trays=trays, speed=speed, seed=args.seed, headless=args.headless,
+                quiet=args.json, scenario=scenario, scenario_path=args.scenario)
     stopping = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.set())
     try:
         demo.start()
         demo.run(stopping, timeout_s=args.timeout_s)
-        summary = demo.summary()
+        summary = demo.summary()  # after Ctrl-C too: what was done so far
     finally:
         demo.stop()
     if args.json:
@@ -95,8 +108,51 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_scenario(path: str, config):
+    """The scenario checked before anything starts (the PLC's faults too): a bad file is one line naming the key."""
+    from conveyor.scenario import load_scenario
+    from plc_emulator.bench_faults import PLC_FAULTS
+
+    return load_scenario(path, bench=config.conveyor.bench, extra_faults={n: f.check for n, f in PLC_FAULTS.items()})
+
+
+def _scenario_spec(scenario) -> str | None:
+    """The one tray spec a scenario's trays all name (the host must expect the trays it is fed), else None."""
+    specs = {entry.spec for entry in (*scenario.trays, *scenario.on_belt)}
+    return specs.pop() if len(specs) == 1 and "" not in specs else None
+
+
+def default_workdir(headless: bool) -> Path:
+    """Headless runs get a fresh temporary folder; the dashboard's demo keeps one folder per user, so its records
+    and the dashboard's session secret (the logins) outlast a restart of the demo."""
+    if headless:
+        return Path(tempfile.mkdtemp(prefix="cullreplant-demo-"))
+    state = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
+    return state / "cullreplant" / "demo"
+
+
+def session_secret(workdir: Path) -> bytes:
+    """The dashboard's session secret, made once per work folder (mode 0600): a restarted demo keeps the logins
+    it gave (the start-up token is still new and one-time on every start)."""
+    path = workdir / "dashboard.secret"
+    try:
+        secret = path.read_bytes()
+        if len(secret) >= 32:
+            return secret
+    except FileNotFoundError:
+        pass
+    secret = secrets.token_bytes(32)
+    temporary = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as handle:
+        handle.write(secret)
+    os.replace(temporary, path)
+    return secret
+
+
 class Demo:
-    def __init__(self, config, workdir: Path, *, trays: int, speed: float, seed: int, headless: bool, quiet: bool):
+    def __init__(self, config, workdir: Path, *, trays: int, speed: float, seed: int, headless: bool, quiet: bool,
+                 scenario=None, scenario_path: str | None = None):
         self.config = config
         self.workdir = workdir
         self.trays = trays
@@ -111,6 +167,12 @@ class Demo:
         self.rounds: dict[int, dict] = {}  # capture_seq -> truth after the first job (for first-pass scoring)
         self._supply_next_t = 0.0
         self._log = None
+        self.scenario = scenario
+        self.scenario_path = scenario_path
+        self.operator = None  # the scenario's operator (cullreplant.scripted_operator)
+        self.ports: tuple[int, int] | None = None  # Modbus TCP, lab: a restarted emulator binds the same
+        self.power_cycles: list[dict] = []  # each dead emulator process the demo started again
+        self.first_tray_id = 1  # the summary's trays: those of the bench world running now
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -118,23 +180,12 @@ class Demo:
 
     # --- start and stop ---------------------------------------------------------------------
     def start(self) -> None:
-        from cullreplant.commands.host import start_dashboard
         from host.service import HostService
 
-        config_path = self.workdir / "machine.toml"
-        config_path.write_text(self.config.to_toml())
-        modbus_port, lab_port = free_port(), free_port()
-        command = [sys.executable, "-m", "cullreplant", "emulator", "--config", str(config_path),
-                   "--modbus-tcp", f"127.0.0.1:{modbus_port}", "--lab-http", f"127.0.0.1:{lab_port}",
-                   "--speed-factor", f"{self.speed:g}", "--seed", str(self.seed)]
-        if self.trays:
-            command += ["--trays", str(self.trays)]
-        self._log = (self.workdir / "emulator.log").open("w")
-        # its own session: Ctrl-C in the terminal reaches the demo alone, which still reads the world's truth for
-        # the summary and then stops the emulator itself (stop())
-        self.emulator = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=self._log, text=True,
-                                         env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
-        self._wait_ready()
+        self.ports = free_port(), free_port()
+        modbus_port, lab_port = self.ports
+        self._log = (self.workdir / "emulator.log").open("a")
+        self._start_emulator()
         self.lab = LabClient(f"http://127.0.0.1:{lab_port}")
         capture = f"snapshot+http://127.0.0.1:{lab_port}/captures/{{capture_seq}}.jpg"
         verify = self.lab.work_station_source()
@@ -145,10 +196,51 @@ class Demo:
             verify_camera_source=verify, db_path=str(self.workdir / "records.db"), image_dir=str(self.workdir / "images"),
             on_round=self._on_round,
         ).start()
+        self.first_tray_id = self._next_tray_id()
         self.say(f"emulator on modbus-tcp://127.0.0.1:{modbus_port} and {self.lab.url} (speed factor {self.speed:g}); "
                  f"host records in {self.workdir}; classifier: {self.service.analyser.note}")
         if not self.headless:
-            self.dashboard = start_dashboard(self.service, self.config)
+            from web.server import DashboardServer
+
+            self.dashboard = DashboardServer(self.service, self.config, secret_key=session_secret(self.workdir)).start()
+            print(f"host: dashboard at {self.dashboard.url}", flush=True)
+
+    def _start_emulator(self) -> None:
+        config_path = self.workdir / "machine.toml"
+        config_path.write_text(self.config.to_toml())
+        modbus_port, lab_port = self.ports
+        command = [sys.executable, "-m", "cullreplant", "emulator", "--config", str(config_path),
+                   "--modbus-tcp", f"127.0.0.1:{modbus_port}", "--lab-http", f"127.0.0.1:{lab_port}",
+                   "--speed-factor", f"{self.speed:g}", "--seed", str(self.seed)]
+        if self.scenario_path:
+            command += ["--scenario", str(Path(self.scenario_path).resolve())]
+        elif self.trays:
+            command += ["--trays", str(self.trays)]
+        # its own session: Ctrl-C in the terminal reaches the demo alone, which still reads the world's truth for
+        # the summary and then stops the emulator itself (stop())
+        self.emulator = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=self._log, text=True,
+                                         env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
+        self._wait_ready()
+
+    def _next_tray_id(self) -> int:
+        rows = self.service.records.tray_rows()
+        return max((t["tray_id"] for t in rows), default=0) + 1
+
+    def _power_cycle(self) -> None:
+        """The emulator process died: say so in words, start it again on the same ports (the host reconnects by
+        itself, with backoff, and resumes from the PLC's state). Its bench world is lost with the process."""
+        code = self.emulator.returncode
+        when = time.strftime("%H:%M:%S")
+        self.say(f"{when}: the emulator process stopped (exit {code}): the machine's controller is gone. Starting it "
+                 "again (a PLC power cycle); the bench world (trays on the belt, supply, their truth) was lost with "
+                 f"the process, so the summary covers the trays of the new one; see {self.workdir / 'emulator.log'}")
+        self._start_emulator()
+        self.power_cycles.append({"at": when, "exit": code, "trays_before": self._next_tray_id() - self.first_tray_id})
+        self.first_tray_id = self._next_tray_id()
+        if self.headless and self.operator is None:
+            self._home_and_start()  # nobody else would: the headless demo is its own operator
+        else:
+            self.say("the controller is back, unhomed: press Home, then Start on the dashboard")
 
     def _wait_ready(self) -> None:
         deadline = time.monotonic() + READY_TIMEOUT_S
@@ -188,29 +280,45 @@ class Demo:
     def run(self, stopping: threading.Event, *, timeout_s: float) -> None:
         service = self.service
         deadline = time.monotonic() + timeout_s
-        self._wait(lambda: service.plc.health.ok, 30, "the host could not reach the emulator's PLC")
-        self._command("home")
-        self._wait(lambda: _state(service) == "IDLE", 120, "the machine did not finish homing")
-        self._command("auto_on")
-        self.say("homed; auto on: trays flowing" + (f" ({self.trays})" if self.trays else " (Ctrl-C to stop)"))
+        self._home_and_start()
+        if self.scenario is not None and self.scenario.operators:
+            from cullreplant.scripted_operator import ScriptedOperator
+
+            self.operator = ScriptedOperator(service, self.scenario.operators, say=self.say).start()
         reported = 0
         while not stopping.is_set():
             if self.emulator.poll() is not None:
-                raise DemoError(f"the emulator stopped (exit {self.emulator.returncode}); see {self.workdir / 'emulator.log'}")
+                self._power_cycle()
             self._operator()
             done = service.line.trays_done
             if done > reported:
                 reported = done
                 self.say(f"tray {done}{'/' + str(self.trays) if self.trays else ''} done")
-            if self.trays and done >= self.trays and self._all_left():
+            if self.trays and self._finished():
                 break
             if time.monotonic() > deadline:
                 raise DemoError(f"{done} of {self.trays} trays done after {timeout_s:g} s; see {self.workdir}")
             stopping.wait(0.2)
+        if self.operator is not None:
+            self.operator.stop()
         try:
             service.command("auto_off", user="demo")
         except UserError:
             pass
+
+    def _home_and_start(self) -> None:
+        service = self.service
+        self._wait(lambda: service.plc.health.ok and _state(service) is not None, 60, "the host could not reach the emulator's PLC")
+        self._command("home")
+        self._wait(lambda: _state(service) == "IDLE", 120, "the machine did not finish homing")
+        self._command("auto_on")
+        self.say("homed; auto on: trays flowing" + (f" ({self.trays})" if self.trays else " (Ctrl-C to stop)"))
+
+    def _finished(self) -> bool:
+        """Every tray out at the outfeed, none in the host's hand, and the scenario's operator through."""
+        if self.operator is not None and not self.operator.done.is_set():
+            return False
+        return self.service.line.tray_in_hand() is None and self._all_left()
 
     def _operator(self) -> None:
         """What the operator by the machine does in the demo: put a fresh supply tray in place when asked."""
@@ -249,14 +357,22 @@ class Demo:
 
     # --- the summary --------------------------------------------------------------------------
     def summary(self) -> dict:
-        return build_summary(self.service.records, self.lab, self.rounds, self.config.cull.classes)
+        summary = build_summary(self.service.records, self.lab, self.rounds, self.config.cull.classes,
+                                first_tray_id=self.first_tray_id)
+        if self.scenario is not None:
+            summary["scenario"] = self.scenario.name
+            summary["operator"] = list(self.operator.log) if self.operator is not None else []
+        summary["power_cycles"] = list(self.power_cycles)
+        return summary
 
 
-def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> dict:
+def build_summary(records, lab, first_truths: dict[int, dict], cull_classes, *, first_tray_id: int = 1) -> dict:
     """Per tray and in total: truth vs predictions, first-pass and verified Q (truth-scored), H, times.
     A tray the host could not picture is in the summary too: no predictions, nothing culled; so is one cut off
-    (`interrupted`) or let pass, each with its status and reason, and left out of the percentages."""
-    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] != "open"}
+    (`interrupted`) or let pass, each with its status and reason, and left out of the percentages. A tray the
+    host closed that has not reached the outfeed yet (Ctrl-C) is scored from the world's truth as it is now.
+    Only trays from `first_tray_id` on: older records belong to a bench world that is gone (a power cycle)."""
+    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] != "open" and t["tray_id"] >= first_tray_id}
     captures = {c["number"]: c["tray_id"] for c in lab.get("/captures")}
     predictions: dict[int, list[str]] = {}
     world_of: dict[int, int] = {}
@@ -271,9 +387,9 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> 
     scored = {s["tray_id"]: s for s in lab.post("/lab/score", {"predictions": predictions})["trays"]}
     rows = []
     for seq, world_id in sorted(world_of.items()):
-        if world_id not in scored:
-            continue
         truth = lab.get(f"/lab/trays/{world_id}")
+        if world_id not in scored:  # still on the belt: closed by the host, not out at the outfeed yet
+            scored[world_id] = _score_on_belt(truth, predictions.get(world_id), cull_classes)
         rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id],
                               predictions.get(world_id, []), cull_classes))
     return {"trays": rows, "totals": _totals(rows)}
@@ -313,6 +429,19 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "cells_unworked": host["cells_unworked"],
         "parameters": host["parameters"],  # the PLC's working parameters its first job ran with
     }
+
+
+def _score_on_belt(truth: dict, predicted: list[str] | None, cull_classes) -> dict:
+    """The lab's score of a tray that has not left yet, from its truth now: S, S1, S2 and the accuracy (H needs
+    the tray at the outfeed: None)."""
+    from core.metrics import accuracy_pct
+
+    cells = truth["cells"]
+    failed = [c for c in cells if c["intake"] in cull_classes]
+    right = sum(p == c["intake"] for p, c in zip(predicted or [], cells, strict=False))
+    return {"accuracy_pct": accuracy_pct(right, len(cells)) if predicted else None, "failed_cells": len(failed),
+            "not_culled": sum(bool(c["original_plug"]) for c in failed),
+            "replant_failed": sum(not c["original_plug"] and c["now"] != "healthy" for c in failed), "h_pct": None}
 
 
 def _first_pass(truth: dict, cull_classes):
