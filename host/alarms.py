@@ -19,8 +19,9 @@ class HostAlarm:
 
 
 HOST_ALARMS: tuple[HostAlarm, ...] = (
-    HostAlarm(1001, "PLC_LINK_LOST", "no answer from the PLC at {url}: {error}",
-              "the host reconnects by itself with backoff; check the cable, the PLC's power and its address"),
+    HostAlarm(1001, "PLC_LINK_LOST", "The machine's controller does not answer since {since}; check its power and cable",
+              "the host and this page stay up and retry by themselves, with backoff; once it answers, the line goes on"
+              " from the controller's state (the PLC's address and the bus error are under the PLC link)"),
     HostAlarm(1002, "PLC_RESTARTED", "the PLC restarted (state {state}) while tray {tray} was in hand",
               "the tray's record is closed with the reason; home the machine and turn auto on again"),
     HostAlarm(1003, "CAMERA_LOST", "camera {source} does not answer: {error}",

@@ -15,6 +15,7 @@ stalling the reading loop, then never starves the PLC's watchdog, and an e-stop 
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -30,6 +31,8 @@ from host.records import Records
 
 if TYPE_CHECKING:
     from host.bus.codec import CellResults
+
+log = logging.getLogger(__name__)
 
 PLC_STALL_S = 2.0  # no plc_heartbeat change for this long: the PLC is not scanning
 SIDE_BEAT_S = 0.1  # heartbeat period on the side connection (the PLC's watchdog counts wall-clock time too)
@@ -288,9 +291,15 @@ class PlcLink:
         self._mark_down(error)
 
     def _mark_down(self, error: str) -> None:
+        """The bus error (raw, for the integrator) stays with the link's health and the log; the alarm the
+        operator reads says it in words, with the time the controller stopped answering."""
+        first = self.health.ok or not self.health.to_dict()["failures"]
         self.health.down(error)
+        if first:
+            log.warning("PLC link to %s lost: %s (retrying with backoff)", self.url, error)
         info = host_alarm("PLC_LINK_LOST")
-        self._records.raise_alarm("host", info.code, info.name, info.text.format(url=self.url, error=error))
+        since = time.strftime("%H:%M:%S", time.localtime(self.health.to_dict()["since_t_s"]))
+        self._records.raise_alarm("host", info.code, info.name, info.text.format(since=since))
         with self._changed:
             self._readings += 1
             self._changed.notify_all()

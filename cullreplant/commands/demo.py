@@ -173,6 +173,7 @@ class Demo:
         self.ports: tuple[int, int] | None = None  # Modbus TCP, lab: a restarted emulator binds the same
         self.power_cycles: list[dict] = []  # each dead emulator process the demo started again
         self.first_tray_id = 1  # the summary's trays: those of the bench world running now
+        self.started_t_s = time.time()
 
     def say(self, text: str) -> None:
         if not self.quiet:
@@ -225,6 +226,13 @@ class Demo:
     def _next_tray_id(self) -> int:
         rows = self.service.records.tray_rows()
         return max((t["tray_id"] for t in rows), default=0) + 1
+
+    def watch_emulator(self) -> bool:
+        """Start the emulator again if its process died (True if it had)."""
+        if self.emulator is None or self.emulator.poll() is None:
+            return False
+        self._power_cycle()
+        return True
 
     def _power_cycle(self) -> None:
         """The emulator process died: say so in words, start it again on the same ports (the host reconnects by
@@ -287,8 +295,7 @@ class Demo:
             self.operator = ScriptedOperator(service, self.scenario.operators, say=self.say).start()
         reported = 0
         while not stopping.is_set():
-            if self.emulator.poll() is not None:
-                self._power_cycle()
+            self.watch_emulator()
             self._operator()
             done = service.line.trays_done
             if done > reported:
@@ -363,6 +370,9 @@ class Demo:
             summary["scenario"] = self.scenario.name
             summary["operator"] = list(self.operator.log) if self.operator is not None else []
         summary["power_cycles"] = list(self.power_cycles)
+        # every alarm raised while the demo ran, oldest first: what the operator saw, in the host's words
+        summary["alarms"] = [{"source": a["source"], "name": a["name"], "text": a["text"], "cleared": a["cleared_t_s"] is not None}
+                             for a in reversed(self.service.records.alarms()) if a["raised_t_s"] >= self.started_t_s]
         return summary
 
 

@@ -12,8 +12,16 @@ export function render(snapshot) {
   const alarms = snapshot.alarms || []; // the active ones
   const unseen = alarms.filter((a) => !a.acknowledged_t_s); // acknowledged ones stay listed under Alarms
   const banner = $("#alarm-banner");
-  banner.hidden = unseen.length === 0;
-  if (unseen.length) {
+  const plc = links.plc;
+  const lost = plc && !plc.ok && plc.failures > 0; // the controller is gone: said in words even once acknowledged
+  banner.hidden = unseen.length === 0 && !lost;
+  banner.dataset.kind = lost ? "controller-lost" : "alarm";
+  if (lost) {
+    const others = unseen.filter((a) => a.name !== "PLC_LINK_LOST").length;
+    banner.textContent = `The machine's controller does not answer since ${new Date(plc.since_t_s * 1000).toLocaleTimeString([], { hour12: false })}; check its power and cable. `
+      + "This page stays up and the machine's computer keeps trying; it goes on from the controller's state once it answers."
+      + (others ? ` (+${others} more: see Alarms)` : "");
+  } else if (unseen.length) {
     const first = unseen[0];
     const todo = first.clear ? ` ${first.clear[0].toUpperCase()}${first.clear.slice(1)}.` : "";
     banner.textContent = `Alarm: ${first.text || first.name}.${todo}` + (unseen.length > 1 ? ` (+${unseen.length - 1} more: see Alarms)` : "");

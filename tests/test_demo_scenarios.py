@@ -1,0 +1,75 @@
+"""Scripted shifts (issue 14): `cullreplant demo --headless --scenario FILE --json` on the shipped acceptance
+scenarios, the operator's actions given through the host's command API on the PLC's clock; the outcomes are
+read from the summary and from the host's own records in the work folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from host.records import Records
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "conveyor" / "scenarios"
+
+
+def _demo(cli, tmp_path: Path, name: str, *extra: str) -> dict:
+    result = cli("demo", "--headless", "--scenario", str(SCENARIOS / name), "--json", "--workdir", str(tmp_path), *extra,
+                 timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(result.stdout)
+    assert all(row["ok"] for row in summary["operator"]), summary["operator"]
+    return summary
+
+
+def _bad_cells(records: Records, tray_id: int) -> list[int]:
+    return sorted(c.idx for c in records.cells(tray_id, 0) if c.action == "cull")
+
+
+@pytest.mark.slow
+def test_an_estop_mid_job_then_reset_home_start_finishes_the_tray(cli, tmp_path):
+    summary = _demo(cli, tmp_path, "estop_recovery.toml")
+    assert [o["action"] for o in summary["operator"]] == ["estop", "reset_alarm", "home", "auto_on"]
+    assert summary["operator"][0]["state_before"] == "AUTO_WORKING"
+    (tray,) = summary["trays"]
+    assert tray["status"] == "done" and tray["cells_unworked"] == []
+    assert summary["totals"]["trays_by_status"] == {"done": 1} and summary["totals"]["Q_pct"] is not None
+    records = Records(tmp_path / "records.db")
+    cut, *rest = records.jobs(tray["tray"])
+    assert cut.status == "stopped" and rest and rest[0].status == "done"
+    ops = records.operations(tray["tray"])
+    done_first = {op.idx for op in ops if op.job_row == cut.id}
+    # the rest of the job is the cells the cut one left, from the PLC's bitmaps: every bad cell worked, none twice
+    assert done_first and sorted(done_first | set(rest[0].cells)) == _bad_cells(records, tray["tray"])
+    assert not done_first & set(rest[0].cells)
+    culled = [op.idx for op in ops if op.cull_ok == 1]
+    assert len(culled) == len(set(culled))  # no cell culled twice
+    assert {op.idx for op in ops} <= set(_bad_cells(records, tray["tray"]))  # no healthy cell touched
+    records.close()
+
+
+@pytest.mark.slow
+def test_an_estop_mid_job_with_let_pass_records_the_tray_interrupted_and_out_of_q(cli, tmp_path):
+    summary = _demo(cli, tmp_path, "estop_let_pass.toml")
+    (tray,) = summary["trays"]
+    assert tray["status"] == "interrupted" and "let pass by the operator" in tray["close_reason"]
+    assert tray["cells_unworked"] and tray["rounds"] == 1
+    totals = summary["totals"]
+    assert totals["trays_by_status"] == {"interrupted": 1}
+    assert totals["Q_pct"] is None and totals["Q1_pct"] is None and totals["Q2_pct"] is None  # excluded, not Q 0
+    records = Records(tmp_path / "records.db")
+    assert not {op.idx for op in records.operations(tray["tray"])} & set(tray["cells_unworked"])
+    records.close()
+
+
+@pytest.mark.slow
+def test_a_parameter_changed_mid_job_reaches_the_next_job_without_a_busy_alarm(cli, tmp_path):
+    summary = _demo(cli, tmp_path, "parameter_change.toml")
+    (change,) = summary["operator"]
+    assert change["state_before"] == "AUTO_WORKING" and change["result"] == "SAVED"
+    first, second = summary["trays"]
+    assert first["parameters"]["picking_depth_mm"] == pytest.approx(41.0)  # the job it ran with
+    assert second["parameters"]["picking_depth_mm"] == pytest.approx(38.0)
+    assert first["status"] == second["status"] == "done"
+    assert not [a for a in summary["alarms"] if a["name"] == "PARAMETER_REFUSED" or "busy" in a["text"]], summary["alarms"]
