@@ -1,0 +1,133 @@
+"""Faults on the page, in a real browser (Debian's chromium, headless, Playwright) on the real demo line (issue 14):
+the e-stop recovery an operator does (E-STOP, Reset alarm, Home, Start: the tray is finished), and the loss of
+the controller (its process killed: the page says in words that the controller is lost, stays logged in, and
+shows it back once the demo has started it again, a "PLC power cycle").
+
+The rig is tests/test_browser.py's: the demo's own code starts the emulator as its own process and the host,
+with the dashboard in front; here the demo's session secret comes from its work folder, as `cullreplant demo`'s.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+
+import pytest
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+TOKEN = "test-abcd-efgh-jkm2"
+SPEED = 4.0
+
+
+@pytest.fixture(scope="module")
+def line(tmp_path_factory):
+    if not shutil.which(CHROMIUM) and not os.path.exists(CHROMIUM):
+        pytest.skip("chromium is not installed (make test installs it)")
+    from web_rig import line_config
+
+    from cullreplant.commands.demo import Demo, session_secret
+    from web.passwords import Passwords
+    from web.server import DashboardServer
+
+    config = line_config(plc={"speed_factor": SPEED, "seed": 4}, tray={"spec": "21"}, host={"reconnect_max_s": 1.0})
+    workdir = tmp_path_factory.mktemp("demo")
+    demo = Demo(config, workdir, trays=0, speed=SPEED, seed=4, headless=True, quiet=True)
+    demo.start()
+    demo.headless = False  # the dashboard's demo from here on: after a power cycle the operator homes and starts
+    demo.passwords = Passwords({}, token=TOKEN)
+    demo.server = DashboardServer(demo.service, config, port=0, passwords=demo.passwords, secret_key=session_secret(workdir),
+                                  announce=lambda line: None).start()
+    # the demo's own loop, as `cullreplant demo` runs it: a dead emulator is started again; supply trays replaced
+    stop = threading.Event()
+
+    def watch():
+        while not stop.wait(0.2):
+            try:
+                demo.watch_emulator()
+                demo._operator()
+            except Exception:  # noqa: BLE001 - a lab call failing while the line stops is no test result
+                pass
+
+    threading.Thread(target=watch, name="demo-loop", daemon=True).start()
+    yield demo
+    stop.set()
+    demo.server.stop()
+    demo.stop()
+
+
+@pytest.fixture(scope="module")
+def page(line):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        context = browser.new_context(viewport={"width": 1280, "height": 900}, bypass_csp=True)
+        page = context.new_page()
+        errors = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        yield page
+        browser.close()
+    assert not errors, errors
+
+
+def _words_are(page, text: str, timeout_ms: int) -> None:
+    page.wait_for_function(f"document.querySelector('#state-words').textContent.startsWith({text!r})", timeout=timeout_ms)
+
+
+def _home_and_start(page) -> None:
+    page.click('[data-command="home"]')
+    _words_are(page, "stopped (homed)", 90_000)
+    page.click('[data-command="auto_on"]')
+    _words_are(page, "running", 15_000)
+
+
+def test_estop_mid_job_then_reset_home_start_finishes_the_tray(page, line):
+    service = line.service
+    page.goto(line.server.url)
+    page.fill("#password", TOKEN)
+    page.click("#login-button")
+    page.wait_for_selector('#link-plc[data-ok="true"]', timeout=30_000)
+    _home_and_start(page)
+    view = service.plc.wait_for(lambda v: v.status.state.name == "AUTO_WORKING" and v.status.cells_done >= 1, 120)
+    assert view is not None, "no job under way"
+    page.click("#estop")
+    page.wait_for_selector('#state-badge[data-state="ESTOP"]', timeout=10_000)
+    assert service.plc.wait_for(lambda v: service.line.tray_in_hand() is not None
+                                and service.line.tray_in_hand()["phase"] == "interrupted", 20) is not None
+    tray_id = service.line.tray_in_hand()["tray_id"]
+    page.click('[data-command="reset_alarm"]')
+    page.wait_for_function("document.querySelector('#state-badge').dataset.state === 'BOOT'", timeout=15_000)
+    _home_and_start(page)
+    assert service.plc.wait_for(lambda v: service.records.tray(tray_id).status == "done", 180) is not None
+    page.click('[data-tab="statistics"]')
+    page.wait_for_selector("#tray-table td.status-done", timeout=20_000)
+    records = service.records
+    decided = sorted(c.idx for c in records.cells(tray_id, 0) if c.action == "cull")
+    cut, rest, *_ = records.jobs(tray_id)
+    assert cut.status == "stopped" and rest.status == "done"
+    done_first = {op.idx for op in records.operations(tray_id) if op.job_row == cut.id}
+    assert sorted(done_first | set(rest.cells)) == decided and not done_first & set(rest.cells)
+    page.click('[data-tab="control"]')
+
+
+def test_the_page_says_the_controller_is_lost_stays_logged_in_and_shows_it_back(page, line):
+    first_emulator = line.emulator
+    first_emulator.kill()  # the controller's process dies (power lost); the demo starts it again
+    page.wait_for_selector('#alarm-banner[data-kind="controller-lost"]', timeout=20_000)
+    text = page.inner_text("#alarm-banner")
+    assert "The machine's controller does not answer since " in text and "check its power and cable" in text
+    assert "Modbus" not in text and "exception" not in text.lower()  # words, not the bus error
+    assert page.get_attribute("#link-plc", "data-ok") == "false"
+    assert page.get_attribute("#state-badge", "data-state") == "unknown"  # no green "running" while offline
+    page.wait_for_selector('#link-plc[data-ok="true"]', timeout=60_000)  # the demo started it again
+    assert line.emulator is not first_emulator and line.power_cycles
+    page.wait_for_function("document.querySelector('#alarm-banner').dataset.kind !== 'controller-lost'", timeout=10_000)
+    assert "/login" not in page.url  # still logged in as operator, across the power cycle
+    _words_are(page, "not homed yet", 15_000)  # the fresh controller lost its state: nobody homes it but the operator
+    assert page.is_enabled('[data-command="home"]')
+    _home_and_start(page)
