@@ -506,6 +506,16 @@ def summary_text(summary: dict) -> str:
                  f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
     lines.append(f"good replacements {t['good_replacements']} in {t['work_s']:.1f} s at the work station: "
                  f"{_f(t['good_per_hour'], 0)} per hour")
+    if t["trays"]:  # Q and the times count finished (done) trays only
+        lines.append("trays by status: " + ", ".join(f"{status} {n}" for status, n in sorted(t["trays_by_status"].items())))
+    for row in summary["trays"]:
+        if row["status"] != "done":
+            lines.append(f"tray {row['tray']} {row['status']}: {row['close_reason'] or 'no reason recorded'}")
+    for cycle in summary.get("power_cycles", []):
+        lines.append(f"PLC power cycle at {cycle['at']} (the emulator process stopped, exit {cycle['exit']}): "
+                     f"{cycle['trays_before']} tray(s) before it were lost with its bench world and are not above")
+    for row in summary.get("operator", []):
+        lines.append(f"operator {row['action']} at PLC {row.get('plc_s', '-')} s: {row['result']} ({row['message']})")
     return "\n".join(lines)
 
 
