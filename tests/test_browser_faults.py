@@ -131,3 +131,29 @@ def test_the_page_says_the_controller_is_lost_stays_logged_in_and_shows_it_back(
     _words_are(page, "not homed yet", 15_000)  # the fresh controller lost its state: nobody homes it but the operator
     assert page.is_enabled('[data-command="home"]')
     _home_and_start(page)
+
+
+def test_a_restarted_dashboard_keeps_the_login_and_its_token_stays_spent(page, line):
+    """A restart of the demo's dashboard (a new app, the secret read again from the work folder): the open tab
+    stays logged in; the start-up token it was opened with is not a password for another browser."""
+    from cullreplant.commands.demo import session_secret
+    from web.passwords import Passwords
+    from web.server import DashboardServer
+
+    port = line.server.port
+    line.server.stop()
+    line.passwords = Passwords({}, token="test-nnnn-pppp-qqq2")  # a new start prints a new one-time token
+    line.server = DashboardServer(line.service, line.config, port=port, passwords=line.passwords,
+                                  secret_key=session_secret(line.workdir), announce=lambda text: None).start()
+    page.reload()
+    page.wait_for_selector('#link-plc[data-ok="true"]', timeout=30_000)
+    assert "/login" not in page.url and page.is_visible("#estop")
+    other = page.context.browser.new_context().new_page()
+    try:
+        other.goto(line.server.url)
+        other.fill("#password", TOKEN)  # spent by the first login, and gone with the old start
+        other.click("#login-button")
+        other.wait_for_function("document.querySelector('#login-message').textContent.length > 0", timeout=10_000)
+        assert "/login" in other.url
+    finally:
+        other.context.close()
