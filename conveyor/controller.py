@@ -77,6 +77,15 @@ class ConveyorController:
         for f in self._filters:
             f.reset()
 
+    def power_up(self) -> None:
+        """The PLC that runs this program rebooted: all tracking is lost, as at first power-up (the startup run, trays
+        found on the belt run out unworked); the capture, release and purge counts are retained memory."""
+        self.memory = Memory(captures=self.memory.captures, released=self.memory.released, purged=self.memory.purged)
+        self.belt = BeltModel()
+        for f in self._filters:
+            f.reset()
+        self._last_s = None
+
     def scan(self, now_s: float, inputs: PlantInputs, *, auto_on: bool, job_done: bool, stop: bool) -> ConveyorDecision:
         dt_s = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         self._last_s = now_s

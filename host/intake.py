@@ -107,14 +107,18 @@ class Intake:
     def close_passed(self, seq: int) -> None:
         """Trays pictured before the one now at the station never reached it (lifted off the belt, say)."""
         for other in [s for s in self.pending if 0 < (seq - s) & 0xFFFF < 0x8000]:
-            self.close(self.pending.pop(other), f"never reached the work station (capture {seq} came first)")
+            self.close(self.pending.pop(other), f"never reached the work station (capture {seq} came first)",
+                       status="lost track")
 
-    def close(self, pending: Pending, reason: str) -> None:
-        self.line.records.close_tray(pending.tray_id, unworked_summary(pending), status="closed", reason=reason)
+    def close(self, pending: Pending, reason: str, *, status: str = "closed") -> None:
+        self.line.records.close_tray(pending.tray_id, unworked_summary(pending), status=status, reason=reason)
 
     def close_all(self, reason: str) -> None:
+        """Trays pictured whose fate the host no longer knows (the PLC restarted): `lost track`, with the reason. Their
+        captures count as handled: one that still reaches the station is let through, never recorded twice."""
         for pending in list(self.pending.values()):
-            self.close(pending, reason)
+            self.close(pending, reason, status="lost track")
+            self.line.jobs.handled.append(pending.capture_seq)
         self.pending.clear()
 
 

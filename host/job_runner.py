@@ -72,6 +72,7 @@ class JobRunner:
             self.start_round(self.work, view, cells=[])
             return
         self.handled.append(seq)
+        line.records.clear_alarms("host", host_alarm("NO_PICTURE").code)  # a tray with its picture: the camera works
         self.work = Work(pending, TrayLedger(pending.decisions))
         self._work_or_hold(self.work, view, self.line.review.at_station(self.work))  # review (issue 13)
 
@@ -89,7 +90,7 @@ class JobRunner:
         spec = line.params.config.tray.tray_spec()
         tray_id = line.records.new_tray(spec_name=spec.name, rows=spec.rows, cols=spec.cols, capture_seq=seq,
                                         captured_t_s=time.time(), method="none", path_order="none")
-        return Work(Pending(tray_id, seq, spec, []), TrayLedger([]), note=reason, close_reason=reason)
+        return Work(Pending(tray_id, seq, spec, []), TrayLedger([]), note=reason, close_reason=reason, close_status="passed")
 
     # ---- a job round -------------------------------------------------------------------------------------
     def start_round(self, work: Work, view: PlcView, *, cells: list[int], replant_only: frozenset[int] = frozenset()) -> None:

@@ -14,7 +14,7 @@ from host.record_rows import CellRecord, CellRow, TrayRow, TraySummary, cell_row
 # What a cell's outcome can be after a round (None while the job has not reached it).
 OUTCOMES = ("ok", "not_culled", "replant_failed", "skipped")
 # How a tray's record ends (issue 14): its job completed, cut off, given up, or let pass unworked.
-TRAY_END_STATUSES = ("done", "interrupted", "closed", "passed")
+TRAY_END_STATUSES = ("done", "interrupted", "closed", "passed", "lost track")
 
 
 class TrayRecords(RecordsDb):
@@ -117,8 +117,9 @@ class TrayRecords(RecordsDb):
     def close_tray(self, tray_id: int, summary: TraySummary, *, status: str = "done", reason: str = "",
                    t_s: float | None = None, unworked: Iterable[int] | None = None, recovery: str | None = None) -> None:
         """The tray is finished (`done`), cut off with cells left undone (`interrupted`: e-stop, stop, PLC loss or
-        restart, with the cells `unworked`), given up (`closed`) or let pass uncut (`passed`); all but the first with a
-        reason an operator can read. `recovery` says what the host did after an interruption."""
+        restart, with the cells `unworked`), given up (`closed`), let pass uncut (`passed`) or lost from sight on the
+        belt (`lost track`: pictured, but the PLC restarted or the tray never reached the station, so the host no
+        longer knows its fate); all but the first with a reason an operator can read. `recovery` says what the host did after an interruption."""
         if status not in TRAY_END_STATUSES:
             raise ValueError(f"a tray ends as one of {', '.join(TRAY_END_STATUSES)}, not {status!r}")
         if status != "done" and not reason:

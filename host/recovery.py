@@ -24,6 +24,7 @@ from host.work import Pending, Phase, Work, name_of, results_of
 if TYPE_CHECKING:
     from host.line import Line
 
+PLC_TIME_WRAP = 1 << 32  # plc_time_ms is a u32 of milliseconds since the PLC's power-up
 MISSED_CAPTURES_MAX = 64  # captures a restarted host fetches at most; more apart, the numbers are another PLC's
 _FOLLOWED = ("accepted", "done", "stopped", "abandoned", "refused")  # a job in these states was once sent: follow it
 
@@ -32,27 +33,37 @@ class Recovery:
     def __init__(self, line: Line) -> None:
         self.line = line
         self.connection = 0
+        self._plc_time_ms: int | None = None
 
     def on_reading(self, view: PlcView) -> None:
-        if view.connection != self.connection:
-            self._on_connection(view)
+        rebooted = self._went_back(view.status.plc_time_ms) and view.connection == self.connection
+        self._plc_time_ms = view.status.plc_time_ms
+        if view.connection != self.connection or rebooted:
+            self._on_connection(view, rebooted=rebooted)
 
-    def _on_connection(self, view: PlcView) -> None:
+    def _went_back(self, plc_time_ms: int) -> bool:
+        """The PLC's time since power-up went back: it rebooted, though the link never broke (a short power dip the
+        bus client's retries and reconnects rode through)."""
+        last = self._plc_time_ms
+        return last is not None and (plc_time_ms - last) % PLC_TIME_WRAP > PLC_TIME_WRAP // 2
+
+    def _on_connection(self, view: PlcView, *, rebooted: bool = False) -> None:
         line = self.line
         status = view.status
         first = self.connection == 0
         self.connection = view.connection
         last_capture = line.intake.last_capture
-        restarted = status.state in (State.BOOT, State.HOMING) or (
-            last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
-        )
+        # a PLC that numbers its captures afresh (another PLC, or one without retained memory) is told by the jump
+        renumbered = last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
+        restarted = rebooted or renumbered or status.state in (State.BOOT, State.HOMING)
         if restarted and not first:
             reason = f"the PLC restarted (state {name_of(status.state)}) while the tray was in hand; its job was lost"
             self._close_everything(reason, view)
-        if restarted or (first and status.state == State.BOOT):
+        if renumbered or (first and status.state == State.BOOT and last_capture is None):
             line.jobs.handled.clear()  # a fresh PLC numbers its captures from 1 again
-        if restarted or last_capture is None:
-            # captures before this connection were never ours to take
+        if renumbered or last_capture is None:
+            # captures before this connection were never ours to take; a PLC that kept its capture counter through a
+            # restart (retained memory, docs/plc.md) still numbers as the camera does: what was missed is fetched
             line.intake.last_capture = status.capture_seq
 
     def _close_everything(self, reason: str, view: PlcView) -> None:

@@ -147,6 +147,10 @@ PLC_FAULTS: dict[str, PlcFault] = {f.name: f for f in [
     PlcFault("bus_drop_probability", PROBABILITY, "each bus reply is lost with this probability (the request is carried out)",
              _bus("bus_drop_probability"), lambda t, v: t.faults.drop_bus_replies(t.faults.bus_drop_next, v)),
     *(f for prefix, (kind, what) in PICK_KINDS.items() for f in _pick_faults(prefix, kind, what)),
+    PlcFault("plc_power_cycle", DELAY, "the PLC loses power now and boots for this many seconds: its runtime memory is lost "
+             "(state BOOT, job and ledgers, alarm, parameters back to stored, axes unhomed; supply count and capture counter "
+             "retained), the bench and its trays stay as they are; reads back the boot time left",
+             lambda t: t.faults.boot_left_s(), lambda t, v: t.faults.power_cycle(v)),
 ]}
 assert not set(PLC_FAULTS) & set(FAULTS), "a PLC fault must not take a world fault's name"
 

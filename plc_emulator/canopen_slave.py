@@ -164,6 +164,8 @@ class CanopenSlave:
     def _on_sdo_request(self, can_id, data, timestamp) -> None:
         expects_reply = bool(data) and data[0] & 0xE0 != SDO_CLIENT_ABORT  # a master's abort is never answered
         fault = self.faults.bus_reply() if self.faults is not None and expects_reply else None
+        if fault is not None and not fault.execute:
+            return  # the PLC is booting: the request is neither carried out nor answered
         if fault is None or (not fault.delay_s and not self._sdo_held):
             self._serve_sdo(can_id, data, timestamp, drop=fault is not None and fault.drop)
             return

@@ -7,6 +7,10 @@
 - a sensor input is stuck on or dead (the conveyor logic then raises SENSOR*_STUCK or a jam);
 - bus replies are slowed or dropped: the Modbus and CANopen adapters ask `bus_reply()` for every
   request they are about to answer, so the host's timeouts and retries can be tested;
+- the PLC loses power and boots again (`power_cycle`): the runtime's memory is lost (the runtime's
+  own reset, PlcRuntime.power_up), the bench world stays as it physically is; while it boots the PLC
+  neither scans its program nor carries out or answers a request, and the bus connections open at
+  the power cut are closed at their next request, as a rebooted PLC's TCP stack resets them;
 - any of these at a time (`set_schedule`, for scenario files): the runtime calls `tick(now_s)` every scan.
 Forced pick failures belong to the plant (core.pick_model.PickPhysics.force_failures), since
 only the plant knows what the jaw really holds. plc_emulator.bench_faults names all of them for
@@ -18,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import random
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -45,6 +50,10 @@ class FaultError(UserError):
 class BusReply:
     drop: bool  # do not answer this request at all
     delay_s: float  # answer after this long
+    execute: bool = True  # False: the request is not carried out either (the PLC is booting)
+
+
+BOOTING = BusReply(True, 0.0, False)
 
 
 class ReplyFaults(Protocol):
@@ -65,6 +74,9 @@ class Faults:
         self.replies_dropped = 0  # since start: lets a test see that the faults were really met
         self.replies_delayed = 0
         self._due: list[tuple[float, Any, Callable[[], None]]] = []  # (PLC time, what, action)
+        self.power_cycles = 0  # since start; a bus connection opened before the last one is closed (tcp.Connection)
+        self._booted_at = 0.0  # wall-clock (monotonic) time at which the PLC is booted again
+        self.on_power_cycle: Callable[[], None] | None = None  # the runtime's reset (PlcRuntime.power_up)
 
     # ---- axes and jaw --------------------------------------------------------------------
     def _axis(self, name: str):
@@ -144,6 +156,8 @@ class Faults:
 
     def bus_reply(self) -> BusReply:
         """For the bus adapters: what to do with the reply to the request in hand."""
+        if self.booting():
+            return BOOTING
         with self._lock:
             drop = False
             if self.bus_drop_next > 0:
@@ -154,6 +168,25 @@ class Faults:
             self.replies_dropped += drop
             self.replies_delayed += bool(self.bus_delay_s) and not drop
             return BusReply(drop, self.bus_delay_s)
+
+    # ---- power --------------------------------------------------------------------------------
+    def power_cycle(self, boot_s: float = 0.0) -> None:
+        """Cut the PLC's power and boot it again for `boot_s` seconds of wall-clock time (the host lives in the real
+        world: a boot takes its seconds whatever the speed factor). The runtime's memory is lost at once."""
+        if not 0 <= boot_s <= 60:
+            raise FaultError("boot time must lie in 0 .. 60 s")
+        with self._lock:
+            self.power_cycles += 1
+            self._booted_at = time.monotonic() + boot_s
+        if self.on_power_cycle is not None:
+            self.on_power_cycle()
+
+    def booting(self) -> bool:
+        return time.monotonic() < self._booted_at
+
+    def boot_left_s(self) -> float:
+        """Seconds until the PLC has booted (0: it runs)."""
+        return round(max(0.0, self._booted_at - time.monotonic()), 3)
 
     # ---- at a time ------------------------------------------------------------------------------
     def set_schedule(self, entries: Sequence[tuple[float, Any, Callable[[], None]]]) -> None:
@@ -189,6 +222,7 @@ class Faults:
             self.bus_drop_next = 0
             self.bus_drop_probability = 0.0
             self._due.clear()
+            self._booted_at = 0.0
 
     def active(self) -> dict:
         return {
@@ -200,4 +234,5 @@ class Faults:
             "bus_delay_s": self.bus_delay_s,
             "bus_drop_next": self.bus_drop_next,
             "bus_drop_probability": self.bus_drop_probability,
+            "boot_left_s": self.boot_left_s(),
         }

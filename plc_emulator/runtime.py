@@ -60,6 +60,7 @@ class PlcRuntime:
             start_mm = {a: rng.uniform(0.1, 0.9) * getattr(config.axes, a).stroke_mm for a in AXIS_NAMES}
         self.gantry = Gantry(config.axes, config.jaw, dict(start_mm))
         self.faults = Faults(self.gantry, seed)
+        self.faults.on_power_cycle = self.power_up
         self.state = State.BOOT
         self.resume_state = State.IDLE  # where RESUME (or the end of an alarm) goes back to
         self.params = ParameterTable(config)
@@ -78,6 +79,7 @@ class PlcRuntime:
         self.ack_seq = 0
         self.ack = CommandAnswer(CommandResult.NONE)
         self.heartbeat = 0
+        self.powered_up_s = 0.0  # PLC time of the last power-up: plc_time_ms counts from it
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
         self._bus = BusImage(self.report.build)  # what the bus reads while the loop runs (plc_emulator.bus_image)
@@ -146,7 +148,8 @@ class PlcRuntime:
             inputs = self.faults.apply(self._plant_inputs)
             self.seen = inputs
             try:
-                self._logic(now_s, inputs)
+                if not self.faults.booting():  # a booting PLC runs no program: its outputs stay off
+                    self._logic(now_s, inputs)
             except Exception:  # a program fault must stop the machine, not the scan (the bus keeps answering)
                 _log.exception("PLC program fault at t=%.3f s in state %s: motion halted", now_s, self.state.name)
                 self.safety.program_fault(now_s)
@@ -209,6 +212,49 @@ class PlcRuntime:
     @property
     def now_s(self) -> float:
         return self.clock.now_s
+
+    # ==== power ==================================================================================
+    def power_up(self) -> None:
+        """The state of a PLC just powered up (Faults.power_cycle): the runtime's memory is gone, what is physical stays.
+
+        Lost: the state (BOOT), the staged job, the job in hand and the last job's ledger, the alarm, the e-stop coil
+        and command, the watchdog (unarmed until the host beats), the command handshake, the parameters (back to
+        their stored values: the configuration's), the homing (every axis unhomed, its step counter and driver alarm
+        cleared, the jaw's command off: it opens) and the conveyor's tracking (conveyor.controller power_up).
+        Kept as retained memory (docs/plc.md): the supply tray's count of seedlings taken and the capture counter
+        (the camera numbers its pictures by it). Kept because physical: the carriages where they stand, the trays,
+        the bench faults. The clock goes on (it stands for the bench's time, which a reboot does not reset); `plc_time_ms`, the
+        contract's time since power-up, begins again at 0."""
+        with self._lock:
+            self.gantry.halt()
+            for axis in self.gantry.axes.values():
+                axis.reset()
+                axis.homed = False
+                axis.steps = 0
+                axis.drive.sync_counter(0)
+            self.gantry.jaw.reset()
+            self.gantry.jaw.closed = False
+            captures = self.conveyor_link.captures
+            conveyor = self.conveyor_link.conveyor
+            if hasattr(conveyor, "power_up"):
+                conveyor.power_up()
+            self.state = State.BOOT
+            self.resume_state = State.IDLE
+            self.params = ParameterTable(self.config)
+            self.layouts = Layouts(self.config, self.params)
+            self.staged = NOTHING_STAGED
+            self.sequencer = None
+            self.last_job = None
+            self.safety = Safety(self)
+            self.cycle = AutoCycle(self)
+            self.conveyor_link = ConveyorLink(self, conveyor)
+            self.conveyor_link.captures = captures
+            self.handlers = self.cycle.handlers()
+            self.report = StatusReport(self)
+            self.ack_seq = 0
+            self.ack = CommandAnswer(CommandResult.NONE)
+            self.heartbeat = 0
+            self.powered_up_s = self.clock.now_s
 
     # ==== the scan's logic ===============================================================================
     def _logic(self, now_s: float, inputs: PlantInputs) -> None:

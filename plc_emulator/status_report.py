@@ -54,7 +54,7 @@ class StatusReport:
             parameters=rt.params.snapshot(),
             scan=rt.clock.stats(),
             now_s=rt.clock.now_s,
-            plc_time_ms=round(rt.clock.now_s * 1000),
+            plc_time_ms=round((rt.clock.now_s - rt.powered_up_s) * 1000),  # since power-up (the contract)
             step=rt.sequencer.step_name if rt.sequencer is not None else "",
             **self._job_figures(job),
         )

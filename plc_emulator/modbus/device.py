@@ -9,7 +9,8 @@ Unit ids (documented in docs/protocol.md):
 
 Bench faults (plc_emulator.faults): every request this slave would answer asks `bus_reply()` first; a slowed
 reply is held back that long before the request is carried out and answered, a dropped one is carried out and
-never answered (no bytes on the socket or the line).
+never answered (no bytes on the socket or the line); while the PLC boots after a power cycle a request is neither
+carried out nor answered.
 """
 
 from __future__ import annotations
@@ -52,7 +53,11 @@ class Slave:
         elif unit != self.unit_id and unit not in TCP_THIS_DEVICE:
             return Plan(False, True, reply=exception_pdu(pdu[0], GATEWAY_TARGET_NO_RESPONSE))
         fault = self.faults.bus_reply() if self.faults is not None else NO_FAULT
-        return Plan(True, not fault.drop, fault.delay_s)
+        return Plan(fault.execute, not fault.drop, fault.delay_s)
+
+    def power_cycles(self) -> int:
+        """How often the PLC behind this slave lost its power (a connection from before the last cut is dead)."""
+        return getattr(self.faults, "power_cycles", 0)
 
     def carry_out(self, plan: Plan, pdu: bytes) -> bytes | None:
         """The reply PDU to send (None: send nothing)."""

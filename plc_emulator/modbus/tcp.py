@@ -33,6 +33,7 @@ class Connection(asyncio.Protocol):
         self._buffer = bytearray()
         self._pending: collections.deque[tuple[int, int, bytes]] = collections.deque()
         self._worker: asyncio.Task | None = None
+        self._power_cycles = slave.power_cycles()
 
     def connection_made(self, transport) -> None:
         self.transport = transport
@@ -50,6 +51,9 @@ class Connection(asyncio.Protocol):
             self.transport.resume_reading()
 
     def data_received(self, data: bytes) -> None:
+        if self.slave.power_cycles() != self._power_cycles:  # the PLC rebooted since: its TCP stack forgot us
+            self._close("the PLC was power-cycled since this connection opened")
+            return
         self._buffer += data
         while len(self._buffer) >= MBAP.size:
             transaction, protocol, length, unit = MBAP.unpack_from(self._buffer)
@@ -85,6 +89,14 @@ class Connection(asyncio.Protocol):
                 self._worker = asyncio.get_running_loop().create_task(self._later())
         if self.transport is not None:
             self.transport.write(b"".join(replies))
+
+    def _close(self, why: str) -> None:
+        log.info("modbus tcp: connection closed: %s", why)
+        self._pending.clear()
+        self._buffer.clear()
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
 
     def _framed(self, transaction: int, unit: int, reply: bytes | None) -> bytes:
         return b"" if reply is None else MBAP.pack(transaction, 0, len(reply) + 1, unit) + reply
