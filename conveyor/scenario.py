@@ -22,6 +22,8 @@
     sensor1 = "dead"               # one of: sensor1/sensor2 ("", "stuck_on", "dead"), jam_at_mm (-1 clears),
                                    # motor_blocked, estop, supply_present (true/false); where a PLC runs
                                    # (`cullreplant emulator`), also its faults (`cullreplant emulator --faults`)
+                                   # with when = "AUTO_WORKING" (and cells_done = N) as in [[operator]]: set at
+                                   # that moment by the scenario's runner (`cullreplant demo`) over the lab interface
     [supply]
     replace_s = 10
 
@@ -173,6 +175,30 @@ class OperatorEntry:
 
 
 @dataclass(frozen=True)
+class FaultEntry:
+    """A fault set once the PLC is in state `when` (with `cells_done` cells of its job worked) at or after `at_s`:
+    neither the world nor the emulator schedules it (their clocks know no states); the scenario's runner
+    (`cullreplant demo --scenario`) sets it through the lab interface at that moment."""
+
+    at_s: float
+    name: str
+    value: Any
+    when: str = ""
+    cells_done: int = 0
+    label: str = ""
+
+    @property
+    def action(self) -> str:
+        return f"fault {self.name} = {self.value!r}"
+
+    def describe(self) -> str:
+        text = f"{self.label} at {self.at_s:g} s: {self.action}"
+        if self.when:
+            text += f" (when {self.when}" + (f", {self.cells_done} cells done)" if self.cells_done else ")")
+        return text
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str = "scenario"
     description: str = ""
@@ -185,6 +211,7 @@ class Scenario:
     extra_faults: tuple[tuple[float, str, Any], ...] = ()  # the same for faults the world does not own (the PLC's)
     supply: SupplyEntry | None = None
     operators: tuple[OperatorEntry, ...] = ()  # in time order (file order among equal times)
+    conditional_faults: tuple[FaultEntry, ...] = ()  # [[fault]] entries with `when`: set by the runner, in time order
 
     @property
     def tray_count(self) -> int:
@@ -252,25 +279,32 @@ def _parse(name: str, data: dict, bench: BenchWorldConfig, extra: ExtraFaults) -
                   for i, t in enumerate(_list(name, data, "tray")))
     on_belt = tuple(build(TrayEntry, _table(name, "on_belt", i, t), prefix=f"on_belt[{i}].", base=base)
                     for i, t in enumerate(_list(name, data, "on_belt")))
-    faults, extra_faults = [], []
+    faults, extra_faults, conditional = [], [], []
     for i, entry in enumerate(_list(name, data, "fault")):
         entry = dict(_table(name, "fault", i, entry))
         at_s = entry.pop("at_s", None)
         if isinstance(at_s, bool) or not isinstance(at_s, (int, float)) or at_s < 0:
             raise ScenarioError(f"scenario {name}: fault[{i}].at_s must be a time >= 0 s, got {at_s!r}")
+        when, cells_done = entry.pop("when", ""), entry.pop("cells_done", 0)
+        if when or cells_done:
+            _check_condition(f"scenario {name}: fault[{i}]", when, cells_done)
         if len(entry) != 1:
             raise ScenarioError(f"scenario {name}: fault[{i}] must set exactly one of {', '.join([*FAULTS, *extra])} "
                                 "(besides at_s)")
         (fault, value), = entry.items()
         try:
             if fault in extra:
-                extra_faults.append((float(at_s), fault, extra[fault](value)))
+                checked, target = extra[fault](value), extra_faults
             elif extra and fault not in FAULTS:
                 raise ScenarioError(f"unknown fault {fault!r}; faults: {', '.join([*FAULTS, *extra])}")
             else:
-                faults.append((float(at_s), fault, check_fault(fault, value)))
+                checked, target = check_fault(fault, value), faults
         except UserError as exc:
             raise ScenarioError(f"scenario {name}: fault[{i}]: {exc}") from None
+        if when or cells_done:  # set by the scenario's runner through the lab interface, not scheduled by time alone
+            conditional.append(FaultEntry(float(at_s), fault, checked, when, cells_done, f"fault[{i}]"))
+        else:
+            target.append((float(at_s), fault, checked))
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise ScenarioError(f"scenario {name}: seed must be a whole number >= 0, got {seed!r}")
@@ -291,6 +325,7 @@ def _parse(name: str, data: dict, bench: BenchWorldConfig, extra: ExtraFaults) -
         faults=tuple(sorted(faults, key=lambda f: f[0])),
         extra_faults=tuple(sorted(extra_faults, key=lambda f: f[0])),
         supply=build(SupplyEntry, _table(name, "supply", None, data["supply"]), prefix="supply.") if "supply" in data else None,
+        conditional_faults=tuple(sorted(conditional, key=lambda f: f.at_s)),
         operators=tuple(sorted((_operator(name, i, _table(name, "operator", i, entry))
                                 for i, entry in enumerate(_list(name, data, "operator"))), key=lambda o: o.at_s)),
     )
@@ -307,14 +342,8 @@ def _operator(name: str, index: int, entry: dict) -> OperatorEntry:
     action = entry.get("action")
     if action not in OPERATOR_ACTIONS:
         raise ScenarioError(f"{where}.action = {action!r}: one of {', '.join(OPERATOR_ACTIONS)}")
-    when = entry.get("when", "")
-    if when and when not in State.__members__:
-        raise ScenarioError(f"{where}.when = {when!r}: a PLC state, one of {', '.join(State.__members__)}")
-    cells_done = entry.get("cells_done", 0)
-    if isinstance(cells_done, bool) or not isinstance(cells_done, int) or cells_done < 0:
-        raise ScenarioError(f"{where}.cells_done must be a whole number >= 0, got {cells_done!r}")
-    if cells_done and when != "AUTO_WORKING":
-        raise ScenarioError(f"{where}.cells_done needs when = \"AUTO_WORKING\" (cells are done while a job runs)")
+    when, cells_done = entry.get("when", ""), entry.get("cells_done", 0)
+    _check_condition(where, when, cells_done)
     values = entry.get("values")
     if action == "set":
         if not isinstance(values, dict) or not values:
@@ -323,6 +352,15 @@ def _operator(name: str, index: int, entry: dict) -> OperatorEntry:
     elif values is not None:
         raise ScenarioError(f"{where}.values: only action \"set\" takes values")
     return OperatorEntry(float(at_s), action, when, cells_done, tuple((values or {}).items()), f"operator[{index}]")
+
+
+def _check_condition(where: str, when: Any, cells_done: Any) -> None:
+    if when and when not in State.__members__:
+        raise ScenarioError(f"{where}.when = {when!r}: a PLC state, one of {', '.join(State.__members__)}")
+    if isinstance(cells_done, bool) or not isinstance(cells_done, int) or cells_done < 0:
+        raise ScenarioError(f"{where}.cells_done must be a whole number >= 0, got {cells_done!r}")
+    if cells_done and when != "AUTO_WORKING":
+        raise ScenarioError(f"{where}.cells_done needs when = \"AUTO_WORKING\" (cells are done while a job runs)")
 
 
 def _check_settings(where: str, values: dict) -> None:

@@ -6,6 +6,10 @@ entry's time on the PLC's clock (and its `when` state and `cells_done`), gives t
 would (`HostService.command`, or `set_parameters` for `set`), and then waits for the machine to show the
 command took effect before the next entry, as a person watching the machine would. Each action is logged with
 the PLC time it was given at, the answer and, when the machine did not follow, why.
+
+The same runner sets a scenario's conditional faults ([[fault]] entries with `when`): neither the world nor the
+emulator can time those (their schedules know clocks, not states), so they go through the lab interface, as a
+person at the bench would set them, in a runner of their own beside the operator's.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from conveyor.scenario import OperatorEntry
+from conveyor.scenario import FaultEntry, OperatorEntry
 from core.contract.vocabulary import State
 from core.errors import UserError
 
@@ -38,10 +42,12 @@ def _settled(action: str) -> Callable[[State], bool] | None:
 class ScriptedOperator:
     """Runs the entries in a thread; `log` holds one dict per entry given, `done` is set after the last."""
 
-    def __init__(self, service, entries: tuple[OperatorEntry, ...], *, say: Callable[[str], None] = lambda _: None):
+    def __init__(self, service, entries: tuple[OperatorEntry | FaultEntry, ...], *, say: Callable[[str], None] = lambda _: None,
+                 inject: Callable[[str, object], None] | None = None):
         self.service = service
         self.entries = entries
         self.say = say
+        self.inject = inject  # sets a bench fault now (the lab interface): for FaultEntry
         self.log: list[dict] = []
         self.done = threading.Event()
         self._stop = threading.Event()
@@ -92,7 +98,7 @@ class ScriptedOperator:
                 return view
         return None
 
-    def _ready(self, entry: OperatorEntry, view) -> bool:
+    def _ready(self, entry: OperatorEntry | FaultEntry, view) -> bool:
         if self.plc_s(view) < entry.at_s:
             return False
         if entry.when and view.status.state != State[entry.when]:
@@ -104,16 +110,22 @@ class ScriptedOperator:
             return hand is not None and hand["phase"] == "interrupted"
         return True
 
-    def _perform(self, entry: OperatorEntry) -> dict:
+    def _perform(self, entry: OperatorEntry | FaultEntry) -> dict:
         row = {"entry": entry.label, "at_s": entry.at_s, "action": entry.action}
         view = self._wait(lambda v: self._ready(entry, v), WAIT_TIMEOUT_S)
         if view is None:
             row.update(ok=False, result="NOT_GIVEN", message=f"never reached: {entry.describe()}")
-            self.say(f"operator: {row['message']}")
+            self.say(f"{_who(entry)}: {row['message']}")
             return row
         row["plc_s"] = round(self.plc_s(view), 3)
         row["state_before"] = view.status.state.name
-        if entry.action == "set":
+        if isinstance(entry, FaultEntry):
+            try:
+                self.inject(entry.name, entry.value)
+                row.update(ok=True, result="SET", message=f"{entry.name} = {entry.value!r}, job cells done {view.status.cells_done}")
+            except UserError as exc:
+                row.update(ok=False, result="REFUSED", message=str(exc))
+        elif entry.action == "set":
             try:
                 changed = self.service.set_parameters(dict(entry.values), user="scenario operator")
                 row.update(ok=True, result="SAVED", message=", ".join(f"{k}: {c['old']} -> {c['new']}" for k, c in changed.items())
@@ -129,5 +141,9 @@ class ScriptedOperator:
                 row["state_after"] = after.status.state.name if after is not None else None
                 if after is None:
                     row.update(ok=False, message=f"{answer.message}; the machine did not follow in {SETTLE_TIMEOUT_S:g} s")
-        self.say(f"operator at PLC {row['plc_s']:.1f} s: {entry.action} -> {row['result']} ({row['message']})")
+        self.say(f"{_who(entry)} at PLC {row['plc_s']:.1f} s: {entry.action} -> {row['result']} ({row['message']})")
         return row
+
+
+def _who(entry) -> str:
+    return "bench" if isinstance(entry, FaultEntry) else "operator"

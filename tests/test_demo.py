@@ -49,9 +49,19 @@ def test_headless_demo_prints_the_documented_summary(cli, tmp_path):
         (["--trays", "-1"], "--trays -1"),
         (["--headless"], "--headless needs --trays N"),
         (["--headless", "--trays", "1", "--tray", "51"], "no preset with 51 holes"),
+        (["--headless", "--scenario", "nope.toml"], "scenario nope.toml: file not found"),
     ],
 )
 def test_demo_refuses_bad_input_in_one_line(cli, args, message):
     result = cli("demo", *args, timeout=120)
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_demo_refuses_a_bad_scenario_entry_before_starting_anything(cli, tmp_path):
+    scenario = tmp_path / "shift.toml"
+    scenario.write_text('[[tray]]\nspec = "21"\n[[operator]]\nat_s = 5\naction = "home"\n[[operator]]\nat_s = 9\naction = "jump"\n')
+    result = cli("demo", "--headless", "--scenario", str(scenario), "--workdir", str(tmp_path / "w"), timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"scenario {scenario}: operator[1].action = 'jump': one of estop" in result.stderr
+    assert not (tmp_path / "w" / "emulator.log").exists()  # refused before the emulator was started

@@ -73,3 +73,28 @@ def test_a_parameter_changed_mid_job_reaches_the_next_job_without_a_busy_alarm(c
     assert second["parameters"]["picking_depth_mm"] == pytest.approx(38.0)
     assert first["status"] == second["status"] == "done"
     assert not [a for a in summary["alarms"] if a["name"] == "PARAMETER_REFUSED" or "busy" in a["text"]], summary["alarms"]
+
+
+@pytest.mark.slow
+def test_a_plc_power_cycle_mid_job_the_host_resumes_and_says_it_in_words(cli, tmp_path):
+    summary = _demo(cli, tmp_path, "power_cycle.toml")
+    (cut,) = summary["faults_set"]
+    assert cut["ok"] and cut["state_before"] == "AUTO_WORKING"  # mid-job: after its second cell
+    assert [o["action"] for o in summary["operator"]] == ["home", "auto_on"]
+    assert summary["operator"][0]["state_before"] == "BOOT"  # the PLC's memory was lost: unhomed
+    first = summary["trays"][0]
+    assert first["status"] == "interrupted" and "restarted" in first["close_reason"] and first["cells_unworked"]
+    lost = [a for a in summary["alarms"] if a["name"] == "PLC_LINK_LOST"]
+    for alarm in lost:  # the link may ride through a 2 s boot; if it did not, the words and the clearing
+        assert alarm["text"].startswith("The machine's controller does not answer since ") and alarm["cleared"]
+        assert "Modbus" not in alarm["text"]
+    assert all(a["cleared"] for a in summary["alarms"]), summary["alarms"]  # back in auto: PLC_RESTARTED cleared
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="issue 14, host intake: a tray pictured while the PLC power-cycles is left with an open record "
+                          "or none (seen in 3 of 3 runs of power_cycle.toml); not in this branch's files", strict=False)
+def test_after_a_plc_power_cycle_every_tray_has_a_final_record(cli, tmp_path):
+    summary = _demo(cli, tmp_path, "power_cycle.toml")
+    assert summary["world_trays_without_record"] == []
+    assert len(summary["trays"]) == 2 and all(t["status"] != "open" for t in summary["trays"])

@@ -170,6 +170,7 @@ class Demo:
         self.scenario = scenario
         self.scenario_path = scenario_path
         self.operator = None  # the scenario's operator (cullreplant.scripted_operator)
+        self.fault_runner = None  # and its faults set on a condition (the same runner, through the lab interface)
         self.ports: tuple[int, int] | None = None  # Modbus TCP, lab: a restarted emulator binds the same
         self.power_cycles: list[dict] = []  # each dead emulator process the demo started again
         self.first_tray_id = 1  # the summary's trays: those of the bench world running now
@@ -289,10 +290,12 @@ class Demo:
         service = self.service
         deadline = time.monotonic() + timeout_s
         self._home_and_start()
-        if self.scenario is not None and self.scenario.operators:
+        if self.scenario is not None:
             from cullreplant.scripted_operator import ScriptedOperator
 
             self.operator = ScriptedOperator(service, self.scenario.operators, say=self.say).start()
+            self.fault_runner = ScriptedOperator(service, self.scenario.conditional_faults, say=self.say,
+                                                 inject=lambda name, value: self.lab.post("/lab/faults", {name: value})).start()
         reported = 0
         while not stopping.is_set():
             self.watch_emulator()
@@ -302,12 +305,14 @@ class Demo:
                 reported = done
                 self.say(f"tray {done}{'/' + str(self.trays) if self.trays else ''} done")
             if self.trays and self._finished():
+                self._wait_records_closed()
                 break
             if time.monotonic() > deadline:
                 raise DemoError(f"{done} of {self.trays} trays done after {timeout_s:g} s; see {self.workdir}")
             stopping.wait(0.2)
-        if self.operator is not None:
-            self.operator.stop()
+        for runner in (self.operator, self.fault_runner):
+            if runner is not None:
+                runner.stop()
         try:
             service.command("auto_off", user="demo")
         except UserError:
@@ -321,9 +326,19 @@ class Demo:
         self._command("auto_on")
         self.say("homed; auto on: trays flowing" + (f" ({self.trays})" if self.trays else " (Ctrl-C to stop)"))
 
+    def _wait_records_closed(self, grace_s: float = 15.0) -> None:
+        """Every tray is out of the world: give the host a moment to close its last records; one it never closes
+        is in the summary as `open` (its fate lost to the host), never dropped from it."""
+        deadline = time.monotonic() + grace_s
+        while time.monotonic() < deadline:
+            if not [t for t in self.service.records.tray_rows() if t["status"] == "open" and t["tray_id"] >= self.first_tray_id]:
+                return
+            time.sleep(0.2)
+        self.say("the host still holds an open record for a tray that has left the line (see the summary)")
+
     def _finished(self) -> bool:
         """Every tray out at the outfeed, none in the host's hand, and the scenario's operator through."""
-        if self.operator is not None and not self.operator.done.is_set():
+        if any(r is not None and not r.done.is_set() for r in (self.operator, self.fault_runner)):
             return False
         return self.service.line.tray_in_hand() is None and self._all_left()
 
@@ -369,6 +384,7 @@ class Demo:
         if self.scenario is not None:
             summary["scenario"] = self.scenario.name
             summary["operator"] = list(self.operator.log) if self.operator is not None else []
+            summary["faults_set"] = list(self.fault_runner.log) if self.fault_runner is not None else []
         summary["power_cycles"] = list(self.power_cycles)
         # every alarm raised while the demo ran, oldest first: what the operator saw, in the host's words
         summary["alarms"] = [{"source": a["source"], "name": a["name"], "text": a["text"], "cleared": a["cleared_t_s"] is not None}
@@ -382,7 +398,8 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes, *, 
     (`interrupted`) or let pass, each with its status and reason, and left out of the percentages. A tray the
     host closed that has not reached the outfeed yet (Ctrl-C) is scored from the world's truth as it is now.
     Only trays from `first_tray_id` on: older records belong to a bench world that is gone (a power cycle)."""
-    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] != "open" and t["tray_id"] >= first_tray_id}
+    # an open record is in the summary too, as `open`: a tray the host never closed must show, not vanish
+    host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["tray_id"] >= first_tray_id}
     captures = {c["number"]: c["tray_id"] for c in lab.get("/captures")}
     predictions: dict[int, list[str]] = {}
     world_of: dict[int, int] = {}
@@ -402,7 +419,10 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes, *, 
             scored[world_id] = _score_on_belt(truth, predictions.get(world_id), cull_classes)
         rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id],
                               predictions.get(world_id, []), cull_classes))
-    return {"trays": rows, "totals": _totals(rows)}
+    # the world's trays the camera pictured or the line let out that no record of this run names: lost to the records
+    recorded = set(world_of.values())
+    seen = {c["tray_id"] for c in lab.get("/captures") if c["tray_id"]} | set(lab.get("/lab/state")["finished"])
+    return {"trays": rows, "totals": _totals(rows), "world_trays_without_record": sorted(seen - recorded)}
 
 
 def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicted: list[str], cull_classes) -> dict:
