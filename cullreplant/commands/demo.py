@@ -430,7 +430,7 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
 
     intake = [c["intake"] for c in truth["cells"]]
     counts = _first_pass(first or truth, cull_classes)
-    return {
+    row = {
         "tray": host["tray_id"],
         "world_tray": truth["tray_id"],
         "spec": host["spec"],
@@ -459,6 +459,9 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "cells_unworked": host["cells_unworked"],
         "parameters": host["parameters"],  # the PLC's working parameters its first job ran with
     }
+    if host["status"] == "open":  # still on its way (Ctrl-C): nothing to score yet, not Q 0
+        row.update(dict.fromkeys(("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct"), None))
+    return row
 
 
 def _score_on_belt(truth: dict, predicted: list[str] | None, cull_classes) -> dict:
@@ -530,7 +533,9 @@ def summary_text(summary: dict) -> str:
         lines.append("trays by status: " + ", ".join(f"{status} {n}" for status, n in sorted(t["trays_by_status"].items())))
     for row in summary["trays"]:
         if row["status"] != "done":
-            lines.append(f"tray {row['tray']} {row['status']}: {row['close_reason'] or 'no reason recorded'}")
+            why = row["close_reason"] or ("on its way: pictured, not finished when the demo stopped" if row["status"] == "open"
+                                          else "no reason recorded")
+            lines.append(f"tray {row['tray']} {row['status']}: {why}")
     for cycle in summary.get("power_cycles", []):
         lines.append(f"PLC power cycle at {cycle['at']} (the emulator process stopped, exit {cycle['exit']}): "
                      f"{cycle['trays_before']} tray(s) before it were lost with its bench world and are not above")
