@@ -125,6 +125,8 @@ class Jaw:
         if ok:
             self.culls += 1
             self.held = Held(cell, "plug", source, tray.tray_id, index)
+            origin = "original" if tray.original[index] else "replant"
+            tray.culls[index].append(f"{origin} {'fallen' if cell.fallen else cell.cls}")
             tray.cells[index] = CellTruth.empty(plug=False, species=cell.species)
             tray.original[index] = False
         else:

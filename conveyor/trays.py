@@ -24,6 +24,8 @@ class WorldTray:
     cells: list[CellTruth] = field(default_factory=list)
     original: list[bool] = field(default_factory=list)  # the intake plug still sits in the cell
     replants: list[int] = field(default_factory=list)
+    culls: list[list[str]] = field(default_factory=list)  # per cell, each plug the jaw pulled out: "original <cls>" or
+    # "replant <cls>" ("replant fallen" for a seedling planted fallen): the bench's check that no cell is culled twice
     plug_masses_g: list[tuple[float, float]] = field(default_factory=list)  # replanted plugs: (picked, planted)
     captures: list[int] = field(default_factory=list)
     location: str = "queued"  # queued | belt | left | removed
@@ -35,6 +37,8 @@ class WorldTray:
             self.cells = list(self.plan.truth)
             self.original = [True] * len(self.cells)
             self.replants = [0] * len(self.cells)
+        if not self.culls:
+            self.culls = [[] for _ in self.cells]
 
     @property
     def spec(self):
@@ -66,7 +70,7 @@ class WorldTray:
         out["cells"] = [
             {"index": i, "row": i // self.spec.cols + 1, "col": i % self.spec.cols + 1,
              "intake": self.intake[i].cls, "now": _describe(cell), "original_plug": self.original[i],
-             "replants": self.replants[i]}
+             "replants": self.replants[i], "culls": list(self.culls[i])}
             for i, cell in enumerate(self.cells)
         ]
         return out

@@ -23,6 +23,7 @@ from host.work import Pending, unworked_summary
 if TYPE_CHECKING:
     from host.line import Line
 
+LOST_AT_RESTART = "the PLC restarted before the tray reached the work station (its tracking of the belt was lost)"
 GRAB_ATTEMPTS = 4  # a triggered capture is asked for again (with the camera's backoff) before the tray goes unseen
 
 
@@ -34,6 +35,7 @@ class Intake:
         self.in_flight: set[int] = set()  # captures queued or being analysed
         self.latest: dict | None = None  # latest analysis dict for the dashboard
         self.last_capture: int | None = None
+        self.lost_upto: int | None = None  # captures up to this one were on the belt when the PLC restarted: lost
         self._captures: queue.Queue[int | None] = queue.Queue()
 
     # ---- from the readings ------------------------------------------------------------------------
@@ -95,6 +97,11 @@ class Intake:
         line.records.record_round(tray_id, 0, cell_records(classified), image_path=str(raw_path), purpose="capture",
                                   t_s=frame.t_s)
         pending = Pending(tray_id, capture_seq, spec, classified.decisions, classified)
+        if self.lost_upto is not None and (self.lost_upto - capture_seq) & 0xFFFF < 0x8000:
+            # pictured before the PLC restarted, analysed after: the PLC's tracking of it is gone with the restart
+            self.close(pending, LOST_AT_RESTART)
+            line.jobs.handled.append(capture_seq)
+            return
         with line.lock:
             self.pending[capture_seq] = pending
             self.latest = analysis_dict(classified, image_id=view_id, raw_image_id=raw_id, capture_seq=capture_seq,
@@ -110,14 +117,17 @@ class Intake:
             self.close(self.pending.pop(other), f"never reached the work station (capture {seq} came first)",
                        status="lost track")
 
-    def close(self, pending: Pending, reason: str, *, status: str = "closed") -> None:
+    def close(self, pending: Pending, reason: str, *, status: str = "lost track") -> None:
+        """A pictured tray the host will not work: by default its fate is unknown (`lost track`), with the reason."""
         self.line.records.close_tray(pending.tray_id, unworked_summary(pending), status=status, reason=reason)
 
-    def close_all(self, reason: str) -> None:
-        """Trays pictured whose fate the host no longer knows (the PLC restarted): `lost track`, with the reason. Their
-        captures count as handled: one that still reaches the station is let through, never recorded twice."""
+    def lose_all(self, capture_seq: int) -> None:
+        """The PLC restarted at `capture_seq`: the trays pictured up to it, on the belt or still being analysed, are ones
+        whose fate the host no longer knows: `lost track`, with the reason. Their captures count as handled: one
+        that still reaches the station is let through, never recorded twice."""
+        self.lost_upto = capture_seq
         for pending in list(self.pending.values()):
-            self.close(pending, reason, status="lost track")
+            self.close(pending, LOST_AT_RESTART)
             self.line.jobs.handled.append(pending.capture_seq)
         self.pending.clear()
 

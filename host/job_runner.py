@@ -271,7 +271,7 @@ class JobRunner:
             records.close_tray(work.pending.tray_id, work.summary(), status="interrupted", reason=reason,
                                unworked=work.unworked)
         else:
-            records.close_tray(work.pending.tray_id, work.summary(), status="closed", reason=reason)
+            records.close_tray(work.pending.tray_id, work.summary(), status="passed", reason=reason)  # never worked
         self._put_down(work)
 
     def _put_down(self, work: Work) -> None:

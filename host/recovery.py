@@ -56,7 +56,10 @@ class Recovery:
         # a PLC that numbers its captures afresh (another PLC, or one without retained memory) is told by the jump
         renumbered = last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
         restarted = rebooted or renumbered or status.state in (State.BOOT, State.HOMING)
-        if restarted and not first:
+        # a host starting against a PLC that booted since anyone commanded it (BOOT, handshake at 0): what the records
+        # had open on the belt or at the station was lost with the PLC's memory, whether this host saw it or not
+        booted_unseen = first and status.state == State.BOOT and status.command_ack_seq == 0
+        if (restarted and not first) or booted_unseen:
             reason = f"the PLC restarted (state {name_of(status.state)}) while the tray was in hand; its job was lost"
             self._close_everything(reason, view)
         if renumbered or (first and status.state == State.BOOT and last_capture is None):
@@ -74,7 +77,7 @@ class Recovery:
             line.records.raise_alarm("host", info.code, info.name,
                                      info.text.format(state=name_of(view.status.state), tray=work.pending.tray_id))
             line.jobs.close_work(work, reason)
-        line.intake.close_all("the PLC restarted before the tray reached the work station")
+        line.intake.lose_all(view.status.capture_seq)
 
     # ---- the host starts again ----------------------------------------------------------------------
     def restore(self) -> None:

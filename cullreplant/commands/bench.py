@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import sys
 import time
@@ -31,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--list", action="store_true", help="list the benchmarks")
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--trays", type=int, default=None, metavar="N", help="trays to run (benchmarks that take it: chaos)")
+    parser.add_argument("--seed", type=int, default=None, metavar="S", help="random seed (benchmarks that take it: chaos)")
 
 
 def discover() -> dict[str, Path]:
@@ -48,10 +51,14 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise UserError(f"unknown benchmark {unknown[0]!r}; known: {', '.join(found) or 'none yet'}")
     results = {}
+    failed = False
     for name in names:
         module = importlib.import_module(f"bench.bench_{name}")
         started = time.perf_counter()
-        figures = module.run(quick=args.quick)
+        accepted = inspect.signature(module.run).parameters
+        options = {k: v for k in ("trays", "seed") if (v := getattr(args, k, None)) is not None and k in accepted}
+        figures = module.run(quick=args.quick, **options)
+        failed |= figures.get("ok") is False  # a benchmark with checks (chaos) says whether they held
         figures["wall_s"] = round(time.perf_counter() - started, 3)
         results[name] = figures
         if not args.json:
@@ -61,4 +68,4 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.flush()
     if args.json:
         print(json.dumps(results, indent=1))
-    return 0
+    return 1 if failed else 0
