@@ -165,12 +165,14 @@ class ChaosRun:
             time.sleep(rng.uniform(0.5, 2.0))
             self.faults.set("bus_delay_s", 0.0)
         elif kind == "stall":
+            self._wait(lambda: self.status().state == State.AUTO_WORKING, 3.0)  # a stall shows only in a move
             axis = rng.choice("xyz")
             self.faults.set(f"{axis}_stall", True)
             time.sleep(rng.uniform(0.3, 1.0))
             self.faults.set(f"{axis}_stall", False)
             self.recover(f"an {axis.upper()} stall")
         elif kind == "jam":
+            self._wait(lambda: self.status().belt_run, 3.0)  # a blocked motor shows only while the belt runs
             self.world.set_fault("motor_blocked", True)
             time.sleep(rng.uniform(0.5, 2.0))
             self.world.set_fault("motor_blocked", False)

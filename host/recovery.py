@@ -36,13 +36,15 @@ class Recovery:
         self._plc_time_ms: int | None = None
 
     def on_reading(self, view: PlcView) -> None:
-        rebooted = self._went_back(view.status.plc_time_ms) and view.connection == self.connection
+        # on the same connection or a new one: by the first reading after a reconnection the operator may have homed
+        # the rebooted PLC already (its state then tells nothing), its time since power-up still does
+        rebooted = self._went_back(view.status.plc_time_ms)
         self._plc_time_ms = view.status.plc_time_ms
         if view.connection != self.connection or rebooted:
             self._on_connection(view, rebooted=rebooted)
 
     def _went_back(self, plc_time_ms: int) -> bool:
-        """The PLC's time since power-up went back: it rebooted, though the link never broke (a short power dip the
+        """The PLC's time since power-up went back: it rebooted, whether the link broke or not (a short power dip the
         bus client's retries and reconnects rode through)."""
         last = self._plc_time_ms
         return last is not None and (plc_time_ms - last) % PLC_TIME_WRAP > PLC_TIME_WRAP // 2

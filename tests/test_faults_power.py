@@ -109,3 +109,36 @@ def test_a_host_rides_through_a_power_cycle_mid_job_and_the_line_goes_on_after_h
     assert second["status"] == "done" and second["capture_seq"] == 2
     assert [a["name"] for a in records.alarms()] == ["PLC_RESTARTED"]
     records.close()
+
+
+@pytest.mark.slow
+def test_a_reboot_the_host_sees_only_after_the_machine_was_homed_again_is_still_a_restart(tmp_path):
+    """The host's first reading after the reboot shows a homed PLC in auto: only its time since power-up, gone back,
+    says it rebooted (its job lost, the tray in hand closed with that reason)."""
+    from fault_rig import host_on
+    from test_host_line import Bench, _start_line
+
+    from host.records import Records
+
+    b = Bench(tmp_path, seed=4, trays=1)
+    service = host_on(b, tmp_path)
+    rt = b.rig.rt
+    try:
+        _start_line(service, b)
+        b.wait(lambda: b.status().state == State.AUTO_WORKING and b.status().cells_done >= 1, what="a job under way")
+        rt.faults.drop_bus_replies(probability=1.0)  # the host hears nothing until the machine is in auto again
+        rt.faults.power_cycle(0.0)
+        b.wait(lambda: not service.plc.health.ok, what="the link lost")
+        assert rt.command(1, Command.HOME) == CommandResult.ACCEPTED
+        b.wait(lambda: rt.state == State.IDLE, what="homed")
+        assert rt.command(2, Command.AUTO_ON) == CommandResult.ACCEPTED
+        rt.faults.drop_bus_replies(probability=0.0)
+        b.wait(lambda: service.plc.health.ok and service.line.jobs.work is None, what="the tray in hand closed")
+    finally:
+        service.stop()
+        b.stop()
+    records = Records(tmp_path / "r.db")
+    (tray,) = records.tray_rows()
+    assert tray["status"] == "interrupted" and "restarted" in tray["close_reason"]
+    assert "PLC_RESTARTED" in [a["name"] for a in records.alarms()]
+    records.close()
