@@ -34,18 +34,22 @@ class Recovery:
         self.line = line
         self.connection = 0
         self._plc_time_ms: int | None = None
+        self._power_ups: int | None = None
 
     def on_reading(self, view: PlcView) -> None:
         # on the same connection or a new one: by the first reading after a reconnection the operator may have homed
-        # the rebooted PLC already (its state then tells nothing), its time since power-up still does
-        rebooted = self._went_back(view.status.plc_time_ms)
-        self._plc_time_ms = view.status.plc_time_ms
+        # the rebooted PLC already (its state then tells nothing); its count of power-ups (retained) still does, and
+        # a PLC without that point (contract < 5) is told by its time since power-up going back
+        status = view.status
+        rebooted = (self._power_ups is not None and status.power_ups != self._power_ups) or self._went_back(status.plc_time_ms)
+        self._plc_time_ms, self._power_ups = status.plc_time_ms, status.power_ups
         if view.connection != self.connection or rebooted:
             self._on_connection(view, rebooted=rebooted)
 
     def _went_back(self, plc_time_ms: int) -> bool:
         """The PLC's time since power-up went back: it rebooted, whether the link broke or not (a short power dip the
-        bus client's retries and reconnects rode through)."""
+        bus client's retries and reconnects rode through). Not proof of the contrary: at a fast emulator speed
+        factor the rebooted PLC's time may pass the last one read before the host reads again."""
         last = self._plc_time_ms
         return last is not None and (plc_time_ms - last) % PLC_TIME_WRAP > PLC_TIME_WRAP // 2
 

@@ -80,6 +80,7 @@ class PlcRuntime:
         self.ack = CommandAnswer(CommandResult.NONE)
         self.heartbeat = 0
         self.powered_up_s = 0.0  # PLC time of the last power-up: plc_time_ms counts from it
+        self.power_ups = 1  # boots, retained memory (the contract's power_ups)
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
         self._bus = BusImage(self.report.build)  # what the bus reads while the loop runs (plc_emulator.bus_image)
@@ -221,10 +222,11 @@ class PlcRuntime:
         and command, the watchdog (unarmed until the host beats), the command handshake, the parameters (back to
         their stored values: the configuration's), the homing (every axis unhomed, its step counter and driver alarm
         cleared, the jaw's command off: it opens) and the conveyor's tracking (conveyor.controller power_up).
-        Kept as retained memory (docs/plc.md): the supply tray's count of seedlings taken and the capture counter
-        (the camera numbers its pictures by it). Kept because physical: the carriages where they stand, the trays,
-        the bench faults. The clock goes on (it stands for the bench's time, which a reboot does not reset); `plc_time_ms`, the
-        contract's time since power-up, begins again at 0."""
+        Kept as retained memory (docs/plc.md): the supply tray's count of seedlings taken, the capture counter
+        (the camera numbers its pictures by it) and the count of power-ups (+1 here: the host tells a reboot by it).
+        Kept because physical: the carriages where they stand, the trays, the bench faults. The clock goes on (it
+        stands for the bench's time, which a reboot does not reset); `plc_time_ms`, the contract's time since
+        power-up, begins again at 0."""
         with self._lock:
             self.gantry.halt()
             for axis in self.gantry.axes.values():
@@ -255,6 +257,7 @@ class PlcRuntime:
             self.ack = CommandAnswer(CommandResult.NONE)
             self.heartbeat = 0
             self.powered_up_s = self.clock.now_s
+            self.power_ups = (self.power_ups + 1) & 0xFFFF
 
     # ==== the scan's logic ===============================================================================
     def _logic(self, now_s: float, inputs: PlantInputs) -> None:

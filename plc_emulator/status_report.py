@@ -55,6 +55,7 @@ class StatusReport:
             scan=rt.clock.stats(),
             now_s=rt.clock.now_s,
             plc_time_ms=round((rt.clock.now_s - rt.powered_up_s) * 1000),  # since power-up (the contract)
+            power_ups=rt.power_ups,
             step=rt.sequencer.step_name if rt.sequencer is not None else "",
             **self._job_figures(job),
         )

@@ -25,7 +25,7 @@ from enum import IntEnum
 from core.contract.vocabulary import ALARMS, Command, CommandResult, State
 from core.tray import MAX_CELLS, MAX_COLS, MAX_ROWS
 
-CONTRACT_VERSION = 4  # 2: replant_mask; 3: cull order, PLC clock and cycle times, last_job_id; 4: cell_supply_cell
+CONTRACT_VERSION = 5  # 2: replant_mask; 3: cull order, PLC clock and cycle times, last_job_id; 4: cell_supply_cell; 5: power_ups
 WORD_ORDER_PROBE = 0x12345678  # input registers 0-1: 0x1234 then 0x5678 when the word order is "big"
 WORD_ORDERS = ("big", "little")
 TABLES = ("coil", "discrete_input", "input_register", "holding_register")
@@ -237,6 +237,10 @@ POINTS: tuple[Point, ...] = (
     _i("job_time_ms", 28, "u32", unit="ms",
        doc="PLC time the job of last_job_id took from its START_JOB to its end (waits for the operator included); "
            "counting while it runs, then held"),
+    _i("power_ups", 30, "u16",
+       doc="the PLC's power-ups, +1 at every boot (kept in retained memory, wraps): a change means the PLC rebooted "
+           "and lost its runtime memory (state, staged job, job and ledgers, parameters, homing); the supply count "
+           "and capture_seq are retained"),
     _cell_bitmap("cell_done_mask", 64, "cells of the job worked so far"),
     _cell_bitmap("cell_cull_failed_mask", 128, "cells whose plug could not be pulled"),
     _cell_bitmap("cell_replant_failed_mask", 192, "cells whose replant was lost on the way (left empty)"),

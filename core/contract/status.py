@@ -33,6 +33,7 @@ class PlcStatus:
     capture_seq: int
     station_capture_seq: int
     plc_time_ms: int = 0  # the PLC's clock (u32 ms on the bus, wraps)
+    power_ups: int = 0  # the PLC's boots (retained, u16): a change is a reboot
 
     @property
     def alarm_name(self) -> str:
