@@ -16,11 +16,13 @@ gaps, from:
 - stall: an axis blocked (`x_stall` ...) for 0.3 .. 1 s: a move under way times out, the operator clears and recovers;
 - jam: the belt motor blocked (`motor_blocked`) for 0.5 .. 2 s: `CONVEYOR_JAM`, the operator clears and recovers.
 
-The operator also replaces an exhausted supply tray. When every tray has left the belt and the host has closed every
+Drawn with weights (WEIGHTS): a power cycle loses every tray on the belt, so it comes least often. The operator also
+replaces an exhausted supply tray. When every tray has left the belt and the host has closed every
 record, the checks, from the world's truth and the records:
 
 - no record lost: every tray the camera pictured has exactly one record (by capture number);
 - no cell culled twice: no cell had more plugs pulled out than recorded jobs that held it;
+- no work unrecorded: a tray recorded without a job (passed, lost track) had no plug pulled out;
 - no healthy seedling culled by a retry: no seedling the machine planted healthy was pulled out again;
 - every tray in a final state: done | interrupted | passed | lost track;
 - totals equal the sum of the trays (records.statistics);
@@ -44,6 +46,8 @@ from core.config import load_config
 from core.contract.vocabulary import State
 
 FAULT_KINDS = ("estop", "power_cycle", "host_kill", "drop_replies", "slow_replies", "stall", "jam")
+# how often each is drawn: a power cycle loses every tray on the belt (the conveyor's power-up rule), so it is rarer
+WEIGHTS = (2, 1, 3, 2, 2, 2, 2)
 FINAL_STATUSES = ("done", "interrupted", "passed", "lost track")
 TRAY_SPEC = "21"  # small trays: the host's classification, not the machine, sets the pace at speed factor 0
 AUTO_BACK_S = 30.0  # a restarted host must have the line back in auto within this (wall) time
@@ -193,13 +197,17 @@ class ChaosRun:
             if not self._in_auto() and self.status().state != State.ALARM:
                 self.recover("an unexpected stop")
             if time.monotonic() >= next_fault and self.world.captures:
-                self.inject(self.rng.choice(FAULT_KINDS))
+                self.inject(self.rng.choices(FAULT_KINDS, WEIGHTS)[0])
                 next_fault = time.monotonic() + self.rng.uniform(0.5, 4.0)
             time.sleep(0.05)
         if len(self.world.finished) < self.trays:
             self.problem("finished", f"{len(self.world.finished)} of {self.trays} trays left the belt in {timeout_s:g} s")
-        # the host closes the last records
-        self._wait(lambda: not self.service.records.open_trays(), 30)
+        # the host takes the last pictures and closes the last records
+        self._wait(lambda: self._host_caught_up() and not self.service.records.open_trays(), 60)
+
+    def _host_caught_up(self) -> bool:
+        intake = self.service.line.intake
+        return intake.last_capture == self.status().capture_seq and not intake.in_flight
 
     def stop(self) -> None:
         self.service.stop()
@@ -234,6 +242,11 @@ def checks(run: ChaosRun) -> dict[str, str]:
                     if origin == "replant" and cls not in run.config.cull.classes and cls != "fallen":
                         healthy.append(f"tray {tray.tray_id} cell {index}: a {cls} replant pulled out")
         run.problems.setdefault("no cell culled twice", []).extend(culled_twice)
+        unrecorded = [f"tray {tray_of_capture[r['capture_seq']].tray_id} ({r['status']}): "
+                      f"{sum(map(len, tray_of_capture[r['capture_seq']].culls))} culls, no job recorded"
+                      for r in rows if r["capture_seq"] in tray_of_capture and not records.jobs(r["tray_id"])
+                      and any(tray_of_capture[r["capture_seq"]].culls)]
+        run.problems.setdefault("no work unrecorded", []).extend(unrecorded)
         run.problems.setdefault("no healthy seedling culled by a retry", []).extend(healthy)
 
         unfinished = [f"tray {r['tray_id']}: {r['status']}" for r in rows if r["status"] not in FINAL_STATUSES]

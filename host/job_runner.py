@@ -24,8 +24,9 @@ from host.work import Pending, Phase, Work, name_of, results_of
 if TYPE_CHECKING:
     from host.line import Line
 
+# refusals the operator's recovery ends (home included: a stall or an e-stop between a reading and START_JOB)
 RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
-               CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
+               CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP, CommandResult.REFUSED_NOT_HOMED}
 JOB_RETRY_S = 1.0
 CUT = "cut: "  # a job's result when the PLC ended it with cells undone; the next round of the tray finishes them
 WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
