@@ -34,16 +34,22 @@ class Recovery:
         self.line = line
         self.connection = 0
         self._plc_time_ms: int | None = None
+        self._power_ups: int | None = None
 
     def on_reading(self, view: PlcView) -> None:
-        rebooted = self._went_back(view.status.plc_time_ms) and view.connection == self.connection
-        self._plc_time_ms = view.status.plc_time_ms
+        # on the same connection or a new one: by the first reading after a reconnection the operator may have homed
+        # the rebooted PLC already (its state then tells nothing); its count of power-ups (retained) still does, and
+        # a PLC without that point (contract < 5) is told by its time since power-up going back
+        status = view.status
+        rebooted = (self._power_ups is not None and status.power_ups != self._power_ups) or self._went_back(status.plc_time_ms)
+        self._plc_time_ms, self._power_ups = status.plc_time_ms, status.power_ups
         if view.connection != self.connection or rebooted:
             self._on_connection(view, rebooted=rebooted)
 
     def _went_back(self, plc_time_ms: int) -> bool:
-        """The PLC's time since power-up went back: it rebooted, though the link never broke (a short power dip the
-        bus client's retries and reconnects rode through)."""
+        """The PLC's time since power-up went back: it rebooted, whether the link broke or not (a short power dip the
+        bus client's retries and reconnects rode through). Not proof of the contrary: at a fast emulator speed
+        factor the rebooted PLC's time may pass the last one read before the host reads again."""
         last = self._plc_time_ms
         return last is not None and (plc_time_ms - last) % PLC_TIME_WRAP > PLC_TIME_WRAP // 2
 
@@ -56,7 +62,10 @@ class Recovery:
         # a PLC that numbers its captures afresh (another PLC, or one without retained memory) is told by the jump
         renumbered = last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
         restarted = rebooted or renumbered or status.state in (State.BOOT, State.HOMING)
-        if restarted and not first:
+        # a host starting against a PLC that booted since anyone commanded it (BOOT, handshake at 0): what the records
+        # had open on the belt or at the station was lost with the PLC's memory, whether this host saw it or not
+        booted_unseen = first and status.state == State.BOOT and status.command_ack_seq == 0
+        if (restarted and not first) or booted_unseen:
             reason = f"the PLC restarted (state {name_of(status.state)}) while the tray was in hand; its job was lost"
             self._close_everything(reason, view)
         if renumbered or (first and status.state == State.BOOT and last_capture is None):
@@ -74,7 +83,7 @@ class Recovery:
             line.records.raise_alarm("host", info.code, info.name,
                                      info.text.format(state=name_of(view.status.state), tray=work.pending.tray_id))
             line.jobs.close_work(work, reason)
-        line.intake.close_all("the PLC restarted before the tray reached the work station")
+        line.intake.lose_all(view.status.capture_seq)
 
     # ---- the host starts again ----------------------------------------------------------------------
     def restore(self) -> None:
