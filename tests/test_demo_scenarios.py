@@ -89,12 +89,9 @@ def test_a_plc_power_cycle_mid_job_the_host_resumes_and_says_it_in_words(cli, tm
         assert alarm["text"].startswith("The machine's controller does not answer since ") and alarm["cleared"]
         assert "Modbus" not in alarm["text"]
     assert all(a["cleared"] for a in summary["alarms"]), summary["alarms"]  # back in auto: PLC_RESTARTED cleared
+    assert summary["operator"][1]["state_after"].startswith("AUTO_")  # the line is back in auto
+    # no record lost: every tray the world pictured or let out has one, in a final state with its reason
+    assert summary["world_trays_without_record"] == [] and len(summary["trays"]) == 2
+    second = summary["trays"][1]
+    assert second["status"] in ("done", "lost track") and (second["status"] == "done" or "restarted" in second["close_reason"])
 
-
-@pytest.mark.slow
-@pytest.mark.xfail(reason="issue 14, host intake: a tray pictured while the PLC power-cycles is left with an open record "
-                          "or none (seen in 3 of 3 runs of power_cycle.toml); not in this branch's files", strict=False)
-def test_after_a_plc_power_cycle_every_tray_has_a_final_record(cli, tmp_path):
-    summary = _demo(cli, tmp_path, "power_cycle.toml")
-    assert summary["world_trays_without_record"] == []
-    assert len(summary["trays"]) == 2 and all(t["status"] != "open" for t in summary["trays"])
