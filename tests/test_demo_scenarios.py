@@ -90,8 +90,10 @@ def test_a_plc_power_cycle_mid_job_the_host_resumes_and_says_it_in_words(cli, tm
         assert "Modbus" not in alarm["text"]
     assert all(a["cleared"] for a in summary["alarms"]), summary["alarms"]  # back in auto: PLC_RESTARTED cleared
     assert summary["operator"][1]["state_after"].startswith("AUTO_")  # the line is back in auto
-    # no record lost: every tray the world pictured or let out has one, in a final state with its reason
-    assert summary["world_trays_without_record"] == [] and len(summary["trays"]) == 2
-    second = summary["trays"][1]
-    assert second["status"] in ("done", "lost track") and (second["status"] == "done" or "restarted" in second["close_reason"])
+    # no record lost: every tray the camera pictured has one, in a final state with its reason; a tray the reboot caught
+    # before the camera is run out unpictured by the conveyor's power-up run (no host could know it): counted apart
+    assert summary["world_trays_without_record"] == []
+    assert len(summary["trays"]) + len(summary["world_trays_never_pictured"]) == 2
+    for tray in summary["trays"][1:]:
+        assert tray["status"] == "done" or (tray["status"] == "lost track" and "restarted" in tray["close_reason"])
 

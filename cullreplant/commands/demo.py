@@ -326,15 +326,18 @@ class Demo:
         self._command("auto_on")
         self.say("homed; auto on: trays flowing" + (f" ({self.trays})" if self.trays else " (Ctrl-C to stop)"))
 
-    def _wait_records_closed(self, grace_s: float = 15.0) -> None:
-        """Every tray is out of the world: give the host a moment to close its last records; one it never closes
-        is in the summary as `open` (its fate lost to the host), never dropped from it."""
+    def _wait_records_closed(self, grace_s: float = 30.0) -> None:
+        """Every tray is out of the world: give the host a moment to record every picture the camera took (one taken
+        just before a PLC reboot may still be in analysis) and to close its last records. A record it never closes is
+        in the summary as `open`, a picture it never recorded under `world_trays_without_record`: never dropped."""
         deadline = time.monotonic() + grace_s
         while time.monotonic() < deadline:
-            if not [t for t in self.service.records.tray_rows() if t["status"] == "open" and t["tray_id"] >= self.first_tray_id]:
+            rows = [t for t in self.service.records.tray_rows() if t["tray_id"] >= self.first_tray_id]
+            pictured = {c["number"] for c in self.lab.get("/captures") if c["tray_id"]}
+            if not [t for t in rows if t["status"] == "open"] and pictured <= {t["capture_seq"] for t in rows}:
                 return
             time.sleep(0.2)
-        self.say("the host still holds an open record for a tray that has left the line (see the summary)")
+        self.say("the host has not recorded and closed every tray the camera pictured (see the summary)")
 
     def _finished(self) -> bool:
         """Every tray out at the outfeed, none in the host's hand, and the scenario's operator through."""
@@ -419,10 +422,13 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes, *, 
             scored[world_id] = _score_on_belt(truth, predictions.get(world_id), cull_classes)
         rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id],
                               predictions.get(world_id, []), cull_classes))
-    # the world's trays the camera pictured or the line let out that no record of this run names: lost to the records
+    # the world's trays that no record of this run names: pictured by the camera (a record lost: the host could have
+    # had it), or let out never pictured (e.g. run out unworked by the conveyor's power-up run: no host could know them)
     recorded = set(world_of.values())
-    seen = {c["tray_id"] for c in lab.get("/captures") if c["tray_id"]} | set(lab.get("/lab/state")["finished"])
-    return {"trays": rows, "totals": _totals(rows), "world_trays_without_record": sorted(seen - recorded)}
+    pictured = {c["tray_id"] for c in lab.get("/captures") if c["tray_id"]}
+    finished = set(lab.get("/lab/state")["finished"])
+    return {"trays": rows, "totals": _totals(rows), "world_trays_without_record": sorted(pictured - recorded),
+            "world_trays_never_pictured": sorted(finished - pictured - recorded)}
 
 
 def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicted: list[str], cull_classes) -> dict:
