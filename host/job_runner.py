@@ -24,8 +24,9 @@ from host.work import Pending, Phase, Work, name_of, results_of
 if TYPE_CHECKING:
     from host.line import Line
 
+# refusals the operator's recovery ends (home included: a stall or an e-stop between a reading and START_JOB)
 RETRY_LATER = {CommandResult.REFUSED_STATE, CommandResult.REFUSED_BUSY, CommandResult.REFUSED_NO_SUPPLY,
-               CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP}
+               CommandResult.REFUSED_ALARM, CommandResult.REFUSED_ESTOP, CommandResult.REFUSED_NOT_HOMED}
 JOB_RETRY_S = 1.0
 CUT = "cut: "  # a job's result when the PLC ended it with cells undone; the next round of the tray finishes them
 WORKING_STATES = {State.AUTO_WORKING, State.PAUSED, State.ALARM, State.ESTOP}
@@ -72,6 +73,7 @@ class JobRunner:
             self.start_round(self.work, view, cells=[])
             return
         self.handled.append(seq)
+        line.records.clear_alarms("host", host_alarm("NO_PICTURE").code)  # a tray with its picture: the camera works
         self.work = Work(pending, TrayLedger(pending.decisions))
         self._work_or_hold(self.work, view, self.line.review.at_station(self.work))  # review (issue 13)
 
@@ -89,7 +91,7 @@ class JobRunner:
         spec = line.params.config.tray.tray_spec()
         tray_id = line.records.new_tray(spec_name=spec.name, rows=spec.rows, cols=spec.cols, capture_seq=seq,
                                         captured_t_s=time.time(), method="none", path_order="none")
-        return Work(Pending(tray_id, seq, spec, []), TrayLedger([]), note=reason, close_reason=reason)
+        return Work(Pending(tray_id, seq, spec, []), TrayLedger([]), note=reason, close_reason=reason, close_status="passed")
 
     # ---- a job round -------------------------------------------------------------------------------------
     def start_round(self, work: Work, view: PlcView, *, cells: list[int], replant_only: frozenset[int] = frozenset()) -> None:
@@ -270,7 +272,7 @@ class JobRunner:
             records.close_tray(work.pending.tray_id, work.summary(), status="interrupted", reason=reason,
                                unworked=work.unworked)
         else:
-            records.close_tray(work.pending.tray_id, work.summary(), status="closed", reason=reason)
+            records.close_tray(work.pending.tray_id, work.summary(), status="passed", reason=reason)  # never worked
         self._put_down(work)
 
     def _put_down(self, work: Work) -> None:

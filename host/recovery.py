@@ -24,6 +24,7 @@ from host.work import Pending, Phase, Work, name_of, results_of
 if TYPE_CHECKING:
     from host.line import Line
 
+PLC_TIME_WRAP = 1 << 32  # plc_time_ms is a u32 of milliseconds since the PLC's power-up
 MISSED_CAPTURES_MAX = 64  # captures a restarted host fetches at most; more apart, the numbers are another PLC's
 _FOLLOWED = ("accepted", "done", "stopped", "abandoned", "refused")  # a job in these states was once sent: follow it
 
@@ -32,27 +33,46 @@ class Recovery:
     def __init__(self, line: Line) -> None:
         self.line = line
         self.connection = 0
+        self._plc_time_ms: int | None = None
+        self._power_ups: int | None = None
 
     def on_reading(self, view: PlcView) -> None:
-        if view.connection != self.connection:
-            self._on_connection(view)
+        # on the same connection or a new one: by the first reading after a reconnection the operator may have homed
+        # the rebooted PLC already (its state then tells nothing); its count of power-ups (retained) still does, and
+        # a PLC without that point (contract < 5) is told by its time since power-up going back
+        status = view.status
+        rebooted = (self._power_ups is not None and status.power_ups != self._power_ups) or self._went_back(status.plc_time_ms)
+        self._plc_time_ms, self._power_ups = status.plc_time_ms, status.power_ups
+        if view.connection != self.connection or rebooted:
+            self._on_connection(view, rebooted=rebooted)
 
-    def _on_connection(self, view: PlcView) -> None:
+    def _went_back(self, plc_time_ms: int) -> bool:
+        """The PLC's time since power-up went back: it rebooted, whether the link broke or not (a short power dip the
+        bus client's retries and reconnects rode through). Not proof of the contrary: at a fast emulator speed
+        factor the rebooted PLC's time may pass the last one read before the host reads again."""
+        last = self._plc_time_ms
+        return last is not None and (plc_time_ms - last) % PLC_TIME_WRAP > PLC_TIME_WRAP // 2
+
+    def _on_connection(self, view: PlcView, *, rebooted: bool = False) -> None:
         line = self.line
         status = view.status
         first = self.connection == 0
         self.connection = view.connection
         last_capture = line.intake.last_capture
-        restarted = status.state in (State.BOOT, State.HOMING) or (
-            last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
-        )
-        if restarted and not first:
+        # a PLC that numbers its captures afresh (another PLC, or one without retained memory) is told by the jump
+        renumbered = last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
+        restarted = rebooted or renumbered or status.state in (State.BOOT, State.HOMING)
+        # a host starting against a PLC that booted since anyone commanded it (BOOT, handshake at 0): what the records
+        # had open on the belt or at the station was lost with the PLC's memory, whether this host saw it or not
+        booted_unseen = first and status.state == State.BOOT and status.command_ack_seq == 0
+        if (restarted and not first) or booted_unseen:
             reason = f"the PLC restarted (state {name_of(status.state)}) while the tray was in hand; its job was lost"
             self._close_everything(reason, view)
-        if restarted or (first and status.state == State.BOOT):
+        if renumbered or (first and status.state == State.BOOT and last_capture is None):
             line.jobs.handled.clear()  # a fresh PLC numbers its captures from 1 again
-        if restarted or last_capture is None:
-            # captures before this connection were never ours to take
+        if renumbered or last_capture is None:
+            # captures before this connection were never ours to take; a PLC that kept its capture counter through a
+            # restart (retained memory, docs/plc.md) still numbers as the camera does: what was missed is fetched
             line.intake.last_capture = status.capture_seq
 
     def _close_everything(self, reason: str, view: PlcView) -> None:
@@ -63,7 +83,7 @@ class Recovery:
             line.records.raise_alarm("host", info.code, info.name,
                                      info.text.format(state=name_of(view.status.state), tray=work.pending.tray_id))
             line.jobs.close_work(work, reason)
-        line.intake.close_all("the PLC restarted before the tray reached the work station")
+        line.intake.lose_all(view.status.capture_seq)
 
     # ---- the host starts again ----------------------------------------------------------------------
     def restore(self) -> None:

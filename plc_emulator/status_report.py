@@ -54,7 +54,8 @@ class StatusReport:
             parameters=rt.params.snapshot(),
             scan=rt.clock.stats(),
             now_s=rt.clock.now_s,
-            plc_time_ms=round(rt.clock.now_s * 1000),
+            plc_time_ms=round((rt.clock.now_s - rt.powered_up_s) * 1000),  # since power-up (the contract)
+            power_ups=rt.power_ups,
             step=rt.sequencer.step_name if rt.sequencer is not None else "",
             **self._job_figures(job),
         )
