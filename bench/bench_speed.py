@@ -1,5 +1,6 @@
 """Good replacements per hour: the paper's machine (examples/paper-2023.toml) against the product defaults,
-per tray spec, and each change alone (blended motion, nearest supply, the planned speeds, the optimized order).
+per tray spec, and each change alone (blended motion, nearest supply, the planned speeds, the optimized order,
+the PLC's own retries within a job).
 
 Each profile works the same seeded trays of the real bench world (conveyor.world.BenchWorld: its trays,
 supply table, jaw and pick physics) under the product's PlcRuntime at speed factor 0. The bench plays
@@ -11,6 +12,7 @@ measures motion, order and operating point alone.
 
 work_s = the cells' cycle times (PLC seconds, waits for the supply swap excluded) + one re-image of
 `core.operating_point.DEFAULT_REIMAGE_S` after each job; good = bad cells healthy after the last round.
+`cullreplant demo --json` counts its work_s the same way (PLC clock, modelled re-image).
 Beside each measurement: core.operating_point's prediction for the same profile.
 """
 
@@ -53,6 +55,8 @@ def profiles(holes: str) -> dict[str, MachineConfig]:
             "paper+nearest": _config(None, holes, {"cull": {"supply_order": "nearest"}}),
             "paper+speeds": _config(None, holes, speeds),
             "paper+optimized": _config(None, holes, {"cull": {"path_order": "optimized"}}),
+            "paper+plc_retries": _config(None, holes, {"pick": {"cull_retries": defaults.pick.cull_retries,
+                                                                "replant_retries": defaults.pick.replant_retries}}),
         })
     return out
 

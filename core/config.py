@@ -144,8 +144,10 @@ class PickConfig:
         "travel", choices=("travel", "working"),
         doc="speeds of the carry to the discard box: the culled plug is waste, so travel speed (working = the seedling carry speeds)",
     )
-    cull_retries: int = opt(0, min=0, max=5, doc="new attempts at a plug that stayed in its cell (0: the paper's single pass)")
-    replant_retries: int = opt(0, min=0, max=5, doc="new seedlings fetched for a replant lost on the way (0: the paper's single pass)")
+    cull_retries: int = opt(1, min=0, max=5, doc="new attempts, in the same job, at a plug that stayed in its cell (the jaw's grip "
+                            "input tells at once; 0: the paper's single pass, examples/paper-2023.toml)")
+    replant_retries: int = opt(1, min=0, max=5, doc="new seedlings fetched, in the same job, for one the jaw lost on the way "
+                               "(0: the paper's single pass)")
 
 
 @dataclass(frozen=True)

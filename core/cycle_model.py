@@ -102,8 +102,9 @@ class CycleModel:
     # ---- a job ---------------------------------------------------------------------------------
     def job_s(self, cells: Sequence[int], *, start: tuple[float, float, float] | None = None,
               taken: set[int] | None = None) -> list[float]:
-        """Each cell's cycle in seconds, cells worked in this order, every grip holding."""
-        taken = set(taken or ())
+        """Each cell's cycle in seconds, cells worked in this order, every grip holding. `taken`: the supply cells
+        used before the job; a set given is updated in place (the count a next job starts from)."""
+        taken = set() if taken is None else taken
         if not cells:
             return []
         here = start or (*self.cell_xy(cells[0]), self.travel_z)  # default: over the first cell at the travel plane
@@ -112,7 +113,7 @@ class CycleModel:
         for index in cells:
             cell_xy = self.cell_xy(index)
             if len(taken) >= self.spec.cell_count:
-                taken = set()  # a fresh supply tray
+                taken.clear()  # a fresh supply tray
             supply = None
             for step in CYCLE:
                 if step.name == "to_supply":
@@ -130,6 +131,26 @@ class CycleModel:
                     starts.append(state.step_start)
         starts.append(state.end_s())
         return [b - a for a, b in zip(starts, starts[1:], strict=False)]
+
+    def retry_s(self, cells: Sequence[int]) -> tuple[float, float]:
+        """(regrip, refetch) seconds of the PLC's own retries, averaged over `cells` (closed form, every move from rest):
+        a plug that stayed put: open, down at travel speed, close, lift at the working speed; a seedling lost on the
+        way: open over the cell, to the supply (its mean cell: each is used once per supply tray), down, close, lift,
+        carry back. Cheap enough for the operating-point search, which calls it for every candidate."""
+        jaw, scan = self.config.jaw, self.scan_s
+        pick_z = self.tops["cell"] + self.working.depth_mm
+        z_travel, z_work = self.speeds["travel"][2], self.speeds["working"][2]
+        stroke_s = (self._profile("z", self.travel_z, pick_z, z_travel).duration_s
+                    + self._profile("z", pick_z, self.travel_z, z_work).duration_s)
+        regrip_s = jaw.open_time_s + jaw.close_time_s + stroke_s + 4 * scan
+        n = self.spec.cell_count
+        supply = (sum(self.supply_xy(i)[0] for i in range(n)) / n, sum(self.supply_xy(i)[1] for i in range(n)) / n)
+        ax, ay = self.axes["x"], self.axes["y"]
+        accels = (ax.accel_mm_s2, ay.accel_mm_s2)
+        travel, carry = ((min(v[0], ax.max_speed_mm_s), min(v[1], ay.max_speed_mm_s)) for v in (self.speeds["travel"], self.speeds["working"]))
+        legs = [xy_move_s(self.cell_xy(i), supply, travel, accels) + xy_move_s(supply, self.cell_xy(i), carry, accels) for i in cells]
+        refetch_s = regrip_s + sum(legs) / max(1, len(legs)) + 2 * scan
+        return regrip_s, refetch_s
 
     def z_of(self, step: Step) -> float:
         if step.target == "travel":

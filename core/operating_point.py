@@ -8,6 +8,10 @@ This model puts the three pieces together for one tray size and moisture:
 - pick success per attempt: eq. 1 times the per-cell-size factors for culling and replanting
   (core.pick_model, the same draws the bench world makes), so first-pass Q = cull x replant;
 - the cycle's time: core.cycle_model (the PLC's step table with its real profiles and blends);
+- the PLC's own retries within a job (`pick.cull_retries`, `pick.replant_retries`): a plug that
+  stayed in its cell is gripped again at once (release, descend, close, lift), a seedling the jaw
+  lost on the way (the PLC sees it: `PickPhysics.dropped_share` of the replant failures) is
+  replaced by another from the supply; so first-pass Q is the first job's, retries included;
 - the retry loop: every failed cell is worked again in each of `cull.verify_rounds` rounds, at
   one more cycle, and each job is followed by a re-image (`reimage_s`).
 
@@ -95,8 +99,15 @@ class OperatingPointModel:
 
     # ---- pieces ----------------------------------------------------------------------------------
     def cycle_s(self, working: Working) -> float:
+        """The mean cycle over a whole supply tray's life: the same trays one after another, the supply tray's
+        count carried over from tray to tray (a fresh supply tray once it is used up), each tray's job from the park.
+        One tray alone would always take the first (row-major) or the nearest seedlings of a full supply tray,
+        which is quicker than the long run: every supply cell is used once per supply tray, whatever the order."""
         model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
-        cycles = model.job_s(self.cells, start=self.start)
+        taken: set[int] = set()
+        cycles: list[float] = []
+        for _ in range(-(-self.spec.cell_count // len(self.cells))):
+            cycles += model.job_s(self.cells, start=self.start, taken=taken)
         return sum(cycles) / len(cycles)
 
     def evaluate(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float, *,
@@ -107,9 +118,27 @@ class OperatingPointModel:
         r = self.physics.replant_probability(*args)
         if cycle_s is None:
             cycle_s = self.cycle_s(Working(x_speed_mm_s, z_speed_mm_s, depth_mm))
-        q1, verified, good_per_hour = self._retry_loop(c * r, cycle_s)
+        q_job, attempt_s = self._in_job(c, r, cycle_s, Working(x_speed_mm_s, z_speed_mm_s, depth_mm))
+        q1, verified, good_per_hour = self._retry_loop(q_job, attempt_s)
         return Evaluation(x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct, prediction.success_pct, 100 * c,
                           100 * r, cycle_s, 100 * q1, 100 * verified, good_per_hour, prediction.clamped)
+
+    def _in_job(self, c: float, r: float, cycle_s: float, working: Working) -> tuple[float, float]:
+        """(success of one bad cell in one job, that job's seconds per bad cell) with the PLC's own retries:
+        cull attempts until the plug comes out (at most 1 + cull_retries), then seedlings until one arrives
+        in the jaw (at most 1 + replant_retries; one that falls over as it is planted is seen by the re-image only)."""
+        pick = self.config.pick
+        if pick.cull_retries == 0 and pick.replant_retries == 0:
+            return c * r, cycle_s
+        cull_fail = 1.0 - c
+        c_job = 1.0 - cull_fail ** (pick.cull_retries + 1)
+        extra_culls = sum(cull_fail**k for k in range(1, pick.cull_retries + 1))
+        lost = (1.0 - r) * self.physics.dropped_share  # the jaw arrives empty: the PLC fetches another
+        r_job = r * sum(lost**k for k in range(pick.replant_retries + 1))
+        extra_fetches = c_job * sum(lost**k for k in range(1, pick.replant_retries + 1))
+        model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
+        regrip_s, refetch_s = model.retry_s(self.cells)
+        return c_job * r_job, cycle_s + extra_culls * regrip_s + extra_fetches * refetch_s
 
     def _retry_loop(self, q: float, cycle_s: float) -> tuple[float, float, float]:
         """(first-pass Q, Q after the rounds, good per hour) for success q per attempt."""
@@ -134,17 +163,18 @@ class OperatingPointModel:
         xs, zs, depths = self._grid()
         a0, b0 = OPERATING_POINT["x_speed_mm_s"], OPERATING_POINT["z_speed_mm_s"]
         candidates = []
-        for depth in depths:
-            # feasible by success alone first (cheap); time only the speeds that some feasible point uses
-            feasible = [(x, z) for x in xs for z in zs
-                        if self.evaluate(x, z, depth, cycle_s=1.0).first_pass_q_pct >= floor - 1e-9]
-            if not feasible:
-                continue
-            along_x = {x: self.cycle_s(Working(x, b0, depth)) for x in sorted({x for x, _ in feasible})}  # X speed alone
-            along_z = {z: self.cycle_s(Working(a0, z, depth)) for z in sorted({z for _, z in feasible})}  # Z speed alone
-            both = self.cycle_s(Working(a0, b0, depth))
-            for x, z in feasible:
-                estimate = along_x[x] + along_z[z] - both  # separable: refined exactly below
+        d0 = min(OPERATING_POINT["depth_mm"], self.spec.depth_mm)
+        # feasible by success alone first (cheap); time only the speeds and depths that some feasible point uses,
+        # each factor alone about the paper's point (separable: the best candidates are refined exactly below)
+        feasible = {depth: [(x, z) for x in xs for z in zs if self.evaluate(x, z, depth, cycle_s=1.0).first_pass_q_pct >= floor - 1e-9]
+                    for depth in depths}
+        both = self.cycle_s(Working(a0, b0, d0))
+        along_x = {x: self.cycle_s(Working(x, b0, d0)) for x in sorted({x for p in feasible.values() for x, _ in p})}
+        along_z = {z: self.cycle_s(Working(a0, z, d0)) for z in sorted({z for p in feasible.values() for _, z in p})}
+        along_d = {d: self.cycle_s(Working(a0, b0, d)) for d, p in feasible.items() if p}
+        for depth, points in feasible.items():
+            for x, z in points:
+                estimate = along_x[x] + along_z[z] + along_d[depth] - 2 * both
                 candidates.append(self.evaluate(x, z, depth, cycle_s=estimate))
         if not candidates:
             return Plan(self.spec.name, paper, paper, floor, (), ("no point of the measured range reaches the Q floor",))

@@ -137,7 +137,7 @@ def refine_by_cycle(tour: Sequence[int], model: CycleModel, *, start: tuple[floa
     """2-opt on the cycle model's job time, never worse than row-major or the tour given; stops after budget_s."""
 
     def job_s(order: Sequence[int]) -> float:
-        return sum(model.job_s(order, start=start, taken=taken))
+        return sum(model.job_s(order, start=start, taken=set(taken)))  # a copy: job_s counts the supply used in place
 
     best = min((list(tour), row_major(tour)), key=job_s)
     best_s = job_s(best)

@@ -87,15 +87,15 @@ def test_a_posted_scenario_schedules_plc_faults_and_a_bad_one_names_the_entry(em
 
 
 def test_forced_pick_failures_from_the_command_line_and_a_scenario_show_over_the_bus(tmp_path):
-    """--fault cull_fail_next=1 at start-up and a scenario's replant_fail_next = 2 at 0 s: the job's first cull and
-    first two replants fail, and the PLC's counters and masks over Modbus say so. (Without the faults this seed
-    culls all four cells and loses one replant.)"""
+    """--fault cull_fail_next=2 at start-up and a scenario's replant_fail_next = 4 at 0 s: the job's first cull and
+    its retry (pick.cull_retries = 1), and the first two replants and their retries (replant_retries = 1) fail, and
+    the PLC's counters and masks over Modbus say so. (Without the faults this seed culls all four cells.)"""
     scenario = tmp_path / "picks.toml"
-    scenario.write_text("seed = 3\n[source]\ntrays = 2\n[[fault]]\nat_s = 0\nreplant_fail_next = 2\n")
+    scenario.write_text("seed = 3\n[source]\ntrays = 2\n[[fault]]\nat_s = 0\nreplant_fail_next = 4\n")
     port = free_port()
-    with emulator_process("--modbus-tcp", f"127.0.0.1:{port}", "--speed-factor", "0", "--fault", "cull_fail_next=1",
+    with emulator_process("--modbus-tcp", f"127.0.0.1:{port}", "--speed-factor", "0", "--fault", "cull_fail_next=2",
                           "--scenario", str(scenario), folder=tmp_path) as banner:
-        assert "faults      cull_fail_next=1" in "".join(banner)
+        assert "faults      cull_fail_next=2" in "".join(banner)
         with connect(f"modbus-tcp://127.0.0.1:{port}") as client:
             assert client.send_command(Command.HOME) == CommandResult.ACCEPTED
             client.wait_for(lambda s: s.state == State.IDLE, timeout_s=30)
@@ -107,7 +107,7 @@ def test_forced_pick_failures_from_the_command_line_and_a_scenario_show_over_the
             results = client.read_cell_results()
     assert results.done == cells and 0 in results.cull_failed  # the first cull, whatever the odds
     culled = sorted(cells - results.cull_failed)
-    assert set(culled[:2]) <= results.replant_failed  # the first two replants were dropped on the way
+    assert set(culled[:2]) <= results.replant_failed  # the first two replants (and their retries) were dropped on the way
     assert (status.cull_failed, status.replant_failed) == (len(results.cull_failed), len(results.replant_failed))
     assert status.cells_done == status.replanted_ok + status.cull_failed + status.replant_failed == len(cells)
 

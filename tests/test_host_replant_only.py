@@ -55,7 +55,9 @@ def test_replant_mask_must_lie_in_the_cull_mask_and_a_new_cull_mask_clears_it():
 @pytest.mark.slow
 def test_the_host_retries_a_lost_replant_as_replant_only(tmp_path):
     bench = Bench(tmp_path, spec_name="21", seed=4, plc={"hold_tray_after_job": True}, cull={"verify_rounds": 1})
-    bench.rig.plant.physics.force_failures(1, "replant")  # the first replant is lost on the way
+    # the first replant is lost on the way, and so is the seedling the PLC fetches for it in the same job
+    # (pick.replant_retries = 1 in the defaults): the cell is left to the host
+    bench.rig.plant.physics.force_failures(1 + bench.config.pick.replant_retries, "replant")
     service = HostService(bench.config, plc_url=bench.url, camera_source=str(bench.image), verify_camera_source="",
                           db_path=str(tmp_path / "r.db"), image_dir=str(tmp_path / "img")).start()
     try:

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from core.config import load_config
+from core.cycle_model import CycleModel, Working
 from core.operating_point import OPERATING_POINT, OperatingPointModel
 from core.pick_model import FACTORS
 
@@ -38,7 +39,7 @@ def test_a_floor_at_the_papers_q_keeps_its_q_and_an_impossible_one_keeps_the_pap
 
 
 def test_the_retry_loop_recovers_failed_cells_and_costs_time():
-    config = load_config()
+    config = load_config(overrides={"pick": {"cull_retries": 0, "replant_retries": 0}})  # the host's loop alone
     spec = config.tray.tray_spec("50")
     p = OPERATING_POINT
     open_loop = OperatingPointModel(config, spec, 61.0, rounds=0).evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], 40)
@@ -73,3 +74,31 @@ def test_plan_speeds_prints_the_best_beside_the_paper_and_refuses_bad_input(cli)
     for args, message in ((["--tray", "51"], "--tray 51"), (["--tray", "50", "--moisture", "120"], "--moisture")):
         bad = cli("plan-speeds", *args)
         assert bad.returncode == 2 and message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_the_plcs_own_retries_raise_the_first_jobs_q_at_the_cost_of_a_regrip_or_a_refetch():
+    spec = load_config().tray.tray_spec("50")
+    p = OPERATING_POINT
+    point = (p["x_speed_mm_s"], p["z_speed_mm_s"], 40)
+    single = OperatingPointModel(load_config(overrides={"pick": {"cull_retries": 0, "replant_retries": 0}}), spec, 61.0)
+    again = OperatingPointModel(load_config(overrides={"pick": {"cull_retries": 1, "replant_retries": 1}}), spec, 61.0)
+    a, b = single.evaluate(*point), again.evaluate(*point)
+    c, r = a.cull_pct / 100, a.replant_pct / 100
+    lost = (1 - r) * single.physics.dropped_share  # the PLC sees these: the jaw arrives empty
+    assert b.first_pass_q_pct == pytest.approx(100 * (1 - (1 - c) ** 2) * r * (1 + lost))
+    assert b.cycle_s == a.cycle_s and b.good_per_hour > a.good_per_hour  # the same cycle; fewer cells for the host's rounds
+    regrip_s, refetch_s = CycleModel(load_config(), spec, Working(*point)).retry_s(single.cells)
+    assert 0 < regrip_s < refetch_s < a.cycle_s  # a regrip is two Z strokes, a refetch the supply legs too
+
+
+def test_the_cycle_is_timed_over_a_whole_supply_trays_life():
+    """One tray alone would always take a fresh supply tray's nearest seedlings; the long run uses every one."""
+    config = load_config()
+    spec = config.tray.tray_spec("50")
+    model = OperatingPointModel(config, spec, 61.0)
+    cycle = CycleModel(config, spec, Working(260, 180, 41))
+    first_tray = cycle.job_s(model.cells, start=model.start)
+    assert model.cycle_s(Working(260, 180, 41)) > sum(first_tray) / len(first_tray)
+    taken: set[int] = set()
+    cycle.job_s(model.cells, start=model.start, taken=taken)
+    assert len(taken) == len(model.cells)  # the count a next job starts from

@@ -111,7 +111,8 @@ def test_every_step_and_cycle_is_timed():
 
 
 def test_the_plc_learns_failed_picks_from_the_jaw_alone():
-    rig = working_rig(bad=range(50), physics=PickPhysics(3))
+    single_pass = fast_config(pick={"cull_retries": 0, "replant_retries": 0})  # every failure ends its cell (no retry in the job)
+    rig = working_rig(bad=range(50), physics=PickPhysics(3), config=single_pass)
     rig.start_job(range(50))
     rig.rt.run_until(lambda r: r.state != State.AUTO_WORKING, 2000)
     rt = rig.rt

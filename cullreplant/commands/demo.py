@@ -249,13 +249,26 @@ class Demo:
 
     # --- the summary --------------------------------------------------------------------------
     def summary(self) -> dict:
-        return build_summary(self.service.records, self.lab, self.rounds, self.config.cull.classes)
+        return build_summary(self.service.records, self.lab, self.rounds, self.config.cull.classes,
+                             reimage_s=modelled_reimage_s(self.config))
 
 
-def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> dict:
+def modelled_reimage_s(config) -> float:
+    """The modelled seconds of one re-image after a job (0 without verification): core.operating_point's figure."""
+    from core.operating_point import DEFAULT_REIMAGE_S
+
+    return DEFAULT_REIMAGE_S if config.cull.verify_rounds > 0 else 0.0
+
+
+def build_summary(records, lab, first_truths: dict[int, dict], cull_classes, *, reimage_s: float = 0.0) -> dict:
     """Per tray and in total: truth vs predictions, first-pass and verified Q (truth-scored), H, times.
     A tray the host could not picture is in the summary too: no predictions, nothing culled; so is one cut off
-    (`interrupted`) or let pass, each with its status and reason, and left out of the percentages."""
+    (`interrupted`) or let pass, each with its status and reason, and left out of the percentages.
+
+    work_s is PLC-clock seconds, reproducible whatever the CPU load: the cells' cycle times of every round
+    (the PLC's own step timing; a wait for a supply swap is not in them) plus one modelled re-image
+    (`reimage_s`) per job round, as bench/bench_speed.py counts them. The host's wall-clock tray time
+    (its real re-imaging at speed factor 0) stays in tray_s_mean."""
     host_trays = {t["capture_seq"]: t for t in records.tray_rows() if t["status"] != "open"}
     captures = {c["number"]: c["tray_id"] for c in lab.get("/captures")}
     predictions: dict[int, list[str]] = {}
@@ -274,8 +287,8 @@ def build_summary(records, lab, first_truths: dict[int, dict], cull_classes) -> 
         if world_id not in scored:
             continue
         truth = lab.get(f"/lab/trays/{world_id}")
-        rows.append(_tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id],
-                              predictions.get(world_id, []), cull_classes))
+        row = _tray_row(host_trays[seq], truth, first_truths.get(seq), scored[world_id], predictions.get(world_id, []), cull_classes)
+        rows.append({**row, **_plc_work_s(records, host_trays[seq], reimage_s)})
     return {"trays": rows, "totals": _totals(rows)}
 
 
@@ -303,16 +316,22 @@ def _tray_row(host: dict, truth: dict, first: dict | None, score: dict, predicte
         "H_pct": score["h_pct"],
         "cycle_s_mean": host["cycle_s_mean"],
         "tray_s_mean": host["tray_s"],
-        # bad cells made right after the last round; PLC job seconds at the work station plus the re-images
+        # bad cells made right after the last round (job_s and work_s: _plc_work_s)
         "good_replacements": sum(1 for c in truth["cells"] if c["intake"] in cull_classes and c["now"] == "healthy"),
-        "job_s": host["work_s"] or 0.0,
-        "work_s": host["tray_s"] or 0.0,
         "rounds": host["rounds"],
         "status": host["status"],
         "close_reason": host["close_reason"],
         "cells_unworked": host["cells_unworked"],
         "parameters": host["parameters"],  # the PLC's working parameters its first job ran with
     }
+
+
+def _plc_work_s(records, host: dict, reimage_s: float) -> dict:
+    """A tray's time at the work station by the PLC's clock: job_s = its cells' cycle times over every round,
+    work_s = job_s + one modelled re-image per job round (none for a tray that was never worked)."""
+    job_s = sum(op.cycle_s or 0.0 for op in records.operations(host["tray_id"]))
+    images = (host["rounds"] or 0) if job_s else 0
+    return {"job_s": job_s, "reimages": images, "work_s": job_s + images * reimage_s}
 
 
 def _first_pass(truth: dict, cull_classes):
@@ -365,8 +384,8 @@ def summary_text(summary: dict) -> str:
     lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} % (on rendered trays), "
                  f"Q1 {_f(t['Q1_pct'], 0)} %, Q2 {_f(t['Q2_pct'], 0)} %, Q {_f(t['Q_pct'], 0)} %, "
                  f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
-    lines.append(f"good replacements {t['good_replacements']} in {t['work_s']:.1f} s at the work station: "
-                 f"{_f(t['good_per_hour'], 0)} per hour")
+    lines.append(f"good replacements {t['good_replacements']} in {t['work_s']:.1f} s at the work station (PLC clock, "
+                 f"re-images modelled): {_f(t['good_per_hour'], 0)} per hour")
     return "\n".join(lines)
 
 
