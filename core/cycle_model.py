@@ -86,6 +86,11 @@ class CycleModel:
     def _ceil(self, t_s: float) -> float:
         return math.ceil(t_s / self.scan_s - 1e-9) * self.scan_s
 
+    def _done(self, t_s: float) -> float:
+        """When the next step may start after a move or jaw action that ends at t_s: on the scan that sees it
+        (sequential), or at once (blended: the motion controller buffers the next move, as the sequencer does)."""
+        return t_s if self.motion == "blended" else self._ceil(t_s)
+
     # ---- the supply choice (the PLC's rule) ----------------------------------------------------
     def choose_supply(self, taken: set[int], cell_xy: Point, here: Point) -> int:
         free = [i for i in range(self.spec.cell_count) if i not in taken]
@@ -162,8 +167,9 @@ class CycleModel:
 
 
 class _Timeline:
-    """The sequencer's timing: each step starts on a scan once the last has ended, or earlier where a blend
-    rule allows; X/Y, Z and the jaw each run one thing at a time."""
+    """The sequencer's timing: each step starts on a scan once the last has ended (blended: the instant it
+    ended, a buffered move), or earlier, on a scan, where a blend rule allows; X/Y, Z and the jaw each run one
+    thing at a time."""
 
     def __init__(self, model: CycleModel, here: tuple[float, float, float]) -> None:
         self.m = model
@@ -184,10 +190,10 @@ class _Timeline:
         if step.action in ("close", "open"):
             start = idle
             if blended and step.action == "open" and step.phase == "discard" and self.last_xy is not None:
-                start = max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last_xy[1] + self._in_box_s()))
+                start = min(idle, max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last_xy[1] + self._in_box_s())))
             duration = m.config.jaw.close_time_s if step.action == "close" else m.config.jaw.open_time_s
             if (step.action == "close") != self.jaw_closed:
-                self.jaw_free = m._ceil(start + duration)
+                self.jaw_free = m._done(start + duration)
             self.jaw_closed = step.action == "close"
             self.step_start = start
             return
@@ -201,8 +207,8 @@ class _Timeline:
             last = self.last
             if blended and last and last[0] == "z" and zone is not None and last[2].end_mm < last[2].start_mm:
                 after = xy_start_after_s(envelope, last[2], px, py, zone)
-                start = max(self.xy_free, self.jaw_free, self.step_start, m._ceil(last[1] + after))
-            self.xy_free = m._ceil(start + max(px.duration_s, py.duration_s))
+                start = min(idle, max(self.xy_free, self.jaw_free, self.step_start, m._ceil(last[1] + after)))
+            self.xy_free = m._done(start + max(px.duration_s, py.duration_s))
             self.xy, self.zone_now = target, target_zone
             self.last = self.last_xy = ("xy", start, (px, py))
         else:
@@ -213,8 +219,8 @@ class _Timeline:
                 if zone is not None:
                     after = z_start_after_s(envelope, pz, *self.last[2], zone)
                 if after is not None:
-                    start = max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last[1] + after))
-            self.z_free = m._ceil(start + pz.duration_s)
+                    start = min(idle, max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last[1] + after)))
+            self.z_free = m._done(start + pz.duration_s)
             self.z = end
             self.last = ("z", start, pz)
         self.step_start = start

@@ -25,7 +25,7 @@ class AxisRefused(Exception):
 
 class Axis:
     __slots__ = ("name", "cfg", "drive", "steps_per_mm", "steps", "homed", "alarm", "mode", "_profile", "_t0",
-                 "_deadline_s", "moves_started")
+                 "_deadline_s", "moves_started", "ended_s", "_last_update_s")
 
     IDLE = "idle"
     MOVE = "move"
@@ -44,6 +44,8 @@ class Axis:
         self._t0 = 0.0
         self._deadline_s = 0.0
         self.moves_started = 0
+        self.ended_s = 0.0  # when the last move ended: its profile's end, or the scan that found it in position later
+        self._last_update_s = 0.0
         drive.sync_counter(self.steps)
 
     # ---- what the logic reads ------------------------------------------------------------
@@ -132,6 +134,7 @@ class Axis:
         if profile is None:
             return None
         t = now_s - self._t0
+        last_update_s, self._last_update_s = self._last_update_s, now_s
         self.steps = round(profile.position(t) * self.steps_per_mm)
         drive.drive_to(self.steps)
         mode = self.mode
@@ -141,6 +144,8 @@ class Axis:
             return self._homing(t, now_s)
         if t >= profile.duration_s:
             if drive.in_position:
+                end_s = self._t0 + profile.duration_s
+                self.ended_s = end_s if last_update_s < end_s else now_s
                 self._profile = None
                 self.mode = self.IDLE
             elif now_s > self._deadline_s:

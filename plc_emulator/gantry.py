@@ -62,6 +62,11 @@ class Gantry:
     def xy_busy(self) -> bool:
         return self.x.busy or self.y.busy
 
+    def idle_since_s(self, now_s: float) -> float:
+        """When the gantry came to stand still (its last move or jaw action ended; at most now). A motion
+        controller starts a buffered move at that instant, not at the next PLC scan (plc.motion = "blended")."""
+        return min(now_s, max(self.x.ended_s, self.y.ended_s, self.z.ended_s, self.jaw.ended_s))
+
     def position_mm(self) -> tuple[float, float, float]:
         """The PLC's counted position."""
         return (self.x.mm, self.y.mm, self.z.mm)

@@ -33,6 +33,11 @@ class Jaw:
         self._done_s = now_s + duration
         self._deadline_s = now_s + TIMEOUT_FACTOR * duration
 
+    @property
+    def ended_s(self) -> float:
+        """When its last open or close was done (valid once it no longer moves)."""
+        return self._done_s
+
     def halt(self) -> None:
         """E-stop: the jaw stays as it is (a stepper holds its place while powered; we keep the command)."""
         self.moving = False

@@ -173,11 +173,15 @@ class Sequencer:
                 # our own step still moving, or the head still parking from before this job: never
                 # issue a move over a moving gantry (the interlock would refuse it) unless the blend rules allow it
                 return None
+            t_s = now_s
             if self._step is not None:
-                self._finish_step(now_s, gripping)
+                if self.options.motion == "blended" and not self.gantry.busy:
+                    # buffered: the next move starts when the machine stood still, not on the scan that sees it
+                    t_s = max(self._step_started, self.gantry.idle_since_s(now_s))
+                self._finish_step(t_s, gripping)
             if self.pause_requested:
                 return None
-            event = self._issue_next(now_s, supply_present)
+            event = self._issue_next(t_s, supply_present)
             if event is not None:
                 return event
             if self.gantry.busy and not self._may_blend(now_s, gripping):

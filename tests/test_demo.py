@@ -55,3 +55,21 @@ def test_demo_refuses_bad_input_in_one_line(cli, args, message):
     result = cli("demo", *args, timeout=120)
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_the_demos_work_time_is_plc_seconds_and_a_modelled_reimage_per_round():
+    """work_s must not move with the CPU load: the cells' PLC cycle times of every round plus one modelled
+    re-image per job round, never the host's wall-clock re-imaging (verify_s) nor a wait for a supply swap."""
+    from types import SimpleNamespace
+
+    from core.config import load_config
+    from core.operating_point import DEFAULT_REIMAGE_S
+    from cullreplant.commands.demo import _plc_work_s, modelled_reimage_s
+
+    ops = {7: [SimpleNamespace(cycle_s=4.5), SimpleNamespace(cycle_s=4.25), SimpleNamespace(cycle_s=None)], 8: []}
+    records = SimpleNamespace(operations=lambda tray_id: ops[tray_id])
+    worked = _plc_work_s(records, {"tray_id": 7, "rounds": 2, "verify_s": 99.0, "work_s": 500.0}, 1.5)
+    assert worked == {"job_s": 8.75, "reimages": 2, "work_s": 8.75 + 2 * 1.5}
+    assert _plc_work_s(records, {"tray_id": 8, "rounds": 0}, 1.5)["work_s"] == 0  # never worked: no re-image either
+    assert modelled_reimage_s(load_config()) == DEFAULT_REIMAGE_S
+    assert modelled_reimage_s(load_config(overrides={"cull": {"verify_rounds": 0}})) == 0.0
