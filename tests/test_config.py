@@ -19,10 +19,12 @@ def test_defaults_are_the_papers_machine():
     cfg = load_config()
     assert (cfg.axes.x.stroke_mm, cfg.axes.y.stroke_mm, cfg.axes.z.stroke_mm) == (1700, 500, 450)
     # working speeds and depth: plan-speeds' best for the 50-hole tray; the paper's optimum is examples/paper-2023.toml
-    assert (cfg.axes.x.working_speed_mm_s, cfg.axes.z.working_speed_mm_s, cfg.pick.picking_depth_mm) == (260, 180, 41)
+    assert (cfg.axes.x.working_speed_mm_s, cfg.axes.z.working_speed_mm_s, cfg.pick.picking_depth_mm) == (300, 180, 41)
+    assert (cfg.pick.cull_retries, cfg.pick.replant_retries) == (1, 1)  # in-job retries; the paper's single pass below
     paper = load_config(PAPER_PROFILE_TOML)
     assert (paper.axes.x.working_speed_mm_s, paper.axes.y.working_speed_mm_s, paper.axes.z.working_speed_mm_s) == (230, 230, 130)
     assert (paper.pick.picking_depth_mm, paper.plc.motion, paper.cull.supply_order) == (40, "sequential", "row-major")
+    assert (paper.pick.cull_retries, paper.pick.replant_retries) == (0, 0)
     assert cfg.axes.x.max_speed_mm_s == 3000 and cfg.axes.x.step_angle_deg == 1.8
     assert cfg.pick.substrate_moisture_pct == 61
     assert cfg.cull.classes == ("empty", "weak")
