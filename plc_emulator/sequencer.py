@@ -26,7 +26,9 @@ plc.motion = "blended" lets a rising Z overlap the XY move after it and a descen
 XY move before it, where core.clearance's rules prove the jaw and its load clear everything
 below (the gantry's interlock checks the same rules); a grip check that fails, a release or
 a supply problem always waits for the machine to stand still, as in the paper's sequential
-cycle ("sequential", which stays step for step what it was). A cell of the job's replant mask
+cycle ("sequential", which stays step for step what it was). Blended moves are also buffered,
+as a motion controller's are: a step that waits for the machine to stand still starts at the
+instant it did (`Gantry.idle_since_s`), not on the next scan. A cell of the job's replant mask
 has no plug left (a replant lost on the way left it empty, and the host retries it): its cycle starts at the supply, with no cull and no discard.
 """
 
