@@ -86,6 +86,11 @@ class CycleModel:
     def _ceil(self, t_s: float) -> float:
         return math.ceil(t_s / self.scan_s - 1e-9) * self.scan_s
 
+    def _done(self, t_s: float) -> float:
+        """When the next step may start after a move or jaw action that ends at t_s: on the scan that sees it
+        (sequential), or at once (blended: the motion controller buffers the next move, as the sequencer does)."""
+        return t_s if self.motion == "blended" else self._ceil(t_s)
+
     # ---- the supply choice (the PLC's rule) ----------------------------------------------------
     def choose_supply(self, taken: set[int], cell_xy: Point, here: Point) -> int:
         free = [i for i in range(self.spec.cell_count) if i not in taken]
@@ -102,8 +107,9 @@ class CycleModel:
     # ---- a job ---------------------------------------------------------------------------------
     def job_s(self, cells: Sequence[int], *, start: tuple[float, float, float] | None = None,
               taken: set[int] | None = None) -> list[float]:
-        """Each cell's cycle in seconds, cells worked in this order, every grip holding."""
-        taken = set(taken or ())
+        """Each cell's cycle in seconds, cells worked in this order, every grip holding. `taken`: the supply cells
+        used before the job; a set given is updated in place (the count a next job starts from)."""
+        taken = set() if taken is None else taken
         if not cells:
             return []
         here = start or (*self.cell_xy(cells[0]), self.travel_z)  # default: over the first cell at the travel plane
@@ -112,7 +118,7 @@ class CycleModel:
         for index in cells:
             cell_xy = self.cell_xy(index)
             if len(taken) >= self.spec.cell_count:
-                taken = set()  # a fresh supply tray
+                taken.clear()  # a fresh supply tray
             supply = None
             for step in CYCLE:
                 if step.name == "to_supply":
@@ -131,6 +137,26 @@ class CycleModel:
         starts.append(state.end_s())
         return [b - a for a, b in zip(starts, starts[1:], strict=False)]
 
+    def retry_s(self, cells: Sequence[int]) -> tuple[float, float]:
+        """(regrip, refetch) seconds of the PLC's own retries, averaged over `cells` (closed form, every move from rest):
+        a plug that stayed put: open, down at travel speed, close, lift at the working speed; a seedling lost on the
+        way: open over the cell, to the supply (its mean cell: each is used once per supply tray), down, close, lift,
+        carry back. Cheap enough for the operating-point search, which calls it for every candidate."""
+        jaw, scan = self.config.jaw, self.scan_s
+        pick_z = self.tops["cell"] + self.working.depth_mm
+        z_travel, z_work = self.speeds["travel"][2], self.speeds["working"][2]
+        stroke_s = (self._profile("z", self.travel_z, pick_z, z_travel).duration_s
+                    + self._profile("z", pick_z, self.travel_z, z_work).duration_s)
+        regrip_s = jaw.open_time_s + jaw.close_time_s + stroke_s + 4 * scan
+        n = self.spec.cell_count
+        supply = (sum(self.supply_xy(i)[0] for i in range(n)) / n, sum(self.supply_xy(i)[1] for i in range(n)) / n)
+        ax, ay = self.axes["x"], self.axes["y"]
+        accels = (ax.accel_mm_s2, ay.accel_mm_s2)
+        travel, carry = ((min(v[0], ax.max_speed_mm_s), min(v[1], ay.max_speed_mm_s)) for v in (self.speeds["travel"], self.speeds["working"]))
+        legs = [xy_move_s(self.cell_xy(i), supply, travel, accels) + xy_move_s(supply, self.cell_xy(i), carry, accels) for i in cells]
+        refetch_s = regrip_s + sum(legs) / max(1, len(legs)) + 2 * scan
+        return regrip_s, refetch_s
+
     def z_of(self, step: Step) -> float:
         if step.target == "travel":
             return self.travel_z
@@ -141,8 +167,9 @@ class CycleModel:
 
 
 class _Timeline:
-    """The sequencer's timing: each step starts on a scan once the last has ended, or earlier where a blend
-    rule allows; X/Y, Z and the jaw each run one thing at a time."""
+    """The sequencer's timing: each step starts on a scan once the last has ended (blended: the instant it
+    ended, a buffered move), or earlier, on a scan, where a blend rule allows; X/Y, Z and the jaw each run one
+    thing at a time."""
 
     def __init__(self, model: CycleModel, here: tuple[float, float, float]) -> None:
         self.m = model
@@ -163,10 +190,10 @@ class _Timeline:
         if step.action in ("close", "open"):
             start = idle
             if blended and step.action == "open" and step.phase == "discard" and self.last_xy is not None:
-                start = max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last_xy[1] + self._in_box_s()))
+                start = min(idle, max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last_xy[1] + self._in_box_s())))
             duration = m.config.jaw.close_time_s if step.action == "close" else m.config.jaw.open_time_s
             if (step.action == "close") != self.jaw_closed:
-                self.jaw_free = m._ceil(start + duration)
+                self.jaw_free = m._done(start + duration)
             self.jaw_closed = step.action == "close"
             self.step_start = start
             return
@@ -180,8 +207,8 @@ class _Timeline:
             last = self.last
             if blended and last and last[0] == "z" and zone is not None and last[2].end_mm < last[2].start_mm:
                 after = xy_start_after_s(envelope, last[2], px, py, zone)
-                start = max(self.xy_free, self.jaw_free, self.step_start, m._ceil(last[1] + after))
-            self.xy_free = m._ceil(start + max(px.duration_s, py.duration_s))
+                start = min(idle, max(self.xy_free, self.jaw_free, self.step_start, m._ceil(last[1] + after)))
+            self.xy_free = m._done(start + max(px.duration_s, py.duration_s))
             self.xy, self.zone_now = target, target_zone
             self.last = self.last_xy = ("xy", start, (px, py))
         else:
@@ -192,8 +219,8 @@ class _Timeline:
                 if zone is not None:
                     after = z_start_after_s(envelope, pz, *self.last[2], zone)
                 if after is not None:
-                    start = max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last[1] + after))
-            self.z_free = m._ceil(start + pz.duration_s)
+                    start = min(idle, max(self.z_free, self.jaw_free, self.step_start, m._ceil(self.last[1] + after)))
+            self.z_free = m._done(start + pz.duration_s)
             self.z = end
             self.last = ("z", start, pz)
         self.step_start = start

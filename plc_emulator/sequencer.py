@@ -26,7 +26,9 @@ plc.motion = "blended" lets a rising Z overlap the XY move after it and a descen
 XY move before it, where core.clearance's rules prove the jaw and its load clear everything
 below (the gantry's interlock checks the same rules); a grip check that fails, a release or
 a supply problem always waits for the machine to stand still, as in the paper's sequential
-cycle ("sequential", which stays step for step what it was). A cell of the job's replant mask
+cycle ("sequential", which stays step for step what it was). Blended moves are also buffered,
+as a motion controller's are: a step that waits for the machine to stand still starts at the
+instant it did (`Gantry.idle_since_s`), not on the next scan. A cell of the job's replant mask
 has no plug left (a replant lost on the way left it empty, and the host retries it): its cycle starts at the supply, with no cull and no discard.
 """
 
@@ -173,11 +175,15 @@ class Sequencer:
                 # our own step still moving, or the head still parking from before this job: never
                 # issue a move over a moving gantry (the interlock would refuse it) unless the blend rules allow it
                 return None
+            t_s = now_s
             if self._step is not None:
-                self._finish_step(now_s, gripping)
+                if self.options.motion == "blended" and not self.gantry.busy:
+                    # buffered: the next move starts when the machine stood still, not on the scan that sees it
+                    t_s = max(self._step_started, self.gantry.idle_since_s(now_s))
+                self._finish_step(t_s, gripping)
             if self.pause_requested:
                 return None
-            event = self._issue_next(now_s, supply_present)
+            event = self._issue_next(t_s, supply_present)
             if event is not None:
                 return event
             if self.gantry.busy and not self._may_blend(now_s, gripping):
