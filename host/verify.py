@@ -104,10 +104,16 @@ class TrayLedger:
         return frozenset(i for i, o in current.outcomes.items() if o != "ok")
 
     def holes(self) -> frozenset[int]:
-        """Cells whose plug the last job pulled but which got no seedling (the PLC's REPLANT_FAILED: lost on the
-        way): an empty cavity, to be replanted without a cull. A seedling only the camera saw fall stays a cull."""
-        current = self.rounds[-1]
-        return frozenset(i for i in current.plc_replant_failed if current.outcomes.get(i) == "replant_failed")
+        """Cells to retry whose plug the last job that worked them pulled but which got no seedling (the PLC's
+        REPLANT_FAILED: lost on the way, or an e-stop with the plug out): an empty cavity, to be replanted without
+        a cull. The last job of a cell, not the last job: a job cut by an e-stop and resumed leaves its cell in hand
+        to the check after the resumed one. A seedling only the camera saw fall stays a cull."""
+        holes = set()
+        for index in self.retry_targets():
+            worked = next((rnd for rnd in reversed(self.rounds) if index in rnd.targets), None)
+            if worked is not None and index in worked.plc_replant_failed and worked.outcomes.get(index) == "replant_failed":
+                holes.add(index)
+        return frozenset(holes)
 
     def start_retry(self, targets: Iterable[int], *, resumes: bool = False) -> None:
         self.rounds.append(_Round(frozenset(targets), resumes=resumes))

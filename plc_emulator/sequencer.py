@@ -132,6 +132,8 @@ class Sequencer:
         self._retries = {"cull_retries": 0, "replant_retries": 0}
         self._suspended_phase: str | None = None
         self._supply_cell: int | None = None  # the supply cell chosen for the fetch in hand
+        self._plug_out = False  # the cell in hand's plug is out of it (culled, or a replant-only cavity)
+        self._placed = False  # and its new seedling let go in it
         self.blending = BlendGuide(layout, gantry, enabled=options.motion == "blended", safe_height_mm=options.safe_height_mm,
                                    plug_clearance_mm=options.plug_clearance_mm, picking_depth_mm=options.picking_depth_mm,
                                    discard_half_mm=options.discard_half_mm)
@@ -159,7 +161,12 @@ class Sequencer:
         return self.pause_requested and self._step is None
 
     def abandon(self) -> None:
-        """E-stop, lost position or stop: every cell not finished is abandoned."""
+        """E-stop, lost position or stop: every cell not finished is abandoned, except the cell in hand once
+        its plug is out: its cavity is empty whatever follows, and a host that read it as "abandoned" would
+        cull it again (gripping nothing, never replanting it). It ends OK when its seedling was let go in
+        it, else REPLANT_FAILED (culled, not replanted): the host replants it without a cull."""
+        if 0 <= self._k < len(self.cells) and self._plug_out and self.results[self.cells[self._k]] == CellResult.PENDING:
+            self.ledger.finish_cell(self.cells[self._k], CellResult.OK if self._placed else CellResult.REPLANT_FAILED)
         self.ledger.abandon_pending()
         self._step = None
         self.done = True
@@ -209,6 +216,9 @@ class Sequencer:
             return
         if step.name == "lift_cull":
             self.counts["culled_ok"] += 1  # the plug is out of its cell
+            self._plug_out = True
+        if step.name == "open_replant":
+            self._placed = True
         self._next = STEP_INDEX[step.name] + 1
         if self._next == len(CYCLE):
             self._cell_finished(CellResult.OK)
@@ -242,11 +252,13 @@ class Sequencer:
             self._k += 1
             self._next = 0
             self._retries = dict.fromkeys(self._retries, 0)
+            self._plug_out = self._placed = False
             if self._k >= len(self.cells) or self.stop_requested:
                 self.abandon()
                 return "done"
             if self.cells[self._k] in self.replant_only:
                 self._next = STEP_INDEX["to_supply"]
+                self._plug_out = True
         step = CYCLE[self._next]
         if step.name == "to_supply":
             problem = self.targets.supply_problem(supply_present)

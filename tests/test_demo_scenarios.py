@@ -43,9 +43,19 @@ def test_an_estop_mid_job_then_reset_home_start_finishes_the_tray(cli, tmp_path)
     # the rest of the job is the cells the cut one left, from the PLC's bitmaps: every bad cell worked, none twice
     assert done_first and sorted(done_first | set(rest[0].cells)) == _bad_cells(records, tray["tray"])
     assert not done_first & set(rest[0].cells)
-    culled = [op.idx for op in ops if op.cull_ok == 1]
-    assert len(culled) == len(set(culled))  # no cell culled twice
+    # no plug culled twice: a cell is culled again only after a replant of it (a replanted seedling the check found
+    # fallen over or weak), never the same plug twice
+    last: dict[int, object] = {}
+    for op in sorted(ops, key=lambda o: (o.job_row, o.position)):
+        if op.cull_ok == 1 and op.idx in last:
+            assert last[op.idx].replant_ok, f"cell {op.idx} culled twice without a replant between"
+        last[op.idx] = op
     assert {op.idx for op in ops} <= set(_bad_cells(records, tray["tray"]))  # no healthy cell touched
+    # a cell whose plug was out (culled, not replanted: the cell in hand at the e-stop, or a lost replant) is
+    # replanted without a cull afterwards, never culled again gripping nothing
+    emptied = {op.idx for op in ops if op.cull_ok == 1 and not op.replant_ok}
+    later = [op for op in ops if op.idx in emptied and op.cull_ok != 1]
+    assert all(op.cull_ok is None for op in later) and {op.idx for op in later} == emptied
     records.close()
 
 

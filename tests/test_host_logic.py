@@ -148,3 +148,18 @@ def test_holes_are_plc_replant_failures_not_camera_ones():
     ledger.record_check(_decisions({2, 3}))
     assert ledger.retry_targets() == {2, 3}
     assert ledger.holes() == {2}  # only the PLC's lost replant left an empty cavity; 3 still holds a plug
+
+
+def test_a_hole_left_by_a_cut_job_is_replanted_without_a_cull_after_the_resumed_job():
+    """Issue 14: the e-stop came with cell 2's plug out (the PLC reports it REPLANT_FAILED); the resumed job works
+    the rest (5); the check after it finds 2 empty: a replant-only retry, never a cull gripping nothing."""
+    ledger = TrayLedger(_decisions({1, 2, 5}))
+    ledger.record_job(_results({1, 2}, replant_failed={2}))  # cut before 5
+    ledger.start_retry([5], resumes=True)
+    ledger.record_job(_results({5}))
+    ledger.record_check(_decisions({2}))
+    assert ledger.retry_targets() == {2} and ledger.holes() == {2}
+    ledger.start_retry([2])
+    ledger.record_job(_results({2}))  # replanted; the camera then sees it fallen over: a cull next time
+    ledger.record_check(_decisions({2}))
+    assert ledger.holes() == set()

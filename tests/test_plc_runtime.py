@@ -418,7 +418,8 @@ def test_a_stalled_axis_alarms_and_the_job_is_abandoned_after_reset():
     rig.rt.faults.stall_axis("x", False)
     assert rig.send(Command.RESET_ALARM) == R.ACCEPTED and rig.rt.state == State.BOOT
     s = rig.rt.status()
-    assert s.cell_results[0] == CellResult.ABANDONED and s.cell_results[5] == CellResult.ABANDONED
+    # cell 0's plug was out (culled, on its way to the supply): its cavity is empty, not abandoned
+    assert s.cell_results[0] == CellResult.REPLANT_FAILED and s.cell_results[5] == CellResult.ABANDONED
 
 
 def test_a_stuck_jaw_raises_jaw_fault():
@@ -527,3 +528,19 @@ def test_a_program_fault_halts_the_machine_but_the_scan_goes_on(caplog):
     assert "bug in a handler" in caplog.text
     rt.run_for(0.5)
     assert rt.status().plc_heartbeat > heartbeat
+
+
+@pytest.mark.parametrize(("cut_in", "in_hand"), [("descend_cull", CellResult.ABANDONED), ("to_discard", CellResult.REPLANT_FAILED),
+                                                 ("to_supply", CellResult.REPLANT_FAILED), ("lift_replant", CellResult.OK)])
+def test_an_estop_reports_the_cell_in_hand_as_what_its_cavity_now_holds(cut_in, in_hand):
+    """Issue 14: a cell whose plug was out when the e-stop came is not 'abandoned' (a host would cull it again,
+    gripping nothing, and never replant it): culled and not replanted, or done once its seedling was let go."""
+    rig = working_rig(bad=(0, 5))
+    rig.start_job([0, 5])
+    rt = rig.rt
+    assert rt.run_until(lambda r: r.sequencer.cell_index == 0 and r.sequencer.step_name == cut_in, 60)
+    rig.press_estop("command")
+    s = rt.status()
+    assert s.state == State.ESTOP
+    assert s.cell_results[0] == in_hand and s.cell_results[5] == CellResult.ABANDONED
+    assert (rig.plant.work[0] == BAD) == (in_hand == CellResult.ABANDONED)  # the plug still there only if not culled
