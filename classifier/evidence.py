@@ -51,8 +51,9 @@ _OFFSET_MAX = 0.4
 # ... and most of its leaf lies off the cell's border ring, where a neighbour's leaves come in.
 _BORDER_SHARE_MAX = 0.5
 # Leaf hues (OpenCV 0..180): from the yellow of a chlorotic cotyledon (22, as the pale second look)
-# through green to glaucous and teal blue-green (110); peat, coir, perlite and foam stains lie outside.
-_LEAF_HUE = (22.0, 110.0)
+# through green to glaucous and teal blue-green, and a bluer teal under a cool cast (118); peat, coir,
+# perlite and foam stains lie outside.
+_LEAF_HUE = (22.0, 118.0)
 # Moss and algae: a green film over much of the cell, the "leaf" its scattered brighter specks.
 _MOSS_SHARE_MIN = 0.25
 _MOSS_LARGEST_SHARE_MAX = 0.5
@@ -79,9 +80,10 @@ class Verdict:
 
 
 def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_side_mm: float,
-                  seedling_fraction: float, *, faint: bool = False) -> CellEvidence:
-    """What the measurements of one cell say, with no classifier involved (`faint`: the leaf was
-    found only by the last look below the tray's leaf level, which makes it unclear at best)."""
+                  seedling_fraction: float, *, faint: str = "") -> CellEvidence:
+    """What the measurements of one cell say, with no classifier involved (`faint`: how a last
+    look found the leaf that the leaf mask did not, e.g. below the tray's leaf level; such a leaf
+    is unclear at best)."""
     cls, confidence, probabilities = standard.classify(features["leaf_area_mm2"])
     leaf_px = features["leaf_area_px"]
     fraction = features["leaf_fraction"]
@@ -103,7 +105,7 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
             (on_border, "mostly on the cell border (a neighbour's leaf)"),
             (not _LEAF_HUE[0] <= hue <= _LEAF_HUE[1], f"not leaf-coloured (hue {hue:.0f})"),
             (moss_like, f"in a green film over {features['moss_fraction']:.0%} of the cell (moss or algae)"),
-            (faint, "faint (below the tray's leaf level)"),
+            (bool(faint), faint),
         )
         if failed
     ]

@@ -252,3 +252,111 @@ def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, 
     total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
     area = (x1 - x0) * (y1 - y0)
     return np.where((x1 > x0) & (y1 > y0), total / np.maximum(area, 1), 0.0)
+
+
+
+# The colour look (leaves of any plant colour, where excess green sees none). A pixel differs from
+# the cell's substrate (the median of the cell's inside, in Lab) when
+# - its chroma (a*, b*) lies at least `_CHROMA_MIN` from the substrate's, and `_CHROMA_SPREAD_K` times
+#   the tray's substrate texture (coir fibres and perlite vary more than peat does; at most
+#   `_CHROMA_MAX`), and its hue is a leaf's other than yellow (`_CHROMA_HUES`: the orange to yellow of
+#   vermiculite, perlite and coir grains stays out): teal, glaucous, blue- and yellow-green leaves; or
+# - it is lighter than the substrate by `_LIGHT_MIN` and `_LIGHT_SPREAD_K` times the texture (at most
+#   `_LIGHT_MAX`: a mottled substrate's grains are no reason to miss a white leaf), with a
+#   leaf hue (`_PALE_HUES`, from yellow) and at least `_PALE_SATURATION_MIN` of saturation: near-white
+#   chlorotic leaves (white perlite and foam have next to none).
+# Then blobs are kept that may be a seedling's: each look's opened blobs of at least its share of
+# the cell (`_CHROMA_BLOB_MIN`, `_PALE_BLOB_MIN`: a pale grain of perlite is the size of a small
+# pale leaf, a coloured one is rare), their centroid in the middle `2 * _COLOUR_CENTRE` of the cell
+# each way, none reaching into the cell's outer `_COLOUR_RING`: a wall the grid cut into the box (a cream
+# foam is as pale and yellow as a chlorotic leaf) or a neighbour's leaf comes in from the edge. Set on rendered trays only (tests/unseen_looks.py with
+# a seed other than the tests', and the standard look), never on real photographs.
+_CHROMA_MIN = 8.0
+_CHROMA_SPREAD_K = 3.0
+_CHROMA_MAX = 24.0
+_CHROMA_HUES = (28, 118)
+_CHROMA_BLOB_MIN = 0.004
+_LIGHT_MIN = 30.0
+_LIGHT_SPREAD_K = 3.0
+_LIGHT_MAX = 60.0
+_PALE_HUES = (22, 118)
+_PALE_SATURATION_MIN = 20
+_PALE_BLOB_MIN = 0.008
+_COLOUR_CENTRE = 0.35
+_COLOUR_RING = 0.08
+COLOUR_OPENING_MM = 0.6  # thinner than the leaf mask's: an elongated pale leaf is 2-3 px wide in a 55 px cell
+_SAMPLES_PER_SIDE = 7  # per cell, a 7 x 7 lattice of the inside samples the substrate's texture
+
+
+def substrate_spread(image_bgr: np.ndarray, boxes_px: np.ndarray) -> tuple[float, float]:
+    """The tray's substrate texture: per cell, the median distance of a lattice of its inside
+    pixels from their median, in Lab chroma (a*, b*) and in lightness; the median over the cells.
+    A leaf holds less than half of almost every cell, so both medians are the substrate's."""
+    boxes = np.asarray(boxes_px, dtype=np.float64)
+    if len(boxes) == 0:
+        return 0.0, 0.0
+    steps = (np.arange(_SAMPLES_PER_SIDE) + 0.5) / _SAMPLES_PER_SIDE * (1 - 2 * _COLOUR_RING) + _COLOUR_RING
+    xs = boxes[:, 0:1] + steps[None, :] * (boxes[:, 2:3] - boxes[:, 0:1])
+    ys = boxes[:, 1:2] + steps[None, :] * (boxes[:, 3:4] - boxes[:, 1:2])
+    height, width = image_bgr.shape[:2]
+    xi = np.clip(xs.astype(int), 0, width - 1)[:, None, :].repeat(_SAMPLES_PER_SIDE, axis=1)
+    yi = np.clip(ys.astype(int), 0, height - 1)[:, :, None].repeat(_SAMPLES_PER_SIDE, axis=2)
+    pixels = image_bgr[yi.reshape(-1), xi.reshape(-1)].reshape(-1, 1, 3)
+    lab = cv2.cvtColor(pixels, cv2.COLOR_BGR2LAB).reshape(len(boxes), -1, 3).astype(np.float32)
+    centre = np.median(lab, axis=1, keepdims=True)
+    chroma = np.hypot(lab[..., 1] - centre[..., 1], lab[..., 2] - centre[..., 2])
+    light = np.abs(lab[..., 0] - centre[..., 0])
+    return float(np.median(np.median(chroma, axis=1))), float(np.median(np.median(light, axis=1)))
+
+
+def add_colour_leaves(image_bgr: np.ndarray, leaf: LeafMask, box: tuple[int, int, int, int], *, opening_px: int,
+                      spread: tuple[float, float], look: str) -> int:
+    """A look at one cell for leaves of any colour (chlorotic near-white, glaucous or teal blue-green
+    leaves have little or no excess green): the pixels that differ from the cell's own substrate
+    (`look` "chroma" or "pale": the module constants above; `spread`: substrate_spread of the
+    tray), opened as the leaf mask is, in seedling-sized blobs in the middle of the cell, replace
+    the cell's leaf mask. Whether
+    what is left is a seedling is the evidence rule's to judge (compact, centred, leaf hue, not
+    moss). Returns the leaf px now in the cell."""
+    x0, y0, x1, y1 = box
+    cell = image_bgr[y0:y1, x0:x1]
+    mask = leaf.crop(leaf.mask, box)
+    if cell.size == 0 or mask.shape != cell.shape[:2]:
+        return 0
+    height, width = mask.shape
+    ring = max(2, round(_COLOUR_RING * min(height, width)))
+    lab = cv2.cvtColor(cell, cv2.COLOR_BGR2LAB)
+    inside = lab[ring : height - ring, ring : width - ring].reshape(-1, 3)
+    if len(inside) == 0:
+        return 0
+    light0, a0, b0 = np.median(inside, axis=0)
+    lab = lab.astype(np.float32)
+    hue, saturation = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2HSV))[:2]
+    if look == "chroma":
+        level = min(_CHROMA_MAX, max(_CHROMA_MIN, _CHROMA_SPREAD_K * spread[0]))
+        found = (((lab[..., 1] - a0) ** 2 + (lab[..., 2] - b0) ** 2 >= level * level)
+                 & (hue >= _CHROMA_HUES[0]) & (hue <= _CHROMA_HUES[1]))
+        least, edge = _CHROMA_BLOB_MIN, False
+    else:
+        level = min(_LIGHT_MAX, max(_LIGHT_MIN, _LIGHT_SPREAD_K * spread[1]))
+        found = ((lab[..., 0] - light0 >= level) & (saturation >= _PALE_SATURATION_MIN)
+                 & (hue >= _PALE_HUES[0]) & (hue <= _PALE_HUES[1]))
+        least, edge = _PALE_BLOB_MIN, True
+    found = (found * 255).astype(np.uint8)
+    if not edge:  # a coloured blob is cut at the ring; a pale one reaching it is the wall's (below)
+        found[:ring] = 0
+        found[height - ring :] = 0
+        found[:, :ring] = 0
+        found[:, width - ring :] = 0
+    if opening_px > 1:
+        found = cv2.morphologyEx(found, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (opening_px, opening_px)))
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(found, connectivity=8)
+    left, top = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
+    right, bottom = left + stats[1:, cv2.CC_STAT_WIDTH], top + stats[1:, cv2.CC_STAT_HEIGHT]
+    inside = (left >= ring) & (top >= ring) & (right <= width - ring) & (bottom <= height - ring)
+    keep = np.zeros(count, dtype=bool)
+    keep[1:] = ((stats[1:, cv2.CC_STAT_AREA] >= least * height * width) & (inside | (not edge))
+                & (np.abs(centroids[1:, 0] - width / 2) <= _COLOUR_CENTRE * width)
+                & (np.abs(centroids[1:, 1] - height / 2) <= _COLOUR_CENTRE * height))
+    mask[:] = np.where(keep[labels], 255, 0).astype(np.uint8)
+    return cv2.countNonZero(mask)

@@ -19,13 +19,16 @@ import numpy as np
 from classifier.errors import ImageError, MethodUnavailable, RoiError
 from classifier.evidence import PLANT, Verdict, combine, read_evidence
 from classifier.features import (
+    COLOUR_OPENING_MM,
     LeafMask,
+    add_colour_leaves,
     add_pale_leaves,
     cell_features,
     leaf_colour,
     leaf_mask,
     moss_fractions,
     opening_kernel_px,
+    substrate_spread,
 )
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
@@ -305,41 +308,73 @@ def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.nda
     faint = _look_for_faint_leaves(method, verdicts, measured, view_bgr, boxes, spec, config)
     return [
         combine(method, cls, confidence, probabilities,
-                read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction, faint=index in faint),
+                read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction, faint=faint.get(index, "")),
                 config.evidence_doubt_confidence)
         for index, ((cls, confidence, probabilities), features) in enumerate(zip(verdicts, measured.features, strict=True))
     ]
 
 
 def _look_for_faint_leaves(method: str, verdicts, measured: _Measured, view_bgr: np.ndarray, boxes, spec: TraySpec,
-                           config: ClassifierConfig) -> set[int]:
-    """A last look, at a lower excess green, at the cells the CNN calls empty and where no leaf
-    was found: a seedling of a colour the CNN never saw can be paler than the tray's leaf level.
-    What it finds joins the cell's features; the evidence rule calls such a cell weak and unsure
-    at most (culled and replanted as an empty one would be), never healthy."""
-    if method != "cnn" or config.evidence_faint_exg >= measured.leaf_threshold:
-        return set()
-    found = set()
+                           config: ClassifierConfig) -> dict[int, str]:
+    """Last looks at the cells the CNN calls empty where the leaf mask found no plant: a seedling
+    of a colour the CNN never saw can be paler than the tray's leaf level, or hardly green at all.
+    Each look's leaf is kept only if the evidence rule reads it as a plant; else the cell's mask
+    and features are put back (an algal film's specks, grit, a neighbour's leaf are no seedling).
+
+    1. A lower excess green (`evidence_faint_exg`) where no leaf was found.
+    2. The chroma look (classifier.features.add_colour_leaves): blobs whose Lab chroma differs from
+       the cell's own substrate, in leaf hues (teal, glaucous, blue-green leaves with no excess green).
+    3. The pale look: blobs lighter than the substrate, faintly leaf-coloured (near-white chlorotic
+       leaves; white perlite grains look alike).
+    What looks 1 and 3 find joins the cell's features, and the evidence rule calls such a cell weak
+    and unsure at most (culled and replanted as an empty one would be, the operator's rule for
+    unsure cells decides), never healthy: the returned index -> why. What look 2 finds is read as
+    any other leaf (its leaf-area class). Looks 2 and 3 mark the features `colour_leaf` 1 or 2."""
+    if method != "cnn":
+        return {}
+    found: dict[int, str] = {}
     opening_px = opening_kernel_px(measured.px_per_mm, config.opening_mm)
+    colour_opening_px = opening_kernel_px(measured.px_per_mm, min(config.opening_mm, COLOUR_OPENING_MM))
     mm_per_px = 1.0 / measured.px_per_mm
     side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
+    faint_look = config.evidence_faint_exg < measured.leaf_threshold
+    spread = None
+
+    def is_plant(values: dict[str, float]) -> bool:
+        return read_evidence(values, measured.standard, side_mm, config.evidence_seedling_fraction).kind == PLANT
+
     for index, ((cls, _, _), features) in enumerate(zip(verdicts, measured.features, strict=True)):
         box = boxes[index]
-        if cls != "empty" or features["leaf_area_mm2"] >= measured.standard.weak_mm2:
+        if cls != "empty" or is_plant(features):
             continue
         before = measured.leaf.crop(measured.leaf.mask, box).copy()
-        if not add_pale_leaves(view_bgr, measured.leaf, box, opening_px=opening_px, level=config.evidence_faint_exg,
-                               green_min=config.pale_leaf_green_min, min_area_px=config.pale_leaf_min_mm2 * measured.px_per_mm**2,
-                               grow=True):
-            continue
-        faint = {**cell_features(measured.leaf, box, mm_per_px), "moss_fraction": features["moss_fraction"],
-                 **leaf_colour(view_bgr, measured.leaf, box)}
-        if read_evidence(faint, measured.standard, side_mm, config.evidence_seedling_fraction).kind == PLANT:
-            features.update(faint)
-            found.add(index)
-        else:  # faint specks of an algal film or grit, no seedling: not leaf after all
+        if faint_look and features["leaf_area_mm2"] < measured.standard.weak_mm2 and add_pale_leaves(
+                view_bgr, measured.leaf, box, opening_px=opening_px, level=config.evidence_faint_exg,
+                green_min=config.pale_leaf_green_min, min_area_px=config.pale_leaf_min_mm2 * measured.px_per_mm**2, grow=True):
+            faint = _remeasured(measured, view_bgr, box, features, mm_per_px)
+            if is_plant(faint):
+                features.update(faint)
+                found[index] = "faint (below the tray's leaf level)"
+                continue
+            measured.leaf.crop(measured.leaf.mask, box)[:] = before
+        if spread is None:
+            spread = substrate_spread(view_bgr, np.asarray(boxes))
+        for mark, look, why in ((1.0, "chroma", ""), (2.0, "pale", "pale (lighter than the substrate, hardly coloured)")):
+            if add_colour_leaves(view_bgr, measured.leaf, box, opening_px=colour_opening_px, spread=spread, look=look):
+                coloured = {**_remeasured(measured, view_bgr, box, features, mm_per_px), "colour_leaf": mark}
+                if is_plant(coloured):
+                    features.update(coloured)
+                    if why:
+                        found[index] = why
+                    break
             measured.leaf.crop(measured.leaf.mask, box)[:] = before
     return found
+
+
+def _remeasured(measured: _Measured, view_bgr: np.ndarray, box, features: dict[str, float], mm_per_px: float) -> dict[str, float]:
+    """The cell's features from its leaf mask as it is now (the moss share is the first look's)."""
+    return {**cell_features(measured.leaf, box, mm_per_px), "moss_fraction": features["moss_fraction"],
+            **leaf_colour(view_bgr, measured.leaf, box)}
 
 
 def _cells(spec: TraySpec, boxes, crops, features, finals: list[Verdict], centres) -> list[CellAnalysis]:
