@@ -288,13 +288,23 @@ COLOUR_OPENING_MM = 0.6  # thinner than the leaf mask's: an elongated pale leaf 
 _SAMPLES_PER_SIDE = 7  # per cell, a 7 x 7 lattice of the inside samples the substrate's texture
 
 
-def substrate_spread(image_bgr: np.ndarray, boxes_px: np.ndarray) -> tuple[float, float]:
-    """The tray's substrate texture: per cell, the median distance of a lattice of its inside
-    pixels from their median, in Lab chroma (a*, b*) and in lightness; the median over the cells.
-    A leaf holds less than half of almost every cell, so both medians are the substrate's."""
-    boxes = np.asarray(boxes_px, dtype=np.float64)
+@dataclass(frozen=True)
+class Substrate:
+    """The tray's substrate as the colour looks see it: per cell the Lab median (L, a, b) of a lattice
+    of its inside, and the tray's texture (the median over the cells of the lattice's median distance
+    from its cell's median, in chroma and in lightness). A leaf holds less than half of almost every
+    cell, so the medians are the substrate's."""
+
+    medians: np.ndarray  # (cells, 3) uint8-scale L, a, b
+    chroma_spread: float
+    light_spread: float
+
+
+def substrate(image_bgr: np.ndarray, boxes_px: np.ndarray) -> Substrate:
+    """The Substrate of the cells under `boxes_px` (x0, y0, x1, y1), from 49 pixels a cell."""
+    boxes = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
     if len(boxes) == 0:
-        return 0.0, 0.0
+        return Substrate(np.zeros((0, 3)), 0.0, 0.0)
     steps = (np.arange(_SAMPLES_PER_SIDE) + 0.5) / _SAMPLES_PER_SIDE * (1 - 2 * _COLOUR_RING) + _COLOUR_RING
     xs = boxes[:, 0:1] + steps[None, :] * (boxes[:, 2:3] - boxes[:, 0:1])
     ys = boxes[:, 1:2] + steps[None, :] * (boxes[:, 3:4] - boxes[:, 1:2])
@@ -302,47 +312,79 @@ def substrate_spread(image_bgr: np.ndarray, boxes_px: np.ndarray) -> tuple[float
     xi = np.clip(xs.astype(int), 0, width - 1)[:, None, :].repeat(_SAMPLES_PER_SIDE, axis=1)
     yi = np.clip(ys.astype(int), 0, height - 1)[:, :, None].repeat(_SAMPLES_PER_SIDE, axis=2)
     pixels = image_bgr[yi.reshape(-1), xi.reshape(-1)].reshape(-1, 1, 3)
-    lab = cv2.cvtColor(pixels, cv2.COLOR_BGR2LAB).reshape(len(boxes), -1, 3).astype(np.float32)
-    centre = np.median(lab, axis=1, keepdims=True)
-    chroma = np.hypot(lab[..., 1] - centre[..., 1], lab[..., 2] - centre[..., 2])
-    light = np.abs(lab[..., 0] - centre[..., 0])
-    return float(np.median(np.median(chroma, axis=1))), float(np.median(np.median(light, axis=1)))
+    lab = cv2.cvtColor(pixels, cv2.COLOR_BGR2LAB).reshape(len(boxes), -1, 3)
+    middle = lab.shape[1] // 2  # 49 samples: the 25th is the median
+    medians = np.partition(lab, middle, axis=1)[:, middle].astype(np.int16)
+    offsets = lab.astype(np.int16) - medians[:, None, :]
+    chroma = np.sqrt((offsets[..., 1] ** 2 + offsets[..., 2] ** 2).astype(np.float32))
+    light = np.abs(offsets[..., 0])
+    return Substrate(medians, float(np.median(np.partition(chroma, middle, axis=1)[:, middle])),
+                     float(np.median(np.partition(light, middle, axis=1)[:, middle])))
 
 
-def add_colour_leaves(image_bgr: np.ndarray, leaf: LeafMask, box: tuple[int, int, int, int], *, opening_px: int,
-                      spread: tuple[float, float], look: str) -> int:
-    """A look at one cell for leaves of any colour (chlorotic near-white, glaucous or teal blue-green
-    leaves have little or no excess green): the pixels that differ from the cell's own substrate
-    (`look` "chroma" or "pale": the module constants above; `spread`: substrate_spread of the
-    tray), opened as the leaf mask is, in seedling-sized blobs in the middle of the cell, replace
-    the cell's leaf mask. Whether
-    what is left is a seedling is the evidence rule's to judge (compact, centred, leaf hue, not
-    moss). Returns the leaf px now in the cell."""
+@dataclass(frozen=True)
+class CellColour:
+    """One cell's colour, converted once for both colour looks: Lab and HSV channels (uint8, OpenCV
+    scales), its substrate's Lab and the tray's substrate texture (Substrate), and the ring's width."""
+
+    light: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    hue: np.ndarray
+    saturation: np.ndarray
+    substrate: tuple[int, int, int]  # L, a, b
+    spread: tuple[float, float]  # chroma, lightness
+    ring: int
+
+
+def cell_colour(image_bgr: np.ndarray, box: tuple[int, int, int, int], tray: Substrate, index: int) -> CellColour | None:
+    """The colour of cell `index` under `box` (None when the box holds no inside)."""
     x0, y0, x1, y1 = box
     cell = image_bgr[y0:y1, x0:x1]
+    height, width = cell.shape[:2]
+    ring = max(2, round(_COLOUR_RING * min(height, width)))
+    if height <= 2 * ring or width <= 2 * ring:
+        return None
+    hue, saturation, _ = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2HSV))
+    light, a, b = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2LAB))
+    light0, a0, b0 = (int(round(float(v))) for v in tray.medians[index])
+    return CellColour(light, a, b, hue, saturation, (light0, a0, b0), (tray.chroma_spread, tray.light_spread), ring)
+
+
+def add_colour_leaves(colour: CellColour, leaf: LeafMask, box: tuple[int, int, int, int], *, opening_px: int,
+                      look: str) -> int:
+    """A look at one cell for leaves of any colour (chlorotic near-white, glaucous or teal blue-green
+    leaves have little or no excess green): the pixels that differ from the cell's own substrate
+    (`colour`: cell_colour of the cell; `look` "chroma" or "pale": the module constants above),
+    opened as the leaf mask is, in seedling-sized blobs in
+    the middle of the cell, replace the cell's leaf mask. Whether what is left is a seedling is the
+    evidence rule's to judge (compact, centred, leaf hue, not moss). Returns the leaf px now in the
+    cell (0: the mask is left as it was)."""
     mask = leaf.crop(leaf.mask, box)
-    if cell.size == 0 or mask.shape != cell.shape[:2]:
+    if mask.shape != colour.hue.shape:
         return 0
     height, width = mask.shape
-    ring = max(2, round(_COLOUR_RING * min(height, width)))
-    lab = cv2.cvtColor(cell, cv2.COLOR_BGR2LAB)
-    inside = lab[ring : height - ring, ring : width - ring].reshape(-1, 3)
-    if len(inside) == 0:
-        return 0
-    light0, a0, b0 = np.median(inside, axis=0)
-    lab = lab.astype(np.float32)
-    hue, saturation = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2HSV))[:2]
+    ring = colour.ring
+    light0, a0, b0 = colour.substrate
+    spread = colour.spread
+    # all in 8-bit OpenCV operations (255 = true): a few microseconds each on a cell
     if look == "chroma":
         level = min(_CHROMA_MAX, max(_CHROMA_MIN, _CHROMA_SPREAD_K * spread[0]))
-        found = (((lab[..., 1] - a0) ** 2 + (lab[..., 2] - b0) ** 2 >= level * level)
-                 & (hue >= _CHROMA_HUES[0]) & (hue <= _CHROMA_HUES[1]))
+        da, db = cv2.absdiff(colour.a, a0), cv2.absdiff(colour.b, b0)
+        squared = cv2.add(cv2.multiply(da, da, dtype=cv2.CV_16U), cv2.multiply(db, db, dtype=cv2.CV_16U))  # saturates at 65535
+        found = cv2.bitwise_and(cv2.compare(squared, math.ceil(level * level), cv2.CMP_GE),
+                                cv2.inRange(colour.hue, _CHROMA_HUES[0], _CHROMA_HUES[1]))
         least, edge = _CHROMA_BLOB_MIN, False
     else:
         level = min(_LIGHT_MAX, max(_LIGHT_MIN, _LIGHT_SPREAD_K * spread[1]))
-        found = ((lab[..., 0] - light0 >= level) & (saturation >= _PALE_SATURATION_MIN)
-                 & (hue >= _PALE_HUES[0]) & (hue <= _PALE_HUES[1]))
+        lighter = cv2.compare(colour.light, min(255, light0 + math.ceil(level)), cv2.CMP_GE)
+        coloured = cv2.bitwise_and(cv2.compare(colour.saturation, _PALE_SATURATION_MIN, cv2.CMP_GE),
+                                   cv2.inRange(colour.hue, _PALE_HUES[0], _PALE_HUES[1]))
+        found = cv2.bitwise_and(lighter, coloured)
         least, edge = _PALE_BLOB_MIN, True
-    found = (found * 255).astype(np.uint8)
+    least_px = least * height * width
+    if cv2.countNonZero(found) < least_px:
+        return 0
     if not edge:  # a coloured blob is cut at the ring; a pale one reaching it is the wall's (below)
         found[:ring] = 0
         found[height - ring :] = 0
@@ -355,8 +397,10 @@ def add_colour_leaves(image_bgr: np.ndarray, leaf: LeafMask, box: tuple[int, int
     right, bottom = left + stats[1:, cv2.CC_STAT_WIDTH], top + stats[1:, cv2.CC_STAT_HEIGHT]
     inside = (left >= ring) & (top >= ring) & (right <= width - ring) & (bottom <= height - ring)
     keep = np.zeros(count, dtype=bool)
-    keep[1:] = ((stats[1:, cv2.CC_STAT_AREA] >= least * height * width) & (inside | (not edge))
+    keep[1:] = ((stats[1:, cv2.CC_STAT_AREA] >= least_px) & (inside | (not edge))
                 & (np.abs(centroids[1:, 0] - width / 2) <= _COLOUR_CENTRE * width)
                 & (np.abs(centroids[1:, 1] - height / 2) <= _COLOUR_CENTRE * height))
+    if not keep.any():
+        return 0
     mask[:] = np.where(keep[labels], 255, 0).astype(np.uint8)
     return cv2.countNonZero(mask)

@@ -23,12 +23,13 @@ from classifier.features import (
     LeafMask,
     add_colour_leaves,
     add_pale_leaves,
+    cell_colour,
     cell_features,
     leaf_colour,
     leaf_mask,
     moss_fractions,
     opening_kernel_px,
-    substrate_spread,
+    substrate,
 )
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
@@ -338,7 +339,7 @@ def _look_for_faint_leaves(method: str, verdicts, measured: _Measured, view_bgr:
     mm_per_px = 1.0 / measured.px_per_mm
     side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
     faint_look = config.evidence_faint_exg < measured.leaf_threshold
-    spread = None
+    tray = None
 
     def is_plant(values: dict[str, float]) -> bool:
         return read_evidence(values, measured.standard, side_mm, config.evidence_seedling_fraction).kind == PLANT
@@ -357,10 +358,13 @@ def _look_for_faint_leaves(method: str, verdicts, measured: _Measured, view_bgr:
                 found[index] = "faint (below the tray's leaf level)"
                 continue
             measured.leaf.crop(measured.leaf.mask, box)[:] = before
-        if spread is None:
-            spread = substrate_spread(view_bgr, np.asarray(boxes))
+        if tray is None:
+            tray = substrate(view_bgr, np.asarray(boxes))
+        colour = cell_colour(view_bgr, box, tray, index)
+        if colour is None:
+            continue
         for mark, look, why in ((1.0, "chroma", ""), (2.0, "pale", "pale (lighter than the substrate, hardly coloured)")):
-            if add_colour_leaves(view_bgr, measured.leaf, box, opening_px=colour_opening_px, spread=spread, look=look):
+            if add_colour_leaves(colour, measured.leaf, box, opening_px=colour_opening_px, look=look):
                 coloured = {**_remeasured(measured, view_bgr, box, features, mm_per_px), "colour_leaf": mark}
                 if is_plant(coloured):
                     features.update(coloured)

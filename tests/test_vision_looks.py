@@ -3,8 +3,8 @@
 Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam trays (cells 55-70 px, cotyledons
 to the 4-leaf cross), their seedlings recoloured beyond every leaf colour the shipped model was trained on (chlorotic
 near-white and teal; the renderer itself now draws pale yellow-green to glaucous blue-green). The assertions are the
-acceptance criteria of issue 13, not one model's numbers; the 1 % criterion is not met yet on these looks (strict xfail
-with the measured figures, issue 13 open).
+acceptance criteria of issue 13, not one model's numbers. The 1 % criterion holds for teal leaves (the evidence rule's
+chroma look finds them); for chlorotic near-white leaves it does not yet (strict xfail with the measured figures).
 """
 
 import json
@@ -32,10 +32,14 @@ def looks():
     return {(name, index): render_look(index, SEED, look, NURSERY_200) for name, look in LOOKS.items() for index in TRAYS}
 
 
+CHLOROTIC_OPEN = pytest.mark.xfail(
+    strict=True, reason="issue 13 open: with the shipped ensemble (looks.pt + default.pt) and the colour looks 7 of 534 "
+    "chlorotic seedlings are called empty (1.3 %; 13 without them): tiny near-white weak seedlings among white perlite grains "
+    "of the same size and colour (after JPEG their hue is 16-21, the grains' 8-13)")
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 13 open: with the shipped ensemble (looks.pt + default.pt) 13 of 534 chlorotic and "
-                   "47 of 534 teal seedlings are called empty (2.4 / 8.8 %); the excess-green leaf mask hardly sees such leaves")
-@pytest.mark.parametrize("name", sorted(LOOKS))
+@pytest.mark.parametrize("name", [pytest.param("chlorotic", marks=CHLOROTIC_OPEN), "teal"])
 def test_at_most_one_percent_of_seedlings_of_an_unseen_colour_are_called_empty(shipped, looks, name):
     seedlings = called_empty = 0
     empty_distractors = turned_plant = turned_healthy = 0
