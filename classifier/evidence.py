@@ -11,17 +11,28 @@ overrules the other blindly. Each cell's measurements are read as one of three k
   (the leaves of a cross parted by thin petioles; not scattered specks), centred (its centroid
   within `_OFFSET_MAX` of the cell side from the centre, where a seedling's stem is), mostly
   inside the cell (not a neighbour's leaf on the border ring), leaf-coloured (mean hue yellow
-  through blue-green) and not moss-like (a green film with the leaf as its brighter specks);
+  through blue-green, 22..118) and not moss-like (a green film with the leaf as its brighter specks);
 - `bare`: next to no leaf (below the weak standard, i.e. nothing a camera resolves as a plant);
 - `unclear`: anything else (a neighbour's leaf, moss or algae, specks, an off-colour stain).
+
+Excess green hardly sees leaves of some plant colours (near-white chlorotic, teal or glaucous
+blue-green: 2G-R-B is about 0 for them). So where the CNN says empty and the leaf mask shows no
+plant, the pipeline takes last looks (classifier.pipeline._look_for_faint_leaves), each kept only
+where it reads as `plant` here, else the cell's first measurements stand:
+
+1. faint: a lower excess green (`evidence_faint_exg`);
+2. chroma: what differs from the cell's own substrate in Lab chroma, in leaf hues
+   (classifier.features.add_colour_leaves; teal, glaucous and blue-green leaves);
+3. pale: what is lighter than the substrate and faintly leaf-coloured (near-white chlorotic
+   leaves; white perlite grains of a seedling's size look alike, hence weak at most).
 
 Then, per cell (the `cnn` method):
 
 | classifier says | evidence | final class | confidence | note |
 |---|---|---|---|---|
-| empty | plant | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
+| empty | plant (leaf mask, or the chroma look) | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
 | empty | unclear, not on the border | weak | at most `evidence_doubt_confidence` | `doubt` and `overruled` say why |
-| empty | bare, but a last look at a lower excess green finds a plant (the pipeline's `evidence_faint_exg`) | weak | as above | as above |
+| empty | no plant, but the faint or the pale look finds one | weak | as above | as above ("faint", "pale") |
 | healthy | bare | healthy | at most `evidence_doubt_confidence` | `doubt` says why |
 | anything else | | kept | kept | |
 

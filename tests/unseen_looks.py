@@ -94,3 +94,48 @@ NURSERY_200 = SceneRecipe(presets=(200,), hold_out=STANDARD_LOOK, cell_px=(55.0,
 
 def truth_classes(tray: LookTray) -> np.ndarray:
     return np.array([t.cls for t in tray.truth])
+
+
+def measure(seed: int, trays: int) -> dict[str, dict[str, float]]:
+    """Per look (and as rendered): seedlings called empty, 3-class and cull-decision accuracy, and the empty cells with
+    moss or a neighbour's leaf made plants, with the shipped classifier and the evidence rule (rendered pictures)."""
+    from classifier.pipeline import analyse_tray, cnn_classifier
+    from core.config import ClassifierConfig
+
+    shipped = cnn_classifier(None, ClassifierConfig())
+    figures = {}
+    for name, look in (("as rendered", None), *LOOKS.items()):
+        count = dict.fromkeys(("cells", "right", "cull_right", "seedlings", "called_empty", "distractors", "turned_plant",
+                               "turned_healthy", "empty", "empty_made_plant"), 0)
+        for index in range(trays):
+            tray = render_look(index, seed, look, NURSERY_200)
+            truth = truth_classes(tray)
+            classes = np.array(analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped).classes())
+            seedling = truth != "empty"
+            distractor = ~seedling & (np.array([t.moss > 0 for t in tray.truth]) | tray.crossing)
+            count["cells"] += len(truth)
+            count["right"] += int(np.sum(classes == truth))
+            count["cull_right"] += int(np.sum((classes == "healthy") == (truth == "healthy")))
+            count["seedlings"] += int(seedling.sum())
+            count["called_empty"] += int(np.sum(classes[seedling] == "empty"))
+            count["empty"] += int((~seedling).sum())
+            count["empty_made_plant"] += int(np.sum(classes[~seedling] != "empty"))
+            count["distractors"] += int(distractor.sum())
+            count["turned_plant"] += int(np.sum(classes[distractor] != "empty"))
+            count["turned_healthy"] += int(np.sum(classes[distractor] == "healthy"))
+        figures[name] = count
+    return figures
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="figures of the evidence rule on rendered trays of unseen leaf colours")
+    parser.add_argument("--seed", type=int, default=9100)
+    parser.add_argument("--trays", type=int, default=3)
+    options = parser.parse_args()
+    for name, c in measure(options.seed, options.trays).items():
+        print(f"{name:12s} (rendered, seed {options.seed}, {options.trays} trays): seedlings called empty {c['called_empty']} of "
+              f"{c['seedlings']} ({c['called_empty'] / c['seedlings']:.2%}); 3-class {c['right'] / c['cells']:.2%}, cull decision "
+              f"{c['cull_right'] / c['cells']:.2%}; empty cells made weak/healthy {c['empty_made_plant']} of {c['empty']}; "
+              f"moss/neighbour-leaf empties made plants {c['turned_plant']} of {c['distractors']} (healthy {c['turned_healthy']})")
