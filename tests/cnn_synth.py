@@ -12,20 +12,25 @@ import cv2
 import numpy as np
 
 CLASSES = ("empty", "weak", "healthy")
+# (substrate BGR, plant BGR) of a look: the standard one, and one the base model never sees (a light substrate
+# with pale, low-contrast leaves, as the pale yellow-green nursery trays of issue 13)
+LOOKS = {"standard": ((35, 45, 55), (40, 175, 70)), "pale": ((150, 170, 185), (150, 215, 205))}
 
 
-def cell(rng: np.random.Generator, cls: str, size: int = 40) -> np.ndarray:
-    base = np.array([35, 45, 55]) + rng.integers(-10, 11, 3)
+def cell(rng: np.random.Generator, cls: str, size: int = 40, look: str = "standard") -> np.ndarray:
+    substrate, plant = LOOKS[look]
+    base = np.array(substrate) + rng.integers(-10, 11, 3)
     image = np.clip(base + rng.normal(0, 8, (size, size, 3)), 0, 255).astype(np.uint8)
     if cls != "empty":
         radius = size * (rng.uniform(0.06, 0.1) if cls == "weak" else rng.uniform(0.28, 0.4))
         centre = (int(size / 2 + rng.integers(-3, 4)), int(size / 2 + rng.integers(-3, 4)))
         axes = (max(1, int(radius)), max(1, int(radius * 0.75)))
-        cv2.ellipse(image, centre, axes, float(rng.uniform(0, 180)), 0, 360, (40, 175, 70), -1)
+        cv2.ellipse(image, centre, axes, float(rng.uniform(0, 180)), 0, 360, plant, -1)
     return image
 
 
-def write_folder(root: Path, trays: int = 6, cells_per_tray: int = 12, seed: int = 0, size: int = 40) -> Path:
+def write_folder(root: Path, trays: int = 6, cells_per_tray: int = 12, seed: int = 0, size: int = 40,
+                 look: str = "standard") -> Path:
     """ROOT/<class>/TRAY__rRcC.png, classes in turn so every tray has all three."""
     rng = np.random.default_rng(seed)
     for t in range(trays):
@@ -33,7 +38,7 @@ def write_folder(root: Path, trays: int = 6, cells_per_tray: int = 12, seed: int
             cls = CLASSES[i % 3]
             path = root / cls / f"s{seed}t{t}__r1c{i + 1:02d}.png"
             path.parent.mkdir(parents=True, exist_ok=True)
-            cv2.imwrite(str(path), cell(rng, cls, size))
+            cv2.imwrite(str(path), cell(rng, cls, size, look))
     return root
 
 

@@ -67,3 +67,49 @@ def test_rendered_replay_keeps_held_out_looks_out_and_is_seeded():
     # only grey plastic was left to draw: the rims around the cells are mid-grey, not white or black
     rim = images[:, :, :2, :].reshape(12, 3, -1).mean(2).mean(1)
     assert np.median(rim) < 170
+
+
+@pytest.fixture
+def standard_look_model(tmp_path):
+    """A tiny model that knows the synthetic standard look (dark substrate, green leaves), as a checkpoint."""
+    from cnn_synth import arrays
+
+    from classifier.cnn.arch import variant
+    from classifier.cnn.augment import AugmentConfig
+    from classifier.cnn.checkpoint import save_checkpoint
+    from classifier.cnn.train import TrainConfig, train
+
+    mild = AugmentConfig(brightness=0.25, contrast=0.2, saturation=0.3, channel_gain=0.08, hue_deg=0.0, gamma=(1.0, 1.0),
+                         desaturate_probability=0.0)
+    result = train(variant("s2", resolution=32, bn_momentum=0.1, cbam=("head",)), arrays(40, seed=1), arrays(10, seed=2),
+                   TrainConfig(epochs=12, batch_size=16, patience=50, lr=1e-2, augment=mild),
+                   class_names=("empty", "weak", "healthy"))
+    assert result.history[result.best_epoch - 1]["val_acc"] >= 0.9
+    return save_checkpoint(tmp_path / "standard.pt", result.checkpoint)
+
+
+@pytest.mark.slow
+def test_fine_tune_on_one_tray_of_an_unseen_look_learns_that_look_and_keeps_the_others(cli, tmp_path, standard_look_model):
+    """The recipe (the command's defaults: the checkpoint's own augmentation, replay) on a look the base model never
+    saw: that look's other trays get better, the standard look's trays stay (the replay guards against forgetting)."""
+    model = standard_look_model
+    replay = write_folder(tmp_path / "replay", trays=4, cells_per_tray=30, seed=10, size=32)
+    tray = write_folder(tmp_path / "pale-tray", trays=1, cells_per_tray=30, seed=11, size=32, look="pale")
+    pale = write_folder(tmp_path / "pale-others", trays=3, cells_per_tray=30, seed=12, size=32, look="pale")
+    standard = write_folder(tmp_path / "standard-others", trays=3, cells_per_tray=30, seed=13, size=32)
+    tuned = tmp_path / "tuned.pt"
+    run = cli("train", str(tray), "--init", str(model), "--out", str(tuned), "--replay", str(replay), "--batch-size", "8",
+              "--no-progress")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(tuned.with_suffix(".metrics.json").read_text())["augment"]["hue_deg"] == 0.0  # the checkpoint's own
+
+    def accuracy(checkpoint, data) -> float:
+        done = cli("eval", str(checkpoint), str(data), "--json")
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout)["accuracy"]
+
+    before, after = accuracy(model, pale), accuracy(tuned, pale)
+    kept_before, kept_after = accuracy(model, standard), accuracy(tuned, standard)
+    print(f"pale look {before:.3f} -> {after:.3f}; standard look {kept_before:.3f} -> {kept_after:.3f}")
+    assert after >= before + 0.25
+    assert kept_after >= kept_before - 0.05

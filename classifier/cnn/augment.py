@@ -15,7 +15,7 @@ reproducible and the 2-core machines spend their time in the network, not in Pyt
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import torch
 import torch.nn.functional as F
@@ -41,6 +41,19 @@ class AugmentConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, stored: dict) -> AugmentConfig:
+        """The augmentation a checkpoint records (`training["augment"]`). A field it lacks was not in the code
+        that trained it, so it is off (OFF_WHEN_MISSING), not today's default: a fine-tune then keeps
+        jittering as the model was trained, instead of with colour turns it never met."""
+        known = {f.name for f in fields(cls)}
+        values = {**OFF_WHEN_MISSING, **{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in known}}
+        return cls(**values)
+
+
+# the augmentations added after the first checkpoints, and their neutral settings
+OFF_WHEN_MISSING = {"hue_deg": 0.0, "gamma": (1.0, 1.0), "desaturate_probability": 0.0}
 
 
 def _uniform(n: int, low: float, high: float, gen: torch.Generator) -> torch.Tensor:

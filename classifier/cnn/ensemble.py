@@ -65,17 +65,28 @@ class CellEnsemble:
         return cls([Member(CellClassifier.load(path.parent / p), w, Path(p).name) for p, w in members], below)
 
     def predict(self, cells_bgr: list[np.ndarray]) -> list[tuple[str, dict[str, float]]]:
-        results = self.first.predict(cells_bgr)
-        unsure = [i for i, (_, probs) in enumerate(results) if max(probs.values()) < self.second_opinion_below]
-        if not unsure or len(self.members) == 1:
-            return results
-        total = sum(m.weight for m in self.members)
-        mixed = {i: {k: self.members[0].weight * v for k, v in results[i][1].items()} for i in unsure}
-        for member in self.members[1:]:
-            for i, (_, probs) in zip(unsure, member.classifier.predict([cells_bgr[i] for i in unsure]), strict=True):
-                for k, v in probs.items():
-                    mixed[i][k] += member.weight * v
-        for i, summed in mixed.items():
-            probs = {k: v / total for k, v in summed.items()}
-            results[i] = (max(probs, key=probs.get), probs)
-        return results
+        """The first member on every cell; the unsure cells' probabilities averaged by weight with the others'.
+        The crops are resized once: a member with the first's input size is given the same stacked cells."""
+        from classifier.cnn.inference import verdicts
+        from classifier.cnn.preprocess import stack_cells
+
+        if len(cells_bgr) == 0:
+            return []
+        stacked = stack_cells(list(cells_bgr), self.input_size)
+        probabilities = self.first.probabilities(stacked).astype(np.float64)
+        unsure = np.flatnonzero(probabilities.max(1) < self.second_opinion_below)
+        if len(unsure) and len(self.members) > 1:
+            mixed = self.members[0].weight * probabilities[unsure]
+            for member in self.members[1:]:
+                size = member.classifier.input_size
+                batch = stacked[unsure] if size == self.input_size else stack_cells([cells_bgr[i] for i in unsure], size)
+                mixed += member.weight * member.classifier.probabilities(batch).astype(np.float64)
+            probabilities[unsure] = mixed / sum(m.weight for m in self.members)
+        return verdicts(probabilities, self.class_names)
+
+    def unsure_count(self, cells_bgr: list[np.ndarray]) -> int:
+        """How many of these cells the first member would ask the others about (the second opinion's cost)."""
+        from classifier.cnn.preprocess import stack_cells
+
+        first = self.first.probabilities(stack_cells(list(cells_bgr), self.input_size))
+        return int((first.max(1) < self.second_opinion_below).sum())

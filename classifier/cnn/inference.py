@@ -70,13 +70,20 @@ class CellClassifier:
         with torch.inference_mode():
             return self.model(x)
 
+    def probabilities(self, batch_u8: np.ndarray) -> np.ndarray:
+        """N x classes softmax of cells already stacked at the input size (`stack_cells`): an ensemble resizes once."""
+        if len(batch_u8) == 0:
+            return np.zeros((0, len(self.class_names)), np.float32)
+        return self.logits(batch_u8).softmax(1).numpy()
+
     def predict(self, cells_bgr: list[np.ndarray]) -> list[tuple[str, dict[str, float]]]:
         """One (class, {class: probability}) per cell, in order, from a single forward pass."""
         if len(cells_bgr) == 0:
             return []
-        probabilities = self.logits(stack_cells(list(cells_bgr), self.input_size)).softmax(1).numpy()
-        results = []
-        for row in probabilities:
-            best = int(row.argmax())
-            results.append((self.class_names[best], {name: float(p) for name, p in zip(self.class_names, row, strict=True)}))
-        return results
+        return verdicts(self.probabilities(stack_cells(list(cells_bgr), self.input_size)), self.class_names)
+
+
+def verdicts(probabilities: np.ndarray, class_names: tuple[str, ...]) -> list[tuple[str, dict[str, float]]]:
+    """(class, {class: probability}) per row of an N x classes array."""
+    best = probabilities.argmax(1).tolist()
+    return [(class_names[b], dict(zip(class_names, row, strict=True))) for b, row in zip(best, probabilities.tolist(), strict=True)]

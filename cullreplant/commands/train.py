@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on shared cores 2 threads stall)")
     parser.add_argument("--augment", default="", metavar="KEY=VALUE,...",
-                        help="change the augmentation (classifier/cnn/augment.py AugmentConfig), e.g. hue_deg=12,gamma=0.8:1.25")
+                        help="change the augmentation (classifier/cnn/augment.py AugmentConfig), e.g. hue_deg=12,gamma=0.8:1.25; "
+                        "with --init the base is the checkpoint's own augmentation")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if init is not None:
         recipe = recipe or init.training.get("data_recipe", {})
         train_data = _with_replay(args, init, train_data, size)
-    config = TrainConfig(augment=_augment(args.augment),
+    config = TrainConfig(augment=_augment(args.augment, init),
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         label_smoothing=args.label_smoothing, patience=args.patience, seed=args.seed, threads=args.threads,
         max_minutes=args.max_minutes, warmup_epochs=0.5 if init else 1.0,
@@ -141,13 +142,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _augment(text: str):
-    """AugmentConfig with KEY=VALUE changes (a pair as LOW:HIGH), each checked against the known fields."""
+def _augment(text: str, init=None):
+    """AugmentConfig with KEY=VALUE changes (a pair as LOW:HIGH), each checked against the known fields. A fine-tune
+    starts from the augmentation its checkpoint was trained with: today's stronger colour jitter (hue turns, near-grey
+    images) on one tray moved a model trained without it off the looks it knew (MODEL_CARD.md, fine-tuning)."""
     import dataclasses
 
     from classifier.cnn.augment import AugmentConfig
 
-    base = AugmentConfig()
+    stored = init.training.get("augment") if init is not None else None
+    base = AugmentConfig.from_dict(stored) if stored else AugmentConfig()
     known = {f.name: f for f in dataclasses.fields(base)}
     changes = {}
     for item in filter(None, (part.strip() for part in text.split(","))):
