@@ -55,6 +55,10 @@ def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     assert bad_value.returncode == 2 and "'lots' is not a float" in bad_value.stderr
     missing = cli("train", str(data), "--init", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.pt"))
     assert missing.returncode == 2 and "file not found" in missing.stderr
+    manifest = tmp_path / "pair.json"
+    manifest.write_text(json.dumps({"members": [{"path": model.name, "weight": 1.0}]}))
+    ensemble = cli("train", str(data), "--init", str(manifest), "--out", str(tmp_path / "x.pt"))
+    assert ensemble.returncode == 2 and "an ensemble manifest" in ensemble.stderr and str(model) in ensemble.stderr
 
 
 @pytest.mark.slow

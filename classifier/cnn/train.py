@@ -39,6 +39,9 @@ class TrainConfig:
     # One thread: on cores shared with other work, two OpenMP threads stall each other (8x slower measured here)
     threads: int = 1
     max_minutes: float = 0.0  # 0 = no time budget
+    # fine-tuning: keep the checkpoint's batch-norm statistics (the layers still learn their scale and shift); one
+    # tray of another look mixed into the batches otherwise moves every layer's running mean for all looks
+    keep_bn_stats: bool = False
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
 
@@ -100,6 +103,10 @@ def _train_epoch(model, optimiser, schedule, train_data, config: TrainConfig, ge
     """One pass over the shuffled training set: (images seen, summed loss, correct predictions)."""
     images, labels = train_data
     model.train()
+    if config.keep_bn_stats:
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.eval()
     order = torch.randperm(len(images), generator=gen).numpy()
     seen, loss_sum, correct = 0, 0.0, 0
     for step in steps:

@@ -36,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-minutes", type=float, default=0.0, help="stop after this much training time (0 = no limit)")
     parser.add_argument("--val-fraction", type=float, help="share of trays held out when DATA has no val/ split "
                         "(default 0.15; with --init 0: no validation, the last epoch is kept)")
+    parser.add_argument("--bn-stats", choices=("keep", "update"), help="with --init: keep the checkpoint's batch-norm "
+                        "statistics or update them from the tuned and replayed cells (default keep: MODEL_CARD.md, fine-tuning)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: on shared cores 2 threads stall)")
     parser.add_argument("--augment", default="", metavar="KEY=VALUE,...",
@@ -44,8 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-FINE_TUNE_DEFAULTS = {"epochs": 8, "lr": 5e-4, "val_fraction": 0.0}
-TRAIN_DEFAULTS = {"epochs": 30, "lr": 3e-3, "val_fraction": 0.15}
+FINE_TUNE_DEFAULTS = {"epochs": 8, "lr": 5e-4, "val_fraction": 0.0, "bn_stats": "keep"}
+TRAIN_DEFAULTS = {"epochs": 30, "lr": 3e-3, "val_fraction": 0.15, "bn_stats": "update"}
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -74,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from classifier.cnn.train import TrainConfig, train
     from core.config import CLASSES
 
-    init = load_checkpoint(args.init) if args.init else None
+    init = load_checkpoint(_one_checkpoint(args.init)) if args.init else None
     if init is not None:
         model_config = init.model_config
     else:
@@ -104,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(augment=_augment(args.augment, init),
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         label_smoothing=args.label_smoothing, patience=args.patience, seed=args.seed, threads=args.threads,
-        max_minutes=args.max_minutes, warmup_epochs=0.5 if init else 1.0,
+        max_minutes=args.max_minutes, warmup_epochs=0.5 if init else 1.0, keep_bn_stats=args.bn_stats == "keep",
     )
     progress = None
     if not args.no_progress:
@@ -140,6 +142,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"kept epoch {result.best_epoch}: {verdict} ({result.stopped}); training accuracy {best['train_acc']:.4f}; "
           f"{result.train_s / 60:.1f} min; wrote {out} and {metrics_path}")
     return 0
+
+
+def _one_checkpoint(path: str) -> str:
+    """--init takes one network; an ensemble manifest (the shipped default) is refused naming its members."""
+    if Path(path).suffix != ".json":
+        return path
+    try:
+        members = [str(Path(path).parent / m["path"]) for m in json.loads(Path(path).read_text())["members"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        members = []
+    named = f": fine-tune one of its members ({', '.join(members)}), then list the new one in a manifest or classify with it" \
+        if members else ""
+    raise UserError(f"--init {path}: an ensemble manifest, not one checkpoint{named}")
 
 
 def _augment(text: str, init=None):
