@@ -21,6 +21,12 @@ class Fixed:
         self.table = table
         self.asked: list[int] = []
 
+    def probabilities(self, batch):
+        """The ensemble's entry: cells already stacked (N x 3 x S x S)."""
+        keys = [int(b[0, 0, 0]) for b in batch]
+        self.asked += keys
+        return np.array([self.table[key] for key in keys], np.float32)
+
     def predict(self, cells):
         keys = [int(c[0, 0, 0]) for c in cells]
         self.asked += keys

@@ -47,6 +47,8 @@ def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     model, data = base_model
     no_init = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--replay", str(data))
     assert no_init.returncode == 2 and "needs --init" in no_init.stderr and "Traceback" not in no_init.stderr
+    keep = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--bn-stats", "keep")
+    assert keep.returncode == 2 and "needs --init" in keep.stderr
     bad_ratio = cli("train", str(data), "--init", str(model), "--out", str(tmp_path / "x.pt"), "--replay-ratio", "-1")
     assert bad_ratio.returncode == 2 and "--replay-ratio" in bad_ratio.stderr
     bad_augment = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--augment", "hue=10")
@@ -94,8 +96,9 @@ def standard_look_model(tmp_path):
 
 @pytest.mark.slow
 def test_fine_tune_on_one_tray_of_an_unseen_look_learns_that_look_and_keeps_the_others(cli, tmp_path, standard_look_model):
-    """The recipe (the command's defaults: the checkpoint's own augmentation, replay) on a look the base model never
-    saw: that look's other trays get better, the standard look's trays stay (the replay guards against forgetting)."""
+    """The recipe (the command's defaults: the checkpoint's own augmentation and batch-norm statistics, replay) on a
+    look the base model never saw: that look's other trays get better, the standard look's trays stay. (Updating the
+    batch-norm statistics from the mixed batches instead took the standard look from 0.94 to 0.78 here.)"""
     model = standard_look_model
     replay = write_folder(tmp_path / "replay", trays=4, cells_per_tray=30, seed=10, size=32)
     tray = write_folder(tmp_path / "pale-tray", trays=1, cells_per_tray=30, seed=11, size=32, look="pale")
@@ -105,7 +108,8 @@ def test_fine_tune_on_one_tray_of_an_unseen_look_learns_that_look_and_keeps_the_
     run = cli("train", str(tray), "--init", str(model), "--out", str(tuned), "--replay", str(replay), "--batch-size", "8",
               "--no-progress")
     assert run.returncode == 0, run.stderr
-    assert json.loads(tuned.with_suffix(".metrics.json").read_text())["augment"]["hue_deg"] == 0.0  # the checkpoint's own
+    metrics = json.loads(tuned.with_suffix(".metrics.json").read_text())
+    assert metrics["augment"]["hue_deg"] == 0.0 and metrics["train_config"]["keep_bn_stats"]  # the checkpoint's own
 
     def accuracy(checkpoint, data) -> float:
         done = cli("eval", str(checkpoint), str(data), "--json")

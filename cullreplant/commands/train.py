@@ -56,6 +56,8 @@ def _check(args: argparse.Namespace) -> None:
             setattr(args, key, value)
     if args.replay and not args.init:
         raise UserError("--replay mixes cells into a fine-tune: it needs --init MODEL.pt")
+    if args.bn_stats == "keep" and not args.init:
+        raise UserError("--bn-stats keep keeps a checkpoint's batch-norm statistics: it needs --init MODEL.pt")
     if args.epochs < 1 or args.batch_size < 2 or args.patience < 1 or args.threads < 0:
         raise UserError("--epochs and --patience must be >= 1, --batch-size >= 2, --threads >= 0")
     if not (0 <= args.val_fraction < 1 if args.init else 0 < args.val_fraction < 1):
