@@ -47,6 +47,8 @@ def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     model, data = base_model
     no_init = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--replay", str(data))
     assert no_init.returncode == 2 and "needs --init" in no_init.stderr and "Traceback" not in no_init.stderr
+    keep = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--bn-stats", "keep")
+    assert keep.returncode == 2 and "needs --init" in keep.stderr
     bad_ratio = cli("train", str(data), "--init", str(model), "--out", str(tmp_path / "x.pt"), "--replay-ratio", "-1")
     assert bad_ratio.returncode == 2 and "--replay-ratio" in bad_ratio.stderr
     bad_augment = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--augment", "hue=10")
@@ -55,6 +57,10 @@ def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     assert bad_value.returncode == 2 and "'lots' is not a float" in bad_value.stderr
     missing = cli("train", str(data), "--init", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.pt"))
     assert missing.returncode == 2 and "file not found" in missing.stderr
+    manifest = tmp_path / "pair.json"
+    manifest.write_text(json.dumps({"members": [{"path": model.name, "weight": 1.0}]}))
+    ensemble = cli("train", str(data), "--init", str(manifest), "--out", str(tmp_path / "x.pt"))
+    assert ensemble.returncode == 2 and "an ensemble manifest" in ensemble.stderr and str(model) in ensemble.stderr
 
 
 @pytest.mark.slow
@@ -67,3 +73,51 @@ def test_rendered_replay_keeps_held_out_looks_out_and_is_seeded():
     # only grey plastic was left to draw: the rims around the cells are mid-grey, not white or black
     rim = images[:, :, :2, :].reshape(12, 3, -1).mean(2).mean(1)
     assert np.median(rim) < 170
+
+
+@pytest.fixture
+def standard_look_model(tmp_path):
+    """A tiny model that knows the synthetic standard look (dark substrate, green leaves), as a checkpoint."""
+    from cnn_synth import arrays
+
+    from classifier.cnn.arch import variant
+    from classifier.cnn.augment import AugmentConfig
+    from classifier.cnn.checkpoint import save_checkpoint
+    from classifier.cnn.train import TrainConfig, train
+
+    mild = AugmentConfig(brightness=0.25, contrast=0.2, saturation=0.3, channel_gain=0.08, hue_deg=0.0, gamma=(1.0, 1.0),
+                         desaturate_probability=0.0)
+    result = train(variant("s2", resolution=32, bn_momentum=0.1, cbam=("head",)), arrays(40, seed=1), arrays(10, seed=2),
+                   TrainConfig(epochs=12, batch_size=16, patience=50, lr=1e-2, augment=mild),
+                   class_names=("empty", "weak", "healthy"))
+    assert result.history[result.best_epoch - 1]["val_acc"] >= 0.9
+    return save_checkpoint(tmp_path / "standard.pt", result.checkpoint)
+
+
+@pytest.mark.slow
+def test_fine_tune_on_one_tray_of_an_unseen_look_learns_that_look_and_keeps_the_others(cli, tmp_path, standard_look_model):
+    """The recipe (the command's defaults: the checkpoint's own augmentation and batch-norm statistics, replay) on a
+    look the base model never saw: that look's other trays get better, the standard look's trays stay. (Updating the
+    batch-norm statistics from the mixed batches instead took the standard look from 0.94 to 0.78 here.)"""
+    model = standard_look_model
+    replay = write_folder(tmp_path / "replay", trays=4, cells_per_tray=30, seed=10, size=32)
+    tray = write_folder(tmp_path / "pale-tray", trays=1, cells_per_tray=30, seed=11, size=32, look="pale")
+    pale = write_folder(tmp_path / "pale-others", trays=3, cells_per_tray=30, seed=12, size=32, look="pale")
+    standard = write_folder(tmp_path / "standard-others", trays=3, cells_per_tray=30, seed=13, size=32)
+    tuned = tmp_path / "tuned.pt"
+    run = cli("train", str(tray), "--init", str(model), "--out", str(tuned), "--replay", str(replay), "--batch-size", "8",
+              "--no-progress")
+    assert run.returncode == 0, run.stderr
+    metrics = json.loads(tuned.with_suffix(".metrics.json").read_text())
+    assert metrics["augment"]["hue_deg"] == 0.0 and metrics["train_config"]["keep_bn_stats"]  # the checkpoint's own
+
+    def accuracy(checkpoint, data) -> float:
+        done = cli("eval", str(checkpoint), str(data), "--json")
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout)["accuracy"]
+
+    before, after = accuracy(model, pale), accuracy(tuned, pale)
+    kept_before, kept_after = accuracy(model, standard), accuracy(tuned, standard)
+    print(f"pale look {before:.3f} -> {after:.3f}; standard look {kept_before:.3f} -> {kept_after:.3f}")
+    assert after >= before + 0.25
+    assert kept_after >= kept_before - 0.05
