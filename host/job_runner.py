@@ -120,7 +120,19 @@ class JobRunner:
         work.next_try_t = time.monotonic() + JOB_RETRY_S
         spec = work.pending.spec
         job = JobRequest(work.job_id, spec.rows, spec.cols, frozenset(work.order), work.replant_only, tuple(work.order))
-        result = line.plc.call("START_JOB", lambda client: client.start_job(job))
+        booted = line.recovery.power_ups
+
+        def start(client):
+            # the reading this job was decided on may predate a reboot after which another tray came to the station
+            # (bench chaos: a retry culled a cell of the next tray): the PLC's count of boots is read again first
+            if booted is not None and int(client.read_points(["power_ups"])["power_ups"]) != booted:
+                return None
+            return client.start_job(job)
+
+        result = line.plc.call("START_JOB", start)
+        if result is None:
+            work.note = "the PLC rebooted: the job waits for the host to see it"
+            return
         if result == CommandResult.ACCEPTED:
             self.accepted(work, line.plc.view or view)
             return

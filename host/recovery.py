@@ -36,6 +36,11 @@ class Recovery:
         self._plc_time_ms: int | None = None
         self._power_ups: int | None = None
 
+    @property
+    def power_ups(self) -> int | None:
+        """The PLC's count of boots as last read (None before the first reading)."""
+        return self._power_ups
+
     def on_reading(self, view: PlcView) -> None:
         # on the same connection or a new one: by the first reading after a reconnection the operator may have homed
         # the rebooted PLC already (its state then tells nothing); its count of power-ups (retained) still does, and
@@ -82,6 +87,8 @@ class Recovery:
             info = host_alarm("PLC_RESTARTED")
             line.records.raise_alarm("host", info.code, info.name,
                                      info.text.format(state=name_of(view.status.state), tray=work.pending.tray_id))
+            if view.status.state.is_auto:  # homed and started again before this host read it: the restart is over
+                line.records.clear_alarms("host", info.code)
             line.jobs.close_work(work, reason)
         line.intake.lose_all(view.status.capture_seq)
 
