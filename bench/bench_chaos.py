@@ -55,7 +55,10 @@ RECOVER_S = 60.0  # the operator's recovery gives up after this long (a check th
 
 
 class ChaosRun:
-    def __init__(self, trays: int, seed: int, work_dir: Path) -> None:
+    def __init__(self, trays: int, seed: int, work_dir: Path, *, kinds: tuple[str, ...] = FAULT_KINDS,
+                 weights: tuple[float, ...] = WEIGHTS, gap_s: tuple[float, float] = (0.5, 4.0), most: int | None = None) -> None:
+        """`kinds` drawn with `weights` at wall-clock gaps of `gap_s`, at most `most` faults in all (None: no limit)."""
+        self.kinds, self.weights, self.gap_s, self.most = kinds, weights, gap_s, most
         from cullreplant.commands.demo import free_port
         from plc_emulator.process import Emulator, EmulatorPlan
 
@@ -191,14 +194,15 @@ class ChaosRun:
         self._wait(lambda: self.service.plc.health.ok, 30)
         self.recover("the start")
         deadline = time.monotonic() + timeout_s
-        next_fault = time.monotonic() + self.rng.uniform(0.5, 3.0)
+        next_fault = time.monotonic() + self.rng.uniform(*self.gap_s)
         while len(self.world.finished) < self.trays and time.monotonic() < deadline:
             self.tend_supply()
             if not self._in_auto() and self.status().state != State.ALARM:
                 self.recover("an unexpected stop")
-            if time.monotonic() >= next_fault and self.world.captures:
-                self.inject(self.rng.choices(FAULT_KINDS, WEIGHTS)[0])
-                next_fault = time.monotonic() + self.rng.uniform(0.5, 4.0)
+            more = self.most is None or sum(self.counts.values()) < self.most
+            if more and time.monotonic() >= next_fault and self.world.captures:
+                self.inject(self.rng.choices(self.kinds, self.weights)[0])
+                next_fault = time.monotonic() + self.rng.uniform(*self.gap_s)
             time.sleep(0.05)
         if len(self.world.finished) < self.trays:
             self.problem("finished", f"{len(self.world.finished)} of {self.trays} trays left the belt in {timeout_s:g} s")
@@ -281,10 +285,11 @@ def checks(run: ChaosRun) -> dict[str, str]:
             for name, found in run.problems.items()}
 
 
-def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0) -> dict:
+def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0, **draw) -> dict:
+    """The run and its checks; `draw`: ChaosRun's kinds, weights, gap_s and most."""
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-chaos-") as work:
-        run = ChaosRun(trays, seed, Path(work))
+        run = ChaosRun(trays, seed, Path(work), **draw)
         try:
             run.run(timeout_s)
         finally:
@@ -293,7 +298,7 @@ def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0) -> dict:
     return {
         "trays": trays,
         "seed": seed,
-        "faults": {kind: run.counts[kind] for kind in FAULT_KINDS},
+        "faults": {kind: run.counts[kind] for kind in run.kinds},
         "trays_by_status": run.trays_by_status,
         "checks": results,
         "ok": all(v == "held" for v in results.values()),
