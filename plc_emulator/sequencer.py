@@ -330,8 +330,12 @@ class Sequencer:
         if self.done or self._suspended_phase is not None:
             return
         step = self._step
+        closed = step is not None and step.name in ("close_supply", "lift_supply")  # the jaw closes or closed in it
         if step is None:
             step = CYCLE[self._next] if 0 <= self._next < len(CYCLE) else None
+            closed = step is not None and step.name == "lift_supply"
+        if closed and self._supply_cell is not None:
+            self.supply.taken.add(self._supply_cell)  # the seedling is out of its cell, whatever follows (issue 14)
         self._suspended_phase = step.phase if step is not None and step.phase else ""
         self._step = None
 

@@ -82,3 +82,24 @@ def test_forced_pick_failure_probability_fails_picks_and_leaves_the_models_draws
     assert {faulted.replant_outcome(spec, *point) for _ in range(10)} == {"dropped"}
     with pytest.raises(ValueError, match="probability must lie in 0 .. 1"):
         faulted.force_failure_probability(1.5)
+
+
+def test_a_stop_while_the_jaw_holds_a_supply_seedling_counts_its_cell_as_taken():
+    """Issue 14 item 8: a watchdog stop during the lift from the supply left the cell counted untaken; the job
+    went back to it and closed the jaw on the emptied cell (an extra trip, and a count one short meanwhile)."""
+    from core.contract.vocabulary import Command, State
+
+    cells = list(range(0, 50, 5))
+    rig = VirtualPlc(bad_cells=cells)
+    rt = rig.rt
+    rig.home()
+    rig.send(Command.SUPPLY_REPLACED)
+    rig.to_wait_job()
+    rig.start_job(cells)
+    assert rt.run_until(lambda r: r.sequencer is not None and r.sequencer.step_name == "lift_supply", 500)
+    rt.safety.raise_alarm("HOST_WATCHDOG", rt.now_s, lift=True)  # as the watchdog does: stop, lift, keep the jaw
+    rt.run_for(2)
+    assert rt.state == State.ALARM and rt.supply.remaining == sum(rig.plant.supply)  # the count is the tray's truth
+    rig.send(Command.RESET_ALARM)
+    assert rig.finish_job()
+    assert rt.last_job.counts["supply_empty_cells"] == 0 and rt.supply.remaining == sum(rig.plant.supply)
