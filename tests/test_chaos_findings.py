@@ -76,3 +76,26 @@ def test_a_job_decided_before_a_reboot_is_not_started_on_the_machine_homed_again
     assert tray["status"] in ("interrupted", "passed") and "restarted" in tray["close_reason"]
     assert b.rig.plant.tally.discarded == 0 and (rt.last_job is None or not rt.last_job.cells)  # nothing was culled
     records.close()
+
+
+@pytest.mark.slow
+def test_a_supply_exhausted_while_no_host_ran_is_in_the_records_of_the_host_started_after(rig, tmp_path):
+    """Issue 14 item 9: the alarm the PLC raised while no host ran is read from its state on connecting and recorded."""
+    from core.contract.vocabulary import State
+
+    b = rig(seed=4)
+    rt = b.rig.rt
+    service = host_on(b, tmp_path)
+    try:
+        _start_line(service, b)
+        b.wait(lambda: b.status().state == State.AUTO_WORKING, what="a job under way")
+    finally:
+        service.stop()  # the host dies with the job under way
+    with rt._lock:
+        rt.supply.next_index = rt.supply.spec.cell_count  # the supply tray ran out meanwhile
+    b.wait(lambda: b.status().alarm_name == "SUPPLY_EXHAUSTED", what="SUPPLY_EXHAUSTED while no host runs")
+    service = host_on(b, tmp_path)
+    try:
+        b.wait(lambda: "SUPPLY_EXHAUSTED" in [a["name"] for a in service.alarms(active_only=True)], what="recorded")
+    finally:
+        service.stop()
