@@ -23,7 +23,9 @@ record, the checks, from the world's truth and the records:
 - no record lost: every tray the camera pictured has exactly one record (by capture number);
 - no cell culled twice: no cell had more plugs pulled out than recorded jobs that held it;
 - no work unrecorded: a tray recorded without a job (passed, lost track) had no plug pulled out;
-- no healthy seedling culled by a retry: no seedling the machine planted healthy was pulled out again;
+- no healthy seedling culled by a retry: no seedling the machine planted healthy was pulled out again by a retry no
+  check asked for (one the check's picture was classified unqualified is the classifier's error, counted apart:
+  healthy_replants_culled_on_the_checks_word);
 - every tray in a final state: done | interrupted | passed | lost track;
 - totals equal the sum of the trays (records.statistics);
 - no tray passed for want of a picture the camera had; every job that completed had its check (a verify image);
@@ -79,6 +81,7 @@ class ChaosRun:
         self.verify_camera = f"snapshot+http://127.0.0.1:{lab}/station.jpg?capture={{capture_seq}}"
         self.work_dir = work_dir
         self.counts: Counter[str] = Counter()
+        self.misjudged: list[str] = []  # healthy replants re-culled because the check's classification said so
         self.problems: dict[str, list[str]] = {}
         self.service = self._start_host()
 
@@ -244,7 +247,13 @@ def checks(run: ChaosRun) -> dict[str, str]:
                 for pulled in culls:
                     origin, cls = pulled.split(" ", 1)
                     if origin == "replant" and cls not in run.config.cull.classes and cls != "fallen":
-                        healthy.append(f"tray {tray.tray_id} cell {index}: a {cls} replant pulled out")
+                        judged = [c for job in records.jobs(r["tray_id"]) if job.round > 0
+                                  for c in records.cells(r["tray_id"], job.round) if c.idx == index and c.action == "cull"]
+                        text = f"tray {tray.tray_id} cell {index}: a {cls} replant pulled out"
+                        if judged:  # the check's picture was classified unqualified: the classifier erred, not the line
+                            run.misjudged.append(f"{text} (the check saw {judged[-1].cls}, round {judged[-1].round})")
+                        else:
+                            healthy.append(text + " by a retry no check asked for")
         run.problems.setdefault("no cell culled twice", []).extend(culled_twice)
         unrecorded = [f"tray {tray_of_capture[r['capture_seq']].tray_id} ({r['status']}): "
                       f"{sum(map(len, tray_of_capture[r['capture_seq']].culls))} culls, no job recorded"
@@ -301,6 +310,7 @@ def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0, **draw) -> d
         "faults": {kind: run.counts[kind] for kind in run.kinds},
         "trays_by_status": run.trays_by_status,
         "checks": results,
+        "healthy_replants_culled_on_the_checks_word": run.misjudged,  # the classifier's errors, not the line's
         "ok": all(v == "held" for v in results.values()),
         "chaos_wall_s": round(time.perf_counter() - started, 1),
     }

@@ -99,3 +99,27 @@ def test_a_supply_exhausted_while_no_host_ran_is_in_the_records_of_the_host_star
         b.wait(lambda: "SUPPLY_EXHAUSTED" in [a["name"] for a in service.alarms(active_only=True)], what="recorded")
     finally:
         service.stop()
+
+
+@pytest.mark.slow
+def test_no_picture_passes_the_tray_and_its_alarm_clears_with_the_next_tray_pictured(rig, tmp_path):
+    """Issue 14 item 6: the NO_PICTURE alarm was never cleared, and the tray was closed `closed` rather than `passed`."""
+    import shutil
+
+    from host.service import HostService
+
+    b = rig(seed=4, trays=2)
+    shutil.copy(b.image, tmp_path / "cap2.jpg")  # the camera has no picture of capture 1
+    service = HostService(b.config, plc_url=b.url, camera_source=str(tmp_path / "cap{capture_seq}.jpg"),
+                          verify_camera_source="", db_path=str(tmp_path / "r.db"), image_dir=str(tmp_path / "img")).start()
+    try:
+        _start_line(service, b)
+        b.wait(lambda: b.rig.conveyor.released >= 2 and not service.records.open_trays(), what="both trays through")
+    finally:
+        service.stop()
+    records = Records(tmp_path / "r.db")
+    unseen, seen = records.tray_rows()
+    assert unseen["status"] == "passed" and "no picture" in unseen["close_reason"] and seen["status"] == "done"
+    (alarm,) = [a for a in records.alarms() if a["name"] == "NO_PICTURE"]
+    assert alarm["cleared_t_s"] is not None
+    records.close()
