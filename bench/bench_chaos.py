@@ -164,7 +164,7 @@ class ChaosRun:
             self.service.stop()
             time.sleep(rng.uniform(0.0, 2.0))
             self.service = self._start_host()
-            if not self._wait(lambda: self._in_auto(), AUTO_BACK_S):
+            if not self._wait(lambda: self._tended() and self._in_auto(), AUTO_BACK_S):
                 self.problem("auto after host kill", f"kill {self.counts[kind]}: PLC {self.status().state.name} "
                                                      f"{self.status().alarm_name} {AUTO_BACK_S:g} s after the restart")
                 self.recover("a host kill")
@@ -187,6 +187,11 @@ class ChaosRun:
             time.sleep(rng.uniform(0.5, 2.0))
             self.world.set_fault("motor_blocked", False)
             self.recover("a jam")
+
+    def _tended(self) -> bool:
+        """The operator's one task while the host comes back: an exhausted supply tray is no fault of the kill."""
+        self.tend_supply()
+        return True
 
     def _in_auto(self) -> bool:
         s = self.status()
