@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from core.contract.vocabulary import Command, CommandResult, State
 from plc_emulator.axis import AxisRefused
 from plc_emulator.blend import discard_release_half_mm
-from plc_emulator.gantry import AXIS_NAMES
+from plc_emulator.gantry import AXIS_NAMES, Z_TOLERANCE_MM
 from plc_emulator.layout import LayoutError
 from plc_emulator.sequencer import Sequencer, SequencerOptions
 from plc_emulator.staged_job import JobRefused, staged_spec, startable
@@ -145,12 +145,23 @@ def _reset(rt: PlcRuntime, args: Mapping) -> CommandAnswer:
         rt.end_job_abandoned()
         rt.state = State.BOOT
     elif rt.sequencer is not None:
+        _lift_to_travel(rt)
         rt.sequencer.resume(rt.gantry.jaw.closed, rt.input_image().jaw_gripping)
         rt.sequencer.pause_requested = False
         rt.state = State.AUTO_WORKING
     else:
         rt.state = State.IDLE
     return ACCEPTED
+
+
+def _lift_to_travel(rt: PlcRuntime) -> None:
+    """The reset halted the axes, a lift to the travel plane (the watchdog's, an alarm's) included: the job resumes
+    only once Z is up again (the sequencer waits for the gantry), never with an XY move over a low jaw."""
+    travel = rt.travel_z()
+    if rt.gantry.z.mm > travel + Z_TOLERANCE_MM:
+        holding = rt.gantry.jaw.closed and rt.input_image().jaw_gripping
+        speed = rt.params["z_speed_mm_s"] if holding else rt.layouts.travel_speeds()[2]
+        rt.gantry.controlled_stop(rt.clock.now_s, lift_to_mm=travel, lift_speed_mm_s=speed)
 
 
 def _reset_devices(rt: PlcRuntime) -> None:

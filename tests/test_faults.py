@@ -103,3 +103,27 @@ def test_a_stop_while_the_jaw_holds_a_supply_seedling_counts_its_cell_as_taken()
     rig.send(Command.RESET_ALARM)
     assert rig.finish_job()
     assert rt.last_job.counts["supply_empty_cells"] == 0 and rt.supply.remaining == sum(rig.plant.supply)
+
+
+@pytest.mark.parametrize("step", ["lift_cull", "descend_supply", "lift_supply", "descend_replant"])
+def test_a_watchdog_reset_before_the_lift_has_finished_resumes_the_job_without_a_program_fault(step):
+    """Found with bench chaos (a restarted host resets the watchdog within a fraction of a second): the reset halted
+    the watchdog's lift, the job resumed with an XY move while Z was still below the travel plane, the interlock refused
+    it, and the PLC stopped with PLC_FAULT (position lost: the operator had to home)."""
+    from core.contract.vocabulary import Command
+
+    cells = list(range(0, 50, 7))
+    rig = VirtualPlc(bad_cells=cells)
+    rt = rig.rt
+    rig.home()
+    rig.send(Command.SUPPLY_REPLACED)
+    rig.to_wait_job()
+    rig.start_job(cells)
+    assert rt.run_until(lambda r: r.sequencer is not None and r.sequencer.step_name == step, 500)
+    rt.run_for(0.03)
+    rt.safety.raise_alarm("HOST_WATCHDOG", rt.now_s, lift=True)  # as the watchdog does
+    rt.run_for(0.05)  # the lift under way
+    rig.send(Command.RESET_ALARM)
+    assert rig.finish_job(500)
+    status = rt.status()
+    assert status.alarm_code == 0 and status.cells_done == len(cells)
