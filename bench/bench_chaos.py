@@ -81,6 +81,7 @@ class ChaosRun:
         self.verify_camera = f"snapshot+http://127.0.0.1:{lab}/station.jpg?capture={{capture_seq}}"
         self.work_dir = work_dir
         self.counts: Counter[str] = Counter()
+        self.held_at_end: dict[int, str] = {}
         self.misjudged: list[str] = []  # healthy replants re-culled because the check's classification said so
         self.problems: dict[str, list[str]] = {}
         self.service = self._start_host()
@@ -216,6 +217,9 @@ class ChaosRun:
             self.problem("finished", f"{len(self.world.finished)} of {self.trays} trays left the belt in {timeout_s:g} s")
         # the host takes the last pictures and closes the last records
         self._wait(lambda: self._host_caught_up() and not self.service.records.open_trays(), 60)
+        work = self.service.line.jobs.work  # what the host still holds, for the check's words
+        self.held_at_end = {work.pending.tray_id: f"in hand, phase {work.phase.value}, {work.note!r}"} if work else {}
+        self.held_at_end |= {p.tray_id: "pictured, waiting for the station" for p in self.service.line.intake.pending.values()}
 
     def _host_caught_up(self) -> bool:
         intake = self.service.line.intake
@@ -267,7 +271,8 @@ def checks(run: ChaosRun) -> dict[str, str]:
         run.problems.setdefault("no work unrecorded", []).extend(unrecorded)
         run.problems.setdefault("no healthy seedling culled by a retry", []).extend(healthy)
 
-        unfinished = [f"tray {r['tray_id']}: {r['status']}" for r in rows if r["status"] not in FINAL_STATUSES]
+        unfinished = [f"tray {r['tray_id']}: {r['status']} ({run.held_at_end.get(r['tray_id'], 'not held by the host')}; "
+                      f"PLC {run.status().state.name})" for r in rows if r["status"] not in FINAL_STATUSES]
         run.problems.setdefault("every tray in a final state", []).extend(unfinished)
         no_picture = [f"tray {r['tray_id']} (capture {r['capture_seq']}): {r['close_reason']}" for r in rows
                       if r["status"] == "passed" and "no picture" in (r["close_reason"] or "")
