@@ -24,6 +24,8 @@ if TYPE_CHECKING:
     from host.line import Line
 
 LOST_AT_RESTART = "the PLC restarted before the tray reached the work station (its tracking of the belt was lost)"
+LOST_AT_CONVEYOR_RESET = ("a conveyor alarm was reset before the tray reached the work station: the conveyor re-synced "
+                          "and ran the trays on the belt out unworked")
 GRAB_ATTEMPTS = 4  # a triggered capture is asked for again (with the camera's backoff) before the tray goes unseen
 
 
@@ -35,7 +37,8 @@ class Intake:
         self.in_flight: set[int] = set()  # captures queued or being analysed
         self.latest: dict | None = None  # latest analysis dict for the dashboard
         self.last_capture: int | None = None
-        self.lost_upto: int | None = None  # captures up to this one were on the belt when the PLC restarted: lost
+        self.lost_upto: int | None = None  # captures up to this one were on the belt when the PLC lost its tracking
+        self.lost_reason = LOST_AT_RESTART
         self._captures: queue.Queue[int | None] = queue.Queue()
 
     # ---- from the readings ------------------------------------------------------------------------
@@ -99,7 +102,7 @@ class Intake:
         pending = Pending(tray_id, capture_seq, spec, classified.decisions, classified)
         if self.lost_upto is not None and (self.lost_upto - capture_seq) & 0xFFFF < 0x8000:
             # pictured before the PLC restarted, analysed after: the PLC's tracking of it is gone with the restart
-            self.close(pending, LOST_AT_RESTART)
+            self.close(pending, self.lost_reason)
             line.jobs.handled.append(capture_seq)
             return
         with line.lock:
@@ -121,13 +124,15 @@ class Intake:
         """A pictured tray the host will not work: by default its fate is unknown (`lost track`), with the reason."""
         self.line.records.close_tray(pending.tray_id, unworked_summary(pending), status=status, reason=reason)
 
-    def lose_all(self, capture_seq: int) -> None:
-        """The PLC restarted at `capture_seq`: the trays pictured up to it, on the belt or still being analysed, are ones
-        whose fate the host no longer knows: `lost track`, with the reason. Their captures count as handled: one
-        that still reaches the station is let through, never recorded twice."""
+    def lose_all(self, capture_seq: int, reason: str = LOST_AT_RESTART) -> None:
+        """The PLC's tracking of the belt was lost at `capture_seq` (a restart, or a conveyor alarm's reset, after which
+        the conveyor runs the trays on the belt out unworked): the trays pictured up to it, on the belt or still being
+        analysed, are ones whose fate the host no longer knows: `lost track`, with the reason. Their captures count
+        as handled: one that still reaches the station is let through, never recorded twice."""
         self.lost_upto = capture_seq
+        self.lost_reason = reason
         for pending in list(self.pending.values()):
-            self.close(pending, LOST_AT_RESTART)
+            self.close(pending, reason)
             self.line.jobs.handled.append(pending.capture_seq)
         self.pending.clear()
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from core.contract.vocabulary import ALARM_BY_CODE, ALARM_BY_NAME, Command, State
 from host.alarms import host_alarm
 from host.bus.errors import BusRefused
+from host.intake import LOST_AT_CONVEYOR_RESET
 from host.parameters import PARAMETER_TOLERANCE
 from host.plc_link import PlcView
 
@@ -22,6 +23,7 @@ if TYPE_CHECKING:
 
 WATCHDOG_CODE = ALARM_BY_NAME["HOST_WATCHDOG"].code
 LINE_AUTO_KEY = "line_in_auto"  # host_state: whether the line last ran in auto (a restarted host restores it)
+CONVEYOR_ALARMS = tuple(ALARM_BY_NAME[n] for n in ("CONVEYOR_JAM", "SENSOR1_STUCK", "SENSOR2_STUCK"))
 BUSY_STATES = (State.AUTO_WORKING, State.HOMING, State.PAUSED)  # the PLC refuses parameter writes in these (or with a job)
 
 
@@ -58,6 +60,9 @@ class PlcSupervisor:
             return
         if self._last_alarm:
             line.records.clear_alarms("plc", self._last_alarm)
+            if ALARM_BY_CODE.get(self._last_alarm) in CONVEYOR_ALARMS:
+                # its reset re-synced the conveyor as at power-up: the trays on the belt are run out unworked
+                line.intake.lose_all(view.status.capture_seq, LOST_AT_CONVEYOR_RESET)
         if code:
             info = ALARM_BY_CODE.get(code)
             line.records.raise_alarm("plc", code, info.name if info else f"UNKNOWN_{code}",

@@ -14,9 +14,9 @@ def _held(figures: dict) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="now and then the last tray's record stays open after the world has run it out "
-                   "(seen 1 of 3 runs, after an e-stop; not yet diagnosed: the check names the host's phase for it)")
 def test_a_few_trays_through_every_kind_of_fault_keep_the_records_true():
+    """Seed 11 meets a jam: the reset of CONVEYOR_JAM re-syncs the conveyor, which runs the trays on the belt out
+    unworked; the host kept their records open ("pictured, waiting for the station") for ever before."""
     figures = chaos(trays=4, seed=11, timeout_s=240, gap_s=(0.3, 1.5))
     assert sum(figures["faults"].values()) >= 4
     _held(figures)
