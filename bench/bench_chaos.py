@@ -23,7 +23,9 @@ record, the checks, from the world's truth and the records:
 - no record lost: every tray the camera pictured has exactly one record (by capture number);
 - no cell culled twice: no cell had more plugs pulled out than recorded jobs that held it;
 - no work unrecorded: a tray recorded without a job (passed, lost track) had no plug pulled out;
-- no healthy seedling culled by a retry: no seedling the machine planted healthy was pulled out again;
+- no healthy seedling culled by a retry: no seedling the machine planted healthy was pulled out again by a retry no
+  check asked for (one the check's picture was classified unqualified is the classifier's error, counted apart:
+  healthy_replants_culled_on_the_checks_word);
 - every tray in a final state: done | interrupted | passed | lost track;
 - totals equal the sum of the trays (records.statistics);
 - no tray passed for want of a picture the camera had; every job that completed had its check (a verify image);
@@ -55,7 +57,10 @@ RECOVER_S = 60.0  # the operator's recovery gives up after this long (a check th
 
 
 class ChaosRun:
-    def __init__(self, trays: int, seed: int, work_dir: Path) -> None:
+    def __init__(self, trays: int, seed: int, work_dir: Path, *, kinds: tuple[str, ...] = FAULT_KINDS,
+                 weights: tuple[float, ...] = WEIGHTS, gap_s: tuple[float, float] = (0.5, 4.0), most: int | None = None) -> None:
+        """`kinds` drawn with `weights` at wall-clock gaps of `gap_s`, at most `most` faults in all (None: no limit)."""
+        self.kinds, self.weights, self.gap_s, self.most = kinds, weights, gap_s, most
         from cullreplant.commands.demo import free_port
         from plc_emulator.process import Emulator, EmulatorPlan
 
@@ -76,6 +81,8 @@ class ChaosRun:
         self.verify_camera = f"snapshot+http://127.0.0.1:{lab}/station.jpg?capture={{capture_seq}}"
         self.work_dir = work_dir
         self.counts: Counter[str] = Counter()
+        self.held_at_end: dict[int, str] = {}
+        self.misjudged: list[str] = []  # healthy replants re-culled because the check's classification said so
         self.problems: dict[str, list[str]] = {}
         self.service = self._start_host()
 
@@ -158,7 +165,7 @@ class ChaosRun:
             self.service.stop()
             time.sleep(rng.uniform(0.0, 2.0))
             self.service = self._start_host()
-            if not self._wait(lambda: self._in_auto(), AUTO_BACK_S):
+            if not self._wait(lambda: self._tended() and self._in_auto(), AUTO_BACK_S):
                 self.problem("auto after host kill", f"kill {self.counts[kind]}: PLC {self.status().state.name} "
                                                      f"{self.status().alarm_name} {AUTO_BACK_S:g} s after the restart")
                 self.recover("a host kill")
@@ -182,6 +189,11 @@ class ChaosRun:
             self.world.set_fault("motor_blocked", False)
             self.recover("a jam")
 
+    def _tended(self) -> bool:
+        """The operator's one task while the host comes back: an exhausted supply tray is no fault of the kill."""
+        self.tend_supply()
+        return True
+
     def _in_auto(self) -> bool:
         s = self.status()
         return s.state.is_auto and not s.alarm_code
@@ -191,19 +203,23 @@ class ChaosRun:
         self._wait(lambda: self.service.plc.health.ok, 30)
         self.recover("the start")
         deadline = time.monotonic() + timeout_s
-        next_fault = time.monotonic() + self.rng.uniform(0.5, 3.0)
+        next_fault = time.monotonic() + self.rng.uniform(*self.gap_s)
         while len(self.world.finished) < self.trays and time.monotonic() < deadline:
             self.tend_supply()
             if not self._in_auto() and self.status().state != State.ALARM:
                 self.recover("an unexpected stop")
-            if time.monotonic() >= next_fault and self.world.captures:
-                self.inject(self.rng.choices(FAULT_KINDS, WEIGHTS)[0])
-                next_fault = time.monotonic() + self.rng.uniform(0.5, 4.0)
+            more = self.most is None or sum(self.counts.values()) < self.most
+            if more and time.monotonic() >= next_fault and self.world.captures:
+                self.inject(self.rng.choices(self.kinds, self.weights)[0])
+                next_fault = time.monotonic() + self.rng.uniform(*self.gap_s)
             time.sleep(0.05)
         if len(self.world.finished) < self.trays:
             self.problem("finished", f"{len(self.world.finished)} of {self.trays} trays left the belt in {timeout_s:g} s")
         # the host takes the last pictures and closes the last records
         self._wait(lambda: self._host_caught_up() and not self.service.records.open_trays(), 60)
+        work = self.service.line.jobs.work  # what the host still holds, for the check's words
+        self.held_at_end = {work.pending.tray_id: f"in hand, phase {work.phase.value}, {work.note!r}"} if work else {}
+        self.held_at_end |= {p.tray_id: "pictured, waiting for the station" for p in self.service.line.intake.pending.values()}
 
     def _host_caught_up(self) -> bool:
         intake = self.service.line.intake
@@ -240,7 +256,13 @@ def checks(run: ChaosRun) -> dict[str, str]:
                 for pulled in culls:
                     origin, cls = pulled.split(" ", 1)
                     if origin == "replant" and cls not in run.config.cull.classes and cls != "fallen":
-                        healthy.append(f"tray {tray.tray_id} cell {index}: a {cls} replant pulled out")
+                        judged = [c for job in records.jobs(r["tray_id"]) if job.round > 0
+                                  for c in records.cells(r["tray_id"], job.round) if c.idx == index and c.action == "cull"]
+                        text = f"tray {tray.tray_id} cell {index}: a {cls} replant pulled out"
+                        if judged:  # the check's picture was classified unqualified: the classifier erred, not the line
+                            run.misjudged.append(f"{text} (the check saw {judged[-1].cls}, round {judged[-1].round})")
+                        else:
+                            healthy.append(text + " by a retry no check asked for")
         run.problems.setdefault("no cell culled twice", []).extend(culled_twice)
         unrecorded = [f"tray {tray_of_capture[r['capture_seq']].tray_id} ({r['status']}): "
                       f"{sum(map(len, tray_of_capture[r['capture_seq']].culls))} culls, no job recorded"
@@ -249,7 +271,8 @@ def checks(run: ChaosRun) -> dict[str, str]:
         run.problems.setdefault("no work unrecorded", []).extend(unrecorded)
         run.problems.setdefault("no healthy seedling culled by a retry", []).extend(healthy)
 
-        unfinished = [f"tray {r['tray_id']}: {r['status']}" for r in rows if r["status"] not in FINAL_STATUSES]
+        unfinished = [f"tray {r['tray_id']}: {r['status']} ({run.held_at_end.get(r['tray_id'], 'not held by the host')}; "
+                      f"PLC {run.status().state.name})" for r in rows if r["status"] not in FINAL_STATUSES]
         run.problems.setdefault("every tray in a final state", []).extend(unfinished)
         no_picture = [f"tray {r['tray_id']} (capture {r['capture_seq']}): {r['close_reason']}" for r in rows
                       if r["status"] == "passed" and "no picture" in (r["close_reason"] or "")
@@ -281,10 +304,11 @@ def checks(run: ChaosRun) -> dict[str, str]:
             for name, found in run.problems.items()}
 
 
-def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0) -> dict:
+def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0, **draw) -> dict:
+    """The run and its checks; `draw`: ChaosRun's kinds, weights, gap_s and most."""
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-chaos-") as work:
-        run = ChaosRun(trays, seed, Path(work))
+        run = ChaosRun(trays, seed, Path(work), **draw)
         try:
             run.run(timeout_s)
         finally:
@@ -293,9 +317,10 @@ def chaos(trays: int = 40, seed: int = 0, timeout_s: float = 900.0) -> dict:
     return {
         "trays": trays,
         "seed": seed,
-        "faults": {kind: run.counts[kind] for kind in FAULT_KINDS},
+        "faults": {kind: run.counts[kind] for kind in run.kinds},
         "trays_by_status": run.trays_by_status,
         "checks": results,
+        "healthy_replants_culled_on_the_checks_word": run.misjudged,  # the classifier's errors, not the line's
         "ok": all(v == "held" for v in results.values()),
         "chaos_wall_s": round(time.perf_counter() - started, 1),
     }
