@@ -39,7 +39,10 @@ class Intake:
         self.last_capture: int | None = None
         self.lost_upto: int | None = None  # captures up to this one were on the belt when the PLC lost its tracking
         self.lost_reason = LOST_AT_RESTART
-        self._captures: queue.Queue[int | None] = queue.Queue()
+        # how many times the PLC lost its tracking: a capture queued or being analysed across a loss is of the trays
+        # lost with it, whatever its number (a PLC without retained memory numbers its captures from 1 again)
+        self.losses = 0
+        self._captures: queue.Queue[tuple[int, int] | None] = queue.Queue()
 
     # ---- from the readings ------------------------------------------------------------------------
     def queue_captures(self, view: PlcView) -> None:
@@ -50,16 +53,17 @@ class Intake:
             self.last_capture = (self.last_capture + 1) & 0xFFFF
             if self.last_capture:
                 self.in_flight.add(self.last_capture)
-                self._captures.put(self.last_capture)
+                self._captures.put((self.last_capture, self.losses))
 
     # ---- the capture thread -----------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
         while not stop.is_set():
-            seq = self._captures.get()
-            if seq is None:
+            item = self._captures.get()
+            if item is None:
                 return
+            seq, losses = item
             try:
-                self.capture(seq)
+                self.capture(seq, losses)
             finally:
                 self.in_flight.discard(seq)
                 self.line.on_change()
@@ -68,7 +72,9 @@ class Intake:
         """Let the capture thread see the stop."""
         self._captures.put(None)
 
-    def capture(self, capture_seq: int) -> None:
+    def capture(self, capture_seq: int, losses: int | None = None) -> None:
+        """Picture, analyse and record one capture; `losses`: the count of tracking losses when it was queued."""
+        losses = self.losses if losses is None else losses
         line = self.line
         config = line.params.config
         spec = config.tray.tray_spec()
@@ -79,7 +85,8 @@ class Intake:
         except UserError as exc:
             info = host_alarm("CAMERA_LOST")
             line.records.raise_alarm("host", info.code, info.name, info.text.format(source=line.camera.text, error=exc))
-            self.failed[capture_seq] = f"no picture: {exc}"
+            if losses == self.losses:  # else a tray lost with the PLC's tracking (and its number maybe given again)
+                self.failed[capture_seq] = f"no picture: {exc}"
             return
         line.records.clear_alarms("host", host_alarm("CAMERA_LOST").code)
         try:
@@ -88,7 +95,8 @@ class Intake:
         except UserError as exc:
             info = host_alarm("ANALYSIS_FAILED")
             line.records.raise_alarm("host", info.code, info.name, info.text.format(capture=capture_seq, error=exc))
-            self.failed[capture_seq] = f"picture not analysed: {exc}"
+            if losses == self.losses:
+                self.failed[capture_seq] = f"picture not analysed: {exc}"
             return
         tray_id = line.records.new_tray(
             spec_name=spec.name, rows=spec.rows, cols=spec.cols, capture_seq=capture_seq, captured_t_s=frame.t_s,
@@ -100,10 +108,12 @@ class Intake:
         line.records.record_round(tray_id, 0, cell_records(classified), image_path=str(raw_path), purpose="capture",
                                   t_s=frame.t_s)
         pending = Pending(tray_id, capture_seq, spec, classified.decisions, classified)
-        if self.lost_upto is not None and (self.lost_upto - capture_seq) & 0xFFFF < 0x8000:
+        numbered_before = self.lost_upto is not None and (self.lost_upto - capture_seq) & 0xFFFF < 0x8000
+        if losses != self.losses or numbered_before:
             # pictured before the PLC restarted, analysed after: the PLC's tracking of it is gone with the restart
             self.close(pending, self.lost_reason)
-            line.jobs.handled.append(capture_seq)
+            if numbered_before:  # a PLC that kept its numbering: that capture may still reach the station, let through
+                line.jobs.handled.append(capture_seq)
             return
         with line.lock:
             self.pending[capture_seq] = pending
@@ -131,6 +141,7 @@ class Intake:
         as handled: one that still reaches the station is let through, never recorded twice."""
         self.lost_upto = capture_seq
         self.lost_reason = reason
+        self.losses += 1
         for pending in list(self.pending.values()):
             self.close(pending, reason)
             self.line.jobs.handled.append(pending.capture_seq)

@@ -133,6 +133,30 @@ def test_the_page_says_the_controller_is_lost_stays_logged_in_and_shows_it_back(
     _home_and_start(page)
 
 
+def test_a_plc_power_cycle_mid_job_the_page_says_so_and_the_host_resumes(page, line):
+    """The emulator's `plc_power_cycle` fault (issue 14 acceptance): the PLC's memory lost mid-job, its bus silent
+    while it boots; the bench world and the records kept. The page stays up and logged in, says the controller is
+    lost while it boots, then shows it back unhomed; after Home and Start the line works again, no record lost."""
+    service = line.service
+    before = {t["tray_id"] for t in service.records.tray_rows()}
+    view = service.plc.wait_for(lambda v: v.status.state.name == "AUTO_WORKING" and v.status.cells_done >= 1, 180)
+    assert view is not None, "no job under way"
+    cut = service.line.tray_in_hand()["tray_id"]
+    line.lab.post("/lab/faults", {"plc_power_cycle": 4})
+    page.wait_for_selector('#alarm-banner[data-kind="controller-lost"]', timeout=20_000)
+    assert "check its power and cable" in page.inner_text("#alarm-banner")
+    page.wait_for_selector('#link-plc[data-ok="true"]', timeout=60_000)
+    _words_are(page, "not homed yet", 20_000)
+    assert "/login" not in page.url
+    _home_and_start(page)
+    assert service.plc.wait_for(lambda v: v.status.state.name == "AUTO_WORKING", 180) is not None  # working again
+    assert before <= {t["tray_id"] for t in service.records.tray_rows()}  # no record lost
+    # the tray whose job the reboot cut ends in a true state, with the reason, never "done" nor open for ever
+    assert service.plc.wait_for(lambda v: service.records.tray(cut).status != "open", 60) is not None
+    closed = service.records.tray(cut)
+    assert closed.status == "interrupted" and closed.close_reason, (closed.status, closed.close_reason)
+
+
 def test_a_restarted_dashboard_keeps_the_login_and_its_token_stays_spent(page, line):
     """A restart of the demo's dashboard (a new app, the secret read again from the work folder): the open tab
     stays logged in; the start-up token it was opened with is not a password for another browser."""

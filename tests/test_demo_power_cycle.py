@@ -54,5 +54,5 @@ def test_a_killed_emulator_is_restarted_and_the_demo_goes_on(tmp_path):
     assert "the emulator process stopped (exit -9): the machine's controller is gone" in text
     assert "the bench world (trays on the belt, supply, their truth) was lost with the process" in text
     assert sum("homed; auto on" in line for line in lines) == 2  # the headless demo homes and starts the new one
-    assert "PLC power cycle at" in text and "trays by status: done 2" in text
+    assert "PLC power cycle at" in text and "trays by status: done 2" in text, text[-2500:]
     assert "Traceback" not in text

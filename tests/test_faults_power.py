@@ -107,7 +107,9 @@ def test_a_host_rides_through_a_power_cycle_mid_job_and_the_line_goes_on_after_h
     first, second = records.tray_rows()  # the cut tray, still at the station after the reboot, is let through unrecorded
     assert first["status"] == "interrupted" and "restarted" in first["close_reason"] and first["capture_seq"] == 1
     assert second["status"] == "done" and second["capture_seq"] == 2
-    assert [a["name"] for a in records.alarms()] == ["PLC_RESTARTED"]
+    # the restart, and, when the bus client's retries did not ride through the 0.5 s boot, the link's loss; nothing else
+    names = [a["name"] for a in records.alarms()]
+    assert "PLC_RESTARTED" in names and set(names) <= {"PLC_RESTARTED", "PLC_LINK_LOST"}, names
     records.close()
 
 
