@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections import Counter
 from typing import TYPE_CHECKING
 
 from classifier.sources import Frame
@@ -34,7 +35,9 @@ class Intake:
         self.line = line
         self.pending: dict[int, Pending] = {}
         self.failed: dict[int, str] = {}  # capture -> why it has no picture
-        self.in_flight: set[int] = set()  # captures queued or being analysed
+        # captures queued or being analysed, counted: a PLC without retained memory gives a number again while the
+        # capture of the old numbering is still being analysed (Counter: `seq in in_flight` while any is)
+        self.in_flight: Counter[int] = Counter()
         self.latest: dict | None = None  # latest analysis dict for the dashboard
         self.last_capture: int | None = None
         self.lost_upto: int | None = None  # captures up to this one were on the belt when the PLC lost its tracking
@@ -52,7 +55,7 @@ class Intake:
         while self.last_capture != seq:
             self.last_capture = (self.last_capture + 1) & 0xFFFF
             if self.last_capture:
-                self.in_flight.add(self.last_capture)
+                self.in_flight[self.last_capture] += 1
                 self._captures.put((self.last_capture, self.losses))
 
     # ---- the capture thread -----------------------------------------------------------------------
@@ -65,7 +68,9 @@ class Intake:
             try:
                 self.capture(seq, losses)
             finally:
-                self.in_flight.discard(seq)
+                self.in_flight[seq] -= 1
+                if self.in_flight[seq] <= 0:
+                    del self.in_flight[seq]
                 self.line.on_change()
 
     def wake(self) -> None:

@@ -46,7 +46,8 @@ class Recovery:
         # the rebooted PLC already (its state then tells nothing); its count of power-ups (retained) still does, and
         # a PLC without that point (contract < 5) is told by its time since power-up going back
         status = view.status
-        rebooted = (self._power_ups is not None and status.power_ups != self._power_ups) or self._went_back(status.plc_time_ms)
+        rebooted = ((self._power_ups is not None and status.power_ups != self._power_ups) or self._went_back(status.plc_time_ms)
+                    or self._captures_went_back(status.capture_seq))
         self._plc_time_ms, self._power_ups = status.plc_time_ms, status.power_ups
         if view.connection != self.connection or rebooted:
             self._on_connection(view, rebooted=rebooted)
@@ -57,6 +58,13 @@ class Recovery:
         factor the rebooted PLC's time may pass the last one read before the host reads again."""
         last = self._plc_time_ms
         return last is not None and (plc_time_ms - last) % PLC_TIME_WRAP > PLC_TIME_WRAP // 2
+
+    def _captures_went_back(self, capture_seq: int) -> bool:
+        """The PLC's capture counter went back: a PLC without retained memory (another one, or an emulator process
+        started again on the same port, whose boot count is 1 again and whose clock may already have passed the last
+        time read) numbers its captures afresh. The counter only ever counts up, so this is a reboot."""
+        last = self.line.intake.last_capture
+        return last is not None and capture_seq != last and (capture_seq - last) & 0xFFFF > 0x8000
 
     def _on_connection(self, view: PlcView, *, rebooted: bool = False) -> None:
         line = self.line

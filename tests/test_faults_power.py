@@ -74,7 +74,8 @@ def test_a_power_cycle_mid_job_loses_the_plcs_memory_keeps_what_is_retained_and_
         assert not rt.gantry.homed and not rt.gantry.jaw.closed  # the axes must be homed again; the jaw let go
         assert client.read_parameters()["picking_depth_mm"] == default_depth  # back to the stored value
         # retained memory: the supply tray's count and the capture counter (docs/plc.md)
-        assert (s.supply_remaining, s.capture_seq) == (supply_before, captures_before)
+        # (the counter as read before the cut, or beyond it: a tray may pass the camera between that reading and the cut)
+        assert s.supply_remaining == supply_before and captures_before <= s.capture_seq <= captures_before + 1
         assert {t for t, _ in _trays(world)} >= {t for t, _ in trays[1:]}  # the trays are all still there (the front
         # one may have been run out by the conveyor's power-up run: trays found at power-up leave unworked)
         assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_NOT_HOMED
