@@ -16,14 +16,12 @@ import time
 from pathlib import Path
 
 import pytest
+from web_rig import CHROMIUM
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "browser"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run"]
 TOKEN = "test-pqrs-tuvw-xyz2"
 VIEWER = "only-watching-here"
 SPEED = 4.0
@@ -71,21 +69,11 @@ def line(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(line):
-    from playwright.sync_api import sync_playwright
+    from web_rig import browser_page
 
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        # bypass_csp lets Playwright evaluate its wait conditions; the page itself runs under the real policy
-        context = browser.new_context(viewport={"width": 1280, "height": 900}, bypass_csp=True)
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
-        page.errors = errors
-        page.browser_ = browser
+    with browser_page({"width": 1280, "height": 900}) as page:
         yield page
-        browser.close()
-    assert not errors, errors
 
 
 def shot(page, name: str) -> None:

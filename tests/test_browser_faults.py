@@ -14,12 +14,10 @@ import shutil
 import threading
 
 import pytest
+from web_rig import CHROMIUM
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run"]
 TOKEN = "test-abcd-efgh-jkm2"
 SPEED = 4.0
 
@@ -62,17 +60,10 @@ def line(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(line):
-    from playwright.sync_api import sync_playwright
+    from web_rig import browser_page
 
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        context = browser.new_context(viewport={"width": 1280, "height": 900}, bypass_csp=True)
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
+    with browser_page({"width": 1280, "height": 900}) as page:
         yield page
-        browser.close()
-    assert not errors, errors
 
 
 def _words_are(page, text: str, timeout_ms: int) -> None:

@@ -16,14 +16,12 @@ import shutil
 from pathlib import Path
 
 import pytest
+from web_rig import CHROMIUM
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "browser"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run"]
 TOKEN = "ui-test-abcd-efgh-jkmn"
 UPRIGHT_TABLET = {"width": 768, "height": 1024}
 ANSWERS = ("#answer-run", "#answer-alarm", "#answer-manual", "#answer-jog", "#answer-estop")
@@ -48,22 +46,15 @@ def line(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(line):
-    from playwright.sync_api import sync_playwright
+    from web_rig import browser_page
 
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        context = browser.new_context(viewport=UPRIGHT_TABLET, bypass_csp=True)
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
+    with browser_page(UPRIGHT_TABLET) as page:
         page.goto(line.server.url)
         page.fill("#password", TOKEN)
         page.click("#login-button")
         page.wait_for_function("document.querySelector('#link-plc').dataset.ok === 'true'", timeout=30_000)
         yield page
-        browser.close()
-    assert not errors, errors
 
 
 def _in_sight(page, selector: str) -> dict:

@@ -5,10 +5,36 @@ test passwords.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 from cullreplant.virtual_line import LiveHost, line_config
 from web.passwords import Passwords
 
-__all__ = ["OPERATOR_PASSWORD", "VIEWER_PASSWORD", "LiveHost", "dashboard_app", "line_config", "passwords"]
+__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "OPERATOR_PASSWORD", "VIEWER_PASSWORD", "LiveHost", "browser_page", "dashboard_app",
+           "line_config", "passwords"]
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's (make test installs it)
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+
+
+@contextmanager
+def browser_page(viewport: dict) -> Iterator:
+    """A page in headless chromium (Playwright); no script error on it may go unseen: they fail the module at the end.
+    bypass_csp lets Playwright evaluate its wait conditions; the page itself runs under the real policy."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_context(viewport=viewport, bypass_csp=True).new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        page.errors = errors
+        page.browser_ = browser
+        yield page
+        browser.close()
+    assert not errors, errors
 
 OPERATOR_PASSWORD = "grow-more-seedlings"
 VIEWER_PASSWORD = "just-looking-here"
