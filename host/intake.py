@@ -19,7 +19,7 @@ from host.alarms import host_alarm
 from host.analysis import analysis_dict, cell_records
 from host.camera import CameraLink
 from host.plc_link import PlcView
-from host.work import Pending, unworked_summary
+from host.work import Pending, captures_after, unworked_summary
 
 if TYPE_CHECKING:
     from host.line import Line
@@ -113,7 +113,7 @@ class Intake:
         line.records.record_round(tray_id, 0, cell_records(classified), image_path=str(raw_path), purpose="capture",
                                   t_s=frame.t_s)
         pending = Pending(tray_id, capture_seq, spec, classified.decisions, classified)
-        numbered_before = self.lost_upto is not None and (self.lost_upto - capture_seq) & 0xFFFF < 0x8000
+        numbered_before = self.lost_upto is not None and captures_after(self.lost_upto, capture_seq) < 0x8000
         if losses != self.losses or numbered_before:
             # pictured before the PLC restarted, analysed after: the PLC's tracking of it is gone with the restart
             self.close(pending, self.lost_reason)
@@ -131,7 +131,7 @@ class Intake:
     # ---- handing trays over -----------------------------------------------------------------------
     def close_passed(self, seq: int) -> None:
         """Trays pictured before the one now at the station never reached it (lifted off the belt, say)."""
-        for other in [s for s in self.pending if 0 < (seq - s) & 0xFFFF < 0x8000]:
+        for other in [s for s in self.pending if 0 < captures_after(seq, s) < 0x8000]:
             self.close(self.pending.pop(other), f"never reached the work station (capture {seq} came first)",
                        status="lost track")
 

@@ -19,7 +19,7 @@ from host.job_runner import CUT
 from host.plc_link import PlcView
 from host.policy import CellDecision
 from host.verify import TrayLedger
-from host.work import Pending, Phase, Work, name_of, results_of
+from host.work import Pending, Phase, Work, captures_after, name_of, results_of
 
 if TYPE_CHECKING:
     from host.line import Line
@@ -64,7 +64,7 @@ class Recovery:
         started again on the same port, whose boot count is 1 again and whose clock may already have passed the last
         time read) numbers its captures afresh. The counter only ever counts up, so this is a reboot."""
         last = self.line.intake.last_capture
-        return last is not None and capture_seq != last and (capture_seq - last) & 0xFFFF > 0x8000
+        return last is not None and capture_seq != last and captures_after(capture_seq, last) > 0x8000
 
     def _on_connection(self, view: PlcView, *, rebooted: bool = False) -> None:
         line = self.line
@@ -73,7 +73,7 @@ class Recovery:
         self.connection = view.connection
         last_capture = line.intake.last_capture
         # a PLC that numbers its captures afresh (another PLC, or one without retained memory) is told by the jump
-        renumbered = last_capture is not None and not 0 <= (status.capture_seq - last_capture) & 0xFFFF <= MISSED_CAPTURES_MAX
+        renumbered = last_capture is not None and not captures_after(status.capture_seq, last_capture) <= MISSED_CAPTURES_MAX
         restarted = rebooted or renumbered or status.state in (State.BOOT, State.HOMING)
         # a host starting against a PLC that booted since anyone commanded it (BOOT, handshake at 0): what the records
         # had open on the belt or at the station was lost with the PLC's memory, whether this host saw it or not

@@ -99,3 +99,9 @@ def results_of(operations: list[OperationRow], round_no: int) -> PlcCellResults:
 def name_of(value) -> str:
     """An enum member's name, or the raw value (a code this host does not know)."""
     return getattr(value, "name", str(value))
+
+
+def captures_after(later: int, earlier: int) -> int:
+    """How many captures `later` comes after `earlier` on the PLC's u16 capture counter (wrapping past 65535 to 1);
+    a value of 0x8000 or more means `later` is in fact the earlier one (or of another numbering)."""
+    return (later - earlier) & 0xFFFF
