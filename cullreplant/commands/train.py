@@ -8,6 +8,7 @@ cells into every epoch so the model does not forget what it knew (`--replay DIR`
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -19,11 +20,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="MODEL.pt", help="checkpoint to write")
     parser.add_argument("--metrics", metavar="FILE", help="metrics JSON (default: MODEL.metrics.json)")
     parser.add_argument("--variant", default="s1", help="b0..b7 or a CPU variant below B0 (s1, s2); default s1")
-    parser.add_argument("--resolution", type=int, help="input size in px (default: the variant's)")
+    parser.add_argument("--resolution", type=int,
+                        help="input size in px (default: the variant's; with --init the checkpoint's, or a new size: "
+                             "the convolutions carry over, the network pools globally)")
     parser.add_argument("--width", type=float, help="override the variant's width multiplier")
     parser.add_argument("--depth", type=float, help="override the variant's depth multiplier")
     parser.add_argument("--cbam", default="head", help="CBAM places: none or a comma list of replace_se, after_se, stem, head (default head)")
-    parser.add_argument("--init", metavar="MODEL.pt", help="fine-tune this checkpoint (its architecture; --variant etc. ignored)")
+    parser.add_argument("--init", metavar="MODEL.pt",
+                        help="fine-tune this checkpoint (its architecture; --variant, --width, --depth, --cbam ignored)")
     parser.add_argument("--replay", metavar="DIR", help="with --init: data set whose cells are mixed in against forgetting "
                         "(default: rendered now, without the looks the checkpoint's training held out)")
     parser.add_argument("--replay-ratio", type=float, default=2.0, help="with --init: replayed cells per tuned cell (default 2)")
@@ -81,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
     init = load_checkpoint(_one_checkpoint(args.init)) if args.init else None
     if init is not None:
         model_config = init.model_config
+        if args.resolution is not None:
+            model_config = dataclasses.replace(model_config, resolution=args.resolution)
     else:
         overrides = {"num_classes": len(CLASSES), "cbam": parse_cbam(args.cbam)}
         for key in ("resolution", "width", "depth"):

@@ -1,0 +1,140 @@
+"""The real photographs under camera shifts (issue 13): how the shipped classifier holds when the same real trays
+are taken smaller, with a colour cast, darker or brighter, blurred, noisier, harder JPEG, more or less saturated, or with
+every hue turned a little.
+
+A nursery's camera differs from the ones that took `shared/data/real` (PlantCV / Donald Danforth Plant Science Center:
+CC BY 4.0, MIT and MPL-2.0; each folder's SOURCE.md gives the attribution). Each labelled tray goes through the whole
+pipeline (`analyse_tray`, the shipped CNN, the evidence rule, the labels' region scaled with the picture), and each
+clear cell (not `borderline`) is scored: 3-class, the cull decision (healthy kept vs the rest culled), and of the wrong
+cull decisions how many the machine would act on blindly (weak for empty is no wrong action: both are culled and
+replanted): on a tray whose review is not needed (a tray that needs it is held
+for the operator, cull.review_action) and at or above `cull.confidence_min` (an unsure cell goes by
+`cull.unsure_action`).
+
+Every figure here is on **real photographs, perturbed**; none of them chose or trained a model (MODEL_CARD.md).
+The shifts are fixed (the noise seeded): the figures are reproducible. Set CULLREPLANT_REAL_PHOTOS to another folder
+of labelled photographs in the same format to run it on those.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REAL = Path(os.environ.get("CULLREPLANT_REAL_PHOTOS", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
+
+
+def _scaled(factor: float):
+    return lambda image: (cv2.resize(image, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA), factor)
+
+
+def _per_channel(blue: float, green: float, red: float):
+    return lambda image: (np.clip(image * np.float32([blue, green, red]), 0, 255).astype(np.uint8), 1.0)
+
+
+def _gamma(gamma: float):
+    table = np.clip(255.0 * (np.arange(256) / 255.0) ** gamma, 0, 255).astype(np.uint8)
+    return lambda image: (cv2.LUT(image, table), 1.0)
+
+
+def _jpeg(quality: int):
+    return lambda image: (cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1], cv2.IMREAD_COLOR), 1.0)
+
+
+def _blurred(sigma_px: float):
+    return lambda image: (cv2.GaussianBlur(image, (0, 0), sigma_px), 1.0)
+
+
+def _hsv(channel: int, scale: float = 1.0, add: int = 0):
+    def shift(image):
+        hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV).astype(np.int32)
+        if channel == 0:
+            hsv[..., 0] = (hsv[..., 0] + add) % 180
+        else:
+            hsv[..., channel] = np.clip(hsv[..., channel] * scale, 0, 255)
+        return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR), 1.0
+
+    return shift
+
+
+def _noisy(sigma: float):
+    def shift(image):
+        rng = np.random.default_rng(0)
+        return np.clip(image + rng.normal(0.0, sigma, image.shape), 0, 255).astype(np.uint8), 1.0
+
+    return shift
+
+
+SHIFTS = {
+    "as_taken": lambda image: (image, 1.0),
+    "half_size": _scaled(0.5),
+    "quarter_size": _scaled(0.25),
+    "warm_cast": _per_channel(0.8, 1.0, 1.2),
+    "cool_cast": _per_channel(1.2, 1.0, 0.85),
+    "darker_gamma_1.6": _gamma(1.6),
+    "brighter_gamma_0.6": _gamma(0.6),
+    "dim_x0.6": _per_channel(0.6, 0.6, 0.6),
+    "jpeg_30": _jpeg(30),
+    "blur_1.5px": _blurred(1.5),
+    "noise_8": _noisy(8.0),
+    "saturation_x0.5": _hsv(1, scale=0.5),
+    "saturation_x1.5": _hsv(1, scale=1.5),
+    "hue_+8": _hsv(0, add=8),
+    "hue_-8": _hsv(0, add=-8),
+}
+QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
+
+
+def run(quick: bool = False) -> dict:
+    from classifier.cnn.datasets import trays_from_labels
+    from classifier.errors import RoiError
+    from classifier.pipeline import cnn_classifier
+    from core.config import load_config
+
+    labels = sorted(REAL.glob("*/labels.json"))
+    if not labels:
+        return {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
+    config = load_config()
+    cnn = cnn_classifier(None, config.classifier)
+    trays = [(tray, cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR)) for path in labels for tray in trays_from_labels(path)]
+    figures: dict = {"real_photographs_perturbed": True, "photographs": len(labels), "trays": len(trays)}
+    for name in QUICK if quick else SHIFTS:
+        counts = dict.fromkeys(("clear", "right", "cull_right", "wrong_decision_acted_on", "refused", "trays_for_review"), 0)
+        wrong = []
+        for tray, image in trays:
+            shifted, factor = SHIFTS[name](image)
+            try:
+                analysis = _analyse(shifted, tray, factor, config, cnn)
+            except RoiError:
+                counts["refused"] += 1
+                continue
+            counts["trays_for_review"] += analysis.review.needed
+            for cell in analysis.cells:
+                truth = tray.truth[(cell.row, cell.col)]
+                if truth.get("borderline"):
+                    continue
+                counts["clear"] += 1
+                counts["right"] += cell.cls == truth["class"]
+                decided_right = (cell.cls == "healthy") == (truth["class"] == "healthy")
+                counts["cull_right"] += decided_right
+                if cell.cls != truth["class"]:
+                    acted = not analysis.review.needed and cell.confidence >= config.cull.confidence_min
+                    counts["wrong_decision_acted_on"] += acted and not decided_right
+                    wrong.append(f"{tray.image_path.parent.name} {tray.spec.rows}x{tray.spec.cols} ({cell.row},{cell.col}) "
+                                 f"{truth['class']}->{cell.cls} p {cell.confidence:.2f}{'' if acted else ' (unsure or tray held for review)'}")
+        for key, value in counts.items():
+            figures[f"{name}_{key}"] = value
+        figures[f"{name}_3class_pct"] = round(100.0 * counts["right"] / max(counts["clear"], 1), 1)
+        figures[f"{name}_cull_decision_pct"] = round(100.0 * counts["cull_right"] / max(counts["clear"], 1), 1)
+        figures[f"{name}_wrong"] = wrong
+    return figures
+
+
+def _analyse(image, tray, factor: float, config, cnn):
+    from classifier.pipeline import analyse_tray
+
+    roi = tuple(value * factor for value in tray.roi)
+    return analyse_tray(image, tray.spec, roi=roi, method="cnn", config=config.classifier, cnn=cnn, source=str(tray.image_path))
