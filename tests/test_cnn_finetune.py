@@ -43,6 +43,23 @@ def test_fine_tune_from_one_tray_without_validation_mixes_in_replay(cli, tmp_pat
 
 
 @pytest.mark.slow
+def test_fine_tune_at_a_new_input_size_starts_from_the_checkpoints_weights(cli, tmp_path, base_model):
+    model, data = base_model
+    tuned = tmp_path / "tuned48.pt"
+    run = cli("train", str(data), "--init", str(model), "--resolution", "48", "--bn-stats", "update", "--out", str(tuned),
+              "--epochs", "1", "--batch-size", "16", "--no-progress")
+    assert run.returncode == 0, run.stderr
+    assert "input 48 px" in run.stdout
+    before, after = load_checkpoint(model), load_checkpoint(tuned)
+    assert before.model_config.resolution == 32 and after.model_config.resolution == 48
+    assert after.model_config.stages == before.model_config.stages and after.model_config.width == before.model_config.width
+    assert before.state_dict.keys() == after.state_dict.keys()  # the same network, its weights carried over
+    evaluated = cli("eval", str(tuned), str(data), "--json")
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert json.loads(evaluated.stdout)["images"] == 45
+
+
+@pytest.mark.slow
 def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     model, data = base_model
     no_init = cli("train", str(data), "--out", str(tmp_path / "x.pt"), "--replay", str(data))
