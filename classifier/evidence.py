@@ -33,6 +33,7 @@ Then, per cell (the `cnn` method):
 | empty | plant (leaf mask, or the chroma look) | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
 | empty | unclear, not on the border | weak | at most `evidence_doubt_confidence` | `doubt` and `overruled` say why |
 | empty | no plant, but the faint or the pale look finds one | weak | as above | as above ("faint", "pale") |
+| weak | plant of `evidence_large_weak_multiple` x the healthy standard or more | weak | at most `evidence_doubt_confidence` | `doubt` says why |
 | healthy | bare | healthy | at most `evidence_doubt_confidence` | `doubt` says why |
 | anything else | | kept | kept | |
 
@@ -79,6 +80,7 @@ class CellEvidence:
     why: str  # the measurement in words (what the operator reads in `doubt` / `overruled`)
     on_border: bool  # the leaf found is mostly on the border ring (a neighbour's)
     moss_like: bool
+    healthy_multiple: float = 0.0  # measured leaf area / the healthy standard
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,7 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
     look found the leaf that the leaf mask did not, e.g. below the tray's leaf level; such a leaf
     is unclear at best)."""
     cls, confidence, probabilities = standard.classify(features["leaf_area_mm2"])
+    multiple = features["leaf_area_mm2"] / standard.healthy_mm2 if standard.healthy_mm2 > 0 else 0.0
     leaf_px = features["leaf_area_px"]
     fraction = features["leaf_fraction"]
     if features["leaf_area_mm2"] < standard.weak_mm2 or leaf_px == 0:
@@ -122,13 +125,14 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
     ]
     what = f"leaf of {fraction:.1%} of the cell"
     if faults:
-        return CellEvidence(UNCLEAR, cls, confidence, probabilities, f"{what}, {', '.join(faults)}", on_border, moss_like)
-    return CellEvidence(PLANT, cls, confidence, probabilities, f"a compact centred {what} (hue {hue:.0f})", False, False)
+        return CellEvidence(UNCLEAR, cls, confidence, probabilities, f"{what}, {', '.join(faults)}", on_border, moss_like, multiple)
+    return CellEvidence(PLANT, cls, confidence, probabilities, f"a compact centred {what} (hue {hue:.0f})", False, False, multiple)
 
 
 def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
-            doubt_confidence: float) -> Verdict:
-    """The final class of one cell (the table in the module docstring)."""
+            doubt_confidence: float, large_weak_multiple: float = 0.0) -> Verdict:
+    """The final class of one cell (the table in the module docstring; `large_weak_multiple` 0: a weak call is never
+    doubted)."""
     doubted = min(confidence, doubt_confidence)
     if method != "cnn":
         if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
@@ -144,6 +148,13 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
         probabilities = {**probabilities, "weak": max(probabilities.get("weak", 0.0), doubted)}
         return Verdict("weak", doubted, probabilities, doubt=f"{said}, but measured {evidence.why}",
                        overruled=f"{said}; weak, unsure: measured {evidence.why}")
+    if (cls == "weak" and large_weak_multiple > 0 and evidence.kind == PLANT
+            and evidence.healthy_multiple >= large_weak_multiple):
+        # weak is culled: a plant several times the healthy standard called weak may be a healthy
+        # seedling of a colour the CNN reads as weak (it learnt weak seedlings as small and often
+        # pale); overruling it would keep moss and stains measured as plants, so it stays weak, unsure
+        return Verdict(cls, doubted, probabilities,
+                       doubt=f"{said}, but measured {evidence.why}, {evidence.healthy_multiple:.1f} x the healthy standard")
     if cls == "healthy" and evidence.kind == BARE:
         # a kept cell with nothing in it would stay a hole; a weak one is culled as an empty one is
         return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")

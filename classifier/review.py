@@ -33,6 +33,7 @@ DISAGREEMENT_SHARE_MAX = 0.05  # cells where classifier and measured leaf would 
 EVIDENCE_DOUBT_SHARE_MAX = 0.3  # cells whose class the evidence changed or doubts at all
 LOW_CONFIDENCE = 0.6  # the host's default cull.confidence_min
 LOW_CONFIDENCE_SHARE_MAX = 0.10
+LARGE_WEAK_SHARE_MAX = 0.05  # rendered: 0..1.4 % a tray on every look; 14 % with every hue turned 12 towards yellow
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
 # rendered range: OpenCV hue and saturation as the pipeline measures them on rendered trays of every
@@ -60,6 +61,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "evidence_doubt_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
         # the classifier unsure of itself (cells the evidence doubts are counted above)
         "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE and not c.doubt) / count,
+        # culled as weak, yet the measured plant is several times the healthy standard (classifier.evidence)
+        "large_weak_share": sum(1 for c in cells if c.cls == "weak" and c.doubt and not c.overruled) / count,
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,
         "leaf_saturation": saturation,
@@ -75,6 +78,9 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         reasons.append(f"the measured leaf puts the {method} class in doubt on {figures['evidence_doubt_share']:.0%} of the cells")
     if figures["low_confidence_share"] > LOW_CONFIDENCE_SHARE_MAX:
         reasons.append(f"{figures['low_confidence_share']:.0%} of the cells are classified below {LOW_CONFIDENCE:g} confidence")
+    if figures["large_weak_share"] > LARGE_WEAK_SHARE_MAX:
+        reasons.append(f"{figures['large_weak_share']:.0%} of the cells are called weak though each holds a plant several times "
+                       "the healthy leaf area (a leaf colour the classifier reads as weak?)")
     if figures["empty_share"] > EMPTY_SHARE_MAX:
         reasons.append(f"{figures['empty_share']:.0%} of the cells are empty, unusual for a sown tray")
     if leafy and not LEAF_HUE_RANGE[0] <= hue <= LEAF_HUE_RANGE[1]:

@@ -411,6 +411,11 @@ class ClassifierConfig:
         20.0, min=0, max=255,
         doc="evidence rule: excess green of a last look at cells the CNN calls empty where no leaf was found (finds weak at most)",
     )
+    evidence_large_weak_multiple: float = opt(
+        3.0, min=0, max=100,
+        doc="evidence rule: a cell the CNN calls weak that holds a compact centred plant of at least this multiple of the "
+            "healthy leaf-area standard stays weak but unsure (0 = never doubted)",
+    )
     evidence_doubt_confidence: float = opt(
         0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
     )

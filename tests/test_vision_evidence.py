@@ -76,6 +76,20 @@ def test_a_healthy_class_on_bare_substrate_is_doubted_and_weak_agrees():
     assert weak.cls == "weak" and weak.confidence == 0.8 and not weak.doubt
 
 
+def test_a_weak_call_on_a_plant_several_times_the_healthy_standard_is_doubted_not_overruled():
+    cnn_weak = ("weak", 0.8, {"empty": 0.1, "weak": 0.8, "healthy": 0.1})
+
+    def verdict_for(features, multiple=3.0):
+        return combine("cnn", *cnn_weak, read_evidence(features, STANDARD, SIDE_MM, 0.002), 0.5, multiple)
+
+    big = verdict_for(measured(540, largest=400, components=2, hue=24.0))  # 135 mm^2: 4.5 x the 30 mm^2 standard
+    # still weak (culled): moss and stains measured as plants must not become kept holes; but unsure
+    assert big.cls == "weak" and big.confidence == 0.5 and "4.5 x the healthy standard" in big.doubt and not big.overruled
+    assert not verdict_for(measured(540, largest=400, components=2), multiple=0.0).doubt  # the switch
+    assert not verdict_for(measured(180)).doubt  # 45 mm^2, 1.5 x: a weak call may stand
+    assert not verdict_for(measured(540, largest=60, components=9)).doubt  # scattered: not a plant's shape
+
+
 def test_the_threshold_method_doubts_leaf_area_that_is_moss_or_a_neighbours():
     features = measured(300, largest=60, components=8, moss=0.5)
     cls, confidence, probabilities = STANDARD.classify(features["leaf_area_mm2"])
@@ -104,6 +118,25 @@ def test_the_rule_on_a_whole_tray_and_its_switch():
     assert data["review"]["disagreement_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
     off = analyse_tray(image, spec, roi="full", method="cnn", cnn=Blind(), config=build(ClassifierConfig, {"evidence_rule": False}))
     assert off.classes() == ["empty"] * 21
+
+
+def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():
+    """A cnn that reads every plant as weak (as the shipped one may on leaves turned yellower than it was trained on)."""
+
+    class ColourBlind:
+        def predict(self, cells):
+            return [("weak", {"empty": 0.1, "weak": 0.8, "healthy": 0.1}) for _ in cells]
+
+    spec = parse_tray_spec("21")
+    plants = {i: 0.2 for i in range(0, 21, 3)}
+    analysis = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=ColourBlind())
+    doubted = [i for i, c in enumerate(analysis.cells) if "healthy standard" in c.doubt]
+    assert doubted == sorted(plants) and all(analysis.cells[i].cls == "weak" for i in doubted)
+    assert analysis.review.needed and "several times the healthy leaf area" in analysis.review.reason
+    assert analysis.to_dict()["review"]["large_weak_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
+    off = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=ColourBlind(),
+                       config=build(ClassifierConfig, {"evidence_large_weak_multiple": 0.0}))
+    assert off.review.figures["large_weak_share"] == 0.0
 
 
 def test_review_is_not_needed_on_a_plain_tray_read_alike_by_both():
