@@ -34,6 +34,16 @@ def measured(leaf_px=0, *, largest=None, components=1, offset_mm=0.0, border_sha
     }
 
 
+class OneAnswerCnn:
+    """A classifier that gives every cell the same answer (a CNN blind to what the tray shows)."""
+
+    def __init__(self, cls: str, probabilities: dict[str, float]):
+        self.answer = (cls, probabilities)
+
+    def predict(self, cells):
+        return [self.answer for _ in cells]
+
+
 def judged(features, verdict=CNN_EMPTY, method="cnn"):
     evidence = read_evidence(features, STANDARD, SIDE_MM, 0.002)
     return evidence, combine(method, *verdict, evidence, 0.5)
@@ -101,40 +111,32 @@ def test_the_threshold_method_doubts_leaf_area_that_is_moss_or_a_neighbours():
 
 def test_the_rule_on_a_whole_tray_and_its_switch():
     """A synthetic tray of green discs read by a cnn that calls every cell empty."""
-
-    class Blind:
-        def predict(self, cells):
-            return [("empty", {"empty": 0.6, "weak": 0.25, "healthy": 0.15}) for _ in cells]
-
+    blind = OneAnswerCnn("empty", {"empty": 0.6, "weak": 0.25, "healthy": 0.15})
     spec = parse_tray_spec("21")
     plants = {i: 0.2 for i in range(0, 21, 2)}
     image = synthetic_tray(spec, 2.0, plants)
-    analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=Blind())
+    analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind)
     assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
     assert all(analysis.cells[i].overruled and analysis.cells[i].cls == "healthy" for i in plants)
     assert analysis.review.needed and "disagrees" in analysis.review.reason
     data = analysis.to_dict()
     assert data["cells"][0]["overruled"] and data["review"]["needed"] is True
     assert data["review"]["disagreement_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
-    off = analyse_tray(image, spec, roi="full", method="cnn", cnn=Blind(), config=build(ClassifierConfig, {"evidence_rule": False}))
+    off = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind, config=build(ClassifierConfig, {"evidence_rule": False}))
     assert off.classes() == ["empty"] * 21
 
 
 def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():
     """A cnn that reads every plant as weak (as the shipped one may on leaves turned yellower than it was trained on)."""
-
-    class ColourBlind:
-        def predict(self, cells):
-            return [("weak", {"empty": 0.1, "weak": 0.8, "healthy": 0.1}) for _ in cells]
-
+    colour_blind = OneAnswerCnn("weak", {"empty": 0.1, "weak": 0.8, "healthy": 0.1})
     spec = parse_tray_spec("21")
     plants = {i: 0.2 for i in range(0, 21, 3)}
-    analysis = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=ColourBlind())
+    analysis = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=colour_blind)
     doubted = [i for i, c in enumerate(analysis.cells) if "healthy standard" in c.doubt]
     assert doubted == sorted(plants) and all(analysis.cells[i].cls == "weak" for i in doubted)
     assert analysis.review.needed and "several times the healthy leaf area" in analysis.review.reason
     assert analysis.to_dict()["review"]["large_weak_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
-    off = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=ColourBlind(),
+    off = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=colour_blind,
                        config=build(ClassifierConfig, {"evidence_large_weak_multiple": 0.0}))
     assert off.review.figures["large_weak_share"] == 0.0
 
