@@ -1,6 +1,6 @@
 """The real photographs under camera shifts (issue 13): how the shipped classifier holds when the same real trays
-are taken smaller, with a colour cast, darker or brighter, blurred, noisier, harder JPEG, more or less saturated, or with
-every hue turned a little.
+are taken smaller, with a colour cast, darker or brighter, blurred, noisier, harder JPEG, more or less saturated, with
+every hue turned a little, turned on the image, or with the region drawn by hand less exactly than the labels' one.
 
 A nursery's camera differs from the ones that took `shared/data/real` (PlantCV / Donald Danforth Plant Science Center:
 CC BY 4.0, MIT and MPL-2.0; each folder's SOURCE.md gives the attribution). Each labelled tray goes through the whole
@@ -27,49 +27,78 @@ import numpy as np
 REAL = Path(os.environ.get("CULLREPLANT_REAL_PHOTOS", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
 
 
+def _pixels(change):
+    """A shift of the pixels only: the region stays where it was."""
+    return lambda image, roi: (change(image), roi)
+
+
 def _scaled(factor: float):
-    return lambda image: (cv2.resize(image, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA), factor)
+    return lambda image, roi: (cv2.resize(image, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA),
+                               tuple(v * factor for v in roi))
 
 
 def _per_channel(blue: float, green: float, red: float):
-    return lambda image: (np.clip(image * np.float32([blue, green, red]), 0, 255).astype(np.uint8), 1.0)
+    return _pixels(lambda image: np.clip(image * np.float32([blue, green, red]), 0, 255).astype(np.uint8))
 
 
 def _gamma(gamma: float):
     table = np.clip(255.0 * (np.arange(256) / 255.0) ** gamma, 0, 255).astype(np.uint8)
-    return lambda image: (cv2.LUT(image, table), 1.0)
+    return _pixels(lambda image: cv2.LUT(image, table))
 
 
 def _jpeg(quality: int):
-    return lambda image: (cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1], cv2.IMREAD_COLOR), 1.0)
+    return _pixels(lambda image: cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1], cv2.IMREAD_COLOR))
 
 
 def _blurred(sigma_px: float):
-    return lambda image: (cv2.GaussianBlur(image, (0, 0), sigma_px), 1.0)
+    return _pixels(lambda image: cv2.GaussianBlur(image, (0, 0), sigma_px))
 
 
 def _hsv(channel: int, scale: float = 1.0, add: int = 0):
-    def shift(image):
+    def change(image):
         hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV).astype(np.int32)
         if channel == 0:
             hsv[..., 0] = (hsv[..., 0] + add) % 180
         else:
             hsv[..., channel] = np.clip(hsv[..., channel] * scale, 0, 255)
-        return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR), 1.0
+        return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR)
+
+    return _pixels(change)
+
+
+def _noisy(sigma: float):
+    return _pixels(lambda image: np.clip(image + np.random.default_rng(0).normal(0.0, sigma, image.shape), 0, 255).astype(np.uint8))
+
+
+def _turned(degrees: float):
+    """The camera turned on the tray; the person draws the upright box around the turned region."""
+
+    def shift(image, roi):
+        height, width = image.shape[:2]
+        matrix = cv2.getRotationMatrix2D((width / 2, height / 2), degrees, 1.0)
+        turned = cv2.warpAffine(image, matrix, (width, height), borderMode=cv2.BORDER_REPLICATE)
+        x0, y0, x1, y1 = roi
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64) @ matrix[:, :2].T + matrix[:, 2]
+        return turned, (*corners.min(axis=0), *corners.max(axis=0))
 
     return shift
 
 
-def _noisy(sigma: float):
-    def shift(image):
-        rng = np.random.default_rng(0)
-        return np.clip(image + rng.normal(0.0, sigma, image.shape), 0, 255).astype(np.uint8), 1.0
+def _region(grow: float = 0.0, move: float = 0.0):
+    """The region drawn by hand: `grow` of its size larger on every side (negative: smaller), moved by `move` of its width."""
+
+    def shift(image, roi):
+        x0, y0, x1, y1 = roi
+        dx, dy, step = (x1 - x0) * grow, (y1 - y0) * grow, (x1 - x0) * move
+        height, width = image.shape[:2]
+        return image, (max(0.0, x0 - dx + step), max(0.0, y0 - dy + step), min(width - 1.0, x1 + dx + step),
+                       min(height - 1.0, y1 + dy + step))
 
     return shift
 
 
 SHIFTS = {
-    "as_taken": lambda image: (image, 1.0),
+    "as_taken": lambda image, roi: (image, roi),
     "half_size": _scaled(0.5),
     "quarter_size": _scaled(0.25),
     "warm_cast": _per_channel(0.8, 1.0, 1.2),
@@ -84,6 +113,12 @@ SHIFTS = {
     "saturation_x1.5": _hsv(1, scale=1.5),
     "hue_+8": _hsv(0, add=8),
     "hue_-8": _hsv(0, add=-8),
+    "turned_2deg": _turned(2.0),
+    "turned_5deg": _turned(5.0),
+    "region_3pct_loose": _region(grow=0.03),
+    "region_8pct_loose": _region(grow=0.08),
+    "region_3pct_tight": _region(grow=-0.03),
+    "region_moved_4pct": _region(move=0.04),
 }
 QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
 
@@ -105,9 +140,9 @@ def run(quick: bool = False) -> dict:
         counts = dict.fromkeys(("clear", "right", "cull_right", "wrong_decision_acted_on", "refused", "trays_for_review"), 0)
         wrong = []
         for tray, image in trays:
-            shifted, factor = SHIFTS[name](image)
+            shifted, roi = SHIFTS[name](image, tray.roi)
             try:
-                analysis = _analyse(shifted, tray, factor, config, cnn)
+                analysis = _analyse(shifted, tray, roi, config, cnn)
             except RoiError:
                 counts["refused"] += 1
                 continue
@@ -133,8 +168,7 @@ def run(quick: bool = False) -> dict:
     return figures
 
 
-def _analyse(image, tray, factor: float, config, cnn):
+def _analyse(image, tray, roi, config, cnn):
     from classifier.pipeline import analyse_tray
 
-    roi = tuple(value * factor for value in tray.roi)
     return analyse_tray(image, tray.spec, roi=roi, method="cnn", config=config.classifier, cnn=cnn, source=str(tray.image_path))
