@@ -24,3 +24,23 @@ def fault_bench(tmp_path):
 def host_on(b: Bench, tmp_path) -> HostService:
     return HostService(b.config, plc_url=b.url, camera_source=str(b.image), verify_camera_source="",
                        db_path=str(tmp_path / "r.db"), image_dir=str(tmp_path / "img")).start()
+
+
+def on_first_call(service: HostService, what: str, before):
+    """The host's first `what` request to the PLC runs `before()` first (the fault made at the moment a chaos run met
+    it); `before` returns a CommandResult to answer in the PLC's place, or None to send the request on. Returns the
+    list the interceptions are counted in."""
+    link = service.plc
+    real_call = link.call
+    met: list[str] = []
+
+    def call(name, function):
+        if name == what and not met:
+            met.append(name)
+            answer = before()
+            if answer is not None:
+                return answer
+        return real_call(name, function)
+
+    link.call = call
+    return met

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import pytest
-from fault_rig import fault_bench, host_on  # noqa: F401 - the fixture
+from fault_rig import fault_bench, host_on, on_first_call  # noqa: F401 - the fixture
 from test_host_line import _start_line
 
 from core.contract.vocabulary import CommandResult
@@ -17,17 +17,8 @@ def test_a_job_refused_because_the_machine_lost_its_homing_is_sent_again_after_t
     and the host gave the tray up (JOB_REFUSED, closed unworked) although the operator homes and starts again."""
     b = rig(seed=4)
     service = host_on(b, tmp_path)
-    link = service.plc
-    real_call = link.call
-    refused = []
-
-    def call(what, function):
-        if what == "START_JOB" and not refused:
-            refused.append(what)
-            return CommandResult.REFUSED_NOT_HOMED  # the PLC's answer had it lost its homing just before
-        return real_call(what, function)
-
-    link.call = call
+    # the PLC's answer had it lost its homing just before
+    refused = on_first_call(service, "START_JOB", lambda: CommandResult.REFUSED_NOT_HOMED)
     try:
         _start_line(service, b)
         b.wait(lambda: service.line.trays_done >= 1, what="the tray done")
@@ -50,21 +41,15 @@ def test_a_job_decided_before_a_reboot_is_not_started_on_the_machine_homed_again
     b = rig(seed=4)
     rt = b.rig.rt
     service = host_on(b, tmp_path)
-    link = service.plc
-    real_call = link.call
-    rebooted = []
 
-    def call(what, function):
-        if what == "START_JOB" and not rebooted:
-            rebooted.append(what)
-            rt.faults.power_cycle(0.0)
-            assert rt.command(901, Command.HOME) == CommandResult.ACCEPTED
-            b.wait(lambda: rt.state == State.IDLE, what="homed")
-            assert rt.command(902, Command.AUTO_ON) == CommandResult.ACCEPTED
-            b.wait(lambda: rt.state == State.AUTO_WAIT_JOB, what="the tray at the station again")
-        return real_call(what, function)
+    def reboot_home_and_start():
+        rt.faults.power_cycle(0.0)
+        assert rt.command(901, Command.HOME) == CommandResult.ACCEPTED
+        b.wait(lambda: rt.state == State.IDLE, what="homed")
+        assert rt.command(902, Command.AUTO_ON) == CommandResult.ACCEPTED
+        b.wait(lambda: rt.state == State.AUTO_WAIT_JOB, what="the tray at the station again")
 
-    link.call = call
+    rebooted = on_first_call(service, "START_JOB", reboot_home_and_start)
     try:
         _start_line(service, b)
         b.wait(lambda: rebooted and not service.records.open_trays(), what="the tray closed")

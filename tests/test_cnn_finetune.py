@@ -6,16 +6,19 @@ import numpy as np
 import pytest
 import torch
 from cnn_synth import write_folder
+from conftest import run_cli
 
 from classifier.cnn.checkpoint import load_checkpoint
 from classifier.cnn.replay import replay_rendered
 
 
-@pytest.fixture
-def base_model(cli, tmp_path):
-    data = write_folder(tmp_path / "base", trays=5, cells_per_tray=9)
-    model = tmp_path / "base.pt"
-    trained = cli("train", str(data), "--out", str(model), "--variant", "s2", "--resolution", "32", "--epochs", "2",
+@pytest.fixture(scope="module")
+def base_model(tmp_path_factory):
+    """One small trained checkpoint and its data for the module's tests (they read them, never write them)."""
+    root = tmp_path_factory.mktemp("base")
+    data = write_folder(root / "base", trays=5, cells_per_tray=9)
+    model = root / "base.pt"
+    trained = run_cli("train", str(data), "--out", str(model), "--variant", "s2", "--resolution", "32", "--epochs", "2",
                   "--batch-size", "16", "--val-fraction", "0.4", "--no-progress")
     assert trained.returncode == 0, trained.stderr
     return model, data
@@ -77,7 +80,8 @@ def test_fine_tune_refusals_are_one_line(cli, tmp_path, base_model):
     manifest = tmp_path / "pair.json"
     manifest.write_text(json.dumps({"members": [{"path": model.name, "weight": 1.0}]}))
     ensemble = cli("train", str(data), "--init", str(manifest), "--out", str(tmp_path / "x.pt"))
-    assert ensemble.returncode == 2 and "an ensemble manifest" in ensemble.stderr and str(model) in ensemble.stderr
+    member = manifest.parent / model.name  # a member's path is read beside its manifest
+    assert ensemble.returncode == 2 and "an ensemble manifest" in ensemble.stderr and str(member) in ensemble.stderr
 
 
 @pytest.mark.slow
