@@ -83,3 +83,20 @@ def test_the_demos_work_time_is_plc_seconds_and_a_modelled_reimage_per_round():
     assert _plc_work_s(records, {"tray_id": 8, "rounds": 0}, 1.5)["work_s"] == 0  # never worked: no re-image either
     assert modelled_reimage_s(load_config()) == DEFAULT_REIMAGE_S
     assert modelled_reimage_s(load_config(overrides={"cull": {"verify_rounds": 0}})) == 0.0
+
+
+def test_the_rate_leaves_out_a_tray_still_open_when_the_demo_stopped():
+    """Ctrl-C mid-job: the open tray's cells made right so far are in the world's truth, its job's cycle times not yet
+    in the records; counting the first without the second gave 998 good replacements an hour for 8 trays' worth."""
+    from cullreplant.commands.demo import _totals
+
+    def row(status, good, work_s):
+        return {"status": status, "good_replacements": good, "work_s": work_s, "job_s": work_s, "cells": 50,
+                "classification_accuracy_pct": 100.0, "truth": dict.fromkeys(CLASSES, 0), "predicted": dict.fromkeys(CLASSES, 0),
+                "culled": good, "replanted": good, "not_culled": 0, "replant_failed": 0, "Q1_pct": None, "Q2_pct": None,
+                "Q_pct": None, "Q_verified_pct": None, "H_pct": None, "cycle_s_mean": None, "tray_s_mean": None}
+
+    totals = _totals([row("done", 8, 36.0), row("open", 2, 0.0)])
+    assert totals["good_replacements"] == 10 and totals["work_s"] == 36.0  # every tray's counts still summed
+    assert totals["good_per_hour"] == pytest.approx(8 / 36.0 * 3600)
+    assert _totals([row("open", 2, 0.0)])["good_per_hour"] is None

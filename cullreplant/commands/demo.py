@@ -532,7 +532,11 @@ def _totals(rows: list[dict]) -> dict:
     totals["classification_accuracy_pct"] = accuracy_pct(round(correct), sum(r["cells"] for r in classified))
     for key in ("culled", "replanted", "not_culled", "replant_failed", "good_replacements", "job_s", "work_s"):
         totals[key] = sum(r[key] for r in rows)
-    totals["good_per_hour"] = totals["good_replacements"] / totals["work_s"] * 3600 if totals["work_s"] else None
+    # the rate of the trays the host closed: an open one's cells made right so far count in the world's truth before its
+    # job's cycle times reach the records (they are written when the job ends), which would inflate the rate
+    closed = [r for r in rows if r["status"] != "open"]
+    closed_work_s = sum(r["work_s"] for r in closed)
+    totals["good_per_hour"] = sum(r["good_replacements"] for r in closed) / closed_work_s * 3600 if closed_work_s else None
     totals["trays_by_status"] = {status: sum(r["status"] == status for r in rows) for status in {r["status"] for r in rows}}
     finished = [r for r in rows if r["status"] == "done"]  # a tray cut off or not worked has no Q (issue 14)
     for key in ("Q1_pct", "Q2_pct", "Q_pct", "Q_verified_pct", "H_pct", "cycle_s_mean", "tray_s_mean"):
@@ -552,8 +556,10 @@ def summary_text(summary: dict) -> str:
     lines.append(f"total: {t['trays']} trays, {t['cells']} cells, accuracy {_f(t['classification_accuracy_pct'], 0)} % (on rendered trays), "
                  f"Q1 {_f(t['Q1_pct'], 0)} %, Q2 {_f(t['Q2_pct'], 0)} %, Q {_f(t['Q_pct'], 0)} %, "
                  f"Q after verification {_f(t['Q_verified_pct'], 0)} %, H {_f(t['H_pct'], 0)} %")
+    open_trays = sum(r["status"] == "open" for r in summary["trays"])
     lines.append(f"good replacements {t['good_replacements']} in {t['work_s']:.1f} s at the work station (PLC clock, "
-                 f"re-images modelled): {_f(t['good_per_hour'], 0)} per hour")
+                 f"re-images modelled): {_f(t['good_per_hour'], 0)} per hour"
+                 + (f" (of the closed trays; {open_trays} still open left out)" if open_trays else ""))
     if t["trays"]:  # Q and the times count finished (done) trays only
         lines.append("trays by status: " + ", ".join(f"{status} {n}" for status, n in sorted(t["trays_by_status"].items())))
     for row in summary["trays"]:
