@@ -87,7 +87,7 @@ def test_the_demos_work_time_is_plc_seconds_and_a_modelled_reimage_per_round():
 
 def test_the_rate_leaves_out_a_tray_still_open_when_the_demo_stopped():
     """Ctrl-C mid-job: the open tray's cells made right so far are in the world's truth, its job's cycle times not yet
-    in the records; counting the first without the second gave 998 good replacements an hour for 8 trays' worth."""
+    in the records; counting the first without the second gave 998 good replacements an hour where the closed tray ran 800."""
     from cullreplant.commands.demo import _totals
 
     def row(status, good, work_s):
