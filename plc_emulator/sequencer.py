@@ -178,7 +178,7 @@ class Sequencer:
         if self.waiting_for is not None or self._suspended_phase is not None:
             return None
         for _ in range(len(CYCLE) + 2):  # steps that finish at once (a move to where the axis is) chain in one scan
-            if self.gantry.busy and not (self._step is not None and self._may_blend(now_s, gripping)):
+            if self.gantry.busy and not (self._step is not None and self._may_blend(now_s, gripping, supply_present)):
                 # our own step still moving, or the head still parking from before this job: never
                 # issue a move over a moving gantry (the interlock would refuse it) unless the blend rules allow it
                 return None
@@ -193,7 +193,7 @@ class Sequencer:
             event = self._issue_next(t_s, supply_present)
             if event is not None:
                 return event
-            if self.gantry.busy and not self._may_blend(now_s, gripping):
+            if self.gantry.busy and not self._may_blend(now_s, gripping, supply_present):
                 return None
         return None
 
@@ -292,9 +292,11 @@ class Sequencer:
             g.move_z(self.targets.z(step), self.targets.speeds(step.speed)[2], now_s, self.blending.blend(self.blending.zone_now))
 
     # ---- blending ------------------------------------------------------------------------------
-    def _may_blend(self, now_s: float, gripping: bool) -> bool:
+    def _may_blend(self, now_s: float, gripping: bool, supply_present: bool) -> bool:
         """Whether the step in hand may end now, before the gantry stands still: the next step is a
-        move the blend rules admit over the one still running. Never on a failed grip check."""
+        move the blend rules admit over the one still running. Never on a failed grip check, and never
+        into a fetch that must wait for a supply tray: the alarm's controlled stop would halt the rise
+        below the travel plane, and the fetch resumed after the swap would start over a lowered jaw."""
         step = self._step
         if self.options.motion != "blended" or step is None or step is RELEASE or (step.check and not gripping):
             return False
@@ -302,6 +304,8 @@ class Sequencer:
             return False
         nxt = self._peek()
         if nxt is None:
+            return False
+        if nxt.name == "to_supply" and self.targets.supply_problem(supply_present):
             return False
         g = self.gantry
         # a blend overlaps two axes' moves, never two moves of one axis: a step that ends at once (a move to

@@ -110,11 +110,17 @@ def run_job(rig, timeout_s=2000.0):
 # still rose, and the blend started the next Z move over the moving Z axis (program fault)
 SHALLOW_4X1 = TraySpec(rows=4, cols=1, outer_x_mm=540.0, outer_y_mm=280.0, pitch_x_mm=520.0, pitch_y_mm=65.0,
                        cell_top_x_mm=457.6, cell_top_y_mm=57.2, depth_mm=68.2, name="4x1")
+# found by this test in a fresh-clone run: the supply tray (a 1x2, as the job's) ran out after the first cell; the jaw's
+# rise from the discard box ended by blend into the fetch, the fetch had to wait for a new supply tray, the alarm's
+# controlled stop halted the rise below the travel plane, and the fetch resumed after the swap over the lowered jaw
+WIDE_1X2 = TraySpec(rows=1, cols=2, outer_x_mm=540.0, outer_y_mm=280.0, pitch_x_mm=260.0, pitch_y_mm=260.0,
+                    cell_top_x_mm=228.8, cell_top_y_mm=228.8, depth_mm=70.0, name="1x2")
 
 
 @SETTINGS
 @given(jobs())
 @example(job=(SHALLOW_4X1, [0, 1], 6.0, 0))
+@example(job=(WIDE_1X2, [0, 1], 6.0, 1))
 def test_any_job_ends_with_every_culled_cell_replanted_or_reported_failed(job):
     spec, cells, depth, seed = job
     rig = make_rig(spec, cells, seed)
