@@ -61,8 +61,10 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "evidence_doubt_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
         # the classifier unsure of itself (cells the evidence doubts are counted above)
         "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE and not c.doubt) / count,
-        # culled as weak, yet the measured plant is several times the healthy standard (classifier.evidence)
-        "large_weak_share": sum(1 for c in cells if c.cls == "weak" and c.doubt and not c.overruled) / count,
+        # culled as weak, yet the measured plant is several times the healthy standard (classifier.evidence: the cnn
+        # method's only doubted weak call that it did not change; the threshold method doubts weak moss, not this)
+        "large_weak_share": (sum(1 for c in cells if c.cls == "weak" and c.doubt and not c.overruled) / count
+                             if method == "cnn" else 0.0),
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,
         "leaf_saturation": saturation,

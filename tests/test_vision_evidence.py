@@ -2,6 +2,7 @@
 of a region given by hand, on measured cells, synthetic trays and the real pot flat (shared/data/real,
 PlantCV ROI tutorial, CC BY 4.0, Donald Danforth Plant Science Center)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -139,6 +140,11 @@ def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():
     off = analyse_tray(synthetic_tray(spec, 2.0, plants), spec, roi="full", method="cnn", cnn=colour_blind,
                        config=build(ClassifierConfig, {"evidence_large_weak_multiple": 0.0}))
     assert off.review.figures["large_weak_share"] == 0.0
+    # the threshold method's doubted weak cells are moss or a neighbour's leaf, not large plants called weak
+    mossy = [dataclasses.replace(c, cls="weak", doubt="weak by leaf area, but the leaf is moss") for c in analysis.cells]
+    base = {"grid_mode": "fitted", "grid_reason": "", "cell_px": 120}
+    assert review_tray(mossy, method="threshold", **base).figures["large_weak_share"] == 0.0
+    assert review_tray(mossy, method="cnn", **base).figures["large_weak_share"] == 1.0
 
 
 def test_review_is_not_needed_on_a_plain_tray_read_alike_by_both():
