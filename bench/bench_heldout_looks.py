@@ -40,7 +40,7 @@ def run(quick: bool = False) -> dict:
     counts: dict[str, dict[str, int]] = {}
     for index in range((1 if quick else TRAYS_PER_LOOK) * len(HELD)):
         plan, truth, params, render_seed = draw_scene(recipe, index, SEED)
-        look = _shown(recipe, index, plan)
+        look = _shown(index, plan)
         scene = render_tray(plan["spec"], truth, params, seed=render_seed)
         true = np.array([t.cls for t in scene.truth])
         tally = counts.setdefault(look, {"cells": 0, "trays_flagged": 0})
@@ -65,7 +65,7 @@ def run(quick: bool = False) -> dict:
     return figures
 
 
-def _shown(recipe, index: int, plan: dict) -> str:
+def _shown(index: int, plan: dict) -> str:
     """The held-out look tray `index` shows (the recipe steps its shown looks on as SceneRecipe.tray does)."""
     for look in HELD:
         axis, value = look.split("=")

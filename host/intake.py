@@ -77,9 +77,8 @@ class Intake:
         """Let the capture thread see the stop."""
         self._captures.put(None)
 
-    def capture(self, capture_seq: int, losses: int | None = None) -> None:
+    def capture(self, capture_seq: int, losses: int) -> None:
         """Picture, analyse and record one capture; `losses`: the count of tracking losses when it was queued."""
-        losses = self.losses if losses is None else losses
         line = self.line
         config = line.params.config
         spec = config.tray.tray_spec()

@@ -64,7 +64,7 @@ class Recovery:
         started again on the same port, whose boot count is 1 again and whose clock may already have passed the last
         time read) numbers its captures afresh. The counter only ever counts up, so this is a reboot."""
         last = self.line.intake.last_capture
-        return last is not None and capture_seq != last and captures_after(capture_seq, last) > 0x8000
+        return last is not None and captures_after(capture_seq, last) > 0x8000
 
     def _on_connection(self, view: PlcView, *, rebooted: bool = False) -> None:
         line = self.line

@@ -19,7 +19,7 @@ def base_model(tmp_path_factory):
     data = write_folder(root / "base", trays=5, cells_per_tray=9)
     model = root / "base.pt"
     trained = run_cli("train", str(data), "--out", str(model), "--variant", "s2", "--resolution", "32", "--epochs", "2",
-                  "--batch-size", "16", "--val-fraction", "0.4", "--no-progress")
+                      "--batch-size", "16", "--val-fraction", "0.4", "--no-progress")
     assert trained.returncode == 0, trained.stderr
     return model, data
 
