@@ -4,6 +4,8 @@
 PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
+# pytest worker processes: one per core of CI's 2; a file's tests stay on one worker (module fixtures built once)
+TEST_WORKERS ?= 2
 STAMP  := $(VENV)/.installed
 APT_PACKAGES := socat mbpoll libmodbus-dev pkg-config chromium chromium-driver
 
@@ -38,7 +40,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 test: lint system-deps
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	$(PY) -m bench
