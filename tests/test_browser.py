@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import os
 import shutil
-import threading
 import time
 from pathlib import Path
 
 import pytest
-from web_rig import CHROMIUM
+from web_rig import CHROMIUM, demo_loop
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -49,22 +48,9 @@ def line(tmp_path_factory):
     server = DashboardServer(demo.service, config, port=0, passwords=demo.passwords, secret_key=secret,
                              announce=lambda line: None).start()
     demo.secret, demo.server, demo.config = secret, server, config
-    # the person by the machine, as in the demo's own loop: a fresh supply tray when the PLC asks for one
-    # (a module that works a few trays more than the supply tray holds would otherwise end in SUPPLY_EXHAUSTED)
-    by_the_machine = threading.Event()
-
-    def supply_operator():
-        while not by_the_machine.wait(0.5):
-            try:
-                demo._operator()
-            except Exception:  # noqa: BLE001 - a lab call failing while the line stops is no test result
-                pass
-
-    threading.Thread(target=supply_operator, name="supply-operator", daemon=True).start()
-    yield demo
-    by_the_machine.set()
-    demo.server.stop()
-    demo.stop()
+    # a module that works a few trays more than the supply tray holds would otherwise end in SUPPLY_EXHAUSTED
+    with demo_loop(demo, demo._operator, period_s=0.5):
+        yield demo
 
 
 @pytest.fixture(scope="module")

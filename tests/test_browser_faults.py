@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import os
 import shutil
-import threading
 
 import pytest
-from web_rig import CHROMIUM
+from web_rig import CHROMIUM, demo_loop
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -40,22 +39,9 @@ def line(tmp_path_factory):
     demo.passwords = Passwords({}, token=TOKEN)
     demo.server = DashboardServer(demo.service, config, port=0, passwords=demo.passwords, secret_key=session_secret(workdir),
                                   announce=lambda line: None).start()
-    # the demo's own loop, as `cullreplant demo` runs it: a dead emulator is started again; supply trays replaced
-    stop = threading.Event()
-
-    def watch():
-        while not stop.wait(0.2):
-            try:
-                demo.watch_emulator()
-                demo._operator()
-            except Exception:  # noqa: BLE001 - a lab call failing while the line stops is no test result
-                pass
-
-    threading.Thread(target=watch, name="demo-loop", daemon=True).start()
-    yield demo
-    stop.set()
-    demo.server.stop()
-    demo.stop()
+    # after a power cycle the dead emulator is started again; supply trays replaced
+    with demo_loop(demo, demo.watch_emulator, demo._operator, period_s=0.2):
+        yield demo
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,15 @@ test passwords.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from cullreplant.virtual_line import LiveHost, line_config
 from web.passwords import Passwords
 
 __all__ = ["CHROMIUM", "CHROMIUM_ARGS", "OPERATOR_PASSWORD", "VIEWER_PASSWORD", "LiveHost", "browser_page", "dashboard_app",
-           "line_config", "passwords"]
+           "demo_loop", "line_config", "passwords"]
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's (make test installs it)
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -35,6 +36,29 @@ def browser_page(viewport: dict) -> Iterator:
         yield page
         browser.close()
     assert not errors, errors
+
+@contextmanager
+def demo_loop(demo, *chores: Callable[[], None], period_s: float) -> Iterator[None]:
+    """The demo's own loop beside the test, as `cullreplant demo` runs it (the person by the machine: a fresh supply tray
+    when the PLC asks; a dead emulator started again): each chore every `period_s`; then the dashboard and the demo stop."""
+    stop = threading.Event()
+
+    def loop():
+        while not stop.wait(period_s):
+            try:
+                for chore in chores:
+                    chore()
+            except Exception:  # noqa: BLE001 - a lab call failing while the line stops is no test result
+                pass
+
+    threading.Thread(target=loop, name="demo-loop", daemon=True).start()
+    try:
+        yield
+    finally:
+        stop.set()
+        demo.server.stop()
+        demo.stop()
+
 
 OPERATOR_PASSWORD = "grow-more-seedlings"
 VIEWER_PASSWORD = "just-looking-here"
