@@ -126,6 +126,7 @@ QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
 def run(quick: bool = False) -> dict:
     from classifier.cnn.datasets import trays_from_labels
     from classifier.errors import RoiError
+    from classifier.photo_score import PhotoScore
     from classifier.pipeline import cnn_classifier
     from core.config import load_config
 
@@ -137,34 +138,26 @@ def run(quick: bool = False) -> dict:
     trays = [(tray, cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR)) for path in labels for tray in trays_from_labels(path)]
     figures: dict = {"real_photographs_perturbed": True, "photographs": len(labels), "trays": len(trays)}
     for name in QUICK if quick else SHIFTS:
-        counts = dict.fromkeys(("clear", "right", "cull_right", "wrong_decision_acted_on", "refused", "trays_for_review"), 0)
-        wrong = []
+        score = PhotoScore()
         for tray, image in trays:
             shifted, roi = SHIFTS[name](image, tray.roi)
+            label = f"{tray.image_path.parent.name} {tray.spec.rows}x{tray.spec.cols}"
             try:
                 analysis = _analyse(shifted, tray, roi, config, cnn)
-            except RoiError:
-                counts["refused"] += 1
+            except RoiError as exc:
+                score.refused.append(f"{label}: {exc}")
                 continue
-            counts["trays_for_review"] += analysis.review.needed
-            for cell in analysis.cells:
-                truth = tray.truth[(cell.row, cell.col)]
-                if truth.get("borderline"):
-                    continue
-                counts["clear"] += 1
-                counts["right"] += cell.cls == truth["class"]
-                decided_right = (cell.cls == "healthy") == (truth["class"] == "healthy")
-                counts["cull_right"] += decided_right
-                if cell.cls != truth["class"]:
-                    acted = not analysis.review.needed and cell.confidence >= config.cull.confidence_min
-                    counts["wrong_decision_acted_on"] += acted and not decided_right
-                    wrong.append(f"{tray.image_path.parent.name} {tray.spec.rows}x{tray.spec.cols} ({cell.row},{cell.col}) "
-                                 f"{truth['class']}->{cell.cls} p {cell.confidence:.2f}{'' if acted else ' (unsure or tray held for review)'}")
+            score.add(label, tray.truth, analysis, config.cull.confidence_min)
+        counts = {"clear": score.clear, "right": score.right, "cull_right": score.cull_right,
+                  "wrong_decision_acted_on": score.wrong_decisions_acted_on, "refused": len(score.refused),
+                  "trays_for_review": score.trays_for_review}
         for key, value in counts.items():
             figures[f"{name}_{key}"] = value
         figures[f"{name}_3class_pct"] = round(100.0 * counts["right"] / max(counts["clear"], 1), 1)
         figures[f"{name}_cull_decision_pct"] = round(100.0 * counts["cull_right"] / max(counts["clear"], 1), 1)
-        figures[f"{name}_wrong"] = wrong
+        figures[f"{name}_wrong"] = [f"{w['tray']} ({w['row']},{w['col']}) {w['true']}->{w['predicted']} p {w['confidence']:.2f}"
+                                    f"{'' if w['acted_on'] else ' (unsure or tray held for review)'}"
+                                    for w in score.wrong]
     return figures
 
 

@@ -142,8 +142,10 @@ def figures_of(checkpoint: Path) -> dict:
         evaluation = _json(path)
         if evaluation:
             per_class = evaluation.get("per_class") or {}
-            out["eval"] = {"accuracy": evaluation.get("accuracy"), "images": evaluation.get("images"),
-                           "data": evaluation.get("data"),
+            # cell images (the network alone), or labelled photographs through the whole pipeline (`kind` says so)
+            out["eval"] = {"accuracy": evaluation.get("accuracy"), "images": evaluation.get("images", evaluation.get("clear_cells")),
+                           "data": evaluation.get("data"), "kind": evaluation.get("kind", "cell images, the network alone"),
+                           "cull_decision_accuracy": evaluation.get("cull_decision_accuracy"),
                            "f1": {k: v.get("f1") for k, v in per_class.items() if isinstance(v, dict)}}
             break
     return out

@@ -10,7 +10,10 @@ const pct = (v) => (typeof v === "number" ? `${(100 * v).toFixed(2)} %` : "–")
 function describe(model) {
   const f = model.figures || {};
   const lines = [];
-  if (f.eval) lines.push(`eval accuracy ${pct(f.eval.accuracy)} on ${f.eval.images ?? "?"} cells (${f.eval.data ?? "?"})`);
+  if (f.eval) {
+    const cull = typeof f.eval.cull_decision_accuracy === "number" ? `, cull decision ${pct(f.eval.cull_decision_accuracy)}` : "";
+    lines.push(`eval accuracy ${pct(f.eval.accuracy)}${cull} on ${f.eval.images ?? "?"} cells (${f.eval.data ?? "?"}; ${f.eval.kind ?? "?"})`);
+  }
   if (f.training) lines.push(`validation accuracy ${pct(f.training.best_val_acc)} after training on ${f.training.train_images ?? "?"} cells`);
   if (!lines.length) lines.push("no figures beside this checkpoint: evaluate it first (cullreplant eval)");
   return lines;
