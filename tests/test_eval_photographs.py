@@ -113,3 +113,44 @@ def test_eval_of_photographs_without_classes_says_so(cli, tmp_path):
     result = cli("eval", str(SHIPPED), str(tmp_path))
     assert result.returncode == 2 and "names its cells' classes; nothing to score" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def _turned_photograph(folder: Path, roi) -> Path:
+    """A rendered 32-cell tray turned 7 degrees on the image, labelled by its truth; `roi(corners)` the labels' region."""
+    from scene import SceneParams, random_truth, render_tray
+
+    spec = TrayConfig().tray_spec("32")
+    scene = render_tray(spec, random_truth(spec, np.random.default_rng(8)), SceneParams(tray_px=1000, rotation_deg=7.0), seed=8)
+    folder.mkdir(parents=True)
+    cv2.imwrite(str(folder / "tray.jpg"), scene.image)
+    tray = {"rows": spec.rows, "cols": spec.cols,
+            "cells": [{"row": i // spec.cols + 1, "col": i % spec.cols + 1, "class": t.cls} for i, t in enumerate(scene.truth)]}
+    region = roi(np.asarray(scene.tray_corners_px))
+    if region is not None:
+        tray["roi"] = region
+    (folder / "labels.json").write_text(json.dumps({"image": "tray.jpg", "trays": [tray]}))
+    return folder / "labels.json"
+
+
+@pytest.mark.parametrize("region", ["corners", "found"])
+def test_a_turned_tray_is_labelled_by_its_corners_or_found_by_the_pipeline(tmp_path, region):
+    """labels.json may give a tray's four corners (a tray turned on the picture) or no region at all (auto)."""
+    from classifier.photo_score import score_photographs
+
+    labels = _turned_photograph(tmp_path / "t", (lambda c: [float(v) for v in c.ravel()]) if region == "corners" else (lambda c: None))
+    (tray,) = trays_from_labels(labels)
+    assert tray.roi == "auto" if region == "found" else len(tray.roi) == 8
+    assert tray.spec.rows * tray.spec.cols == 32 and 1.2 < tray.spec.outer_x_mm / tray.spec.outer_y_mm < 2.2
+    score = score_photographs([tray], lambda t: analyse_photo_tray(t, method="cnn", config=ClassifierConfig(),
+                                                                     cnn=cnn_classifier(None, ClassifierConfig())), 0.6, ())
+    assert score.clear == 32 and score.right >= 29, score.wrong  # a cell grid cut wrong would miss most of them
+
+
+def test_a_labels_file_with_a_region_the_pipeline_cannot_use_is_refused_naming_the_tray(tmp_path):
+    from classifier.cnn.data import DatasetError
+
+    path = tmp_path / "labels.json"
+    for roi, words in (([10, 10, 5, 50], "x1 > x0"), ([1, 2, 3], "expected auto, full, 4 numbers"), ([0, 0, 9, 9], None)):
+        path.write_text(json.dumps({"image": "x.jpg", "trays": [{"rows": 2, "cols": 3, "roi": roi}, {"rows": 0, "cols": 3}]}))
+        with pytest.raises(DatasetError, match=words or r"tray 2: rows and cols must be at least 1, got 0 x 3"):
+            trays_from_labels(path)

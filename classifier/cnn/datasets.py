@@ -23,6 +23,8 @@ import cv2
 import numpy as np
 
 from classifier.cnn.data import IMAGE_SUFFIXES, SPLITS, TRAY_SEPARATOR, DatasetError
+from classifier.errors import RoiError
+from classifier.roi import parse_roi
 from core.config import CLASSES, ClassifierConfig, TrayConfig
 from core.errors import UserError
 from core.tray import PRESETS, TraySpec
@@ -255,25 +257,43 @@ class PhotoTray:
     truth: dict[tuple[int, int], dict] | None = None
 
 
-def spec_for_box(rows: int, cols: int, roi_box: tuple[float, float, float, float], pitch_mm: float = 50.0) -> TraySpec:
-    """A rim-less spec whose aspect matches an axis-aligned box around the cell grid (photos of unknown trays)."""
-    x0, y0, x1, y1 = roi_box
-    pitch_y_mm = pitch_mm * ((y1 - y0) / rows) / ((x1 - x0) / cols)
+def spec_for_box(rows: int, cols: int, roi_box: tuple[float, ...] | None, pitch_mm: float = 50.0) -> TraySpec:
+    """A rim-less spec whose aspect matches the region around the cell grid (photos of unknown trays): an axis-aligned
+    box x0,y0,x1,y1, or four corners TL TR BR BL (a tray turned or seen at a slant: the mean of opposite sides);
+    None (the region found by the pipeline): square cells."""
+    if roi_box is None:
+        width_px, height_px = float(cols), float(rows)
+    elif len(roi_box) == 8:
+        tl, tr, br, bl = np.asarray(roi_box, dtype=float).reshape(4, 2)
+        width_px = (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl)) / 2
+        height_px = (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr)) / 2
+    else:
+        x0, y0, x1, y1 = roi_box
+        width_px, height_px = x1 - x0, y1 - y0
+    pitch_y_mm = pitch_mm * (height_px / rows) / (width_px / cols)
     return TraySpec.grid(rows, cols, outer_x_mm=cols * pitch_mm, outer_y_mm=rows * pitch_y_mm, rim_mm=0.0)
 
 
 def trays_from_labels(labels_path: str | Path) -> list[PhotoTray]:
-    """The trays of a labels.json (`shared/data/real` format: image, trays[roi x0,y0,x1,y1, rows, cols, cells])."""
+    """The trays of a labels.json (`shared/data/real` format: image, trays[roi x0,y0,x1,y1, rows, cols, cells]); a
+    tray's roi may also be its four corners (8 numbers, TL TR BR BL) or left out (the pipeline finds the tray)."""
     labels_path = Path(labels_path)
     try:
         data = json.loads(labels_path.read_text())
         image = labels_path.parent / data["image"]
         trays = []
-        for tray in data["trays"]:
-            rows, cols, roi = int(tray["rows"]), int(tray["cols"]), tuple(float(v) for v in tray["roi"])
+        for number, tray in enumerate(data["trays"], start=1):
+            rows, cols = int(tray["rows"]), int(tray["cols"])
+            if rows < 1 or cols < 1:
+                raise ValueError(f"tray {number}: rows and cols must be at least 1, got {rows} x {cols}")
+            roi = tuple(float(v) for v in tray["roi"]) if tray.get("roi") is not None else None
+            if roi is not None:
+                parse_roi(roi)  # a region the pipeline would refuse is this file's fault: say so here
+                if len(roi) not in (4, 8):
+                    raise ValueError(f"tray {number}: roi must be x0,y0,x1,y1 or 8 corner numbers, got {len(roi)} numbers")
             truth = {(int(c["row"]), int(c["col"])): c for c in tray.get("cells", [])} or None
-            trays.append(PhotoTray(image, spec_for_box(rows, cols, roi), roi, truth))
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+            trays.append(PhotoTray(image, spec_for_box(rows, cols, roi), "auto" if roi is None else roi, truth))
+    except (OSError, ValueError, KeyError, TypeError, RoiError) as exc:
         raise DatasetError(f"labels {labels_path}: not a usable labels file ({type(exc).__name__}: {exc})") from None
     return trays
 
