@@ -88,6 +88,7 @@ class TrayAnalysis:
     timing_ms: dict[str, float]
     method: str = "threshold"
     roi_mode: str = "auto"
+    roi_turned_deg: float = 0.0  # the tray found turned by this much inside the upright box given (classifier.box_turn)
     homography: np.ndarray = field(default=None, repr=False)  # 3x3 source px -> rectified px
     leaf_threshold: float = 0.0  # the ExG level used for leaf pixels
     grid_contrast: float = 0.0  # wall evidence of the fitted grid
@@ -111,6 +112,7 @@ class TrayAnalysis:
                 "cols": self.spec.cols,
                 "roi": [[round(float(x), 1), round(float(y), 1)] for x, y in self.roi_corners_px],
                 "roi_mode": self.roi_mode,
+                "roi_turned_deg": round(self.roi_turned_deg, 2),
                 "mm_per_px": round(self.mm_per_px, 5),
                 "rectified_px": [int(self.rectified.shape[1]), int(self.rectified.shape[0])],
                 "method": self.method,
@@ -182,6 +184,7 @@ def analyse_tray(
         timing_ms=clock.laps,
         method=method,
         roi_mode=region.mode,
+        roi_turned_deg=region.box_fit.turned_deg if region.box_fit is not None else 0.0,
         homography=view.homography,
         leaf_threshold=measured.leaf_threshold,
         grid_contrast=grid.contrast,
@@ -203,6 +206,7 @@ class _Region:
     px_per_mm: float
     source_px_per_mm: float  # the photograph's own scale over the region (for the cell size it shows)
     location: object = None  # classifier.tray_finder.TrayLocation when auto-found
+    box_fit: object = None  # classifier.box_turn.BoxFit when given as an upright box: its grid is reused
 
 
 @dataclass(frozen=True)
@@ -241,9 +245,18 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
         corners = request.corners
     px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
     _check_cell_size(spec, px_per_mm, source)
+    box_fit = None
+    if request.box and config.box_turn_max_deg > 0 and config.grid_refine_pitch > 0:
+        from classifier.box_turn import fit_in_box
+
+        box_fit = fit_in_box(photo, spec, np.asarray(corners, dtype=np.float64), max_deg=config.box_turn_max_deg,
+                             refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
+        if box_fit.turned_deg:
+            corners = box_fit.corners
+            px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
     mode = request.mode if request.mode != "corners" else "manual"
     return _Region(photo, mode, request.text(), np.asarray(corners, dtype=np.float64), px_per_mm,
-                   choose_px_per_mm(corners, spec, 0.0), location)
+                   choose_px_per_mm(corners, spec, 0.0), location, box_fit)
 
 
 def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock) -> _PlacedCells:
@@ -261,9 +274,13 @@ def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, sour
         grid = _grid_from_centres(spec, work_scale, cv2.perspectiveTransform(
             location.centres_px.reshape(-1, 1, 2), to_work).reshape(-1, 2), location.contrast)
         return _PlacedCells(grid, work_scale, location.view.image, location.view_boxes_px, "fitted", "")
-    work = rectify(region.photo, region.corners, spec, work_scale, coverage=True)
-    clock.lap("warp")
-    grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
+    if region.box_fit is not None:  # fitted already while the region was looked for
+        work, grid = region.box_fit.work, region.box_fit.grid
+        clock.lap("warp")
+    else:
+        work = rectify(region.photo, region.corners, spec, work_scale, coverage=True)
+        clock.lap("warp")
+        grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
     if grid.contrast >= config.min_grid_contrast:
         return _PlacedCells(grid, work_scale, work.image, grid.boxes_px, "fitted", "")
     found = (f"no {spec.rows}x{spec.cols} tray grid in the region {region.text} "

@@ -30,6 +30,7 @@ _SHRINK_REUSE = 0.05  # relative difference of shrink factors that share one cop
 class RoiRequest:
     mode: str  # "auto", "full" or "corners"
     corners: np.ndarray | None = None  # (4, 2) float: TL, TR, BR, BL in image px
+    box: bool = False  # given as an upright box x0,y0,x1,y1 (a tray turned inside it is searched for)
 
     def text(self) -> str:
         if self.corners is None:
@@ -60,7 +61,7 @@ def parse_roi(value) -> RoiRequest:
         x0, y0, x1, y1 = numbers
         if x1 <= x0 or y1 <= y0:
             raise RoiError(f"roi {value!r}: box x0,y0,x1,y1 needs x1 > x0 and y1 > y0")
-        return RoiRequest("corners", np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64))
+        return RoiRequest("corners", np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64), box=True)
     if len(numbers) == 8:
         corners = np.array(numbers, dtype=np.float64).reshape(4, 2)
         problem = corner_problem(corners)

@@ -1,0 +1,64 @@
+"""A tray turned inside the upright box given as its region (classifier/box_turn.py), on RENDERED trays."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from classifier.box_turn import inscribed
+from classifier.errors import RoiError
+from classifier.pipeline import analyse_tray, cnn_classifier
+from core.config import ClassifierConfig, TrayConfig
+
+
+@pytest.mark.parametrize("turned_deg", [-9.0, -2.5, 0.0, 4.0])
+def test_the_inscribed_rectangle_is_turned_as_asked_and_touches_every_side_of_the_box(turned_deg):
+    box = np.array([[100.0, 50.0], [1500.0, 50.0], [1500.0, 800.0], [100.0, 800.0]])
+    corners = inscribed(box, turned_deg)
+    assert np.allclose(corners.min(axis=0), [100, 50]) and np.allclose(corners.max(axis=0), [1500, 800])
+    top, left = corners[1] - corners[0], corners[3] - corners[0]
+    assert math.degrees(math.atan2(top[1], top[0])) == pytest.approx(turned_deg)
+    assert float(np.dot(top, left)) == pytest.approx(0.0, abs=1e-6)  # a rectangle
+    assert inscribed(np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 10.0], [0.0, 10.0]]), 12.0) is None  # too flat for that turn
+
+
+@pytest.fixture(scope="module")
+def turned_200():
+    from scene import SceneParams, random_truth, render_tray
+
+    spec = TrayConfig().tray_spec("200")
+    scene = render_tray(spec, random_truth(spec, np.random.default_rng(8)), SceneParams(tray_px=1400, rotation_deg=4.0), seed=8)
+    corners = np.asarray(scene.tray_corners_px)
+    box = ",".join(f"{v:.1f}" for v in (*corners.min(axis=0), *corners.max(axis=0)))
+    return scene, spec, box
+
+
+@pytest.mark.slow
+def test_a_200_cell_tray_turned_4_degrees_in_its_upright_box_is_cut_on_its_own_walls(turned_200):
+    scene, spec, box = turned_200
+    config = ClassifierConfig()
+    analysis = analyse_tray(scene.image, spec, roi=box, method="cnn", cnn=cnn_classifier(None, config), config=config)
+    assert analysis.roi_turned_deg == pytest.approx(4.0, abs=0.75) and analysis.grid_mode == "fitted"
+    assert analysis.to_dict()["tray"]["roi_turned_deg"] == round(analysis.roi_turned_deg, 2)
+    right = sum(cls == truth.cls for cls, truth in zip(analysis.classes(), scene.truth, strict=True))
+    assert right >= 190, right  # cut on the box's own grid the cells are a third of a pitch out at the tray's ends
+    assert not analysis.review.needed
+    # without the search the same box is refused (what the pipeline did before): the search is what cuts it right
+    with pytest.raises(RoiError, match="no 10x20 tray grid in the region"):
+        analyse_tray(scene.image, spec, roi=box, method="threshold", config=dataclasses.replace(config, box_turn_max_deg=0.0))
+
+
+def test_a_tray_square_in_its_box_or_given_by_corners_is_not_turned(turned_200):
+    from scene import SceneParams, random_truth, render_tray
+
+    scene, spec, _ = turned_200
+    analysis = analyse_tray(scene.image, spec, roi=np.asarray(scene.tray_corners_px), method="threshold")
+    assert analysis.roi_turned_deg == 0.0 and analysis.grid_contrast >= 3.0
+    square = render_tray(spec, random_truth(spec, np.random.default_rng(9)), SceneParams(tray_px=1400), seed=9)
+    corners = np.asarray(square.tray_corners_px)
+    upright = analyse_tray(square.image, spec, roi=",".join(f"{v:.1f}" for v in (*corners.min(axis=0), *corners.max(axis=0))),
+                           method="threshold")
+    assert upright.roi_turned_deg == 0.0 and upright.grid_contrast >= 3.0
