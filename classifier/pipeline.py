@@ -89,6 +89,7 @@ class TrayAnalysis:
     method: str = "threshold"
     roi_mode: str = "auto"
     roi_turned_deg: float = 0.0  # the tray found turned by this much inside the upright box given (classifier.box_turn)
+    roi_refined: str = ""  # how the region given by hand was corrected, in words ("" as given)
     homography: np.ndarray = field(default=None, repr=False)  # 3x3 source px -> rectified px
     leaf_threshold: float = 0.0  # the ExG level used for leaf pixels
     grid_contrast: float = 0.0  # wall evidence of the fitted grid
@@ -113,6 +114,7 @@ class TrayAnalysis:
                 "roi": [[round(float(x), 1), round(float(y), 1)] for x, y in self.roi_corners_px],
                 "roi_mode": self.roi_mode,
                 "roi_turned_deg": round(self.roi_turned_deg, 2),
+                "roi_refined": self.roi_refined,
                 "mm_per_px": round(self.mm_per_px, 5),
                 "rectified_px": [int(self.rectified.shape[1]), int(self.rectified.shape[0])],
                 "method": self.method,
@@ -173,7 +175,8 @@ def analyse_tray(
     cells = _cells(spec, boxes, crops, measured.features, finals, view.to_source(grid.centres_px).tolist())
     clock.lap("evidence")
     review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
-                         cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm)
+                         cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm, region_doubt=region.doubt,
+                         grid_pushed_share=placed.pushed_share if placed.mode == "fitted" else 0.0)
     clock.lap("review")
     return TrayAnalysis(
         spec=spec,
@@ -185,6 +188,7 @@ def analyse_tray(
         method=method,
         roi_mode=region.mode,
         roi_turned_deg=region.box_fit.turned_deg if region.box_fit is not None else 0.0,
+        roi_refined=region.refined,
         homography=view.homography,
         leaf_threshold=measured.leaf_threshold,
         grid_contrast=grid.contrast,
@@ -206,7 +210,9 @@ class _Region:
     px_per_mm: float
     source_px_per_mm: float  # the photograph's own scale over the region (for the cell size it shows)
     location: object = None  # classifier.tray_finder.TrayLocation when auto-found
-    box_fit: object = None  # classifier.box_turn.BoxFit when given as an upright box: its grid is reused
+    box_fit: object = None  # classifier.box_turn.BoxFit of a region given by hand: its grid is reused
+    refined: str = ""  # how a region given by hand was corrected, in words ("" as given)
+    doubt: str = ""  # why its cells may be a pitch out ("" none): the tray is held for review
 
 
 @dataclass(frozen=True)
@@ -219,6 +225,7 @@ class _PlacedCells:
     small_boxes: np.ndarray
     mode: str  # "fitted" or "nominal"
     reason: str
+    pushed_share: float = 0.0  # cells moved to the edge of the fit's reach (a direct fit; a lock is checked apart)
 
 
 @dataclass(frozen=True)
@@ -245,18 +252,66 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
         corners = request.corners
     px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
     _check_cell_size(spec, px_per_mm, source)
-    box_fit = None
-    if request.box and config.box_turn_max_deg > 0 and config.grid_refine_pitch > 0:
-        from classifier.box_turn import fit_in_box
-
-        box_fit = fit_in_box(photo, spec, np.asarray(corners, dtype=np.float64), max_deg=config.box_turn_max_deg,
-                             refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
-        if box_fit.turned_deg:
-            corners = box_fit.corners
-            px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
+    box_fit, refined, doubt = None, "", ""
+    if request.mode == "corners" and config.grid_refine_pitch > 0:
+        box_fit, location, refined, doubt = _refine_given_region(photo, spec, request, config, source)
+        corners = location.corners_px if location is not None else box_fit.corners
+        px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
+        _check_cell_size(spec, px_per_mm, source)
     mode = request.mode if request.mode != "corners" else "manual"
     return _Region(photo, mode, request.text(), np.asarray(corners, dtype=np.float64), px_per_mm,
-                   choose_px_per_mm(corners, spec, 0.0), location, box_fit)
+                   choose_px_per_mm(corners, spec, 0.0), location, box_fit, refined, doubt)
+
+
+_LOCK_ROUNDS = 3
+_LOCK_BETTER_BY = 1.25
+# A lock further than this from the region given may be one pitch over (a 200-cell tray's region 8 % too large or
+# moved 4 %: the locked grid 1.0 pitch out, wall contrast 3.4-4.3 against 5.2 on the true one, rendered)
+_LOCK_MOVE_MAX_PITCH = 0.6
+
+
+def _refine_given_region(photo: SourceImage, spec: TraySpec, request, config: ClassifierConfig, source: str):
+    """(box fit, lock, what was done in words, why the cells may be out) for a region given by hand. People draw regions roughly: a box around a
+    turned tray (classifier.box_turn), a few per cent too large or off. On a 200-cell tray a box 8 % too large or moved
+    4 % puts every cell out by most of a pitch, and the walls still fit somewhat (contrast 2.4-2.6): a quarter of the
+    cells were classified wrong with no review asked. So where the region's walls fit poorly, the tray finder's grid
+    lock is run from it (the grid free to move by most of a pitch and stretch 15 %, in a view 10 % wider; again from
+    its result while that fits better), and a clear lock (contrast >= 3 and 1.25 x the region's own) within 0.6 pitch
+    of it is the region. A clear lock further off is no proof (a grid a pitch over fits the inner walls too): the
+    region stands and the tray is held for review."""
+    from classifier.box_turn import GOOD_FIT, fit_in_box
+    from classifier.tray_finder import grid_corners
+
+    box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
+                         max_deg=config.box_turn_max_deg if request.box else 0.0,
+                         refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
+    turned = f"the tray turned {box_fit.turned_deg:g} deg inside the box given" if box_fit.turned_deg else ""
+    if box_fit.grid.contrast >= GOOD_FIT or not config.region_lock:
+        return box_fit, None, turned, ""
+    lock = None
+    start = box_fit.corners
+    for _ in range(_LOCK_ROUNDS):  # each lock moves the grid by most of a pitch at most: a region further off takes a few
+        try:
+            again = grid_corners(photo, spec, start, source=source)
+        except RoiError:
+            break
+        if lock is not None and again.contrast <= lock.contrast:
+            break
+        lock, start = again, again.corners_px
+    if lock is None or lock.contrast < GOOD_FIT:
+        return box_fit, None, turned, ""
+    moved = float(np.abs(lock.corners_px - box_fit.corners).max() / min(spec.pitch_x_mm, spec.pitch_y_mm)
+                  / choose_px_per_mm(box_fit.corners, spec, 0.0))
+    if moved <= _LOCK_MOVE_MAX_PITCH and lock.contrast < _LOCK_BETTER_BY * box_fit.grid.contrast:
+        return box_fit, None, turned, ""
+    if moved > _LOCK_MOVE_MAX_PITCH:
+        # a grid one pitch over fits a tray's inner walls as well as the true one: which is the tray is not known
+        return box_fit, None, turned, (f"the tray's walls fit better {moved:.1f} pitch off the region given (wall contrast "
+                                       f"{box_fit.grid.contrast:.2f} on it, {lock.contrast:.2f} off it): the cells may be a "
+                                       "pitch out; check the region")
+    words = f"the region given fitted to the tray's walls (corners moved up to {moved:.1f} pitch; wall contrast " \
+            f"{box_fit.grid.contrast:.2f} -> {lock.contrast:.2f})"
+    return None, lock, f"{turned}; {words}" if turned else words, ""
 
 
 def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock) -> _PlacedCells:
@@ -282,7 +337,8 @@ def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, sour
         clock.lap("warp")
         grid = fit_grid(work.image, spec, work_scale, coverage=work.coverage, max_shift_pitch=config.grid_refine_pitch)
     if grid.contrast >= config.min_grid_contrast:
-        return _PlacedCells(grid, work_scale, work.image, grid.boxes_px, "fitted", "")
+        return _PlacedCells(grid, work_scale, work.image, grid.boxes_px, "fitted", "",
+                            _pushed_share(grid, spec, work_scale, config.grid_refine_pitch))
     found = (f"no {spec.rows}x{spec.cols} tray grid in the region {region.text} "
              f"(wall contrast {grid.contrast:.2f} < {config.min_grid_contrast:g})")
     if region.mode == "auto" or grid.contrast < config.min_nominal_contrast:
@@ -290,6 +346,15 @@ def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, sour
     nominal = nominal_boxes(spec, work_scale)
     reason = f"{found}: the cells are the region's even grid, taken on trust"
     return _PlacedCells(CellGrid(nominal, nominal, grid.contrast), work_scale, work.image, nominal, "nominal", reason)
+
+
+def _pushed_share(grid: CellGrid, spec: TraySpec, px_per_mm: float, refine_pitch: float) -> float:
+    """The share of cells the grid fit moved to the edge of its reach (90 % of grid_refine_pitch): a region that is off
+    by more than the fit can reach leaves most cells there, on walls that are not theirs."""
+    if refine_pitch <= 0 or len(grid.boxes_px) == 0:
+        return 0.0
+    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * px_per_mm
+    return float(np.mean((np.abs(grid.shift_px) / pitch_px).max(axis=1) >= 0.9 * refine_pitch))
 
 
 def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], placed: _PlacedCells, spec: TraySpec,

@@ -34,6 +34,9 @@ EVIDENCE_DOUBT_SHARE_MAX = 0.3  # cells whose class the evidence changed or doub
 LOW_CONFIDENCE = 0.6  # the host's default cull.confidence_min
 LOW_CONFIDENCE_SHARE_MAX = 0.10
 LARGE_WEAK_SHARE_MAX = 0.05  # rendered: 0..1.4 % a tray on every look; 14 % with every hue turned 12 towards yellow
+# rendered (a 200 / 128 / 72-cell tray, its region given as a box): exact, 3 % loose or tight 0-8 %; 8 % too large or
+# moved 2-4 % 33-100 %, most of those cells wrong; the real trays of shared/data/real 0 % (checked after)
+GRID_PUSHED_SHARE_MAX = 0.25
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
 # rendered range: OpenCV hue and saturation as the pipeline measures them on rendered trays of every
@@ -47,7 +50,8 @@ LEAF_SATURATION_MIN = 60.0
 CELL_PX_RANGE = (48.0, 840.0)
 
 
-def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float) -> TrayReview:
+def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float, region_doubt: str = "",
+                grid_pushed_share: float = 0.0) -> TrayReview:
     """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
     count = max(1, len(cells))
     leafy = [c.features for c in cells if c.features.get("leaf_area_px", 0) > 0 and c.features.get("leaf_value", 0) > 0]
@@ -69,10 +73,15 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "leaf_hue": hue,
         "leaf_saturation": saturation,
         "cell_px": cell_px,
+        # cells the grid fit moved to the edge of its reach: the region is off by more than the fit can mend
+        "grid_pushed_share": grid_pushed_share,
     }
-    reasons = []
+    reasons = [region_doubt] if region_doubt else []  # the cells may be a pitch out (classifier.pipeline._refine_given_region)
     if grid_mode != "fitted":
         reasons.append(grid_reason or "the cells are a nominal grid, not found on the tray")
+    if grid_pushed_share > GRID_PUSHED_SHARE_MAX:
+        reasons.append(f"the grid fit moved {grid_pushed_share:.0%} of the cells as far as it may: the region is off by more "
+                       "than the fit can mend and the cells may be on their neighbours' walls; check the region")
     if figures["disagreement_share"] > DISAGREEMENT_SHARE_MAX:
         reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells "
                        "(a seedling called empty, or a kept cell with no leaf)")

@@ -401,6 +401,9 @@ class ClassifierConfig:
     min_nominal_contrast: float = opt(
         0.3, min=0, max=100, doc="below this even a region given by hand shows no cells at all (noise, bare soil) and is refused"
     )
+    region_lock: bool = opt(
+        True, doc="a region given by hand whose walls fit poorly is fitted to the tray's walls around it (up to 0.8 pitch off, 15 % stretch)",
+    )
     box_turn_max_deg: float = opt(
         10.0, min=0, max=20, unit="deg",
         doc="a region given as an upright box x0,y0,x1,y1 whose walls fit poorly is searched for a tray turned up to this much inside it (0 = off)",

@@ -62,3 +62,38 @@ def test_a_tray_square_in_its_box_or_given_by_corners_is_not_turned(turned_200):
     upright = analyse_tray(square.image, spec, roi=",".join(f"{v:.1f}" for v in (*corners.min(axis=0), *corners.max(axis=0))),
                            method="threshold")
     assert upright.roi_turned_deg == 0.0 and upright.grid_contrast >= 3.0
+
+
+def _loose_box(scene, grow: float, move: float) -> str:
+    corners = np.asarray(scene.tray_corners_px)
+    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
+    w, h = x1 - x0, y1 - y0
+    box = (x0 - grow * w / 2 + move * w, y0 - grow * h / 2 + move * h, x1 + grow * w / 2 + move * w, y1 + grow * h / 2 + move * h)
+    return ",".join(f"{v:.1f}" for v in box)
+
+
+@pytest.mark.slow
+def test_a_region_drawn_off_the_tray_is_fitted_to_its_walls_or_the_tray_is_held_for_review():
+    """Rendered: a 72-cell tray's box moved 4 % is mended (the grid lock from the region); a 200-cell tray's box 8 %
+    too large or moved 4 % is most of a pitch out at its ends, where a grid one pitch over fits the inner walls nearly
+    as well: its cells are not trusted, the tray is held for review and says why."""
+    from scene import SceneParams, random_truth, render_tray
+
+    config = ClassifierConfig()
+    cnn = cnn_classifier(None, config)
+    spec = TrayConfig().tray_spec("72")
+    scene = render_tray(spec, random_truth(spec, np.random.default_rng(8)), SceneParams(tray_px=1200), seed=8)
+    mended = analyse_tray(scene.image, spec, roi=_loose_box(scene, 0.0, 0.04), method="cnn", cnn=cnn, config=config)
+    assert mended.roi_refined.startswith("the region given fitted to the tray's walls") and not mended.review.needed
+    assert sum(c == t.cls for c, t in zip(mended.classes(), scene.truth, strict=True)) >= 70
+    unlocked = analyse_tray(scene.image, spec, roi=_loose_box(scene, 0.0, 0.04), method="cnn", cnn=cnn,
+                            config=dataclasses.replace(config, region_lock=False))
+    assert unlocked.roi_refined == "" and unlocked.review.needed and "check the region" in unlocked.review.reason
+
+    spec = TrayConfig().tray_spec("200")
+    scene = render_tray(spec, random_truth(spec, np.random.default_rng(8)), SceneParams(tray_px=1400), seed=8)
+    for grow, move in ((0.08, 0.0), (0.0, 0.04)):
+        held = analyse_tray(scene.image, spec, roi=_loose_box(scene, grow, move), method="cnn", cnn=cnn, config=config)
+        assert held.review.needed and "check the region" in held.review.reason, (grow, move, held.review.reason)
+    exact = analyse_tray(scene.image, spec, roi=_loose_box(scene, 0.0, 0.0), method="cnn", cnn=cnn, config=config)
+    assert not exact.review.needed and exact.review.figures["grid_pushed_share"] < 0.1
