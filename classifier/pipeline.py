@@ -283,7 +283,9 @@ def _refine_given_region(photo: SourceImage, spec: TraySpec, request, config: Cl
     from classifier.tray_finder import grid_corners
 
     box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
-                         max_deg=config.box_turn_max_deg if request.box else 0.0,
+                         # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
+                         # tight: "turned 8.75 deg" at contrast 4.6 against 2.5, real): only a grid is searched
+                         max_deg=config.box_turn_max_deg if request.box and spec.rows > 1 and spec.cols > 1 else 0.0,
                          refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
     turned = f"the tray turned {box_fit.turned_deg:g} deg inside the box given" if box_fit.turned_deg else ""
     if box_fit.grid.contrast >= GOOD_FIT or not config.region_lock:

@@ -97,3 +97,27 @@ def test_a_region_drawn_off_the_tray_is_fitted_to_its_walls_or_the_tray_is_held_
         assert held.review.needed and "check the region" in held.review.reason, (grow, move, held.review.reason)
     exact = analyse_tray(scene.image, spec, roi=_loose_box(scene, 0.0, 0.0), method="cnn", cnn=cnn, config=config)
     assert not exact.review.needed and exact.review.figures["grid_pushed_share"] < 0.1
+
+
+def test_a_strip_of_one_row_is_not_turned_in_its_box():
+    """REAL (plantcv-workshop-multiplant, MIT, Donald Danforth Plant Science Center): its 1x5 strip with the box drawn
+    3 % tight fitted a rectangle turned 8.75 deg better than the upright one by chance, and its fifth cell went wrong."""
+    from pathlib import Path
+
+    import cv2
+
+    from classifier.cnn.datasets import trays_from_labels
+
+    labels = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "plantcv-workshop-multiplant" / "labels.json"
+    if not labels.is_file():
+        pytest.skip("shared/data/real is not beside this checkout")
+    (strip,) = [t for t in trays_from_labels(labels) if t.spec.rows == 1]
+    x0, y0, x1, y1 = strip.roi
+    dx, dy = 0.015 * (x1 - x0), 0.015 * (y1 - y0)
+    config = ClassifierConfig()
+    analysis = analyse_tray(cv2.imread(str(strip.image_path)), strip.spec, roi=(x0 + dx, y0 + dy, x1 - dx, y1 - dy), method="cnn",
+                            cnn=cnn_classifier(None, config), config=config)
+    assert analysis.roi_turned_deg == 0.0
+    wrong = [(c.row, c.col) for c in analysis.cells
+             if not strip.truth[(c.row, c.col)].get("borderline") and c.cls != strip.truth[(c.row, c.col)]["class"]]
+    assert not wrong
