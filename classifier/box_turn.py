@@ -11,6 +11,7 @@ rectangle a little better by chance). The box's own fit stands where it is good,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,7 @@ class BoxFit:
     turned_deg: float  # 0: the box itself
     work: Rectified  # the small top view the grid was fitted in (the pipeline reuses it)
     grid: CellGrid
+    nearest_turn: BoxFit | None = None  # the best turned rectangle when it did not fit clearly (a start for the grid lock)
 
 
 def inscribed(box_corners: np.ndarray, turned_deg: float) -> np.ndarray | None:
@@ -60,8 +62,7 @@ def fit_in_box(photo: SourceImage, spec: TraySpec, box_corners: np.ndarray, *, m
         if corners is None:
             return None
         work = rectify(photo, corners, spec, scale, coverage=True)
-        with np.errstate(invalid="ignore"):  # a trial rectangle reaching past the image edge has rows with no view at all
-            grid = fit_grid(work.image, spec, scale, coverage=work.coverage, max_shift_pitch=refine_pitch)
+        grid = fit_grid(work.image, spec, scale, coverage=work.coverage, max_shift_pitch=refine_pitch)
         return BoxFit(np.asarray(corners, dtype=np.float64), turned_deg, work, grid)
 
     upright = fit(0.0)
@@ -78,4 +79,4 @@ def fit_in_box(photo: SourceImage, spec: TraySpec, box_corners: np.ndarray, *, m
     # only a clear fit: separate pots with no shared walls fit one turned rectangle or another a little better by chance
     if best.grid.contrast >= max(min_contrast, GOOD_FIT, _BETTER_BY * upright.grid.contrast):
         return best
-    return upright
+    return dataclasses.replace(upright, nearest_turn=best)

@@ -614,7 +614,8 @@ def _cell_shifts(profiles: np.ndarray, offsets: np.ndarray, pitches: np.ndarray,
         walls_mean = np.where(np.isnan(left_means), right_means, np.where(np.isnan(right_means), left_means, (left_means + right_means) / 2))
         score = np.nan_to_num(walls_mean - inner_means, nan=-np.inf)
         best = np.argmax(score, axis=2)
-        gain = np.take_along_axis(score, best[..., None], axis=2)[..., 0] - score[..., count // 2]
+        with np.errstate(invalid="ignore"):  # a band with no view at all: -inf - -inf, dropped by isfinite below
+            gain = np.take_along_axis(score, best[..., None], axis=2)[..., 0] - score[..., count // 2]
         # a small gain is noise (perlite, a leaf edge): keep the band's lattice there
         picked = np.take_along_axis(shifts, best, axis=1)
         chosen[group] = np.where(np.isfinite(gain) & (gain > _CELL_GAIN), picked, 0.0)

@@ -187,7 +187,7 @@ def analyse_tray(
         timing_ms=clock.laps,
         method=method,
         roi_mode=region.mode,
-        roi_turned_deg=region.box_fit.turned_deg if region.box_fit is not None else 0.0,
+        roi_turned_deg=region.turned_deg,
         roi_refined=region.refined,
         homography=view.homography,
         leaf_threshold=measured.leaf_threshold,
@@ -213,6 +213,7 @@ class _Region:
     box_fit: object = None  # classifier.box_turn.BoxFit of a region given by hand: its grid is reused
     refined: str = ""  # how a region given by hand was corrected, in words ("" as given)
     doubt: str = ""  # why its cells may be a pitch out ("" none): the tray is held for review
+    turned_deg: float = 0.0  # the tray found turned by this much inside the upright box given
 
 
 @dataclass(frozen=True)
@@ -252,18 +253,35 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
         corners = request.corners
     px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
     _check_cell_size(spec, px_per_mm, source)
-    box_fit, refined, doubt = None, "", ""
+    box_fit, refined, doubt, turned_deg = None, "", "", 0.0
     if request.mode == "corners" and config.grid_refine_pitch > 0:
-        box_fit, location, refined, doubt = _refine_given_region(photo, spec, request, config, source)
+        box_fit, location, refined, doubt, turned_deg = _refine_given_region(photo, spec, request, config, source)
         corners = location.corners_px if location is not None else box_fit.corners
         px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
         _check_cell_size(spec, px_per_mm, source)
     mode = request.mode if request.mode != "corners" else "manual"
     return _Region(photo, mode, request.text(), np.asarray(corners, dtype=np.float64), px_per_mm,
-                   choose_px_per_mm(corners, spec, 0.0), location, box_fit, refined, doubt)
+                   choose_px_per_mm(corners, spec, 0.0), location, box_fit, refined, doubt, turned_deg)
 
 
 _LOCK_ROUNDS = 3
+
+
+def _lock_from(photo: SourceImage, spec: TraySpec, corners: np.ndarray, source: str):
+    """The tray finder's grid lock from a region, again from its result while that fits better (each lock moves the
+    grid by most of a pitch at most: a region further off takes a few); None where no grid is found."""
+    lock = None
+    for _ in range(_LOCK_ROUNDS):
+        from classifier.tray_finder import grid_corners
+
+        try:
+            again = grid_corners(photo, spec, corners, source=source)
+        except RoiError:
+            break
+        if lock is not None and again.contrast <= lock.contrast:
+            break
+        lock, corners = again, again.corners_px
+    return lock
 _LOCK_BETTER_BY = 1.25
 # A lock further than this from the region given may be one pitch over (a 200-cell tray's region 8 % too large or
 # moved 4 %: the locked grid 1.0 pitch out, wall contrast 3.4-4.3 against 5.2 on the true one, rendered)
@@ -271,16 +289,18 @@ _LOCK_MOVE_MAX_PITCH = 0.6
 
 
 def _refine_given_region(photo: SourceImage, spec: TraySpec, request, config: ClassifierConfig, source: str):
-    """(box fit, lock, what was done in words, why the cells may be out) for a region given by hand. People draw regions roughly: a box around a
-    turned tray (classifier.box_turn), a few per cent too large or off. On a 200-cell tray a box 8 % too large or moved
-    4 % puts every cell out by most of a pitch, and the walls still fit somewhat (contrast 2.4-2.6): a quarter of the
-    cells were classified wrong with no review asked. So where the region's walls fit poorly, the tray finder's grid
-    lock is run from it (the grid free to move by most of a pitch and stretch 15 %, in a view 10 % wider; again from
-    its result while that fits better), and a clear lock (contrast >= 3 and 1.25 x the region's own) within 0.6 pitch
-    of it is the region. A clear lock further off is no proof (a grid a pitch over fits the inner walls too): the
-    region stands and the tray is held for review."""
+    """(box fit, lock, what was done in words, why the cells may be out, the turn found) for a region given by hand. People
+    draw regions roughly: a box around a turned tray (classifier.box_turn), a few per cent too large or off. On a
+    200-cell tray a box 8 % too large or moved 4 % puts every cell out by most of a pitch, and the walls still fit
+    somewhat (contrast 2.4-2.6): a quarter of the cells were classified wrong with no review asked. So where the
+    region's walls fit poorly, the tray finder's grid lock is run from it (the grid free to move by most of a pitch
+    and stretch 15 %, in a view 10 % wider; again from its result while that fits better), and a clear lock
+    (contrast >= 3 and 1.25 x the region's own) within 0.6 pitch of it is the region. A clear lock further off is no
+    proof (a grid a pitch over fits the inner walls too): the region stands and the tray is held for review; where
+    the region's own cells are no grid at all, the walls found are the better guess, and the tray is held all the
+    same. A box whose turn fits only partly (a turned tray's outer outline given for a grid of its cells) is locked
+    from the best turn too."""
     from classifier.box_turn import GOOD_FIT, fit_in_box
-    from classifier.tray_finder import grid_corners
 
     box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
                          # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
@@ -288,32 +308,36 @@ def _refine_given_region(photo: SourceImage, spec: TraySpec, request, config: Cl
                          max_deg=config.box_turn_max_deg if request.box and spec.rows > 1 and spec.cols > 1 else 0.0,
                          refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
     turned = f"the tray turned {box_fit.turned_deg:g} deg inside the box given" if box_fit.turned_deg else ""
+    turned_deg = box_fit.turned_deg
     if box_fit.grid.contrast >= GOOD_FIT or not config.region_lock:
-        return box_fit, None, turned, ""
-    lock = None
+        return box_fit, None, turned, "", box_fit.turned_deg
     start = box_fit.corners
-    for _ in range(_LOCK_ROUNDS):  # each lock moves the grid by most of a pitch at most: a region further off takes a few
-        try:
-            again = grid_corners(photo, spec, start, source=source)
-        except RoiError:
-            break
-        if lock is not None and again.contrast <= lock.contrast:
-            break
-        lock, start = again, again.corners_px
+    lock = _lock_from(photo, spec, start, source)
+    if (lock is None or lock.contrast < GOOD_FIT) and box_fit.nearest_turn is not None:
+        # turned and drawn off at once (a box round a turned tray's rim, the cells' grid asked for): lock from the turn
+        turned_lock = _lock_from(photo, spec, box_fit.nearest_turn.corners, source)
+        if turned_lock is not None and (lock is None or turned_lock.contrast > lock.contrast):
+            lock, start = turned_lock, box_fit.nearest_turn.corners
+            turned_deg = box_fit.nearest_turn.turned_deg
+            turned = f"the tray turned about {turned_deg:g} deg inside the box given"
     if lock is None or lock.contrast < GOOD_FIT:
-        return box_fit, None, turned, ""
-    moved = float(np.abs(lock.corners_px - box_fit.corners).max() / min(spec.pitch_x_mm, spec.pitch_y_mm)
-                  / choose_px_per_mm(box_fit.corners, spec, 0.0))
+        return box_fit, None, turned, "", box_fit.turned_deg
+    moved = float(np.abs(lock.corners_px - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm)
+                  / choose_px_per_mm(start, spec, 0.0))
     if moved <= _LOCK_MOVE_MAX_PITCH and lock.contrast < _LOCK_BETTER_BY * box_fit.grid.contrast:
-        return box_fit, None, turned, ""
+        return box_fit, None, turned, "", box_fit.turned_deg
     if moved > _LOCK_MOVE_MAX_PITCH:
         # a grid one pitch over fits a tray's inner walls as well as the true one: which is the tray is not known
-        return box_fit, None, turned, (f"the tray's walls fit better {moved:.1f} pitch off the region given (wall contrast "
-                                       f"{box_fit.grid.contrast:.2f} on it, {lock.contrast:.2f} off it): the cells may be a "
-                                       "pitch out; check the region")
+        doubt = (f"the tray's walls fit better {moved:.1f} pitch off the region given (wall contrast "
+                 f"{box_fit.grid.contrast:.2f} on it, {lock.contrast:.2f} off it): the cells may be a pitch out; check the region")
+        if box_fit.grid.contrast >= config.min_grid_contrast:
+            return box_fit, None, turned, doubt, box_fit.turned_deg
+        # the region's own cells are no grid at all: the walls found are the better guess, and the tray is held all the same
+        words = f"the cells taken from the walls found {moved:.1f} pitch off the region given"
+        return None, lock, f"{turned}; {words}" if turned else words, doubt, turned_deg
     words = f"the region given fitted to the tray's walls (corners moved up to {moved:.1f} pitch; wall contrast " \
             f"{box_fit.grid.contrast:.2f} -> {lock.contrast:.2f})"
-    return None, lock, f"{turned}; {words}" if turned else words, ""
+    return None, lock, f"{turned}; {words}" if turned else words, "", turned_deg
 
 
 def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock) -> _PlacedCells:

@@ -121,3 +121,22 @@ def test_a_strip_of_one_row_is_not_turned_in_its_box():
     wrong = [(c.row, c.col) for c in analysis.cells
              if not strip.truth[(c.row, c.col)].get("borderline") and c.cls != strip.truth[(c.row, c.col)]["class"]]
     assert not wrong
+
+
+@pytest.mark.slow
+def test_a_turned_tray_boxed_round_its_rim_is_locked_from_its_best_turn():
+    """Rendered: a 200-cell tray turned 3 deg, labelled as photographs are (a grid with no rim, classifier.cnn.datasets.
+    spec_for_box) but boxed round its outer outline: neither the box nor any turn of it fits (the rim puts every
+    cell out), and the region was refused; locked from the best turn, it is cut on its walls."""
+    from classifier.cnn.datasets import spec_for_box
+    from scene import SceneParams, random_truth, render_tray
+
+    tray = TrayConfig().tray_spec("200")
+    scene = render_tray(tray, random_truth(tray, np.random.default_rng(8)), SceneParams(tray_px=1400, rotation_deg=3.0), seed=8)
+    corners = np.asarray(scene.tray_corners_px)
+    box = (*corners.min(axis=0), *corners.max(axis=0))
+    config = ClassifierConfig()
+    analysis = analyse_tray(scene.image, spec_for_box(10, 20, box), roi=",".join(f"{v:.1f}" for v in box), method="cnn",
+                            cnn=cnn_classifier(None, config), config=config)
+    assert analysis.roi_turned_deg == pytest.approx(3.0, abs=0.75) and "inside the box given" in analysis.roi_refined
+    assert sum(c == t.cls for c, t in zip(analysis.classes(), scene.truth, strict=True)) >= 190
