@@ -267,6 +267,43 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
 _LOCK_ROUNDS = 3
 
 
+# The box is the tray's bounding box: a tray found in it must fill it (intersection over union of the boxes)
+_FOUND_BOX_IOU_MIN = 0.85
+_FOUND_MARGIN = 0.1  # of the box's size, around it, for the tray finder's view of the background
+
+
+def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> float:
+    """How far the corners moved from `start`, in pitches (the smaller pitch, at the photograph's scale)."""
+    return float(np.abs(corners - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm) / choose_px_per_mm(start, spec, 0.0))
+
+
+def _found_in_box(photo: SourceImage, spec: TraySpec, request, source: str) -> np.ndarray | None:
+    """The tray's corners by the tray finder on the photograph cut round the box (a tray seen at a slant is no
+    rectangle, and no turn or lock of the box fits it), taken only where the tray found fills the box; None otherwise
+    (a box round a strip of a larger flat finds the flat, or nothing). The caller checks its walls."""
+    from classifier.tray_finder import locate_tray
+
+    (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
+    height, width = photo.image.shape[:2]
+    mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)
+    left, top = int(max(0, x0 - mx)), int(max(0, y0 - my))
+    right, bottom = int(min(width, x1 + mx)), int(min(height, y1 + my))
+    if right - left < 16 or bottom - top < 16:
+        return None
+    try:
+        inside = locate_tray(photo.image[top:bottom, left:right], spec, source=source)
+    except RoiError:
+        return None
+    offset = np.array([left, top], dtype=np.float64)
+    corners = inside.corners_px + offset
+    (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)
+    overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
+    union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
+    if union <= 0 or overlap / union < _FOUND_BOX_IOU_MIN:
+        return None
+    return corners
+
+
 def _lock_from(photo: SourceImage, spec: TraySpec, corners: np.ndarray, source: str):
     """The tray finder's grid lock from a region, again from its result while that fits better (each lock moves the
     grid by most of a pitch at most: a region further off takes a few); None where no grid is found."""
@@ -320,10 +357,20 @@ def _refine_given_region(photo: SourceImage, spec: TraySpec, request, config: Cl
             lock, start = turned_lock, box_fit.nearest_turn.corners
             turned_deg = box_fit.nearest_turn.turned_deg
             turned = f"the tray turned about {turned_deg:g} deg inside the box given"
+    found = None
+    if request.box and (lock is None or lock.contrast < GOOD_FIT or _moved_pitch(lock.corners_px, start, spec) > _LOCK_MOVE_MAX_PITCH):
+        corners = _found_in_box(photo, spec, request, source)
+        if corners is not None:
+            found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch,
+                               min_contrast=config.min_grid_contrast)
+            if found.grid.contrast < GOOD_FIT:
+                found = None
+    if found is not None:
+        return found, None, (f"the tray found inside the box given, seen at a slant or turned (wall contrast "
+                             f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})"), "", 0.0
     if lock is None or lock.contrast < GOOD_FIT:
         return box_fit, None, turned, "", box_fit.turned_deg
-    moved = float(np.abs(lock.corners_px - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm)
-                  / choose_px_per_mm(start, spec, 0.0))
+    moved = _moved_pitch(lock.corners_px, start, spec)
     if moved <= _LOCK_MOVE_MAX_PITCH and lock.contrast < _LOCK_BETTER_BY * box_fit.grid.contrast:
         return box_fit, None, turned, "", box_fit.turned_deg
     if moved > _LOCK_MOVE_MAX_PITCH:

@@ -402,7 +402,8 @@ class ClassifierConfig:
         0.3, min=0, max=100, doc="below this even a region given by hand shows no cells at all (noise, bare soil) and is refused"
     )
     region_lock: bool = opt(
-        True, doc="a region given by hand whose walls fit poorly is fitted to the tray's walls around it (up to 0.8 pitch off, 15 % stretch)",
+        True, doc="a region given by hand whose walls fit poorly is fitted to the tray's walls around it (up to 0.8 pitch off, 15 % "
+        "stretch; a box: also the tray found inside it)",
     )
     box_turn_max_deg: float = opt(
         10.0, min=0, max=20, unit="deg",

@@ -46,9 +46,10 @@ def test_a_200_cell_tray_turned_4_degrees_in_its_upright_box_is_cut_on_its_own_w
     right = sum(cls == truth.cls for cls, truth in zip(analysis.classes(), scene.truth, strict=True))
     assert right >= 190, right  # cut on the box's own grid the cells are a third of a pitch out at the tray's ends
     assert not analysis.review.needed
-    # without the search the same box is refused (what the pipeline did before): the search is what cuts it right
+    # without the turn search and the lock the same box is refused (what the pipeline did before)
     with pytest.raises(RoiError, match="no 10x20 tray grid in the region"):
-        analyse_tray(scene.image, spec, roi=box, method="threshold", config=dataclasses.replace(config, box_turn_max_deg=0.0))
+        analyse_tray(scene.image, spec, roi=box, method="threshold",
+                     config=dataclasses.replace(config, box_turn_max_deg=0.0, region_lock=False))
 
 
 def test_a_tray_square_in_its_box_or_given_by_corners_is_not_turned(turned_200):
@@ -74,9 +75,10 @@ def _loose_box(scene, grow: float, move: float) -> str:
 
 @pytest.mark.slow
 def test_a_region_drawn_off_the_tray_is_fitted_to_its_walls_or_the_tray_is_held_for_review():
-    """Rendered: a 72-cell tray's box moved 4 % is mended (the grid lock from the region); a 200-cell tray's box 8 %
+    """Rendered: a 72-cell tray's box moved 4 % is mended by the grid lock from the region; a 200-cell tray's box 8 %
     too large or moved 4 % is most of a pitch out at its ends, where a grid one pitch over fits the inner walls nearly
-    as well: its cells are not trusted, the tray is held for review and says why."""
+    as well, and is found by the tray finder inside the box; with neither, the cells are not trusted: the tray is held
+    for review and says why."""
     from scene import SceneParams, random_truth, render_tray
 
     config = ClassifierConfig()
@@ -93,8 +95,13 @@ def test_a_region_drawn_off_the_tray_is_fitted_to_its_walls_or_the_tray_is_held_
     spec = TrayConfig().tray_spec("200")
     scene = render_tray(spec, random_truth(spec, np.random.default_rng(8)), SceneParams(tray_px=1400), seed=8)
     for grow, move in ((0.08, 0.0), (0.0, 0.04)):
-        held = analyse_tray(scene.image, spec, roi=_loose_box(scene, grow, move), method="cnn", cnn=cnn, config=config)
+        found = analyse_tray(scene.image, spec, roi=_loose_box(scene, grow, move), method="cnn", cnn=cnn, config=config)
+        assert found.roi_refined.startswith("the tray found inside the box given") and not found.review.needed
+        assert sum(c == t.cls for c, t in zip(found.classes(), scene.truth, strict=True)) >= 190
+        held = analyse_tray(scene.image, spec, roi=_loose_box(scene, grow, move), method="cnn", cnn=cnn,
+                            config=dataclasses.replace(config, region_lock=False))
         assert held.review.needed and "check the region" in held.review.reason, (grow, move, held.review.reason)
+        assert held.review.figures["grid_pushed_share"] > 0.25
     exact = analyse_tray(scene.image, spec, roi=_loose_box(scene, 0.0, 0.0), method="cnn", cnn=cnn, config=config)
     assert not exact.review.needed and exact.review.figures["grid_pushed_share"] < 0.1
 
@@ -139,4 +146,20 @@ def test_a_turned_tray_boxed_round_its_rim_is_locked_from_its_best_turn():
     analysis = analyse_tray(scene.image, spec_for_box(10, 20, box), roi=",".join(f"{v:.1f}" for v in box), method="cnn",
                             cnn=cnn_classifier(None, config), config=config)
     assert analysis.roi_turned_deg == pytest.approx(3.0, abs=0.75) and "inside the box given" in analysis.roi_refined
+    assert sum(c == t.cls for c, t in zip(analysis.classes(), scene.truth, strict=True)) >= 190
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tilt", [{"tilt_x_deg": 8.0}, {"tilt_y_deg": 8.0}])
+def test_a_tray_seen_at_a_slant_in_its_box_is_found_inside_it(tilt):
+    """Rendered: a 200-cell tray seen at a slant is a trapezoid; no turn or lock of its bounding box fits it (155 of 200
+    right with the box alone, held for review); the tray finder inside the box cuts it as its corners would."""
+    from scene import SceneParams, random_truth, render_tray
+
+    spec = TrayConfig().tray_spec("200")
+    scene = render_tray(spec, random_truth(spec, np.random.default_rng(8)), SceneParams(tray_px=1400, **tilt), seed=8)
+    config = ClassifierConfig()
+    analysis = analyse_tray(scene.image, spec, roi=_loose_box(scene, 0.0, 0.0), method="cnn", cnn=cnn_classifier(None, config),
+                            config=config)
+    assert analysis.roi_refined.startswith("the tray found inside the box given") and not analysis.review.needed
     assert sum(c == t.cls for c, t in zip(analysis.classes(), scene.truth, strict=True)) >= 190
