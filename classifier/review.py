@@ -35,7 +35,8 @@ LOW_CONFIDENCE = 0.6  # the host's default cull.confidence_min
 LOW_CONFIDENCE_SHARE_MAX = 0.10
 LARGE_WEAK_SHARE_MAX = 0.05  # rendered: 0..1.4 % a tray on every look; 14 % with every hue turned 12 towards yellow
 # rendered (a 200 / 128 / 72-cell tray, its region given as a box): exact, 3 % loose or tight 0-8 %; 8 % too large or
-# moved 2-4 % 33-100 %, most of those cells wrong; the real trays of shared/data/real 0 % (checked after)
+# moved 2-4 % 33-100 %, most of those cells wrong (wall contrast 2.2-2.9); the real trays of shared/data/real 0 % (checked
+# after); counted only where the walls do not fit clearly (classifier.pipeline._pushed_share)
 GRID_PUSHED_SHARE_MAX = 0.25
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
