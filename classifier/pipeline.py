@@ -175,7 +175,8 @@ def analyse_tray(
     cells = _cells(spec, boxes, crops, measured.features, finals, view.to_source(grid.centres_px).tolist())
     clock.lap("evidence")
     review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
-                         cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm, region_doubt=region.doubt,
+                         cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm,
+                         region_doubt=region.given.doubt if region.given is not None else "",
                          grid_pushed_share=placed.pushed_share if placed.mode == "fitted" else 0.0)
     clock.lap("review")
     return TrayAnalysis(
@@ -187,8 +188,8 @@ def analyse_tray(
         timing_ms=clock.laps,
         method=method,
         roi_mode=region.mode,
-        roi_turned_deg=region.turned_deg,
-        roi_refined=region.refined,
+        roi_turned_deg=region.given.turned_deg if region.given is not None else 0.0,
+        roi_refined=region.given.words if region.given is not None else "",
         homography=view.homography,
         leaf_threshold=measured.leaf_threshold,
         grid_contrast=grid.contrast,
@@ -210,10 +211,7 @@ class _Region:
     px_per_mm: float
     source_px_per_mm: float  # the photograph's own scale over the region (for the cell size it shows)
     location: object = None  # classifier.tray_finder.TrayLocation when auto-found
-    box_fit: object = None  # classifier.box_turn.BoxFit of a region given by hand: its grid is reused
-    refined: str = ""  # how a region given by hand was corrected, in words ("" as given)
-    doubt: str = ""  # why its cells may be a pitch out ("" none): the tray is held for review
-    turned_deg: float = 0.0  # the tray found turned by this much inside the upright box given
+    given: object = None  # classifier.given_region.GivenRegion for a region given by hand (its fitted grid is reused)
 
 
 @dataclass(frozen=True)
@@ -253,138 +251,17 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
         corners = request.corners
     px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
     _check_cell_size(spec, px_per_mm, source)
-    box_fit, refined, doubt, turned_deg = None, "", "", 0.0
+    given = None
     if request.mode == "corners" and config.grid_refine_pitch > 0:
-        box_fit, location, refined, doubt, turned_deg = _refine_given_region(photo, spec, request, config, source)
-        corners = location.corners_px if location is not None else box_fit.corners
+        from classifier.given_region import correct_given_region
+
+        given = correct_given_region(photo, spec, request, config, source)
+        location, corners = given.lock, given.corners
         px_per_mm = choose_px_per_mm(corners, spec, config.rectified_px_per_mm)
         _check_cell_size(spec, px_per_mm, source)
     mode = request.mode if request.mode != "corners" else "manual"
     return _Region(photo, mode, request.text(), np.asarray(corners, dtype=np.float64), px_per_mm,
-                   choose_px_per_mm(corners, spec, 0.0), location, box_fit, refined, doubt, turned_deg)
-
-
-_LOCK_ROUNDS = 3
-
-
-# The box is the tray's bounding box: a tray found in it must fill it (intersection over union of the boxes)
-_FOUND_BOX_IOU_MIN = 0.85
-_FOUND_MARGIN = 0.1  # of the box's size, around it, for the tray finder's view of the background
-
-
-def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> float:
-    """How far the corners moved from `start`, in pitches (the smaller pitch, at the photograph's scale)."""
-    return float(np.abs(corners - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm) / choose_px_per_mm(start, spec, 0.0))
-
-
-def _found_in_box(photo: SourceImage, spec: TraySpec, request, source: str) -> np.ndarray | None:
-    """The tray's corners by the tray finder on the photograph cut round the box (a tray seen at a slant is no
-    rectangle, and no turn or lock of the box fits it), taken only where the tray found fills the box; None otherwise
-    (a box round a strip of a larger flat finds the flat, or nothing). The caller checks its walls."""
-    from classifier.tray_finder import locate_tray
-
-    (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
-    height, width = photo.image.shape[:2]
-    mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)
-    left, top = int(max(0, x0 - mx)), int(max(0, y0 - my))
-    right, bottom = int(min(width, x1 + mx)), int(min(height, y1 + my))
-    if right - left < 16 or bottom - top < 16:
-        return None
-    try:
-        inside = locate_tray(photo.image[top:bottom, left:right], spec, source=source)
-    except RoiError:
-        return None
-    offset = np.array([left, top], dtype=np.float64)
-    corners = inside.corners_px + offset
-    (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)
-    overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
-    union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
-    if union <= 0 or overlap / union < _FOUND_BOX_IOU_MIN:
-        return None
-    return corners
-
-
-def _lock_from(photo: SourceImage, spec: TraySpec, corners: np.ndarray, source: str):
-    """The tray finder's grid lock from a region, again from its result while that fits better (each lock moves the
-    grid by most of a pitch at most: a region further off takes a few); None where no grid is found."""
-    lock = None
-    for _ in range(_LOCK_ROUNDS):
-        from classifier.tray_finder import grid_corners
-
-        try:
-            again = grid_corners(photo, spec, corners, source=source)
-        except RoiError:
-            break
-        if lock is not None and again.contrast <= lock.contrast:
-            break
-        lock, corners = again, again.corners_px
-    return lock
-_LOCK_BETTER_BY = 1.25
-# A lock further than this from the region given may be one pitch over (a 200-cell tray's region 8 % too large or
-# moved 4 %: the locked grid 1.0 pitch out, wall contrast 3.4-4.3 against 5.2 on the true one, rendered)
-_LOCK_MOVE_MAX_PITCH = 0.6
-
-
-def _refine_given_region(photo: SourceImage, spec: TraySpec, request, config: ClassifierConfig, source: str):
-    """(box fit, lock, what was done in words, why the cells may be out, the turn found) for a region given by hand. People
-    draw regions roughly: a box around a turned tray (classifier.box_turn), a few per cent too large or off. On a
-    200-cell tray a box 8 % too large or moved 4 % puts every cell out by most of a pitch, and the walls still fit
-    somewhat (contrast 2.4-2.6): a quarter of the cells were classified wrong with no review asked. So where the
-    region's walls fit poorly, the tray finder's grid lock is run from it (the grid free to move by most of a pitch
-    and stretch 15 %, in a view 10 % wider; again from its result while that fits better), and a clear lock
-    (contrast >= 3 and 1.25 x the region's own) within 0.6 pitch of it is the region. A clear lock further off is no
-    proof (a grid a pitch over fits the inner walls too): the region stands and the tray is held for review; where
-    the region's own cells are no grid at all, the walls found are the better guess, and the tray is held all the
-    same. A box whose turn fits only partly (a turned tray's outer outline given for a grid of its cells) is locked
-    from the best turn too."""
-    from classifier.box_turn import GOOD_FIT, fit_in_box
-
-    box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
-                         # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
-                         # tight: "turned 8.75 deg" at contrast 4.6 against 2.5, real): only a grid is searched
-                         max_deg=config.box_turn_max_deg if request.box and spec.rows > 1 and spec.cols > 1 else 0.0,
-                         refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
-    turned = f"the tray turned {box_fit.turned_deg:g} deg inside the box given" if box_fit.turned_deg else ""
-    turned_deg = box_fit.turned_deg
-    if box_fit.grid.contrast >= GOOD_FIT or not config.region_lock:
-        return box_fit, None, turned, "", box_fit.turned_deg
-    start = box_fit.corners
-    lock = _lock_from(photo, spec, start, source)
-    if (lock is None or lock.contrast < GOOD_FIT) and box_fit.nearest_turn is not None:
-        # turned and drawn off at once (a box round a turned tray's rim, the cells' grid asked for): lock from the turn
-        turned_lock = _lock_from(photo, spec, box_fit.nearest_turn.corners, source)
-        if turned_lock is not None and (lock is None or turned_lock.contrast > lock.contrast):
-            lock, start = turned_lock, box_fit.nearest_turn.corners
-            turned_deg = box_fit.nearest_turn.turned_deg
-            turned = f"the tray turned about {turned_deg:g} deg inside the box given"
-    found = None
-    if request.box and (lock is None or lock.contrast < GOOD_FIT or _moved_pitch(lock.corners_px, start, spec) > _LOCK_MOVE_MAX_PITCH):
-        corners = _found_in_box(photo, spec, request, source)
-        if corners is not None:
-            found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch,
-                               min_contrast=config.min_grid_contrast)
-            if found.grid.contrast < GOOD_FIT:
-                found = None
-    if found is not None:
-        return found, None, (f"the tray found inside the box given, seen at a slant or turned (wall contrast "
-                             f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})"), "", 0.0
-    if lock is None or lock.contrast < GOOD_FIT:
-        return box_fit, None, turned, "", box_fit.turned_deg
-    moved = _moved_pitch(lock.corners_px, start, spec)
-    if moved <= _LOCK_MOVE_MAX_PITCH and lock.contrast < _LOCK_BETTER_BY * box_fit.grid.contrast:
-        return box_fit, None, turned, "", box_fit.turned_deg
-    if moved > _LOCK_MOVE_MAX_PITCH:
-        # a grid one pitch over fits a tray's inner walls as well as the true one: which is the tray is not known
-        doubt = (f"the tray's walls fit better {moved:.1f} pitch off the region given (wall contrast "
-                 f"{box_fit.grid.contrast:.2f} on it, {lock.contrast:.2f} off it): the cells may be a pitch out; check the region")
-        if box_fit.grid.contrast >= config.min_grid_contrast:
-            return box_fit, None, turned, doubt, box_fit.turned_deg
-        # the region's own cells are no grid at all: the walls found are the better guess, and the tray is held all the same
-        words = f"the cells taken from the walls found {moved:.1f} pitch off the region given"
-        return None, lock, f"{turned}; {words}" if turned else words, doubt, turned_deg
-    words = f"the region given fitted to the tray's walls (corners moved up to {moved:.1f} pitch; wall contrast " \
-            f"{box_fit.grid.contrast:.2f} -> {lock.contrast:.2f})"
-    return None, lock, f"{turned}; {words}" if turned else words, "", turned_deg
+                   choose_px_per_mm(corners, spec, 0.0), location, given)
 
 
 def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock) -> _PlacedCells:
@@ -402,8 +279,8 @@ def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, sour
         grid = _grid_from_centres(spec, work_scale, cv2.perspectiveTransform(
             location.centres_px.reshape(-1, 1, 2), to_work).reshape(-1, 2), location.contrast)
         return _PlacedCells(grid, work_scale, location.view.image, location.view_boxes_px, "fitted", "")
-    if region.box_fit is not None:  # fitted already while the region was looked for
-        work, grid = region.box_fit.work, region.box_fit.grid
+    if region.given is not None and region.given.fit is not None:  # fitted already while the region was looked for
+        work, grid = region.given.fit.work, region.given.fit.grid
         clock.lap("warp")
     else:
         work = rectify(region.photo, region.corners, spec, work_scale, coverage=True)

@@ -1,0 +1,142 @@
+"""A tray's region given by hand, corrected where its walls say it is off.
+
+People draw regions roughly: a box round a turned tray (classifier.box_turn), a few per cent too large or off, round a
+tray seen at a slant. The grid fit mends a region out by up to `grid_refine_pitch`; beyond that the cells land on
+their neighbours' walls. On a 200-cell tray a box 8 % too large or moved 4 % is most of a pitch out at the tray's ends,
+the walls still fit somewhat (contrast 2.4-2.6), and a quarter of the cells were classified wrong with no review
+asked (rendered). So where the region's walls fit poorly (contrast < 3), in turn:
+
+1. the tray finder's grid lock is run from it (the grid free to move by most of a pitch and stretch 15 %, in a view
+   10 % wider; again from its result while that fits better), and from the box's best turn where a turn fitted only
+   partly; a clear lock (contrast >= 3 and 1.25 x the region's own) within 0.6 pitch of it is the region;
+2. for a box, the tray finder on the photograph cut round it: the tray found is the region if it fills the box (the
+   box is its bounding box) and its walls fit clearly (a tray at a slant is a trapezoid no turn or lock fits);
+3. a clear lock further off is no proof (a grid a pitch over fits a tray's inner walls too): the region stands and
+   the tray is held for review, or, where the region's own cells are no grid at all, the lock's cells are used and
+   the tray is held all the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from classifier.box_turn import GOOD_FIT, BoxFit, fit_in_box
+from classifier.errors import RoiError
+from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
+from classifier.tray_finder import TrayLocation, grid_corners, locate_tray
+from core.config import ClassifierConfig
+from core.tray import TraySpec
+
+_LOCK_ROUNDS = 3
+_LOCK_BETTER_BY = 1.25
+# A lock further than this from the region given may be one pitch over (a 200-cell tray's region 8 % too large or
+# moved 4 %: the locked grid 1.0 pitch out, wall contrast 3.4-4.3 against 5.2 on the true one, rendered)
+_LOCK_MOVE_MAX_PITCH = 0.6
+# The box is the tray's bounding box: a tray found in it must fill it (intersection over union of the boxes)
+_FOUND_BOX_IOU_MIN = 0.85
+_FOUND_MARGIN = 0.1  # of the box's size, around it, for the tray finder's view of the background
+
+
+@dataclass(frozen=True)
+class GivenRegion:
+    """What the pipeline cuts the tray on: a fit of the region (or of a turn or the tray found in it), or a lock."""
+
+    fit: BoxFit | None  # its grid is reused by the pipeline
+    lock: TrayLocation | None  # a grid lock's corners and cells (the pipeline reuses them as an auto-found tray's)
+    words: str = ""  # how the region was corrected ("" as given)
+    doubt: str = ""  # why its cells may be a pitch out ("" none): the tray is held for review
+    turned_deg: float = 0.0  # the tray found turned by this much inside the upright box given
+
+    @property
+    def corners(self) -> np.ndarray:
+        return self.lock.corners_px if self.lock is not None else self.fit.corners
+
+
+def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig,
+                         source: str) -> GivenRegion:
+    """The region given by hand, or what its walls say it is (the module docstring)."""
+    box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
+                         # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
+                         # tight: "turned 8.75 deg" at contrast 4.6 against 2.5, real): only a grid is searched
+                         max_deg=config.box_turn_max_deg if request.box and spec.rows > 1 and spec.cols > 1 else 0.0,
+                         refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
+    as_fitted = GivenRegion(box_fit, None, f"the tray turned {box_fit.turned_deg:g} deg inside the box given"
+                            if box_fit.turned_deg else "", turned_deg=box_fit.turned_deg)
+    if box_fit.grid.contrast >= GOOD_FIT or not config.region_lock:
+        return as_fitted
+    start, turned_deg, turned = box_fit.corners, box_fit.turned_deg, as_fitted.words
+    lock = _lock_from(photo, spec, start, source)
+    if (lock is None or lock.contrast < GOOD_FIT) and box_fit.nearest_turn is not None:
+        # turned and drawn off at once (a box round a turned tray's rim, the cells' grid asked for): lock from the turn
+        turned_lock = _lock_from(photo, spec, box_fit.nearest_turn.corners, source)
+        if turned_lock is not None and (lock is None or turned_lock.contrast > lock.contrast):
+            lock, start = turned_lock, box_fit.nearest_turn.corners
+            turned_deg = box_fit.nearest_turn.turned_deg
+            turned = f"the tray turned about {turned_deg:g} deg inside the box given"
+    clear = lock is not None and lock.contrast >= GOOD_FIT
+    moved = _moved_pitch(lock.corners_px, start, spec) if clear else 0.0
+    if request.box and (not clear or moved > _LOCK_MOVE_MAX_PITCH):
+        found = _found_in_box(photo, spec, request, config, source)
+        if found is not None:
+            return GivenRegion(found, None, f"the tray found inside the box given, seen at a slant or turned (wall contrast "
+                                            f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})")
+    if not clear:
+        return as_fitted
+    if moved <= _LOCK_MOVE_MAX_PITCH:
+        if lock.contrast < _LOCK_BETTER_BY * box_fit.grid.contrast:
+            return as_fitted
+        words = (f"the region given fitted to the tray's walls (corners moved up to {moved:.1f} pitch; wall contrast "
+                 f"{box_fit.grid.contrast:.2f} -> {lock.contrast:.2f})")
+        return GivenRegion(None, lock, f"{turned}; {words}" if turned else words, turned_deg=turned_deg)
+    doubt = (f"the tray's walls fit better {moved:.1f} pitch off the region given (wall contrast {box_fit.grid.contrast:.2f} "
+             f"on it, {lock.contrast:.2f} off it): the cells may be a pitch out; check the region")
+    if box_fit.grid.contrast >= config.min_grid_contrast:
+        return GivenRegion(box_fit, None, as_fitted.words, doubt, box_fit.turned_deg)
+    words = f"the cells taken from the walls found {moved:.1f} pitch off the region given"
+    return GivenRegion(None, lock, f"{turned}; {words}" if turned else words, doubt, turned_deg)
+
+
+def _lock_from(photo: SourceImage, spec: TraySpec, corners: np.ndarray, source: str) -> TrayLocation | None:
+    """The grid lock from a region, again from its result while that fits better (each lock moves the grid by most of
+    a pitch at most: a region further off takes a few); None where no grid is found."""
+    lock = None
+    for _ in range(_LOCK_ROUNDS):
+        try:
+            again = grid_corners(photo, spec, corners, source=source)
+        except RoiError:
+            break
+        if lock is not None and again.contrast <= lock.contrast:
+            break
+        lock, corners = again, again.corners_px
+    return lock
+
+
+def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> float:
+    """How far the corners moved from `start`, in pitches (the smaller pitch, at the photograph's scale)."""
+    return float(np.abs(corners - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm) / choose_px_per_mm(start, spec, 0.0))
+
+
+def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str) -> BoxFit | None:
+    """The tray finder on the photograph cut round the box, fitted again at full reach; taken only where the tray found
+    fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing)."""
+    (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
+    height, width = photo.image.shape[:2]
+    mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)
+    left, top = int(max(0, x0 - mx)), int(max(0, y0 - my))
+    right, bottom = int(min(width, x1 + mx)), int(min(height, y1 + my))
+    if right - left < 16 or bottom - top < 16:
+        return None
+    try:
+        inside = locate_tray(photo.image[top:bottom, left:right], spec, source=source)
+    except RoiError:
+        return None
+    corners = inside.corners_px + np.array([left, top], dtype=np.float64)
+    (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)
+    overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
+    union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
+    if union <= 0 or overlap / union < _FOUND_BOX_IOU_MIN:
+        return None
+    found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
+    return found if found.grid.contrast >= GOOD_FIT else None
