@@ -177,7 +177,7 @@ def analyse_tray(
     review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
                          cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm,
                          region_doubt=region.given.doubt if region.given is not None else "",
-                         grid_pushed_share=placed.pushed_share if placed.mode == "fitted" else 0.0)
+                         grid_pushed_share=placed.pushed_share)
     clock.lap("review")
     return TrayAnalysis(
         spec=spec,
