@@ -19,9 +19,9 @@ import numpy as np
 
 from classifier.grid import CellGrid, fit_grid, work_px_per_mm
 from classifier.roi import Rectified, SourceImage, rectify
+from classifier.tray_finder import GOOD_LOCK
 from core.tray import TraySpec
 
-GOOD_FIT = 3.0  # wall contrast of a clear fit (as the tray finder's GOOD_LOCK): no search
 _BETTER_BY = 1.5  # a turn is taken only if its walls fit this many times better than the box's
 _COARSE_STEP_DEG = 1.0
 _FINE_STEPS_DEG = (0.5, 0.25)
@@ -66,7 +66,7 @@ def fit_in_box(photo: SourceImage, spec: TraySpec, box_corners: np.ndarray, *, m
         return BoxFit(np.asarray(corners, dtype=np.float64), turned_deg, work, grid)
 
     upright = fit(0.0)
-    if max_deg <= 0 or upright.grid.contrast >= GOOD_FIT:
+    if max_deg <= 0 or upright.grid.contrast >= GOOD_LOCK:
         return upright
     steps = int(max_deg / _COARSE_STEP_DEG)
     tried = [f for k in range(1, steps + 1) for f in (fit(k * _COARSE_STEP_DEG), fit(-k * _COARSE_STEP_DEG)) if f is not None]
@@ -77,6 +77,6 @@ def fit_in_box(photo: SourceImage, spec: TraySpec, box_corners: np.ndarray, *, m
         around = [f for f in (fit(best.turned_deg - step), fit(best.turned_deg + step)) if f is not None]
         best = max([best, *around], key=lambda f: f.grid.contrast)
     # only a clear fit: separate pots with no shared walls fit one turned rectangle or another a little better by chance
-    if best.grid.contrast >= max(min_contrast, GOOD_FIT, _BETTER_BY * upright.grid.contrast):
+    if best.grid.contrast >= max(min_contrast, GOOD_LOCK, _BETTER_BY * upright.grid.contrast):
         return best
     return dataclasses.replace(upright, nearest_turn=best)

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from classifier.box_turn import GOOD_FIT, BoxFit, fit_in_box
+from classifier.box_turn import BoxFit, fit_in_box
 from classifier.errors import RoiError
 from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
-from classifier.tray_finder import TrayLocation, grid_corners, locate_tray
+from classifier.tray_finder import GOOD_LOCK, TrayLocation, grid_corners, locate_tray
 from core.config import ClassifierConfig
 from core.tray import TraySpec
 
@@ -64,18 +64,18 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
                          refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
     as_fitted = GivenRegion(box_fit, None, f"the tray turned {box_fit.turned_deg:g} deg inside the box given"
                             if box_fit.turned_deg else "", turned_deg=box_fit.turned_deg)
-    if box_fit.grid.contrast >= GOOD_FIT or not config.region_lock:
+    if box_fit.grid.contrast >= GOOD_LOCK or not config.region_lock:
         return as_fitted
     start, turned_deg, turned = box_fit.corners, box_fit.turned_deg, as_fitted.words
     lock = _lock_from(photo, spec, start, source)
-    if (lock is None or lock.contrast < GOOD_FIT) and box_fit.nearest_turn is not None:
+    if (lock is None or lock.contrast < GOOD_LOCK) and box_fit.nearest_turn is not None:
         # turned and drawn off at once (a box round a turned tray's rim, the cells' grid asked for): lock from the turn
         turned_lock = _lock_from(photo, spec, box_fit.nearest_turn.corners, source)
         if turned_lock is not None and (lock is None or turned_lock.contrast > lock.contrast):
             lock, start = turned_lock, box_fit.nearest_turn.corners
             turned_deg = box_fit.nearest_turn.turned_deg
             turned = f"the tray turned about {turned_deg:g} deg inside the box given"
-    clear = lock is not None and lock.contrast >= GOOD_FIT
+    clear = lock is not None and lock.contrast >= GOOD_LOCK
     moved = _moved_pitch(lock.corners_px, start, spec) if clear else 0.0
     if request.box and (not clear or moved > _LOCK_MOVE_MAX_PITCH):
         found = _found_in_box(photo, spec, request, config, source)
@@ -139,4 +139,4 @@ def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, confi
     if union <= 0 or overlap / union < _FOUND_BOX_IOU_MIN:
         return None
     found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
-    return found if found.grid.contrast >= GOOD_FIT else None
+    return found if found.grid.contrast >= GOOD_LOCK else None

@@ -303,9 +303,9 @@ def _pushed_share(grid: CellGrid, spec: TraySpec, px_per_mm: float, refine_pitch
     fit clearly: a region that is off by more than the fit can reach leaves most cells there, on walls that are not
     theirs. A clear fit at the edge has found the walls (a real 1x5 strip's box moved 4 %: all its cells at the edge,
     wall contrast 5.5 and 10.8, every cell right)."""
-    from classifier.box_turn import GOOD_FIT
+    from classifier.tray_finder import GOOD_LOCK
 
-    if refine_pitch <= 0 or len(grid.boxes_px) == 0 or grid.contrast >= GOOD_FIT:
+    if refine_pitch <= 0 or len(grid.boxes_px) == 0 or grid.contrast >= GOOD_LOCK:
         return 0.0
     pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * px_per_mm
     return float(np.mean((np.abs(grid.shift_px) / pitch_px).max(axis=1) >= 0.9 * refine_pitch))

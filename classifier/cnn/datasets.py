@@ -288,9 +288,7 @@ def trays_from_labels(labels_path: str | Path) -> list[PhotoTray]:
                 raise ValueError(f"tray {number}: rows and cols must be at least 1, got {rows} x {cols}")
             roi = tuple(float(v) for v in tray["roi"]) if tray.get("roi") is not None else None
             if roi is not None:
-                parse_roi(roi)  # a region the pipeline would refuse is this file's fault: say so here
-                if len(roi) not in (4, 8):
-                    raise ValueError(f"tray {number}: roi must be x0,y0,x1,y1 or 8 corner numbers, got {len(roi)} numbers")
+                parse_roi(roi)  # a region the pipeline would refuse (not 4 or 8 numbers, a bad box) is this file's fault
             truth = {(int(c["row"]), int(c["col"])): c for c in tray.get("cells", [])} or None
             trays.append(PhotoTray(image, spec_for_box(rows, cols, roi), "auto" if roi is None else roi, truth))
     except (OSError, ValueError, KeyError, TypeError, RoiError) as exc:
