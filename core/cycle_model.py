@@ -15,11 +15,18 @@ from dataclasses import dataclass
 
 from core.clearance import Clearances, Zone, enter_s, xy_start_after_s, z_start_after_s
 from core.config import MachineConfig
-from core.cycle import CYCLE, Step
+from core.cycle import CYCLE, RELEASE, STEP_INDEX, Step
 from core.motion import MotionProfile, xy_move_s
 from core.tray import TraySpec
 
 Point = tuple[float, float]
+# The steps of a cell's cycle by what the cell needs (as the sequencer walks them): every grip holding; a cavity left
+# with no plug (from the supply on); a plug that stays put (pulled, the empty jaw opened, on to the next cell).
+CYCLE_PARTS: dict[str, tuple[Step, ...]] = {
+    "full": CYCLE,
+    "replant": CYCLE[STEP_INDEX["to_supply"]:],
+    "cull_failed": (*CYCLE[:STEP_INDEX["lift_cull"] + 1], RELEASE),
+}
 
 
 @dataclass(frozen=True)
@@ -106,12 +113,17 @@ class CycleModel:
 
     # ---- a job ---------------------------------------------------------------------------------
     def job_s(self, cells: Sequence[int], *, start: tuple[float, float, float] | None = None,
-              taken: set[int] | None = None) -> list[float]:
-        """Each cell's cycle in seconds, cells worked in this order, every grip holding. `taken`: the supply cells
+              taken: set[int] | None = None, kind: str = "full") -> list[float]:
+        """Each cell's cycle in seconds, cells worked in this order. `kind`: "full", every grip holding; "replant",
+        a cell with no plug left (its cycle starts at the supply, as the sequencer's replant-only cells); "cull_failed",
+        a plug that stays in its cell (pulled once, the jaw opened, on to the next cell). `taken`: the supply cells
         used before the job; a set given is updated in place (the count a next job starts from)."""
         taken = set() if taken is None else taken
         if not cells:
             return []
+        if kind not in CYCLE_PARTS:
+            raise ValueError(f"cycle kind {kind!r}: use {', '.join(CYCLE_PARTS)}")
+        steps = CYCLE_PARTS[kind]
         here = start or (*self.cell_xy(cells[0]), self.travel_z)  # default: over the first cell at the travel plane
         state = _Timeline(self, here)
         starts = []
@@ -120,7 +132,7 @@ class CycleModel:
             if len(taken) >= self.spec.cell_count:
                 taken.clear()  # a fresh supply tray
             supply = None
-            for step in CYCLE:
+            for step in steps:
                 if step.name == "to_supply":
                     supply = self.choose_supply(taken, cell_xy, state.xy)
                     taken.add(supply)
@@ -132,7 +144,7 @@ class CycleModel:
                 else:
                     target, zone = self.discard, None
                 state.run(step, target, zone)
-                if step is CYCLE[0]:
+                if step is steps[0]:
                     starts.append(state.step_start)
         starts.append(state.end_s())
         return [b - a for a, b in zip(starts, starts[1:], strict=False)]

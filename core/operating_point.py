@@ -79,6 +79,21 @@ class Plan:
                 "at_range_edge": list(self.at_range_edge), "notes": list(self.notes)}
 
 
+@dataclass(frozen=True)
+class _JobOdds:
+    """How one bad cell's turn in a job ends (per cell worked)."""
+
+    plug_out: float  # the plug came out (within the PLC's own re-grips)
+    planted: float  # of those: a seedling planted upright
+    fell: float  # of those: planted, then fell over (seen by the re-image: cull and replant again)
+    extra_culls: float  # re-grips of a plug that stayed
+    extra_fetches: float  # seedlings fetched again for one lost on the way
+
+    @property
+    def first_pass_q(self) -> float:
+        return self.plug_out * self.planted
+
+
 class OperatingPointModel:
     """Predictions for one machine, tray size and moisture."""
 
@@ -91,65 +106,104 @@ class OperatingPointModel:
         self.rounds = config.cull.verify_rounds if rounds is None else rounds
         self.motion, self.supply_order = motion, supply_order
         self.physics = PickPhysics(0)
-        n = max(1, round(spec.cell_count * config.conveyor.bench.unqualified_pct / 100))
-        rng = np.random.default_rng(0)
-        self.cells = sorted(int(i) for i in rng.choice(spec.cell_count, size=min(n, spec.cell_count), replace=False))
+        self.trays = sampled_trays(spec, config.conveyor.bench.unqualified_pct)
+        self.cells = [cell for tray in self.trays for cell in tray]  # every sampled bad cell (the retry legs' mean)
         park = (config.axes.park_x_mm, config.axes.park_y_mm, 0.0)
         self.start = park
+        self._part_shares: dict[str, float] | None = None
 
     # ---- pieces ----------------------------------------------------------------------------------
     def cycle_s(self, working: Working) -> float:
-        """The mean cycle over a whole supply tray's life: the same trays one after another, the supply tray's
-        count carried over from tray to tray (a fresh supply tray once it is used up), each tray's job from the park.
-        One tray alone would always take the first (row-major) or the nearest seedlings of a full supply tray,
-        which is quicker than the long run: every supply cell is used once per supply tray, whatever the order."""
+        """The mean cycle over a supply tray's life: the sampled trays one after another, each tray's job from the
+        park, the supply tray's count carried over from tray to tray. The trays' bad cells are every cell of the tray
+        once (sampled_trays), so each supply seedling is used once too, as in the long run whatever the order; a
+        few trays would take the first (row-major) or the nearest seedlings of a full supply tray, and the cells
+        they happen to hold would set the carry (a fixed 8 of 50, all in the front rows, timed the 50-hole cycle
+        at 4.21 s where the bench world's random trays take 4.5 s)."""
         model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
         taken: set[int] = set()
-        cycles: list[float] = []
-        for _ in range(-(-self.spec.cell_count // len(self.cells))):
-            cycles += model.job_s(self.cells, start=self.start, taken=taken)
+        cycles = [s for tray in self.trays for s in model.job_s(tray, start=self.start, taken=taken)]
         return sum(cycles) / len(cycles)
 
     def evaluate(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float, *,
                  cycle_s: float | None = None) -> Evaluation:
-        args = (self.spec, x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct)
         prediction = predicted_success_pct(x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct)
-        c = self.physics.cull_probability(*args)
-        r = self.physics.replant_probability(*args)
+        c, r = self._odds(x_speed_mm_s, z_speed_mm_s, depth_mm)
+        working = Working(x_speed_mm_s, z_speed_mm_s, depth_mm)
         if cycle_s is None:
-            cycle_s = self.cycle_s(Working(x_speed_mm_s, z_speed_mm_s, depth_mm))
-        q_job, attempt_s = self._in_job(c, r, cycle_s, Working(x_speed_mm_s, z_speed_mm_s, depth_mm))
-        q1, verified, good_per_hour = self._retry_loop(q_job, attempt_s)
+            cycle_s = self.cycle_s(working)
+        job = self._in_job(c, r)
+        extra_s = (0.0, 0.0)
+        if job.extra_culls or job.extra_fetches:
+            model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
+            extra_s = model.retry_s(self.cells)
+        q1, verified, good_per_hour = self._retry_loop(job, cycle_s, *extra_s)
         return Evaluation(x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct, prediction.success_pct, 100 * c,
                           100 * r, cycle_s, 100 * q1, 100 * verified, good_per_hour, prediction.clamped)
 
-    def _in_job(self, c: float, r: float, cycle_s: float, working: Working) -> tuple[float, float]:
-        """(success of one bad cell in one job, that job's seconds per bad cell) with the PLC's own retries:
-        cull attempts until the plug comes out (at most 1 + cull_retries), then seedlings until one arrives
-        in the jaw (at most 1 + replant_retries; one that falls over as it is planted is seen by the re-image only)."""
-        pick = self.config.pick
-        if pick.cull_retries == 0 and pick.replant_retries == 0:
-            return c * r, cycle_s
-        cull_fail = 1.0 - c
-        c_job = 1.0 - cull_fail ** (pick.cull_retries + 1)
-        extra_culls = sum(cull_fail**k for k in range(1, pick.cull_retries + 1))
-        lost = (1.0 - r) * self.physics.dropped_share  # the jaw arrives empty: the PLC fetches another
-        r_job = r * sum(lost**k for k in range(pick.replant_retries + 1))
-        extra_fetches = c_job * sum(lost**k for k in range(1, pick.replant_retries + 1))
-        model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
-        regrip_s, refetch_s = model.retry_s(self.cells)
-        return c_job * r_job, cycle_s + extra_culls * regrip_s + extra_fetches * refetch_s
+    def first_pass_q_pct(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float) -> float:
+        """First-pass Q alone (no timing): what the search's Q floor needs to know of every point."""
+        return 100 * self._in_job(*self._odds(x_speed_mm_s, z_speed_mm_s, depth_mm)).first_pass_q
 
-    def _retry_loop(self, q: float, cycle_s: float) -> tuple[float, float, float]:
-        """(first-pass Q, Q after the rounds, good per hour) for success q per attempt."""
-        n = len(self.cells)
-        fail = 1.0 - q
-        attempts = sum(fail**k for k in range(self.rounds + 1))  # per bad cell
-        verified = 1.0 - fail ** (self.rounds + 1)
-        jobs_after_first = sum(1.0 - (1.0 - fail**k) ** n for k in range(1, self.rounds + 1))
-        images = (1.0 + jobs_after_first) if self.rounds > 0 else 0.0
-        work_s = n * attempts * cycle_s + images * self.reimage_s
-        return q, verified, 3600.0 * n * verified / work_s
+    def _odds(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float) -> tuple[float, float]:
+        args = (self.spec, x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct)
+        return self.physics.cull_probability(*args), self.physics.replant_probability(*args)
+
+    def _in_job(self, c: float, r: float) -> _JobOdds:
+        """How one bad cell's turn in a job ends, with the PLC's own retries: cull attempts until the plug comes out
+        (at most 1 + cull_retries), then seedlings until one arrives in the jaw (at most 1 + replant_retries); one
+        that falls over as it is planted is seen by the re-image only, and one lost on every try leaves the cavity
+        without a plug."""
+        pick = self.config.pick
+        cull_fail = 1.0 - c
+        plug_out = 1.0 - cull_fail ** (pick.cull_retries + 1)
+        lost = (1.0 - r) * self.physics.dropped_share  # the jaw arrives empty: the PLC fetches another
+        tries = sum(lost**k for k in range(pick.replant_retries + 1))
+        return _JobOdds(plug_out=plug_out, planted=r * tries, fell=(1.0 - r - lost) * tries,
+                        extra_culls=sum(cull_fail**k for k in range(1, pick.cull_retries + 1)),
+                        extra_fetches=sum(lost**k for k in range(1, pick.replant_retries + 1)))
+
+    def _parts(self) -> dict[str, float]:
+        """A replant-only and a failed-cull cycle as shares of a full one, timed once at the configured working point
+        (the shares hardly move with the speeds, and the search times thousands of points)."""
+        if self._part_shares is None:
+            model = CycleModel(self.config, self.spec, Working.from_config(self.config), motion=self.motion,
+                               supply_order=self.supply_order)
+            mean = {}
+            for kind in ("full", "replant", "cull_failed"):
+                taken: set[int] = set()
+                cycles = [s for tray in self.trays for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
+                mean[kind] = sum(cycles) / len(cycles)
+            self._part_shares = {kind: mean[kind] / mean["full"] for kind in ("replant", "cull_failed")}
+        return self._part_shares
+
+    def _retry_loop(self, job: _JobOdds, cycle_s: float, regrip_s: float, refetch_s: float) -> tuple[float, float, float]:
+        """(first-pass Q, Q after the rounds, good per hour), over the sampled trays. Each bad cell is in one of two
+        states before a round: a plug in its cavity (the first round's, one that stayed, one whose seedling fell over:
+        cull and replant) or a cavity with no plug (every seedling lost on the way: replant only, a shorter cycle). A
+        plug that stays for good costs only its pulls. A tray needs another job while any of its cells failed, so its
+        count of bad cells matters, not only the mean; each job is followed by a re-image."""
+        shares = self._parts()
+        fetch_s = job.extra_fetches * refetch_s
+        plug_s = (job.plug_out * (cycle_s + fetch_s) + (1.0 - job.plug_out) * shares["cull_failed"] * cycle_s
+                  + job.extra_culls * regrip_s)
+        empty_s = shares["replant"] * cycle_s + fetch_s
+        dropped = 1.0 - job.planted - job.fell  # of the seedling phase: the cavity is left with no plug
+        plug, empty, done = 1.0, 0.0, 0.0
+        per_cell_s, still_bad = 0.0, []
+        for _ in range(self.rounds + 1):
+            per_cell_s += plug * plug_s + empty * empty_s
+            done += (plug * job.plug_out + empty) * job.planted
+            plug, empty = (plug * (1.0 - job.plug_out) + (plug * job.plug_out + empty) * job.fell,
+                           (plug * job.plug_out + empty) * dropped)
+            still_bad.append(plug + empty)
+        first_pass = (job.plug_out * job.planted)
+        cells = len(self.cells)
+        images = 0.0
+        if self.rounds > 0:
+            images = sum(1.0 + sum(1.0 - (1.0 - b) ** len(tray) for b in still_bad[:-1]) for tray in self.trays)
+        work_s = cells * per_cell_s + images * self.reimage_s
+        return first_pass, done, 3600.0 * cells * done / work_s
 
     # ---- the search ------------------------------------------------------------------------------
     def paper(self) -> Evaluation:
@@ -166,7 +220,7 @@ class OperatingPointModel:
         d0 = min(OPERATING_POINT["depth_mm"], self.spec.depth_mm)
         # feasible by success alone first (cheap); time only the speeds and depths that some feasible point uses,
         # each factor alone about the paper's point (separable: the best candidates are refined exactly below)
-        feasible = {depth: [(x, z) for x in xs for z in zs if self.evaluate(x, z, depth, cycle_s=1.0).first_pass_q_pct >= floor - 1e-9]
+        feasible = {depth: [(x, z) for x in xs for z in zs if self.first_pass_q_pct(x, z, depth) >= floor - 1e-9]
                     for depth in depths}
         both = self.cycle_s(Working(a0, b0, d0))
         along_x = {x: self.cycle_s(Working(x, b0, d0)) for x in sorted({x for p in feasible.values() for x, _ in p})}
@@ -212,6 +266,23 @@ class OperatingPointModel:
                          f"(moisture {self.moisture_pct:g} % lies outside 44 .. 66 %)" if "moisture_pct" in best.clamped
                          else f"clamped to the paper's measured range: {', '.join(best.clamped)}")
         return tuple(notes)
+
+
+def sampled_trays(spec: TraySpec, unqualified_pct: float, seed: int = 0) -> tuple[list[int], ...]:
+    """Trays of bad cells as the bench world sows them (scene.truth.random_truth: the expected count rounded up or
+    down at random; at least one, so that each tray has a job) that between them hold every cell of the tray once:
+    the carry to a cell depends on where it lies, and this weighs every cell alike, where a random sample of trays
+    of the same size would move the mean cycle by several per cent from one seed to the next. Seeded: the same
+    sample for every operating point, so the search compares like with like."""
+    rng = np.random.default_rng(seed)
+    expected = unqualified_pct / 100 * spec.cell_count
+    cells = [int(i) for i in rng.permutation(spec.cell_count)]
+    out = []
+    while cells:
+        count = max(1, int(np.floor(expected + rng.uniform())))
+        out.append(sorted(cells[:count]))
+        cells = cells[count:]
+    return tuple(out)
 
 
 def plan_speeds(config: MachineConfig, spec: TraySpec, moisture_pct: float | None = None, **kwargs) -> Plan:

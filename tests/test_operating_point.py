@@ -1,12 +1,14 @@
 """The operating point that pays (core.operating_point) and `cullreplant plan-speeds`."""
 
 import json
+import math
 
+import numpy as np
 import pytest
 
 from core.config import load_config
 from core.cycle_model import CycleModel, Working
-from core.operating_point import OPERATING_POINT, OperatingPointModel
+from core.operating_point import OPERATING_POINT, OperatingPointModel, sampled_trays
 from core.pick_model import FACTORS
 
 
@@ -45,9 +47,17 @@ def test_the_retry_loop_recovers_failed_cells_and_costs_time():
     open_loop = OperatingPointModel(config, spec, 61.0, rounds=0).evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], 40)
     two = OperatingPointModel(config, spec, 61.0, rounds=2).evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], 40)
     assert open_loop.verified_q_pct == pytest.approx(open_loop.first_pass_q_pct)
-    q = two.first_pass_q_pct / 100
-    assert two.verified_q_pct == pytest.approx(100 * (1 - (1 - q) ** 3))
     assert two.first_pass_q_pct == pytest.approx(two.cull_pct * two.replant_pct / 100)
+    # a cell is a plug in its cavity (cull and replant) or a cavity with no plug (a seedling lost on the way: replant
+    # only); one round moves (plug, empty, good) by this matrix
+    c, r, lost = two.cull_pct / 100, two.replant_pct / 100, OperatingPointModel(config, spec).physics.dropped_share
+    step = np.array([[(1 - c) + c * (1 - r) * (1 - lost), c * (1 - r) * lost, c * r],
+                     [(1 - r) * (1 - lost), (1 - r) * lost, r],
+                     [0.0, 0.0, 1.0]])
+    after = np.array([1.0, 0.0, 0.0]) @ np.linalg.matrix_power(step, 3)
+    assert two.verified_q_pct == pytest.approx(100 * after[2])
+    q = two.first_pass_q_pct / 100
+    assert two.verified_q_pct > 100 * (1 - (1 - q) ** 3)  # an emptied cavity needs only a seedling
 
 
 def test_moisture_outside_the_measured_range_is_clamped_and_said():
@@ -97,8 +107,31 @@ def test_the_cycle_is_timed_over_a_whole_supply_trays_life():
     spec = config.tray.tray_spec("50")
     model = OperatingPointModel(config, spec, 61.0)
     cycle = CycleModel(config, spec, Working(260, 180, 41))
-    first_tray = cycle.job_s(model.cells, start=model.start)
+    first_tray = cycle.job_s(model.trays[0], start=model.start)
     assert model.cycle_s(Working(260, 180, 41)) > sum(first_tray) / len(first_tray)
     taken: set[int] = set()
-    cycle.job_s(model.cells, start=model.start, taken=taken)
-    assert len(taken) == len(model.cells)  # the count a next job starts from
+    cycle.job_s(model.trays[0], start=model.start, taken=taken)
+    assert len(taken) == len(model.trays[0])  # the count a next job starts from
+
+
+def test_the_sampled_trays_hold_every_cell_once_in_trays_of_the_bench_worlds_count():
+    """Where the bad cells lie sets the carry: a sample of every cell, in trays of 7 or 8 of 50 (15 %)."""
+    for holes in ("21", "50", "200"):
+        spec = load_config().tray.tray_spec(holes)
+        trays = sampled_trays(spec, 15.0)
+        assert sorted(c for t in trays for c in t) == list(range(spec.cell_count))
+        expected = 0.15 * spec.cell_count
+        assert all(len(t) in (math.floor(expected), math.ceil(expected)) for t in trays[:-1])
+    assert sampled_trays(spec, 15.0) == sampled_trays(spec, 15.0) != sampled_trays(spec, 15.0, seed=1)
+    assert all(len(t) == 1 for t in sampled_trays(spec, 0.0))  # every tray has a job
+
+
+def test_a_cavity_without_a_plug_and_a_plug_that_stayed_cost_less_than_a_full_cycle():
+    config = load_config()
+    spec = config.tray.tray_spec("50")
+    model = CycleModel(config, spec, Working.from_config(config))
+    cells = sampled_trays(spec, 15.0)[0]
+    full, replant, stayed = (sum(model.job_s(cells, kind=kind)) for kind in ("full", "replant", "cull_failed"))
+    assert 0 < stayed < replant < full
+    with pytest.raises(ValueError, match="'half'"):
+        model.job_s(cells, kind="half")
