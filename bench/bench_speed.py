@@ -13,7 +13,8 @@ measures motion, order and operating point alone.
 work_s = the cells' cycle times (PLC seconds, waits for the supply swap excluded) + one re-image of
 `core.operating_point.DEFAULT_REIMAGE_S` after each job; good = bad cells healthy after the last round.
 `cullreplant demo --json` counts its work_s the same way (PLC clock, modelled re-image).
-Beside each measurement: core.operating_point's prediction for the same profile.
+Beside each measurement: core.operating_point's prediction for the same profile. The paper against the defaults
+is also run over SPREAD_SEEDS (10 trays of 50 holes each): one seed's gain is as much luck as design.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ PAPER_TOML = PAPER_PROFILE_TOML
 SPECS = ("21", "32", "50", "72", "200")
 SHARE_SPEC = "50"
 SEED = 11
+# One seed's ~75 bad cells leave the gain to luck (first-pass Q moves by several points from seed to seed), so the
+# 50-hole pair is also run over this many seeds of 10 trays each, the command `cullreplant demo --json` compares.
+SPREAD_SEEDS = tuple(range(101, 117))
 
 
 def _config(base: MachineConfig | None, holes: str, overrides: dict) -> MachineConfig:
@@ -151,7 +155,25 @@ def run(quick: bool) -> dict:
         for row in rows.values():
             row["gain"] = round(row["measured"]["good_per_hour"] / paper, 3) if paper else None
         out[f"{holes}_holes"] = rows
+    if not quick:
+        out["50_holes_over_seeds"] = over_seeds(SPREAD_SEEDS)
     return out
+
+
+def over_seeds(seeds) -> dict:
+    """The paper's machine against the defaults, 10 trays of 50 holes per seed: the gain per seed and its spread."""
+    import statistics
+
+    pair = {name: config for name, config in profiles(SHARE_SPEC).items() if name in ("paper", "defaults")}
+    per_seed = {}
+    for seed in seeds:
+        good = {name: work_trays(config, 10, seed)["good_per_hour"] for name, config in pair.items()}
+        per_seed[seed] = {**good, "gain": round(good["defaults"] / good["paper"], 3)}
+    gains = [row["gain"] for row in per_seed.values()]
+    return {"trays_per_seed": 10, "per_seed": per_seed, "gain_mean": round(statistics.fmean(gains), 3),
+            "gain_sd": round(statistics.stdev(gains), 3), "gain_se": round(statistics.stdev(gains) / len(gains) ** 0.5, 3),
+            "gain_min": min(gains), "gain_max": max(gains), "seeds_at_1.3x_or_more": sum(g >= 1.3 for g in gains),
+            "good_per_hour_mean": {name: round(statistics.fmean(r[name] for r in per_seed.values()), 1) for name in pair}}
 
 
 if __name__ == "__main__":

@@ -120,9 +120,12 @@ class OperatingPointModel:
         few trays would take the first (row-major) or the nearest seedlings of a full supply tray, and the cells
         they happen to hold would set the carry (a fixed 8 of 50, all in the front rows, timed the 50-hole cycle
         at 4.21 s where the bench world's random trays take 4.5 s)."""
+        return self._mean_cycle_s(working, "full")
+
+    def _mean_cycle_s(self, working: Working, kind: str) -> float:
         model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
         taken: set[int] = set()
-        cycles = [s for tray in self.trays for s in model.job_s(tray, start=self.start, taken=taken)]
+        cycles = [s for tray in self.trays for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
         return sum(cycles) / len(cycles)
 
     def evaluate(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float, *,
@@ -167,14 +170,9 @@ class OperatingPointModel:
         """A replant-only and a failed-cull cycle as shares of a full one, timed once at the configured working point
         (the shares hardly move with the speeds, and the search times thousands of points)."""
         if self._part_shares is None:
-            model = CycleModel(self.config, self.spec, Working.from_config(self.config), motion=self.motion,
-                               supply_order=self.supply_order)
-            mean = {}
-            for kind in ("full", "replant", "cull_failed"):
-                taken: set[int] = set()
-                cycles = [s for tray in self.trays for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
-                mean[kind] = sum(cycles) / len(cycles)
-            self._part_shares = {kind: mean[kind] / mean["full"] for kind in ("replant", "cull_failed")}
+            working = Working.from_config(self.config)
+            full = self._mean_cycle_s(working, "full")
+            self._part_shares = {kind: self._mean_cycle_s(working, kind) / full for kind in ("replant", "cull_failed")}
         return self._part_shares
 
     def _retry_loop(self, job: _JobOdds, cycle_s: float, regrip_s: float, refetch_s: float) -> tuple[float, float, float]:
