@@ -12,8 +12,11 @@ This model puts the three pieces together for one tray size and moisture:
   stayed in its cell is gripped again at once (release, descend, close, lift), a seedling the jaw
   lost on the way (the PLC sees it: `PickPhysics.dropped_share` of the replant failures) is
   replaced by another from the supply; so first-pass Q is the first job's, retries included;
-- the retry loop: every failed cell is worked again in each of `cull.verify_rounds` rounds, at
-  one more cycle, and each job is followed by a re-image (`reimage_s`).
+- the retry loop: every failed cell is worked again in each of `cull.verify_rounds` rounds, and each
+  job is followed by a re-image (`reimage_s`); a plug that stayed put cost only its pulls, and a cavity
+  left with no plug (its seedlings lost on the way) comes back as a replant-only cycle;
+- the cycle is timed over trays whose bad cells lie where the bench world's do, every cell alike
+  (`sampled_trays`).
 
 Good replacements per hour = bad cells made good / (cycles + re-images) x 3600, for trays with
 `conveyor.bench.unqualified_pct` of their cells bad. The search stays inside the ranges the paper
@@ -195,13 +198,12 @@ class OperatingPointModel:
             plug, empty = (plug * (1.0 - job.plug_out) + (plug * job.plug_out + empty) * job.fell,
                            (plug * job.plug_out + empty) * dropped)
             still_bad.append(plug + empty)
-        first_pass = (job.plug_out * job.planted)
         cells = len(self.cells)
         images = 0.0
         if self.rounds > 0:
             images = sum(1.0 + sum(1.0 - (1.0 - b) ** len(tray) for b in still_bad[:-1]) for tray in self.trays)
         work_s = cells * per_cell_s + images * self.reimage_s
-        return first_pass, done, 3600.0 * cells * done / work_s
+        return job.first_pass_q, done, 3600.0 * cells * done / work_s
 
     # ---- the search ------------------------------------------------------------------------------
     def paper(self) -> Evaluation:
