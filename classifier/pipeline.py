@@ -10,7 +10,7 @@ green, Otsu and opening, judged against a standard).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -33,7 +33,7 @@ from classifier.features import (
 )
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_image
-from classifier.review import NO_REVIEW, TrayReview, review_tray
+from classifier.review import NO_REVIEW, OUTSIDE_SHARE_MAX, TrayReview, review_tray
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
@@ -57,6 +57,7 @@ class CellAnalysis:
     centre_px: tuple[float, float]  # the cell's centre in the source image
     doubt: str = ""  # why the measured evidence disagrees with the class; empty when it agrees
     overruled: str = ""  # the evidence rule changed the classifier's class: what it said and what was measured
+    outside_share: float = 0.0  # of the cell's opening, the share outside the photograph (a region past its edge)
 
     def to_dict(self) -> dict:
         extra = {k: round(v, 4) if isinstance(v, float) else v for k, v in self.features.items()
@@ -75,6 +76,7 @@ class CellAnalysis:
             "features": extra,
             "doubt": self.doubt,
             "overruled": self.overruled,
+            "outside_picture_share": round(self.outside_share, 3),
         }
 
 
@@ -158,7 +160,7 @@ def analyse_tray(
     image = check_image(image_bgr, source)
     region = _find_region(image, spec, roi, config, source)
     clock.lap("region")
-    view = rectify(image, region.corners, spec, region.px_per_mm)
+    view = rectify(image, region.corners, spec, region.px_per_mm, coverage=True)
     placed = _place_cells(region, spec, config, source, clock)
     grid = placed.grid.scaled(region.px_per_mm / placed.work_px_per_mm)
     boxes = [tuple(box) for box in _integer_boxes(grid, view.image.shape).tolist()]
@@ -172,7 +174,9 @@ def analyse_tray(
         verdicts = [(cls, max(probs.values()), probs) for cls, probs in classifier.predict(crops)]
     clock.lap("classes")
     finals = _weigh_evidence(method, verdicts, measured, view.image, boxes, spec, config)
-    cells = _cells(spec, boxes, crops, measured.features, finals, view.to_source(grid.centres_px).tolist())
+    outside = _outside_shares(view.coverage, boxes)
+    finals = _doubt_cells_outside(finals, outside, config.evidence_doubt_confidence)
+    cells = _cells(spec, boxes, crops, measured.features, finals, view.to_source(grid.centres_px).tolist(), outside)
     clock.lap("evidence")
     review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
                          cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm,
@@ -417,13 +421,32 @@ def _remeasured(measured: _Measured, view_bgr: np.ndarray, box, features: dict[s
             **leaf_colour(view_bgr, measured.leaf, box)}
 
 
-def _cells(spec: TraySpec, boxes, crops, features, finals: list[Verdict], centres) -> list[CellAnalysis]:
+def _outside_shares(coverage: np.ndarray | None, boxes) -> list[float]:
+    """Per cell, the share of its opening that lies outside the photograph (coverage None: the whole region is in it)."""
+    if coverage is None:
+        return [0.0] * len(boxes)
+    return [1.0 - float(np.count_nonzero(coverage[y0:y1, x0:x1])) / max(1, (x1 - x0) * (y1 - y0)) for x0, y0, x1, y1 in boxes]
+
+
+def _doubt_cells_outside(finals: list[Verdict], outside: list[float], doubt_confidence: float) -> list[Verdict]:
+    """A cell partly outside the picture keeps the class of what shows, unsure, saying why (whatever the evidence rule)."""
+    out = []
+    for final, share in zip(finals, outside, strict=True):
+        if share > OUTSIDE_SHARE_MAX:
+            why = f"{share:.0%} of the cell lies outside the picture"
+            final = replace(final, confidence=min(final.confidence, doubt_confidence),
+                            doubt=f"{why}; {final.doubt}" if final.doubt else why)
+        out.append(final)
+    return out
+
+
+def _cells(spec: TraySpec, boxes, crops, features, finals: list[Verdict], centres, outside: list[float]) -> list[CellAnalysis]:
     return [
         CellAnalysis(
             row=index // spec.cols + 1, col=index % spec.cols + 1, index=index, box_px=boxes[index], image=crops[index],
             features=features[index], cls=final.cls, confidence=float(final.confidence),
             probabilities={k: float(v) for k, v in final.probabilities.items()}, centre_px=tuple(centres[index]),
-            doubt=final.doubt, overruled=final.overruled,
+            doubt=final.doubt, overruled=final.overruled, outside_share=outside[index],
         )
         for index, final in enumerate(finals)
     ]

@@ -38,6 +38,10 @@ LARGE_WEAK_SHARE_MAX = 0.05  # rendered: 0..1.4 % a tray on every look; 14 % wit
 # moved 2-4 % 33-100 %, most of those cells wrong (wall contrast 2.2-2.9); the real trays of shared/data/real 0 % (checked
 # after); counted only where the walls do not fit clearly (classifier.pipeline._pushed_share)
 GRID_PUSHED_SHARE_MAX = 0.25
+# A region may reach past the picture's edge (a tray cut by it, a box drawn beyond it): a cell with more than this share
+# of its opening outside the picture is classified on what shows, but unsure (an off-centre weak seedling may lie in the
+# part not seen; classifier.pipeline), and the tray is held: no machine should cull or keep a cell it has not seen.
+OUTSIDE_SHARE_MAX = 0.2
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
 # rendered range: OpenCV hue and saturation as the pipeline measures them on rendered trays of every
@@ -55,6 +59,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
                 grid_pushed_share: float = 0.0) -> TrayReview:
     """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
     count = max(1, len(cells))
+    cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
+    cells = [c for c in cells if c.outside_share <= OUTSIDE_SHARE_MAX]  # the signals below are of what the picture shows
     leafy = [c.features for c in cells if c.features.get("leaf_area_px", 0) > 0 and c.features.get("leaf_value", 0) > 0]
     hue = _median([f["leaf_hue"] for f in leafy])
     saturation = _median([f["leaf_saturation"] for f in leafy])
@@ -76,10 +82,15 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "cell_px": cell_px,
         # cells the grid fit moved to the edge of its reach: the region is off by more than the fit can mend
         "grid_pushed_share": grid_pushed_share,
+        # cells partly outside the picture (the region reaches past its edge): classified on what shows, unsure
+        "cells_outside_picture": cells_outside,
     }
     reasons = [region_doubt] if region_doubt else []  # the cells may be a pitch out (classifier.pipeline._refine_given_region)
     if grid_mode != "fitted":
         reasons.append(grid_reason or "the cells are a nominal grid, not found on the tray")
+    if cells_outside:
+        reasons.append(f"{cells_outside} cell{'s' if cells_outside > 1 else ''} lie partly outside the picture (the region "
+                       "reaches past its edge): classified on what shows, unsure; check them on the tray")
     if grid_pushed_share > GRID_PUSHED_SHARE_MAX:
         reasons.append(f"the grid fit moved {grid_pushed_share:.0%} of the cells as far as it may: the region is off by more "
                        "than the fit can mend and the cells may be on their neighbours' walls; check the region")
