@@ -40,6 +40,7 @@ DEFAULT_REIMAGE_S = 1.5  # a re-image at the work station: camera, transfer and 
 Q_FLOOR_MARGIN_PCT = 2.0
 X_STEP_MM_S, Z_STEP_MM_S, DEPTH_STEP_MM = 10.0, 10.0, 1.0
 REFINE = 40  # candidates of the separable estimate timed exactly
+PART_CELLS = 48  # cells the replant-only and failed-cull shares of a cycle are timed over (0.75 and 0.24 at every size)
 
 
 @dataclass(frozen=True)
@@ -125,10 +126,10 @@ class OperatingPointModel:
         at 4.21 s where the bench world's random trays take 4.5 s)."""
         return self._mean_cycle_s(working, "full")
 
-    def _mean_cycle_s(self, working: Working, kind: str) -> float:
+    def _mean_cycle_s(self, working: Working, kind: str, trays: tuple[list[int], ...] | None = None) -> float:
         model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
         taken: set[int] = set()
-        cycles = [s for tray in self.trays for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
+        cycles = [s for tray in trays or self.trays for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
         return sum(cycles) / len(cycles)
 
     def evaluate(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float, *,
@@ -174,8 +175,10 @@ class OperatingPointModel:
         (the shares hardly move with the speeds, and the search times thousands of points)."""
         if self._part_shares is None:
             working = Working.from_config(self.config)
-            full = self._mean_cycle_s(working, "full")
-            self._part_shares = {kind: self._mean_cycle_s(working, kind) / full for kind in ("replant", "cull_failed")}
+            count = np.cumsum([len(tray) for tray in self.trays])
+            trays = self.trays[: int(np.searchsorted(count, PART_CELLS)) + 1]  # a share needs fewer cells than a mean
+            full = self._mean_cycle_s(working, "full", trays)
+            self._part_shares = {kind: self._mean_cycle_s(working, kind, trays) / full for kind in ("replant", "cull_failed")}
         return self._part_shares
 
     def _retry_loop(self, job: _JobOdds, cycle_s: float, regrip_s: float, refetch_s: float) -> tuple[float, float, float]:
