@@ -1,6 +1,7 @@
 """The real photographs under camera shifts (issue 13): how the shipped classifier holds when the same real trays
 are taken smaller, with a colour cast, darker or brighter, blurred, noisier, harder JPEG, more or less saturated, with
-every hue turned a little, turned on the image, or with the region drawn by hand less exactly than the labels' one.
+every hue turned a little, in uneven light, vignetted or with glare, turned on the image, or with the region drawn by
+hand less exactly than the labels' one.
 
 A nursery's camera differs from the ones that took `shared/data/real` (PlantCV / Donald Danforth Plant Science Center:
 CC BY 4.0, MIT and MPL-2.0; each folder's SOURCE.md gives the attribution). Each labelled tray goes through the whole
@@ -70,6 +71,47 @@ def _noisy(sigma: float):
     return _pixels(lambda image: np.clip(image + np.random.default_rng(0).normal(0.0, sigma, image.shape), 0, 255).astype(np.uint8))
 
 
+def _shade(darkest: float):
+    """Uneven light: the picture darkens steadily to `darkest` of its brightness at the left edge (a shadow, a lamp)."""
+
+    def change(image):
+        ramp = np.linspace(darkest, 1.0, image.shape[1], dtype=np.float32)[None, :, None]
+        return np.clip(image * ramp, 0, 255).astype(np.uint8)
+
+    return _pixels(change)
+
+
+def _vignette(strength: float):
+    """The lens darkens the corners: brightness 1 - strength x r^2, r = 1 at the corners."""
+
+    def change(image):
+        height, width = image.shape[:2]
+        yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+        r2 = (((xx - width / 2) / (width / 2)) ** 2 + ((yy - height / 2) / (height / 2)) ** 2) / 2
+        return np.clip(image * (1 - strength * r2)[..., None], 0, 255).astype(np.uint8)
+
+    return _pixels(change)
+
+
+def _glare(spots: int, radius_share: float):
+    """Specular glare: `spots` bright blurs (+200 at their centres, `radius_share` of the region's shorter side) at
+    seeded places over the region."""
+
+    def shift(image, roi):
+        rng = np.random.default_rng(3)
+        x0, y0, x1, y1 = roi
+        radius = radius_share * min(x1 - x0, y1 - y0)
+        height, width = image.shape[:2]
+        yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+        out = image.astype(np.float32)
+        for _ in range(spots):
+            cx, cy = rng.uniform(x0, x1), rng.uniform(y0, y1)
+            out += 200 * np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * radius * radius))[..., None]
+        return np.clip(out, 0, 255).astype(np.uint8), roi
+
+    return shift
+
+
 def _turned(degrees: float):
     """The camera turned on the tray; the person draws the upright box around the turned region."""
 
@@ -113,6 +155,9 @@ SHIFTS = {
     "saturation_x1.5": _hsv(1, scale=1.5),
     "hue_+8": _hsv(0, add=8),
     "hue_-8": _hsv(0, add=-8),
+    "shade_to_0.35": _shade(0.35),
+    "vignette_0.6": _vignette(0.6),
+    "glare_3_spots": _glare(3, 0.08),
     "turned_2deg": _turned(2.0),
     "turned_5deg": _turned(5.0),
     "region_3pct_loose": _region(grow=0.03),
