@@ -171,7 +171,7 @@ QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
 def run(quick: bool = False) -> dict:
     from classifier.cnn.datasets import trays_from_labels
     from classifier.errors import RoiError
-    from classifier.photo_score import PhotoScore
+    from classifier.photo_score import score_photographs
     from classifier.pipeline import cnn_classifier
     from core.config import load_config
 
@@ -180,19 +180,14 @@ def run(quick: bool = False) -> dict:
         return {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
     config = load_config()
     cnn = cnn_classifier(None, config.classifier)
-    trays = [(tray, cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR)) for path in labels for tray in trays_from_labels(path)]
+    trays = [tray for path in labels for tray in trays_from_labels(path)]
+    images = {id(tray): cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR) for tray in trays}
     figures: dict = {"real_photographs_perturbed": True, "photographs": len(labels), "trays": len(trays)}
     for name in QUICK if quick else SHIFTS:
-        score = PhotoScore()
-        for tray, image in trays:
-            shifted, roi = SHIFTS[name](image, tray.roi)
-            label = f"{tray.image_path.parent.name} {tray.spec.rows}x{tray.spec.cols}"
-            try:
-                analysis = _analyse(shifted, tray, roi, config, cnn)
-            except RoiError as exc:
-                score.refused.append(f"{label}: {exc}")
-                continue
-            score.add(label, tray.truth, analysis, config.cull.confidence_min)
+        def analyse(tray, shift=SHIFTS[name]):
+            return _analyse(*shift(images[id(tray)], tray.roi), tray, config, cnn)
+
+        score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError,))
         counts = {"clear": score.clear, "right": score.right, "cull_right": score.cull_right,
                   "wrong_decision_acted_on": score.wrong_decisions_acted_on, "refused": len(score.refused),
                   "trays_for_review": score.trays_for_review}
@@ -206,7 +201,7 @@ def run(quick: bool = False) -> dict:
     return figures
 
 
-def _analyse(image, tray, roi, config, cnn):
+def _analyse(image, roi, tray, config, cnn):
     from classifier.pipeline import analyse_tray
 
     return analyse_tray(image, tray.spec, roi=roi, method="cnn", config=config.classifier, cnn=cnn, source=str(tray.image_path))
