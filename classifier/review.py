@@ -85,7 +85,7 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         # cells partly outside the picture (the region reaches past its edge): classified on what shows, unsure
         "cells_outside_picture": cells_outside,
     }
-    reasons = [region_doubt] if region_doubt else []  # the cells may be a pitch out (classifier.pipeline._refine_given_region)
+    reasons = [region_doubt] if region_doubt else []  # the cells may be a pitch out (classifier.given_region)
     if grid_mode != "fitted":
         reasons.append(grid_reason or "the cells are a nominal grid, not found on the tray")
     if cells_outside:

@@ -37,6 +37,7 @@ def browser_page(viewport: dict) -> Iterator:
         browser.close()
     assert not errors, errors
 
+
 @contextmanager
 def demo_loop(demo, *chores: Callable[[], None], period_s: float) -> Iterator[None]:
     """The demo's own loop beside the test, as `cullreplant demo` runs it (the person by the machine: a fresh supply tray
