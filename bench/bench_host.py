@@ -2,7 +2,7 @@
 trays through the emulator with verification.
 
 - planner: for seeded cull sets (15 % of the cells, as the paper's trays had) per tray spec, the
-  optimized order's X/Y travel time against row-major under the axes' profiles (host/path.py's
+  optimized order's X/Y travel time against row-major under the axes' profiles (core/tour.py's
   model) and the planning time.
 - over the bus: per tray spec, the same seeded jobs worked twice by the emulated PLC (PlcRuntime
   with the scripted plant of plc_emulator/virtual.py, scanning in its thread at speed factor 0, served by
@@ -31,8 +31,8 @@ import numpy as np
 from core.config import load_config
 from core.contract.vocabulary import Command, CommandResult, State
 from core.pick_model import PickPhysics
+from core.tour import Layout, Motion, plan, tour_s
 from core.tray import parse_tray_spec
-from host.path import Layout, Motion, plan, tour_s
 
 SPECS = ("21", "32", "50", "72", "128", "200")
 BUS_SPECS = ("21", "32", "50", "72", "200")

@@ -16,7 +16,9 @@ This model puts the three pieces together for one tray size and moisture:
   job is followed by a re-image (`reimage_s`); a plug that stayed put cost only its pulls, and a cavity
   left with no plug (its seedlings lost on the way) comes back as a replant-only cycle;
 - the cycle is timed over trays whose bad cells lie where the bench world's do, every cell alike
-  (`sampled_trays`).
+  (`sampled_trays`), each tray's cells in the order `cull.path_order` works them (core.tour's travel-time tour
+  for "optimized": the host's plan before it refines it on the PLC's cycle, which changes the mean cycle by
+  well under 0.1 %).
 
 Good replacements per hour = bad cells made good / (cycles + re-images) x 3600, for trays with
 `conveyor.bench.unqualified_pct` of their cells bad. The search stays inside the ranges the paper
@@ -34,6 +36,7 @@ import numpy as np
 from core.config import MachineConfig
 from core.cycle_model import CycleModel, Working
 from core.pick_model import FACTORS, OPERATING_POINT, PickPhysics, predicted_success_pct
+from core.tour import Layout, Motion, plan
 from core.tray import TraySpec
 
 DEFAULT_REIMAGE_S = 1.5  # a re-image at the work station: camera, transfer and analysis
@@ -114,6 +117,7 @@ class OperatingPointModel:
         self.cells = [cell for tray in self.trays for cell in tray]  # every sampled bad cell (the retry legs' mean)
         park = (config.axes.park_x_mm, config.axes.park_y_mm, 0.0)
         self.start = park
+        self.orders = worked_orders(config, spec, self.trays, park[:2])
         self._part_shares: dict[str, float] | None = None
 
     # ---- pieces ----------------------------------------------------------------------------------
@@ -129,7 +133,7 @@ class OperatingPointModel:
     def _mean_cycle_s(self, working: Working, kind: str, trays: tuple[list[int], ...] | None = None) -> float:
         model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
         taken: set[int] = set()
-        cycles = [s for tray in trays or self.trays for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
+        cycles = [s for tray in trays or self.orders for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
         return sum(cycles) / len(cycles)
 
     def evaluate(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float, *,
@@ -175,8 +179,8 @@ class OperatingPointModel:
         (the shares hardly move with the speeds, and the search times thousands of points)."""
         if self._part_shares is None:
             working = Working.from_config(self.config)
-            count = np.cumsum([len(tray) for tray in self.trays])
-            trays = self.trays[: int(np.searchsorted(count, PART_CELLS)) + 1]  # a share needs fewer cells than a mean
+            count = np.cumsum([len(tray) for tray in self.orders])
+            trays = self.orders[: int(np.searchsorted(count, PART_CELLS)) + 1]  # a share needs fewer cells than a mean
             full = self._mean_cycle_s(working, "full", trays)
             self._part_shares = {kind: self._mean_cycle_s(working, kind, trays) / full for kind in ("replant", "cull_failed")}
         return self._part_shares
@@ -285,6 +289,20 @@ def sampled_trays(spec: TraySpec, unqualified_pct: float, seed: int = 0) -> tupl
         count = max(1, int(np.floor(expected + rng.uniform())))
         out.append(sorted(cells[:count]))
         cells = cells[count:]
+    return tuple(out)
+
+
+def worked_orders(config: MachineConfig, spec: TraySpec, trays: tuple[list[int], ...],
+                  start_xy: tuple[float, float]) -> tuple[list[int], ...]:
+    """Each tray's bad cells in the order its job works them (`cull.path_order`), the trays one after another with
+    the supply tray's count carried over, each job from the park. Planned once, at the configured working speeds:
+    the search reuses the orders at every candidate point (a faster carry hardly changes which tour is shortest)."""
+    motion = Motion.from_config(config)
+    used, out = 0, []
+    for tray in trays:
+        layout = Layout.from_config(config, spec, supply_next=used % spec.cell_count, start_xy=start_xy)
+        out.append(plan(tray, config.cull.path_order, layout, motion))
+        used += len(tray)
     return tuple(out)
 
 

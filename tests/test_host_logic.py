@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from core.config import CullConfig, load_config
 from core.motion import trapezoid_s
+from core.tour import Layout, Motion, plan, tour_s
 from core.tray import parse_tray_spec
-from host.path import Layout, Motion, plan, tour_s
 from host.policy import CellDecision, cull_set, decide
 from host.verify import PlcCellResults, TrayLedger
 

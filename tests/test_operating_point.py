@@ -135,3 +135,15 @@ def test_a_cavity_without_a_plug_and_a_plug_that_stayed_cost_less_than_a_full_cy
     assert 0 < stayed < replant < full
     with pytest.raises(ValueError, match="'half'"):
         model.job_s(cells, kind="half")
+
+
+def test_each_sampled_tray_is_timed_in_the_order_the_host_would_work_it():
+    """The PLC works the host's tour; a model that worked every job row-major would be slower than the machine."""
+    spec = load_config().tray.tray_spec("50")
+    optimized = OperatingPointModel(load_config(), spec, 61.0)
+    paper_order = OperatingPointModel(load_config(overrides={"cull": {"path_order": "row-major"}}), spec, 61.0)
+    assert [sorted(t) for t in optimized.orders] == [list(t) for t in optimized.trays]  # the same cells, reordered
+    assert [list(t) for t in paper_order.orders] == [list(t) for t in paper_order.trays]  # row-major as sampled
+    assert optimized.orders != paper_order.orders
+    working = Working(300, 180, 41)
+    assert optimized.cycle_s(working) < paper_order.cycle_s(working)
