@@ -41,6 +41,8 @@ GRID_PUSHED_SHARE_MAX = 0.25
 # A region may reach past the picture's edge (a tray cut by it, a box drawn beyond it): a cell with more than this share
 # of its opening outside the picture is classified on what shows, but unsure (an off-centre weak seedling may lie in the
 # part not seen; classifier.pipeline), and the tray is held: no machine should cull or keep a cell it has not seen.
+# Measured on rendered trays cut by the image edge (bench/bench_picture_edge.py): the cull decision is as right as for
+# whole cells up to 20 % outside (100 % of 208 cells), 98.9 % at 20-30 %, 93.5 % at 30-40 %, 59 % at 50-70 %.
 OUTSIDE_SHARE_MAX = 0.2
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
 # Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
