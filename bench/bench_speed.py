@@ -160,24 +160,38 @@ def run(quick: bool) -> dict:
     return out
 
 
-def over_seeds(seeds) -> dict:
-    """The paper's machine against the defaults, 10 trays of 50 holes per seed: the gain per seed and its spread."""
+def over_seeds(seeds, names: tuple[str, ...] = ("defaults",)) -> dict:
+    """The paper's machine against each profile of `names` (the defaults; or each change alone, `profiles`), 10 trays
+    of 50 holes per seed, the same seeds for every profile: the gain per seed and its spread."""
     import statistics
 
-    pair = {name: config for name, config in profiles(SHARE_SPEC).items() if name in ("paper", "defaults")}
+    chosen = {name: config for name, config in profiles(SHARE_SPEC).items() if name in ("paper", *names)}
     per_seed = {}
     for seed in seeds:
-        good = {name: work_trays(config, 10, seed)["good_per_hour"] for name, config in pair.items()}
-        per_seed[seed] = {**good, "gain": round(good["defaults"] / good["paper"], 3)}
-    gains = [row["gain"] for row in per_seed.values()]
-    return {"trays_per_seed": 10, "per_seed": per_seed, "gain_mean": round(statistics.fmean(gains), 3),
-            "gain_sd": round(statistics.stdev(gains), 3), "gain_se": round(statistics.stdev(gains) / len(gains) ** 0.5, 3),
-            "gain_min": min(gains), "gain_max": max(gains), "seeds_at_1.3x_or_more": sum(g >= 1.3 for g in gains),
-            "good_per_hour_mean": {name: round(statistics.fmean(r[name] for r in per_seed.values()), 1) for name in pair}}
+        good = {name: work_trays(config, 10, seed)["good_per_hour"] for name, config in chosen.items()}
+        per_seed[seed] = {**good, **{f"gain_{name}" if len(names) > 1 else "gain": round(good[name] / good["paper"], 3)
+                                     for name in names}}
+    out: dict = {"trays_per_seed": 10, "per_seed": per_seed}
+    for name in names:
+        key = f"gain_{name}" if len(names) > 1 else "gain"
+        gains = [row[key] for row in per_seed.values()]
+        prefix = f"{name}_" if len(names) > 1 else ""
+        out.update({f"{prefix}gain_mean": round(statistics.fmean(gains), 3), f"{prefix}gain_sd": round(statistics.stdev(gains), 3),
+                    f"{prefix}gain_se": round(statistics.stdev(gains) / len(gains) ** 0.5, 3),
+                    f"{prefix}gain_min": min(gains), f"{prefix}gain_max": max(gains),
+                    f"{prefix}seeds_at_1.3x_or_more": sum(g >= 1.3 for g in gains)})
+    out["good_per_hour_mean"] = {name: round(statistics.fmean(r[name] for r in per_seed.values()), 1) for name in chosen}
+    return out
+
+
+def shares_over_seeds(seeds=SPREAD_SEEDS) -> dict:
+    """Each change alone over the seeds (`python -m bench.bench_speed --shares`, about 15 min): one seed's share of a
+    few per cent is within its sampling spread."""
+    return over_seeds(seeds, tuple(name for name in profiles(SHARE_SPEC) if name.startswith("paper+")) + ("defaults",))
 
 
 if __name__ == "__main__":
     import json
     import sys
 
-    print(json.dumps(run("--quick" in sys.argv), indent=1))
+    print(json.dumps(shares_over_seeds() if "--shares" in sys.argv else run("--quick" in sys.argv), indent=1))
