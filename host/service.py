@@ -14,6 +14,7 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+from classifier.photo_spec import picture_spec
 from core.config import MachineConfig
 from core.contract.vocabulary import ALARM_BY_CODE, State
 from core.errors import UserError
@@ -184,7 +185,7 @@ class HostService:
 
     def _classify_test(self, image, source: str, tray_spec, roi, method) -> dict:
         config = self.params.config
-        spec = config.tray.tray_spec(tray_spec or None)
+        spec = picture_spec(tray_spec or None, config.tray, roi or config.camera.roi, image_shape=image.shape)
         classified = self.analyser.classify(image, spec, config.cull, source=source, roi=roi, method=method)
         image_id = self.images.keep_test(classified.analysis.rectified)
         return analysis_dict(classified, image_id=image_id, t_s=time.time())

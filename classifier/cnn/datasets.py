@@ -24,6 +24,7 @@ import numpy as np
 
 from classifier.cnn.data import IMAGE_SUFFIXES, SPLITS, TRAY_SEPARATOR, DatasetError
 from classifier.errors import RoiError
+from classifier.photo_spec import spec_for_box
 from classifier.roi import parse_roi
 from core.config import CLASSES, ClassifierConfig, TrayConfig
 from core.errors import UserError
@@ -255,23 +256,6 @@ class PhotoTray:
     spec: TraySpec
     roi: object  # anything classifier.roi.parse_roi takes
     truth: dict[tuple[int, int], dict] | None = None
-
-
-def spec_for_box(rows: int, cols: int, roi_box: tuple[float, ...] | None, pitch_mm: float = 50.0) -> TraySpec:
-    """A rim-less spec whose aspect matches the region around the cell grid (photos of unknown trays): an axis-aligned
-    box x0,y0,x1,y1, or four corners TL TR BR BL (a tray turned or seen at a slant: the mean of opposite sides);
-    None (the region found by the pipeline): square cells."""
-    if roi_box is None:
-        width_px, height_px = float(cols), float(rows)
-    elif len(roi_box) == 8:
-        tl, tr, br, bl = np.asarray(roi_box, dtype=float).reshape(4, 2)
-        width_px = (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl)) / 2
-        height_px = (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr)) / 2
-    else:
-        x0, y0, x1, y1 = roi_box
-        width_px, height_px = x1 - x0, y1 - y0
-    pitch_y_mm = pitch_mm * (height_px / rows) / (width_px / cols)
-    return TraySpec.grid(rows, cols, outer_x_mm=cols * pitch_mm, outer_y_mm=rows * pitch_y_mm, rim_mm=0.0)
 
 
 def trays_from_labels(labels_path: str | Path) -> list[PhotoTray]:

@@ -17,7 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("image", metavar="IMAGE", help="image file, folder (first image), camera index, RTSP/MJPEG or snapshot URL")
     parser.add_argument("--tray", metavar="SPEC", help="preset hole count or ROWSxCOLS (default: tray.spec of the configuration)")
     parser.add_argument(
-        "--tray-mm", metavar="WxH", help="outer size of the tray in mm (default: tray.outer_x_mm x tray.outer_y_mm)"
+        "--tray-mm", metavar="WxH", help="outer size of the tray in mm (default: tray.outer_x_mm x tray.outer_y_mm for a "
+        "preset or the configured grid; another ROWSxCOLS grid takes the region's own aspect, no rim)"
     )
     parser.add_argument("--rim-mm", type=float, metavar="MM", help="outer edge to first cell wall (default: tray.rim_mm)")
     parser.add_argument(
@@ -53,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["model_path"] = str(Path(args.model).resolve())
         args.method = "cnn"
     classifier_config = build(type(config.classifier), overrides, prefix="classifier.", base=config.classifier)
-    spec = _tray_spec(args, config)
+    if args.tray_mm or args.tray:
+        _tray_spec(args, config, None)  # a bad --tray or --tray-mm is refused before the camera is opened
     for option, path in (("--overlay", args.overlay), ("--bubbles", args.bubbles)):
         if path and Path(path).suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp"):
             raise UserError(f"{option} {path}: give a .png (or .jpg) file name")
@@ -69,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         frame = source.read()
     finally:
         source.close()
+    spec = _tray_spec(args, config, frame.image_bgr.shape)
     analysis = analyse_tray(
         frame.image_bgr,
         spec,
@@ -91,18 +94,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _tray_spec(args: argparse.Namespace, config):
-    from core.tray import TraySpec, parse_tray_spec
+def _tray_spec(args: argparse.Namespace, config, image_shape):
+    from classifier.photo_spec import picture_spec
 
-    base = parse_tray_spec(args.tray or config.tray.spec)
-    outer_x, outer_y = config.tray.outer_x_mm, config.tray.outer_y_mm
+    outer = None
     if args.tray_mm:
         try:
-            outer_x, outer_y = (float(v) for v in args.tray_mm.lower().replace("×", "x").split("x"))
+            outer = tuple(float(v) for v in args.tray_mm.lower().replace("×", "x").split("x"))
         except ValueError:
+            outer = ()
+        if len(outer) != 2:
             raise UserError(f"--tray-mm {args.tray_mm!r}: expected WIDTHxHEIGHT in mm, e.g. 540x280") from None
-    rim = config.tray.rim_mm if args.rim_mm is None else args.rim_mm
-    return TraySpec.grid(base.rows, base.cols, outer_x_mm=outer_x, outer_y_mm=outer_y, rim_mm=rim, name=base.name)
+    return picture_spec(args.tray, config.tray, args.roi or config.camera.roi, image_shape=image_shape, outer_mm=outer,
+                        rim_mm=args.rim_mm)
 
 
 def _write(cv2, path: str, picture, option: str) -> None:

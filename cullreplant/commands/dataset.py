@@ -97,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
         summary = build_scene_dataset(args.out, trays=args.trays, seed=args.seed, max_px=args.max_px, recipe=recipe,
                                       config=config.classifier, progress=progress, **fractions)
     else:
-        spec = config.tray.tray_spec(args.tray) if args.tray else None
+        from classifier.photo_spec import picture_spec
+
+        spec = picture_spec(args.tray, config.tray, args.roi or "auto") if args.tray else None
         summary = build_photo_dataset(args.folder, args.out, spec=spec, roi=args.roi, seed=args.seed, max_px=args.max_px,
                                       config=config.classifier, progress=progress, **fractions)
     print(f"wrote {summary['images']} cell images from {summary['trays']} trays to {args.out}")
