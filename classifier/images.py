@@ -71,6 +71,31 @@ def check_image(image: np.ndarray, name: str) -> np.ndarray:
     return image
 
 
+# A picture with no colour (a monochrome camera, a grey image): the leaf mask and the CNN tell leaf from substrate by
+# colour, so every cell would come out empty, and the walls (found by colour too) are not found. The figure is the
+# 99th percentile of how far a pixel's three channels lie apart (0..255), over every 4th pixel each way: 0 for a grey
+# picture, JPEG or not; 123-149 on the real photographs of shared/data/real, 25-30 with their saturation cut to a
+# fifth; 34-165 on 21 rendered trays of every look and beyond it (chlorotic, teal) (2026-12-24).
+COLOUR_SPREAD_MIN = 6.0
+_COLOUR_SAMPLE_STEP = 4
+
+
+def colour_spread(image_bgr: np.ndarray) -> float:
+    blue, green, red = cv2.split(np.ascontiguousarray(image_bgr[::_COLOUR_SAMPLE_STEP, ::_COLOUR_SAMPLE_STEP]))
+    spread = cv2.subtract(cv2.max(cv2.max(blue, green), red), cv2.min(cv2.min(blue, green), red))
+    counts = np.cumsum(np.bincount(spread.ravel(), minlength=256))
+    return float(np.searchsorted(counts, 0.99 * counts[-1]))  # the 99th percentile, to the unit
+
+
+def check_colour(image_bgr: np.ndarray, name: str) -> None:
+    """Refuse a picture with no colour, saying so (the pipeline would otherwise say it found no tray, or call every
+    cell empty)."""
+    spread = colour_spread(image_bgr)
+    if spread < COLOUR_SPREAD_MIN:
+        raise ImageError(f"{name}: the picture has no colour (its three channels lie {spread:.0f} apart at most): leaves "
+                         "cannot be told from the substrate; use a colour camera")
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """BGR image from a file, with an error naming the file for every way it can be unusable."""
     path = Path(path)

@@ -32,7 +32,7 @@ from classifier.features import (
     substrate,
 )
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
-from classifier.images import check_image
+from classifier.images import check_colour, check_image
 from classifier.review import NO_REVIEW, OUTSIDE_SHARE_MAX, TrayReview, review_tray
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
@@ -158,6 +158,7 @@ def analyse_tray(
     classifier = cnn_classifier(cnn, config) if method == "cnn" else None
     clock = _Clock()
     image = check_image(image_bgr, source)
+    check_colour(image, source)
     region = _find_region(image, spec, roi, config, source)
     clock.lap("region")
     view = rectify(image, region.corners, spec, region.px_per_mm, coverage=True)

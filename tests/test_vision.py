@@ -255,7 +255,9 @@ def test_images_that_show_no_tray_are_refused():
     with pytest.raises(RoiError):
         analyse_tray(flat, spec, roi="full", source="flat.png")
     with pytest.raises(ImageError, match="cells would be .* px across"):
-        analyse_tray(np.zeros((60, 100, 3), np.uint8), parse_tray_spec("200"), roi="full", source="small.png")
+        analyse_tray(np.full((60, 100, 3), (40, 60, 90), np.uint8), parse_tray_spec("200"), roi="full", source="small.png")
+    with pytest.raises(ImageError, match="black.png: the picture has no colour"):  # nor a black one
+        analyse_tray(np.zeros((600, 1100, 3), np.uint8), spec, roi="full", source="black.png")
 
 
 @needs_photos

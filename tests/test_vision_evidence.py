@@ -165,6 +165,25 @@ def test_review_signals_each_flag_the_tray():
     assert "unusual" in review_tray(empty, cell_px=120, **base).reason
 
 
+def test_a_picture_without_colour_is_refused_saying_so(cli, tmp_path):
+    """A monochrome camera: the walls and leaves are found by colour, so the error names the colour, not the tray."""
+    import cv2
+
+    from classifier.errors import ImageError
+
+    spec = parse_tray_spec("21")
+    colour = synthetic_tray(spec, 2.0, {i: 0.2 for i in range(21) if i % 5})
+    grey = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+    for picture in (grey, cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)):  # one channel, or three alike
+        with pytest.raises(ImageError, match="no colour"):
+            analyse_tray(picture, spec, roi="full")
+    assert not analyse_tray(colour, spec, roi="full").review.needed
+    path = tmp_path / "grey.jpg"
+    cv2.imwrite(str(path), grey)
+    done = cli("classify", str(path), "--tray", "21", "--roi", "full")
+    assert done.returncode != 0 and "grey.jpg: the picture has no colour" in done.stderr and "Traceback" not in done.stderr
+
+
 def test_a_region_given_by_hand_without_walls_is_split_on_its_nominal_grid():
     spec = parse_tray_spec("21")
     plants = {i: 0.2 for i in range(21) if i % 3}
