@@ -52,7 +52,7 @@ def test_photo_labels_are_a_persons_and_unnamed_cells_are_left_out(tmp_path):
     assert len([r for r in rows if r["label_source"] == "leaf-area rule"]) == second["rows"] * second["cols"]
     second["cells"] = [{"row": 1, "col": 1, "class": "dead"}]
     labels_path.write_text(json.dumps(labels))
-    with pytest.raises(DatasetError, match=r"cell \(1, 1\) has class 'dead'; classes are empty, weak, healthy"):
+    with pytest.raises(DatasetError, match=r"tray 2: cell \(1,1\) has class 'dead'; classes are empty, weak, healthy"):
         build_photo_dataset(photos, tmp_path / "ds2", spec=None, val_fraction=0.0)
 
 

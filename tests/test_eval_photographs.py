@@ -154,3 +154,25 @@ def test_a_labels_file_with_a_region_the_pipeline_cannot_use_is_refused_naming_t
         path.write_text(json.dumps({"image": "x.jpg", "trays": [{"rows": 2, "cols": 3, "roi": roi}, {"rows": 0, "cols": 3}]}))
         with pytest.raises(DatasetError, match=words or r"tray 2: rows and cols must be at least 1, got 0 x 3"):
             trays_from_labels(path)
+
+
+def test_a_persons_way_of_writing_a_class_is_read_and_a_wrong_cell_is_refused_naming_it(tmp_path):
+    """Labels from another tool: "Healthy ", "WEAK" are healthy and weak (eval once scored them all wrong); a class the
+    classifier does not know, a cell outside the grid or named twice, a borderline that is not true/false are refused."""
+    from classifier.cnn.data import DatasetError
+
+    path = tmp_path / "labels.json"
+
+    def labels(*cells):
+        path.write_text(json.dumps({"image": "x.jpg", "trays": [{"rows": 2, "cols": 3, "roi": [0, 0, 90, 60],
+                                                                 "cells": list(cells)}]}))
+        return path
+
+    (tray,) = trays_from_labels(labels({"row": 1, "col": 1, "class": "Healthy "}, {"row": 2, "col": 3, "class": "WEAK"}))
+    assert {key: cell["class"] for key, cell in tray.truth.items()} == {(1, 1): "healthy", (2, 3): "weak"}
+    for cells, words in (([{"row": 1, "col": 2, "class": "dead"}], r"tray 1: cell \(1,2\) has class 'dead'; classes are"),
+                         ([{"row": 3, "col": 1, "class": "empty"}], r"cell \(3,1\) lies outside its 2x3 grid"),
+                         ([{"row": 1, "col": 1, "class": "empty"}, {"row": 1, "col": 1, "class": "weak"}], "labelled twice"),
+                         ([{"row": 1, "col": 1, "class": "weak", "borderline": "yes"}], "borderline must be true or false")):
+        with pytest.raises(DatasetError, match=words):
+            trays_from_labels(labels(*cells))

@@ -273,11 +273,31 @@ def trays_from_labels(labels_path: str | Path) -> list[PhotoTray]:
             roi = tuple(float(v) for v in tray["roi"]) if tray.get("roi") is not None else None
             if roi is not None:
                 parse_roi(roi)  # a region the pipeline would refuse (not 4 or 8 numbers, a bad box) is this file's fault
-            truth = {(int(c["row"]), int(c["col"])): c for c in tray.get("cells", [])} or None
+            truth = _labelled_cells(number, rows, cols, tray.get("cells", [])) or None
             trays.append(PhotoTray(image, spec_for_box(rows, cols, roi), "auto" if roi is None else roi, truth))
     except (OSError, ValueError, KeyError, TypeError, RoiError) as exc:
         raise DatasetError(f"labels {labels_path}: not a usable labels file ({type(exc).__name__}: {exc})") from None
     return trays
+
+
+def _labelled_cells(number: int, rows: int, cols: int, cells: list) -> dict[tuple[int, int], dict]:
+    """A tray's labelled cells by (row, col), each class as the classifier names it ("Healthy ", "WEAK" are a person's
+    way of writing healthy and weak); a cell outside the grid, named twice or of another class is the file's fault."""
+    out: dict[tuple[int, int], dict] = {}
+    for cell in cells:
+        row, col = int(cell["row"]), int(cell["col"])
+        where = f"tray {number}: cell ({row},{col})"
+        if not (1 <= row <= rows and 1 <= col <= cols):
+            raise ValueError(f"{where} lies outside its {rows}x{cols} grid")
+        if (row, col) in out:
+            raise ValueError(f"{where} is labelled twice")
+        cls = str(cell["class"]).strip().lower()
+        if cls not in CLASSES:
+            raise ValueError(f"{where} has class {cell['class']!r}; classes are {', '.join(CLASSES)}")
+        if not isinstance(cell.get("borderline", False), bool):
+            raise ValueError(f"{where}: borderline must be true or false, got {cell['borderline']!r}")
+        out[(row, col)] = {**cell, "class": cls}
+    return out
 
 
 def photo_trays(folder: str | Path, spec: TraySpec | None, roi) -> list[PhotoTray]:
@@ -350,7 +370,7 @@ def build_photo_dataset(
                 if named is None:
                     left_out += 1
                     continue
-                label, source = _person_class(named, tray.image_path), "person"
+                label, source = named["class"], "person"  # checked when the labels were read (_labelled_cells)
             writer.add(splits[index], label, tray_id, cell.row, cell.col, cell.image, label_source=source,
                        tray=f"{tray.spec.rows}x{tray.spec.cols}", source=str(tray.image_path), **_leaf_info(cell))
     standard = {"weak_area_fraction": config.weak_area_fraction, "healthy_area_fraction": config.healthy_area_fraction,
@@ -360,14 +380,6 @@ def build_photo_dataset(
                           "trays": len(trays), "seed": seed, "val_fraction": val_fraction, "test_fraction": test_fraction,
                           "max_px": max_px, "standard": standard, "skipped_trays": skipped,
                           "unlabelled_cells_left_out": left_out})
-
-
-def _person_class(cell: dict, image: Path) -> str:
-    cls = cell.get("class")
-    if cls not in CLASSES:
-        raise DatasetError(f"labels of {image.name}: cell ({cell.get('row')}, {cell.get('col')}) has class {cls!r}; "
-                           f"classes are {', '.join(CLASSES)}")
-    return cls
 
 
 # --- (c) the operator's corrections in the host's records ---------------------------------------
