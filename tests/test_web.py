@@ -362,8 +362,8 @@ def test_the_stream_sends_a_snapshot_then_only_what_changed(operator, live):
         assert first["controls"]["estop"]["enabled"] is True
         live.service.set_parameters({"pick.safe_height_mm": 20.0}, user="test")
         for kind, data in read_events(response, 30):
-            if kind == "delta" and "parameters" in data:
-                assert data["parameters"]["desired"]["pick.safe_height_mm"] == 20.0
+            # a delta of the parameters taken just before the change (the PLC's applied values moving) may come first
+            if kind == "delta" and data.get("parameters", {}).get("desired", {}).get("pick.safe_height_mm") == 20.0:
                 assert data["version"] > first["version"]
                 assert "links" not in data or data["links"] != first["links"]
                 break
