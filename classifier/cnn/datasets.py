@@ -323,11 +323,10 @@ def photo_trays(folder: str | Path, spec: TraySpec | None, roi) -> list[PhotoTra
 
 
 def analyse_photo_tray(tray: PhotoTray, *, method: str, config: ClassifierConfig, cnn=None):
+    from classifier.images import read_image  # names the file and what is wrong: missing, empty, truncated, not an image
     from classifier.pipeline import analyse_tray
 
-    image = cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise DatasetError(f"{tray.image_path}: not a readable image")
+    image = read_image(tray.image_path)
     return analyse_tray(image, tray.spec, roi=tray.roi, method=method, config=config, cnn=cnn, source=str(tray.image_path))
 
 
