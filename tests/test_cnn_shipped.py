@@ -53,13 +53,13 @@ def test_every_clear_cell_of_the_real_photographs_is_right(shipped):
             except RoiError:
                 continue
             for cell in analysis.cells:
-                truth = tray.truth[(cell.row, cell.col)]
-                if truth.get("borderline"):
+                truth = (tray.truth or {}).get((cell.row, cell.col))
+                if truth is None or truth.get("borderline"):  # a cell its labels file does not name is not scored
                     continue
                 clear += 1
                 if cell.cls != truth["class"]:
                     wrong.append((labels.parent.name, tray.spec.rows, cell.row, cell.col, truth["class"], cell.probabilities))
-    labelled = [c for labels in REAL.glob("*/labels.json") for t in json.loads(labels.read_text())["trays"] for c in t["cells"]]
+    labelled = [c for labels in REAL.glob("*/labels.json") for t in json.loads(labels.read_text())["trays"] for c in t.get("cells", [])]
     assert clear == sum(1 for c in labelled if not c.get("borderline")) >= 35
     assert not wrong, wrong
 

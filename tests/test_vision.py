@@ -17,6 +17,7 @@ import pytest
 from classifier.errors import ImageError, MethodUnavailable, RoiError
 from classifier.images import decode_image, read_image
 from classifier.overlay import bubble_chart, draw_overlay
+from classifier.photo_spec import spec_for_box
 from classifier.pipeline import analyse_tray
 from core.config import ClassifierConfig
 from core.errors import UserError
@@ -41,10 +42,14 @@ def photo_trays():
 
 
 def real_spec(tray: dict) -> TraySpec:
-    """A rimless grid whose aspect is the labelled region's, so rectified px are photo px."""
-    x0, y0, x1, y1 = tray["roi"]
-    pitch_y = PITCH_MM * ((y1 - y0) / tray["rows"]) / ((x1 - x0) / tray["cols"])
-    return TraySpec.grid(tray["rows"], tray["cols"], outer_x_mm=PITCH_MM * tray["cols"], outer_y_mm=pitch_y * tray["rows"], rim_mm=0)
+    """A rimless grid whose aspect is the labelled region's (a box or four corners; none: square cells), so rectified
+    px are photo px, as `eval` reads a labels file (classifier.photo_spec.spec_for_box)."""
+    roi = tuple(tray["roi"]) if tray.get("roi") is not None else None
+    return spec_for_box(tray["rows"], tray["cols"], roi, pitch_mm=PITCH_MM)
+
+
+def labelled_class(label: dict) -> str:
+    return str(label["class"]).strip().lower()  # as classifier.cnn.datasets reads a person's labels
 
 
 @pytest.fixture(scope="module")
@@ -61,25 +66,25 @@ def load_photo(cache: dict, path: Path) -> np.ndarray:
 @needs_photos
 @pytest.mark.parametrize("path, tray", list(photo_trays()))
 def test_real_photos_every_clear_cell_right(path, tray, photo_cache):
-    analysis = analyse_tray(load_photo(photo_cache, path), real_spec(tray), roi=tray["roi"], config=ROSETTE_STANDARD)
+    analysis = analyse_tray(load_photo(photo_cache, path), real_spec(tray), roi=tray.get("roi") or "auto", config=ROSETTE_STANDARD)
     assert len(analysis.cells) == tray["rows"] * tray["cols"]
     wrong = []
-    for label in tray["cells"]:
+    for label in tray.get("cells", []):
         if label.get("borderline"):
             continue
         cell = analysis.cell(label["row"], label["col"])
-        if cell.cls != label["class"]:
+        if cell.cls != labelled_class(label):
             wrong.append(f"({label['row']},{label['col']}) {label['class']} read as {cell.cls}, {cell.features['leaf_fraction']:.4f} of the cell")
     assert not wrong, wrong
 
 
 @needs_photos
-@pytest.mark.parametrize("path, tray", [p for p in photo_trays() if any("leaf_area_px" in c for c in p.values[1]["cells"])])
+@pytest.mark.parametrize("path, tray", [p for p in photo_trays() if any("leaf_area_px" in c for c in p.values[1].get("cells", []))])
 def test_real_photos_boxes_hold_the_whole_rosette(path, tray, photo_cache):
     """PlantCV's own per-plant leaf areas (px) are matched within 15 % (another segmentation):
     the refined box takes in the whole plant and none of a neighbour's."""
     reference = [c for c in tray["cells"] if c.get("leaf_area_px", 0) >= 5000]
-    analysis = analyse_tray(load_photo(photo_cache, path), real_spec(tray), roi=tray["roi"], config=ROSETTE_STANDARD)
+    analysis = analyse_tray(load_photo(photo_cache, path), real_spec(tray), roi=tray.get("roi") or "auto", config=ROSETTE_STANDARD)
     for label in reference:
         measured = analysis.cell(label["row"], label["col"]).features["leaf_area_px"]
         assert measured == pytest.approx(label["leaf_area_px"], rel=0.15), (label["row"], label["col"])
