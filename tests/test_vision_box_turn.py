@@ -132,10 +132,10 @@ def test_a_strip_of_one_row_is_not_turned_in_its_box():
 
 @pytest.mark.slow
 def test_a_turned_tray_boxed_round_its_rim_is_locked_from_its_best_turn():
-    """Rendered: a 200-cell tray turned 3 deg, labelled as photographs are (a grid with no rim, classifier.cnn.datasets.
+    """Rendered: a 200-cell tray turned 3 deg, labelled as photographs are (a grid with no rim, classifier.photo_spec.
     spec_for_box) but boxed round its outer outline: neither the box nor any turn of it fits (the rim puts every
     cell out), and the region was refused; locked from the best turn, it is cut on its walls."""
-    from classifier.cnn.datasets import spec_for_box
+    from classifier.photo_spec import spec_for_box
     from scene import SceneParams, random_truth, render_tray
 
     tray = TrayConfig().tray_spec("200")

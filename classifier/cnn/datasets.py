@@ -431,4 +431,4 @@ def cell_crop(rectified: np.ndarray, box_px, margin_pct: float) -> np.ndarray:
 
 
 __all__ = ["CLASSES", "DatasetWriter", "PhotoTray", "SceneRecipe", "assign_splits", "build_photo_dataset",
-           "build_records_dataset", "build_scene_dataset", "cell_crop", "photo_trays", "spec_for_box", "trays_from_labels"]
+           "build_records_dataset", "build_scene_dataset", "cell_crop", "photo_trays", "trays_from_labels"]
