@@ -37,7 +37,8 @@ def picture_spec(text: str | None, tray, roi, *, image_shape: tuple[int, ...] | 
                  outer_mm: tuple[float, float] | None = None, rim_mm: float | None = None) -> TraySpec:
     """The spec to classify a picture of the tray `text` (None: the configured `tray.spec`) on; `tray`: the
     configuration's TrayConfig; `roi` as classifier.roi.parse_roi takes it; `image_shape`: the picture's, for "full";
-    `outer_mm` / `rim_mm`: a size given by the user, which always wins."""
+    `outer_mm`: a size given by the user, which always wins; `rim_mm`: the user's rim, for a tray of known size (one
+    classified on its region's aspect has none: the region is taken as the cell grid)."""
     from classifier.roi import parse_roi
 
     base = parse_tray_spec(text or tray.spec)
