@@ -130,8 +130,11 @@ class OperatingPointModel:
         at 4.21 s where the bench world's random trays take 4.5 s)."""
         return self._mean_cycle_s(working, "full")
 
+    def _cycle_model(self, working: Working) -> CycleModel:
+        return CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
+
     def _mean_cycle_s(self, working: Working, kind: str, trays: tuple[list[int], ...] | None = None) -> float:
-        model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
+        model = self._cycle_model(working)
         taken: set[int] = set()
         cycles = [s for tray in trays or self.orders for s in model.job_s(tray, start=self.start, taken=taken, kind=kind)]
         return sum(cycles) / len(cycles)
@@ -146,8 +149,7 @@ class OperatingPointModel:
         job = self._in_job(c, r)
         extra_s = (0.0, 0.0)
         if job.extra_culls or job.extra_fetches:
-            model = CycleModel(self.config, self.spec, working, motion=self.motion, supply_order=self.supply_order)
-            extra_s = model.retry_s(self.cells)
+            extra_s = self._cycle_model(working).retry_s(self.cells)
         q1, verified, good_per_hour = self._retry_loop(job, cycle_s, *extra_s)
         return Evaluation(x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct, prediction.success_pct, 100 * c,
                           100 * r, cycle_s, 100 * q1, 100 * verified, good_per_hour, prediction.clamped)

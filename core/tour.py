@@ -15,7 +15,6 @@ refines the tour on the PLC's whole cycle), and the operating-point model (core.
 works its sampled trays in the order the host would, so that its prediction times the tours the PLC works.
 """
 
-
 from __future__ import annotations
 
 import time
