@@ -185,7 +185,8 @@ class HostService:
 
     def _classify_test(self, image, source: str, tray_spec, roi, method) -> dict:
         config = self.params.config
-        spec = picture_spec(tray_spec or None, config.tray, roi or config.camera.roi, image_shape=image.shape)
+        roi = roi or self.analyser.roi  # the analyser's region, which the spec's aspect must be taken from too
+        spec = picture_spec(tray_spec or None, config.tray, roi, image_shape=image.shape)
         classified = self.analyser.classify(image, spec, config.cull, source=source, roi=roi, method=method)
         image_id = self.images.keep_test(classified.analysis.rectified)
         return analysis_dict(classified, image_id=image_id, t_s=time.time())
