@@ -26,16 +26,26 @@ where it reads as `plant` here, else the cell's first measurements stand:
 3. pale: what is lighter than the substrate and faintly leaf-coloured (near-white chlorotic
    leaves; white perlite grains of a seedling's size look alike, hence weak at most).
 
-Then, per cell (the `cnn` method):
+Then, per cell (the `cnn` method; "sure" = the CNN's p of empty is at least `evidence_sure_empty_p`,
+"doubted" = confidence at most `evidence_doubt_confidence`):
 
 | classifier says | evidence | final class | confidence | note |
 |---|---|---|---|---|
-| empty | plant (leaf mask, or the chroma look) | the leaf-area class (weak or healthy) | the leaf-area one | `overruled` says why |
-| empty | unclear, not on the border | weak | at most `evidence_doubt_confidence` | `doubt` and `overruled` say why |
-| empty | no plant, but the faint or the pale look finds one | weak | as above | as above ("faint", "pale") |
-| weak | plant of `evidence_large_weak_multiple` x the healthy standard or more | weak | at most `evidence_doubt_confidence` | `doubt` says why |
-| healthy | bare | healthy | at most `evidence_doubt_confidence` | `doubt` says why |
+| empty, not sure | plant (leaf mask, or the chroma look) | the leaf-area class | the leaf-area one | `overruled` |
+| empty, sure | plant, healthy by leaf area | healthy | doubted | `doubt`, `overruled` |
+| empty, sure | plant, weak by leaf area | weak | the leaf-area one | `overruled` |
+| empty, not sure | unclear, not on the border | weak | doubted | `doubt`, `overruled` |
+| empty, not sure | no plant, but the faint or the pale look finds one | weak | doubted | as above |
+| empty, sure | unclear (or a faint or pale look's find), not on the border | empty | doubted | `doubt` |
+| weak | plant of `evidence_large_weak_multiple` x the healthy standard or more | weak | doubted | `doubt` |
+| healthy | bare | healthy | doubted | `doubt` |
 | anything else | | kept | kept | |
+
+A CNN that is as sure of "empty" as it gets (its p tops out near 0.93) is not overruled on unclear
+evidence nor trusted blindly against a healthy-sized leaf: on rendered 200-cell trays of 48-70 px cells
+most such cells are empty (algal specks, perlite clumps, a substrate that passes the leaf level when
+the tray's leaves are hardly green), so the class stays empty, or the leaf-area class is doubted, and
+the operator's rule for unsure cells decides either way.
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
 leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's
@@ -130,18 +140,26 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
 
 
 def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
-            doubt_confidence: float, large_weak_multiple: float = 0.0) -> Verdict:
+            doubt_confidence: float, large_weak_multiple: float = 0.0, sure_empty_p: float = 0.0) -> Verdict:
     """The final class of one cell (the table in the module docstring; `large_weak_multiple` 0: a weak call is never
-    doubted)."""
+    doubted; `sure_empty_p` 0: no empty call is sure enough to stand)."""
     doubted = min(confidence, doubt_confidence)
     if method != "cnn":
         if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
             return Verdict(cls, doubted, probabilities, doubt=f"{cls} by leaf area, but the {evidence.why}")
         return Verdict(cls, confidence, probabilities)
     said = f"the cnn said {cls} (p {confidence:.2f})"
+    sure_empty = cls == "empty" and 0 < sure_empty_p <= confidence
     if cls == "empty" and evidence.kind == PLANT and evidence.measured_cls != "empty":
-        return Verdict(evidence.measured_cls, evidence.measured_confidence, evidence.measured_probabilities,
-                       overruled=f"{said}; measured {evidence.why}: {evidence.measured_cls} by leaf area")
+        overruled = f"{said}; measured {evidence.why}: {evidence.measured_cls} by leaf area"
+        if sure_empty and evidence.measured_cls == "healthy":
+            # kept on the leaf mask alone, a wrong "healthy" leaves a hole in the tray: unsure, so the
+            # operator's rule decides (culled and replanted by default)
+            return Verdict("healthy", min(evidence.measured_confidence, doubt_confidence), evidence.measured_probabilities,
+                           doubt=f"{said}, but measured {evidence.why}", overruled=f"{overruled}, unsure")
+        return Verdict(evidence.measured_cls, evidence.measured_confidence, evidence.measured_probabilities, overruled=overruled)
+    if sure_empty and evidence.kind == UNCLEAR and not evidence.on_border:
+        return Verdict(cls, doubted, probabilities, doubt=f"{said}, but measured {evidence.why}")
     if cls == "empty" and evidence.kind == UNCLEAR and not evidence.on_border:
         # leaf in the cell's own area that may be a seedling or moss: weak, which is culled and
         # replanted as an empty cell would be, never kept; and unsure

@@ -73,6 +73,37 @@ def test_leaf_that_may_be_moss_or_specks_makes_an_empty_cell_weak_and_unsure(fea
     assert verdict.cls == "weak" and verdict.confidence == 0.5 and why in verdict.doubt and verdict.overruled
 
 
+CNN_SURE_EMPTY = ("empty", 0.9, {"empty": 0.9, "weak": 0.06, "healthy": 0.04})
+
+
+def sure_judged(features, sure_empty_p=0.85, verdict=CNN_SURE_EMPTY):
+    return combine("cnn", *verdict, read_evidence(features, STANDARD, SIDE_MM, 0.002), 0.5, 3.0, sure_empty_p)
+
+
+def test_a_sure_empty_call_stands_against_specks_but_unsure():
+    specks = measured(300, largest=40, components=9)
+    verdict = sure_judged(specks)
+    assert verdict.cls == "empty" and verdict.confidence == 0.5 and "scattered in 9 pieces" in verdict.doubt
+    assert "cnn said empty (p 0.90)" in verdict.doubt and not verdict.overruled
+    # below the level, or with the level off, the same evidence makes the cell weak as before
+    assert sure_judged(specks, verdict=CNN_EMPTY).cls == "weak"
+    assert sure_judged(specks, sure_empty_p=0.0).cls == "weak"
+    # a neighbour's leaf on the border is no doubt at all
+    assert not sure_judged(measured(400, border_share=0.8)).doubt
+
+
+def test_a_healthy_leaf_measured_against_a_sure_empty_call_is_not_kept_on_trust():
+    seedling = measured(540, largest=200, components=4, hue=33.0)
+    verdict = sure_judged(seedling)
+    # still a seedling (not called empty), but unsure: the operator's rule decides instead of a kept hole
+    assert verdict.cls == "healthy" and verdict.confidence == 0.5 and "healthy by leaf area" in verdict.overruled
+    assert "cnn said empty (p 0.90)" in verdict.doubt
+    assert sure_judged(seedling, sure_empty_p=0.0).confidence > 0.6  # off: the leaf's own confidence
+    assert not sure_judged(seedling, verdict=CNN_EMPTY).doubt  # an unsure CNN is overruled as before
+    cotyledons = sure_judged(measured(40))  # weak by leaf area: culled either way, overruled as before
+    assert cotyledons.cls == "weak" and not cotyledons.doubt and cotyledons.overruled
+
+
 def test_a_neighbours_leaf_on_the_border_leaves_an_empty_cell_empty():
     evidence, verdict = judged(measured(400, border_share=0.8))
     assert evidence.kind == UNCLEAR and evidence.on_border
