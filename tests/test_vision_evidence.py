@@ -158,6 +158,22 @@ def test_the_rule_on_a_whole_tray_and_its_switch():
     assert off.classes() == ["empty"] * 21
 
 
+def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust():
+    """The same green discs read by a cnn sure of "empty" (p 0.9, past evidence_sure_empty_p): seedlings still, but
+    unsure, so the operator's rule for unsure cells decides and the tray is held."""
+    sure = OneAnswerCnn("empty", {"empty": 0.9, "weak": 0.06, "healthy": 0.04})
+    spec = parse_tray_spec("21")
+    plants = {i: 0.2 for i in range(0, 21, 2)}
+    image = synthetic_tray(spec, 2.0, plants)
+    analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure)
+    assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
+    assert all(analysis.cells[i].confidence <= 0.5 and "cnn said empty (p 0.90)" in analysis.cells[i].doubt for i in plants)
+    assert analysis.review.needed and "disagrees" in analysis.review.reason
+    trusting = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure,
+                            config=build(ClassifierConfig, {"evidence_sure_empty_p": 0.0}))
+    assert all(trusting.cells[i].cls == "healthy" and trusting.cells[i].confidence > 0.6 for i in plants)
+
+
 def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():
     """A cnn that reads every plant as weak (as the shipped one may on leaves turned yellower than it was trained on)."""
     colour_blind = OneAnswerCnn("weak", {"empty": 0.1, "weak": 0.8, "healthy": 0.1})
