@@ -133,7 +133,7 @@ class Sequencer:
         self._suspended_phase: str | None = None
         self._supply_cell: int | None = None  # the supply cell chosen for the fetch in hand
         self._plug_out = False  # the cell in hand's plug is out of it (culled, or a replant-only cavity)
-        self._placed = False  # and its new seedling let go in it
+        self._placed = False  # and its new seedling let go in it (the jaw told to open over it)
         self.blending = BlendGuide(layout, gantry, enabled=options.motion == "blended", safe_height_mm=options.safe_height_mm,
                                    plug_clearance_mm=options.plug_clearance_mm, picking_depth_mm=options.picking_depth_mm,
                                    discard_half_mm=options.discard_half_mm)
@@ -217,8 +217,6 @@ class Sequencer:
         if step.name == "lift_cull":
             self.counts["culled_ok"] += 1  # the plug is out of its cell
             self._plug_out = True
-        if step.name == "open_replant":
-            self._placed = True
         self._next = STEP_INDEX[step.name] + 1
         if self._next == len(CYCLE):
             self._cell_finished(CellResult.OK)
@@ -281,6 +279,10 @@ class Sequencer:
             g.jaw.command(True, now_s)
         elif step.action == "open":
             g.jaw.command(False, now_s)
+            if step.name == "open_replant":
+                # the plant is told "open" now and an e-stop leaves the jaw as commanded: from here the seedling
+                # stands in its cavity whatever follows (the cell ends OK, not REPLANT_FAILED, if the job is cut)
+                self._placed = True
         elif step.action == "xy":
             speeds = self.targets.speeds(step.speed)
             x, y = self._xy(step.target)

@@ -531,7 +531,8 @@ def test_a_program_fault_halts_the_machine_but_the_scan_goes_on(caplog):
 
 
 @pytest.mark.parametrize(("cut_in", "in_hand"), [("descend_cull", CellResult.ABANDONED), ("to_discard", CellResult.REPLANT_FAILED),
-                                                 ("to_supply", CellResult.REPLANT_FAILED), ("lift_replant", CellResult.OK)])
+                                                 ("to_supply", CellResult.REPLANT_FAILED), ("open_replant", CellResult.OK),
+                                                 ("lift_replant", CellResult.OK)])
 def test_an_estop_reports_the_cell_in_hand_as_what_its_cavity_now_holds(cut_in, in_hand):
     """Issue 14: a cell whose plug was out when the e-stop came is not 'abandoned' (a host would cull it again,
     gripping nothing, and never replant it): culled and not replanted, or done once its seedling was let go."""
@@ -544,3 +545,6 @@ def test_an_estop_reports_the_cell_in_hand_as_what_its_cavity_now_holds(cut_in, 
     assert s.state == State.ESTOP
     assert s.cell_results[0] == in_hand and s.cell_results[5] == CellResult.ABANDONED
     assert (rig.plant.work[0] == BAD) == (in_hand == CellResult.ABANDONED)  # the plug still there only if not culled
+    # what the PLC says of the cell is what the cavity holds: a seedling from the moment the jaw was told to open in it
+    # (an e-stop while it opens leaves it open), so the host neither replants over it nor leaves a hole unreported
+    assert (rig.plant.work[0] in (REPLANTED, FALLEN)) == (in_hand == CellResult.OK)
