@@ -26,7 +26,8 @@ where it reads as `plant` here, else the cell's first measurements stand:
 3. pale: what is lighter than the substrate and faintly leaf-coloured (near-white chlorotic
    leaves; white perlite grains of a seedling's size look alike, hence weak at most).
 
-Then, per cell (the `cnn` method; "sure" = the CNN's p of empty is at least `evidence_sure_empty_p`,
+Then, per cell (the `cnn` method; "sure" = the CNN's p of empty is at least `evidence_sure_empty_p` on a tray
+whose leaves lie in the trained colour range (classifier.review.leaf_colour_trained: beyond it no call is sure),
 "doubted" = confidence at most `evidence_doubt_confidence`):
 
 | classifier says | evidence | final class | confidence | note |

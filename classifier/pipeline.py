@@ -33,7 +33,7 @@ from classifier.features import (
 )
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_colour, check_image
-from classifier.review import NO_REVIEW, OUTSIDE_SHARE_MAX, TrayReview, review_tray
+from classifier.review import NO_REVIEW, OUTSIDE_SHARE_MAX, TrayReview, leaf_colour_trained, review_tray
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
@@ -347,11 +347,13 @@ def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.nda
     if not config.evidence_rule:
         return [Verdict(cls, confidence, probabilities) for cls, confidence, probabilities in verdicts]
     side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
+    # a CNN sure of "empty" on leaves of a colour it was never trained on is no surer than on any other cell
+    sure_empty_p = config.evidence_sure_empty_p if leaf_colour_trained(measured.features) else 0.0
     faint = _look_for_faint_leaves(method, verdicts, measured, view_bgr, boxes, spec, config)
     return [
         combine(method, cls, confidence, probabilities,
                 read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction, faint=faint.get(index, "")),
-                config.evidence_doubt_confidence, config.evidence_large_weak_multiple, config.evidence_sure_empty_p)
+                config.evidence_doubt_confidence, config.evidence_large_weak_multiple, sure_empty_p)
         for index, ((cls, confidence, probabilities), features) in enumerate(zip(verdicts, measured.features, strict=True))
     ]
 

@@ -63,9 +63,7 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     count = max(1, len(cells))
     cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
     cells = [c for c in cells if c.outside_share <= OUTSIDE_SHARE_MAX]  # the signals below are of what the picture shows
-    leafy = [c.features for c in cells if c.features.get("leaf_area_px", 0) > 0 and c.features.get("leaf_value", 0) > 0]
-    hue = _median([f["leaf_hue"] for f in leafy])
-    saturation = _median([f["leaf_saturation"] for f in leafy])
+    hue, saturation, leafy = tray_leaf_colour([c.features for c in cells])
     figures = {
         # cells where the classifier and the measured leaf would act differently: a seedling the
         # classifier called empty kept by its leaf, or a kept (healthy) cell with no leaf in it
@@ -108,16 +106,33 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
                        "the healthy leaf area (a leaf colour the classifier reads as weak?)")
     if figures["empty_share"] > EMPTY_SHARE_MAX:
         reasons.append(f"{figures['empty_share']:.0%} of the cells are empty, unusual for a sown tray")
-    if leafy and not LEAF_HUE_RANGE[0] <= hue <= LEAF_HUE_RANGE[1]:
+    if leafy and not hue_in_range(hue):
         reasons.append(f"the leaves' hue {hue:.0f} is outside the rendered training range {LEAF_HUE_RANGE[0]:g}..{LEAF_HUE_RANGE[1]:g}")
     if leafy and saturation < LEAF_SATURATION_MIN:
         reasons.append(f"the leaves are paler (saturation {saturation:.0f}) than any rendered training tray's ({LEAF_SATURATION_MIN:g})")
     if not CELL_PX_RANGE[0] <= cell_px <= CELL_PX_RANGE[1]:
         reasons.append(f"cells {cell_px:.0f} px across, outside the {CELL_PX_RANGE[0]:g}..{CELL_PX_RANGE[1]:g} px the CNN holds for")
-    figures["leafy_cells"] = len(leafy)
+    figures["leafy_cells"] = leafy
     if not reasons:
         return TrayReview(needed=False, figures=figures)
     return TrayReview(needed=True, reason="; ".join(reasons), figures=figures)
+
+
+def tray_leaf_colour(features) -> tuple[float, float, int]:
+    """The tray's leaf colour: the median over its leafy cells of each cell's mean leaf hue and saturation, and how
+    many leafy cells there are (`features`: the cells' feature dicts)."""
+    leafy = [f for f in features if f.get("leaf_area_px", 0) > 0 and f.get("leaf_value", 0) > 0]
+    return _median([f["leaf_hue"] for f in leafy]), _median([f["leaf_saturation"] for f in leafy]), len(leafy)
+
+
+def hue_in_range(hue: float) -> bool:
+    return LEAF_HUE_RANGE[0] <= hue <= LEAF_HUE_RANGE[1]
+
+
+def leaf_colour_trained(features) -> bool:
+    """Whether the tray's leaves lie in the rendered training range of colours (no leafy cell: nothing says they do not)."""
+    hue, saturation, leafy = tray_leaf_colour(features)
+    return not leafy or (hue_in_range(hue) and saturation >= LEAF_SATURATION_MIN)
 
 
 def _median(values: list[float]) -> float:

@@ -172,6 +172,14 @@ def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust
     trusting = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure,
                             config=build(ClassifierConfig, {"evidence_sure_empty_p": 0.0}))
     assert all(trusting.cells[i].cls == "healthy" and trusting.cells[i].confidence > 0.6 for i in plants)
+    # leaves paler than any rendered training tray's (saturation ~50 < 60): the cnn's "sure" is not trusted there,
+    # the leaf is, as with the level off
+    pale = image.copy()
+    leaf = (image[..., 1] > 150) & (image[..., 0] < 110)
+    pale[leaf] = (160, 200, 165)
+    on_pale = analyse_tray(pale, spec, roi="full", method="cnn", cnn=sure)
+    assert "paler" in on_pale.review.reason
+    assert all(on_pale.cells[i].cls == "healthy" and on_pale.cells[i].confidence > 0.6 for i in plants)
 
 
 def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():
