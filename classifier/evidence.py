@@ -38,6 +38,7 @@ whose leaves lie in the trained colour range (classifier.review.leaf_colour_trai
 | empty, not sure | unclear, not on the border | weak | doubted | `doubt`, `overruled` |
 | empty, not sure | no plant, but the faint or the pale look finds one | weak | doubted | as above |
 | empty, sure | unclear (or a faint or pale look's find), not on the border | empty | doubted | `doubt` |
+| empty, below `evidence_untrained_empty_p`, on leaves outside the trained colours | anything else | weak | doubted | `doubt`, `overruled` |
 | weak | plant of `evidence_large_weak_multiple` x the healthy standard or more | weak | doubted | `doubt` |
 | healthy | bare | healthy | doubted | `doubt` |
 | anything else | | kept | kept | |
@@ -141,9 +142,11 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
 
 
 def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
-            doubt_confidence: float, large_weak_multiple: float = 0.0, sure_empty_p: float = 0.0) -> Verdict:
+            doubt_confidence: float, large_weak_multiple: float = 0.0, sure_empty_p: float = 0.0,
+            unsure_empty_p: float = 0.0) -> Verdict:
     """The final class of one cell (the table in the module docstring; `large_weak_multiple` 0: a weak call is never
-    doubted; `sure_empty_p` 0: no empty call is sure enough to stand)."""
+    doubted; `sure_empty_p` 0: no empty call is sure enough to stand; `unsure_empty_p`: an empty call below it, with no
+    plant measured, is weak, unsure: the pipeline sets it on trays of leaf colours the CNN was not trained on)."""
     doubted = min(confidence, doubt_confidence)
     if method != "cnn":
         if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
@@ -164,9 +167,11 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
     if cls == "empty" and evidence.kind == UNCLEAR and not evidence.on_border:
         # leaf in the cell's own area that may be a seedling or moss: weak, which is culled and
         # replanted as an empty cell would be, never kept; and unsure
-        probabilities = {**probabilities, "weak": max(probabilities.get("weak", 0.0), doubted)}
-        return Verdict("weak", doubted, probabilities, doubt=f"{said}, but measured {evidence.why}",
-                       overruled=f"{said}; weak, unsure: measured {evidence.why}")
+        return _weak_unsure(probabilities, doubted, f"{said}, but measured {evidence.why}",
+                            f"{said}; weak, unsure: measured {evidence.why}")
+    if cls == "empty" and confidence < unsure_empty_p:
+        why = f"{said}, unsure, on leaves of a colour it was not trained on"
+        return _weak_unsure(probabilities, doubted, why, f"{why}: weak, unsure")
     if (cls == "weak" and large_weak_multiple > 0 and evidence.kind == PLANT
             and evidence.healthy_multiple >= large_weak_multiple):
         # weak is culled: a plant several times the healthy standard called weak may be a healthy
@@ -178,3 +183,8 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
         # a kept cell with nothing in it would stay a hole; a weak one is culled as an empty one is
         return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")
     return Verdict(cls, confidence, probabilities)
+
+
+def _weak_unsure(probabilities: dict[str, float], confidence: float, doubt: str, overruled: str) -> Verdict:
+    return Verdict("weak", confidence, {**probabilities, "weak": max(probabilities.get("weak", 0.0), confidence)},
+                   doubt=doubt, overruled=overruled)

@@ -427,6 +427,11 @@ class ClassifierConfig:
     evidence_doubt_confidence: float = opt(
         0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
     )
+    evidence_untrained_empty_p: float = opt(
+        0.6, min=0, max=1,
+        doc="evidence rule: on a tray whose leaves lie outside the trained colour range, an empty call of the CNN below this "
+            "p is weak, unsure (culled and replanted as empty is; 0 = off)",
+    )
     evidence_sure_empty_p: float = opt(
         0.85, min=0, max=1,
         doc="evidence rule: the CNN's p(empty) from which its empty call stands against unclear leaf evidence (empty, unsure, "

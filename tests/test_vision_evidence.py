@@ -104,6 +104,15 @@ def test_a_healthy_leaf_measured_against_a_sure_empty_call_is_not_kept_on_trust(
     assert cotyledons.cls == "weak" and not cotyledons.doubt and cotyledons.overruled
 
 
+def test_an_unsure_empty_call_on_leaves_of_an_untrained_colour_is_weak_and_unsure():
+    unsure = ("empty", 0.55, {"empty": 0.55, "weak": 0.3, "healthy": 0.15})
+    bare = read_evidence(measured(0), STANDARD, SIDE_MM, 0.002)
+    verdict = combine("cnn", *unsure, bare, 0.5, 3.0, 0.0, 0.6)
+    assert verdict.cls == "weak" and verdict.confidence == 0.5 and "not trained on" in verdict.doubt and verdict.overruled
+    assert combine("cnn", *unsure, bare, 0.5, 3.0, 0.0, 0.0).cls == "empty"  # on a tray of trained colours (or off)
+    assert combine("cnn", *CNN_SURE_EMPTY, bare, 0.5, 3.0, 0.0, 0.6).cls == "empty"  # a call above the level stands
+
+
 def test_a_neighbours_leaf_on_the_border_leaves_an_empty_cell_empty():
     evidence, verdict = judged(measured(400, border_share=0.8))
     assert evidence.kind == UNCLEAR and evidence.on_border
@@ -180,6 +189,24 @@ def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust
     on_pale = analyse_tray(pale, spec, roi="full", method="cnn", cnn=sure)
     assert "paler" in on_pale.review.reason
     assert all(on_pale.cells[i].cls == "healthy" and on_pale.cells[i].confidence > 0.6 for i in plants)
+
+
+
+def test_on_leaves_paler_than_any_trained_an_unsure_empty_call_is_weak_unsure_and_a_sure_one_stands():
+    spec = parse_tray_spec("21")
+    image = synthetic_tray(spec, 2.0, {i: 0.2 for i in range(0, 21, 2)})
+    pale = image.copy()
+    pale[(image[..., 1] > 150) & (image[..., 0] < 110)] = (160, 200, 165)  # saturation ~50: beyond the trained leaves
+    bare = [i for i in range(21) if i % 2]
+    unsure = OneAnswerCnn("empty", {"empty": 0.55, "weak": 0.3, "healthy": 0.15})
+    on_pale = analyse_tray(pale, spec, roi="full", method="cnn", cnn=unsure)
+    assert all(on_pale.cells[i].cls == "weak" and "not trained on" in on_pale.cells[i].doubt for i in bare)
+    on_green = analyse_tray(image, spec, roi="full", method="cnn", cnn=unsure)  # the same call on trained colours
+    assert all(on_green.cells[i].cls == "empty" and not on_green.cells[i].doubt for i in bare)
+    sure = OneAnswerCnn("empty", {"empty": 0.9, "weak": 0.06, "healthy": 0.04})
+    assert all(analyse_tray(pale, spec, roi="full", method="cnn", cnn=sure).cells[i].cls == "empty" for i in bare)
+    off = analyse_tray(pale, spec, roi="full", method="cnn", cnn=unsure, config=build(ClassifierConfig, {"evidence_untrained_empty_p": 0.0}))
+    assert all(off.cells[i].cls == "empty" for i in bare)
 
 
 def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():

@@ -3,8 +3,11 @@
 Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam trays (cells 55-70 px, cotyledons
 to the 4-leaf cross), their seedlings recoloured beyond every leaf colour the shipped model was trained on (chlorotic
 near-white and teal; the renderer itself now draws pale yellow-green to glaucous blue-green). The assertions are the
-acceptance criteria of issue 13, not one model's numbers. The 1 % criterion holds for teal leaves (the evidence rule's
-chroma look finds them); for chlorotic near-white leaves it does not yet (strict xfail with the measured figures).
+acceptance criteria of issue 13, not one model's numbers. On these trays (seed 9100) the 1 % criterion holds for teal
+leaves (the evidence rule's chroma look finds them) and, narrowly, for chlorotic near-white ones: 5 of 534 (0.94 %),
+since an empty call the CNN is unsure of on leaves outside its trained colours is weak, unsure
+(`evidence_untrained_empty_p`). It does not hold on every seed: chlorotic 9 of 534 on seed 9200, 6 on 9322
+(docs/vision.md).
 """
 
 import json
@@ -32,14 +35,8 @@ def looks():
     return {(name, index): render_look(index, SEED, look, NURSERY_200) for name, look in LOOKS.items() for index in TRAYS}
 
 
-CHLOROTIC_OPEN = pytest.mark.xfail(
-    strict=True, reason="issue 13 open: with the shipped ensemble (looks.pt + default.pt) and the colour looks 7 of 534 "
-    "chlorotic seedlings are called empty (1.3 %; 13 without them): tiny near-white weak seedlings among white perlite grains "
-    "of the same size and colour (after JPEG their hue is 16-21, the grains' 8-13)")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param("chlorotic", marks=CHLOROTIC_OPEN), "teal"])
+@pytest.mark.parametrize("name", ["chlorotic", "teal"])
 def test_at_most_one_percent_of_seedlings_of_an_unseen_colour_are_called_empty(shipped, looks, name):
     seedlings = called_empty = 0
     empty_distractors = turned_plant = turned_healthy = 0
