@@ -47,7 +47,9 @@ A CNN that is as sure of "empty" as it gets (its p tops out near 0.93) is not ov
 evidence nor trusted blindly against a healthy-sized leaf: on rendered 200-cell trays of 48-70 px cells
 most such cells are empty (algal specks, perlite clumps, a substrate that passes the leaf level when
 the tray's leaves are hardly green), so the class stays empty, or the leaf-area class is doubted, and
-the operator's rule for unsure cells decides either way.
+the operator's rule for unsure cells decides either way. On leaves of a colour it was never trained on
+the reverse holds: an empty call it is unsure of is more often a seedling it cannot see, so it is weak,
+unsure (the levels: docs/vision.md, "A sure empty").
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
 leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's

@@ -348,9 +348,9 @@ def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.nda
         return [Verdict(cls, confidence, probabilities) for cls, confidence, probabilities in verdicts]
     side_mm = min(spec.cell_top_x_mm, spec.cell_top_y_mm)
     faint = _look_for_faint_leaves(method, verdicts, measured, view_bgr, boxes, spec, config)
-    # on leaves of a colour the CNN was never trained on (as the review reads the tray, the last looks' leaves counted:
-    # teal ones show only there), its "sure" empty is no surer than any other call, and an empty call it is unsure of
-    # is more likely a seedling it cannot see than on the trays it knows
+    # on leaves of a colour the CNN was never trained on (the review's test, over every cell, the last looks' leaves
+    # counted: teal ones show only there), its "sure" empty is no surer than any other call, and an empty call it is
+    # unsure of is more likely a seedling it cannot see than on the trays it knows
     trained = leaf_colour_trained(measured.features)
     sure_empty_p = config.evidence_sure_empty_p if trained else 0.0
     unsure_empty_p = 0.0 if trained else config.evidence_untrained_empty_p
