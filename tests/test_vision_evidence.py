@@ -150,12 +150,23 @@ def test_the_threshold_method_doubts_leaf_area_that_is_moss_or_a_neighbours():
     assert plain.confidence == confidence and not plain.doubt
 
 
+DISC_SPEC = parse_tray_spec("21")
+DISC_PLANTS = {i: 0.2 for i in range(0, 21, 2)}
+
+
+def disc_tray(*, pale: bool = False) -> np.ndarray:
+    """21 cells with a green disc in every other one; `pale`: the discs paler than any rendered training tray's leaves
+    (saturation ~50 < 60)."""
+    image = synthetic_tray(DISC_SPEC, 2.0, DISC_PLANTS)
+    if pale:
+        image[(image[..., 1] > 150) & (image[..., 0] < 110)] = (160, 200, 165)
+    return image
+
+
 def test_the_rule_on_a_whole_tray_and_its_switch():
     """A synthetic tray of green discs read by a cnn that calls every cell empty."""
     blind = OneAnswerCnn("empty", {"empty": 0.6, "weak": 0.25, "healthy": 0.15})
-    spec = parse_tray_spec("21")
-    plants = {i: 0.2 for i in range(0, 21, 2)}
-    image = synthetic_tray(spec, 2.0, plants)
+    spec, plants, image = DISC_SPEC, DISC_PLANTS, disc_tray()
     analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind)
     assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
     assert all(analysis.cells[i].overruled and analysis.cells[i].cls == "healthy" for i in plants)
@@ -171,9 +182,7 @@ def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust
     """The same green discs read by a cnn sure of "empty" (p 0.9, past evidence_sure_empty_p): seedlings still, but
     unsure, so the operator's rule for unsure cells decides and the tray is held."""
     sure = OneAnswerCnn("empty", {"empty": 0.9, "weak": 0.06, "healthy": 0.04})
-    spec = parse_tray_spec("21")
-    plants = {i: 0.2 for i in range(0, 21, 2)}
-    image = synthetic_tray(spec, 2.0, plants)
+    spec, plants, image = DISC_SPEC, DISC_PLANTS, disc_tray()
     analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure)
     assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
     assert all(analysis.cells[i].confidence <= 0.5 and "cnn said empty (p 0.90)" in analysis.cells[i].doubt for i in plants)
@@ -181,23 +190,16 @@ def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust
     trusting = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure,
                             config=build(ClassifierConfig, {"evidence_sure_empty_p": 0.0}))
     assert all(trusting.cells[i].cls == "healthy" and trusting.cells[i].confidence > 0.6 for i in plants)
-    # leaves paler than any rendered training tray's (saturation ~50 < 60): the cnn's "sure" is not trusted there,
-    # the leaf is, as with the level off
-    pale = image.copy()
-    leaf = (image[..., 1] > 150) & (image[..., 0] < 110)
-    pale[leaf] = (160, 200, 165)
-    on_pale = analyse_tray(pale, spec, roi="full", method="cnn", cnn=sure)
+    # leaves paler than any rendered training tray's: the cnn's "sure" is not trusted there, the leaf is, as with the
+    # level off
+    on_pale = analyse_tray(disc_tray(pale=True), spec, roi="full", method="cnn", cnn=sure)
     assert "paler" in on_pale.review.reason
     assert all(on_pale.cells[i].cls == "healthy" and on_pale.cells[i].confidence > 0.6 for i in plants)
 
 
-
 def test_on_leaves_paler_than_any_trained_an_unsure_empty_call_is_weak_unsure_and_a_sure_one_stands():
-    spec = parse_tray_spec("21")
-    image = synthetic_tray(spec, 2.0, {i: 0.2 for i in range(0, 21, 2)})
-    pale = image.copy()
-    pale[(image[..., 1] > 150) & (image[..., 0] < 110)] = (160, 200, 165)  # saturation ~50: beyond the trained leaves
-    bare = [i for i in range(21) if i % 2]
+    spec, image, pale = DISC_SPEC, disc_tray(), disc_tray(pale=True)
+    bare = [i for i in range(21) if i not in DISC_PLANTS]
     unsure = OneAnswerCnn("empty", {"empty": 0.55, "weak": 0.3, "healthy": 0.15})
     on_pale = analyse_tray(pale, spec, roi="full", method="cnn", cnn=unsure)
     assert all(on_pale.cells[i].cls == "weak" and "not trained on" in on_pale.cells[i].doubt for i in bare)
