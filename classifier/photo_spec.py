@@ -11,6 +11,8 @@ picture for "full", square cells where the pipeline finds the tray.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from core.tray import TraySpec, parse_tray_spec
@@ -47,8 +49,8 @@ def picture_spec(text: str | None, tray, roi, *, image_shape: tuple[int, ...] | 
     custom = base.name == f"{base.rows}x{base.cols}"  # parse_tray_spec names a grid of a preset by its hole count
     if outer_mm is None and (not custom or (base.rows, base.cols) == (configured.rows, configured.cols)):
         outer_mm = (tray.outer_x_mm, tray.outer_y_mm)
-    if outer_mm is not None:
-        return TraySpec.grid(base.rows, base.cols, outer_x_mm=outer_mm[0], outer_y_mm=outer_mm[1], rim_mm=rim, name=base.name)
+    if outer_mm is not None:  # the configured tray's spec, of the size and rim given
+        return dataclasses.replace(tray, outer_x_mm=outer_mm[0], outer_y_mm=outer_mm[1], rim_mm=rim).tray_spec(text)
     request = parse_roi(roi)
     box: tuple[float, ...] | None = None
     if request.corners is not None:
