@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 from pathlib import Path
 
 import cv2
@@ -248,6 +249,43 @@ def test_bad_images_are_refused_by_name(tmp_path):
     with pytest.raises(ImageError, match="is a folder"):
         read_image(tmp_path)
     assert decode_image(good, "good.jpg").shape[2] == 3
+
+
+def jpeg_with_orientation(image: np.ndarray, orientation: int) -> bytes:
+    """A JPEG whose Exif block holds only the Orientation tag (as a phone writes one held sideways)."""
+    encoded = jpeg_bytes(image)
+    entry = struct.pack("<HHIHH", 0x0112, 3, 1, orientation, 0)  # Orientation, SHORT, one value
+    tiff = b"II*\x00" + struct.pack("<I", 8) + struct.pack("<H", 1) + entry + struct.pack("<I", 0)
+    app1 = b"Exif\x00\x00" + tiff
+    return encoded[:2] + b"\xff\xe1" + struct.pack(">H", len(app1) + 2) + app1 + encoded[2:]
+
+
+def test_a_photograph_reads_the_same_in_every_file_format_a_camera_or_tool_writes(tmp_path):
+    """16-bit and alpha PNGs, WebP, BMP, TIFF and a phone's sideways JPEG (Exif orientation 6: stored turned a
+    quarter anticlockwise, shown upright) decode to the same upright 8-bit picture, so the classes do not change."""
+    spec = parse_tray_spec("21")
+    plants = {0: 0.3, 1: 0.01, 4: 0.2, 8: 0.02, 13: 0.25}
+    image = synthetic_tray(spec, 3.0, plants)
+    files = {
+        "tray.png": cv2.imencode(".png", image)[1].tobytes(),
+        "tray16.png": cv2.imencode(".png", image.astype(np.uint16) * 257)[1].tobytes(),
+        "alpha.png": cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_BGR2BGRA))[1].tobytes(),
+        "tray.webp": cv2.imencode(".webp", image, [cv2.IMWRITE_WEBP_QUALITY, 101])[1].tobytes(),  # > 100: lossless
+        "tray.bmp": cv2.imencode(".bmp", image)[1].tobytes(),
+        "tray.tif": cv2.imencode(".tif", image)[1].tobytes(),
+    }
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+        decoded = read_image(tmp_path / name)
+        assert decoded.dtype == np.uint8 and np.array_equal(decoded, image), name
+    upright = jpeg_bytes(image)
+    (tmp_path / "phone.jpg").write_bytes(jpeg_with_orientation(cv2.rotate(image, cv2.ROTATE_90_COUNTERCLOCKWISE), 6))
+    sideways = read_image(tmp_path / "phone.jpg")
+    assert sideways.shape == image.shape
+    assert np.abs(sideways.astype(int) - decode_image(upright, "upright.jpg").astype(int)).mean() < 2.0
+    expected = ["healthy" if plants.get(i, 0) >= 0.04 else "weak" if plants.get(i) else "empty" for i in range(spec.rows * spec.cols)]
+    for name in (*files, "phone.jpg"):
+        assert analyse_tray(read_image(tmp_path / name), spec, roi="full").classes() == expected, name
 
 
 def test_images_that_show_no_tray_are_refused():
