@@ -1,8 +1,8 @@
 """The shipped default classifier (classifier.model_path: the ensemble manifest classifier/models/shipped.json, looks.pt
 with default.pt's second opinion; loaded once): the real photographs, fresh rendered trays, crossing leaves.
 
-The real photographs (shared/data/real, PlantCV, Donald Danforth Plant Science Center; CC BY 4.0
-and MIT) are the judge: the model never saw them. Rendered trays here use seeds far from the
+The real photographs (shared/data/real, PlantCV, Donald Danforth Plant Science Center; CC BY 4.0,
+MIT and MPL-2.0, attribution in each folder) are the judge: the model never saw them. Rendered trays here use seeds far from the
 training set's (seed 0) and held-out set's (seed 7001).
 """
 

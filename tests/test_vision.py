@@ -1,7 +1,8 @@
 """The vision pipeline on real photographs, and its refusals of images it cannot use.
 
-Real photographs: PlantCV's Arabidopsis tray (CC BY 4.0) and multi-plant workshop image (MIT),
-both by the Donald Danforth Plant Science Center; see ../shared/data/real/*/LICENSE*.
+Real photographs: every labels.json in ../shared/data/real, all by the Donald Danforth Plant Science Center (PlantCV's
+Arabidopsis tray and ROI tutorial, CC BY 4.0; its workshop image, MIT; two growth-chamber images, MPL-2.0); each
+folder's SOURCE.md or licence file has the attribution (docs/vision.md lists them).
 """
 
 from __future__ import annotations
