@@ -428,7 +428,7 @@ class ClassifierConfig:
         0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
     )
     evidence_untrained_empty_p: float = opt(
-        0.6, min=0, max=1,
+        0.7, min=0, max=1,
         doc="evidence rule: on a tray whose leaves lie outside the trained colour range, an empty call of the CNN below this "
             "p is weak, unsure (culled and replanted as empty is; 0 = off)",
     )

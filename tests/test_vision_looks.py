@@ -4,10 +4,10 @@ Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam
 to the 4-leaf cross), their seedlings recoloured beyond every leaf colour the shipped model was trained on (chlorotic
 near-white and teal; the renderer itself now draws pale yellow-green to glaucous blue-green). The assertions are the
 acceptance criteria of issue 13, not one model's numbers. On these trays (seed 9100) the 1 % criterion holds for teal
-leaves (the evidence rule's chroma look finds them) and, narrowly, for chlorotic near-white ones: 5 of 534 (0.94 %),
-since an empty call the CNN is unsure of on leaves outside its trained colours is weak, unsure
-(`evidence_untrained_empty_p`). It does not hold on every seed: chlorotic 9 of 534 on seed 9200, 6 on 9322
-(docs/vision.md).
+leaves (the evidence rule's chroma look finds them) and for chlorotic near-white ones: 3 of 534 (0.56 %), since an
+empty call the CNN is unsure of on leaves outside its trained colours is weak, unsure (`evidence_untrained_empty_p`).
+It does not hold on every seed: chlorotic 12 of 1,068 on seed 9200's 6 trays, 12 of 537 on 9400, 19 of 528 on 9600
+(docs/vision.md, "The untrained-colour level raised").
 """
 
 import json
