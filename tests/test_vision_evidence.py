@@ -203,6 +203,9 @@ def test_on_leaves_paler_than_any_trained_an_unsure_empty_call_is_weak_unsure_an
     unsure = OneAnswerCnn("empty", {"empty": 0.55, "weak": 0.3, "healthy": 0.15})
     on_pale = analyse_tray(pale, spec, roi="full", method="cnn", cnn=unsure)
     assert all(on_pale.cells[i].cls == "weak" and "not trained on" in on_pale.cells[i].doubt for i in bare)
+    # the level is 0.7, above the host's cull.confidence_min (0.6): on such leaves a call at p 0.65 is no surer
+    fairly_sure = OneAnswerCnn("empty", {"empty": 0.65, "weak": 0.2, "healthy": 0.15})
+    assert all(analyse_tray(pale, spec, roi="full", method="cnn", cnn=fairly_sure).cells[i].cls == "weak" for i in bare)
     on_green = analyse_tray(image, spec, roi="full", method="cnn", cnn=unsure)  # the same call on trained colours
     assert all(on_green.cells[i].cls == "empty" and not on_green.cells[i].doubt for i in bare)
     sure = OneAnswerCnn("empty", {"empty": 0.9, "weak": 0.06, "healthy": 0.04})
