@@ -275,18 +275,19 @@ def test_a_photograph_reads_the_same_in_every_file_format_a_camera_or_tool_write
         "tray.bmp": cv2.imencode(".bmp", image)[1].tobytes(),
         "tray.tif": cv2.imencode(".tif", image)[1].tobytes(),
     }
+    files["phone.jpg"] = jpeg_with_orientation(cv2.rotate(image, cv2.ROTATE_90_COUNTERCLOCKWISE), 6)
+    decoded = {}
     for name, data in files.items():
         (tmp_path / name).write_bytes(data)
-        decoded = read_image(tmp_path / name)
-        assert decoded.dtype == np.uint8 and np.array_equal(decoded, image), name
-    upright = jpeg_bytes(image)
-    (tmp_path / "phone.jpg").write_bytes(jpeg_with_orientation(cv2.rotate(image, cv2.ROTATE_90_COUNTERCLOCKWISE), 6))
-    sideways = read_image(tmp_path / "phone.jpg")
-    assert sideways.shape == image.shape
-    assert np.abs(sideways.astype(int) - decode_image(upright, "upright.jpg").astype(int)).mean() < 2.0
+        decoded[name] = read_image(tmp_path / name)
+        assert decoded[name].dtype == np.uint8 and decoded[name].shape == image.shape, name
+        if name != "phone.jpg":  # lossless
+            assert np.array_equal(decoded[name], image), name
+    assert np.abs(decoded["phone.jpg"].astype(int) - decode_image(jpeg_bytes(image), "upright.jpg").astype(int)).mean() < 2.0
+    # the default standard: weak from 0.1 % of the opening, healthy from 3.5 %
     expected = ["healthy" if plants.get(i, 0) >= 0.04 else "weak" if plants.get(i) else "empty" for i in range(spec.rows * spec.cols)]
-    for name in (*files, "phone.jpg"):
-        assert analyse_tray(read_image(tmp_path / name), spec, roi="full").classes() == expected, name
+    for name, picture in decoded.items():
+        assert analyse_tray(picture, spec, roi="full").classes() == expected, name
 
 
 def test_images_that_show_no_tray_are_refused():
