@@ -49,7 +49,7 @@ most such cells are empty (algal specks, perlite clumps, a substrate that passes
 the tray's leaves are hardly green), so the class stays empty, or the leaf-area class is doubted, and
 the operator's rule for unsure cells decides either way. On leaves of a colour it was never trained on
 the reverse holds: an empty call it is unsure of is more often a seedling it cannot see, so it is weak,
-unsure (the levels: docs/vision.md, "A sure empty").
+unsure (the levels: docs/vision.md, "A sure empty", "An unsure empty" and "The untrained-colour level raised").
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
 leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's
