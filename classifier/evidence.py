@@ -32,9 +32,9 @@ whose leaves lie in the trained colour range (classifier.review.leaf_colour_trai
 
 | classifier says | evidence | final class | confidence | note |
 |---|---|---|---|---|
-| empty, not sure | plant (leaf mask, or the chroma look) | the leaf-area class | the leaf-area one | `overruled` |
-| empty, sure | plant, healthy by leaf area | healthy | doubted | `doubt`, `overruled` |
-| empty, sure | plant, weak by leaf area | weak | the leaf-area one | `overruled` |
+| empty, any p | plant (leaf mask, or the chroma look), weak by leaf area | weak | the leaf-area one | `overruled` |
+| empty, not sure, on leaves outside the trained colours | plant, healthy by leaf area | healthy | the leaf-area one | `overruled` |
+| empty, sure, or any p on leaves of the trained colours | plant, healthy by leaf area | healthy | doubted | `doubt`, `overruled` |
 | empty, not sure | unclear, not on the border | weak | doubted | `doubt`, `overruled` |
 | empty, not sure | no plant, but the faint or the pale look finds one | weak | doubted | as above |
 | empty, sure | unclear (or a faint or pale look's find), not on the border | empty | doubted | `doubt` |
@@ -50,6 +50,11 @@ the tray's leaves are hardly green), so the class stays empty, or the leaf-area 
 the operator's rule for unsure cells decides either way. On leaves of a colour it was never trained on
 the reverse holds: an empty call it is unsure of is more often a seedling it cannot see, so it is weak,
 unsure (the levels: docs/vision.md, "A sure empty", "An unsure empty" and "The untrained-colour level raised").
+Where the leaves are of the trained colours the CNN is in its own domain: a healthy-sized leaf the mask finds
+against its empty call, at any p, is more often moss, a label, a substrate that passes the leaf level or a
+neighbour's leaf than a seedling, so it is healthy, unsure, never kept on the mask alone (a wrong keep is a hole
+in the finished tray; a wrong cull costs one replant). Only on leaves the CNN was never trained on does the
+leaf's class stand with its own confidence (the tray is held for review there anyway).
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
 leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's
@@ -145,10 +150,12 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
 
 def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
             doubt_confidence: float, large_weak_multiple: float = 0.0, sure_empty_p: float = 0.0,
-            unsure_empty_p: float = 0.0) -> Verdict:
+            unsure_empty_p: float = 0.0, doubt_healthy_leaf: bool = False) -> Verdict:
     """The final class of one cell (the table in the module docstring; `large_weak_multiple` 0: a weak call is never
     doubted; `sure_empty_p` 0: no empty call is sure enough to stand; `unsure_empty_p`: an empty call below it, with no
-    plant measured, is weak, unsure: the pipeline sets it on trays of leaf colours the CNN was not trained on)."""
+    plant measured, is weak, unsure: the pipeline sets it on trays of leaf colours the CNN was not trained on;
+    `doubt_healthy_leaf`: a healthy leaf measured against any empty call is healthy, unsure: the pipeline sets it on
+    trays of the trained colours)."""
     doubted = min(confidence, doubt_confidence)
     if method != "cnn":
         if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
@@ -158,9 +165,11 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
     sure_empty = cls == "empty" and 0 < sure_empty_p <= confidence
     if cls == "empty" and evidence.kind == PLANT and evidence.measured_cls != "empty":
         overruled = f"{said}; measured {evidence.why}: {evidence.measured_cls} by leaf area"
-        if sure_empty and evidence.measured_cls == "healthy":
+        if (sure_empty or doubt_healthy_leaf) and evidence.measured_cls == "healthy":
             # kept on the leaf mask alone, a wrong "healthy" leaves a hole in the tray: unsure, so the
-            # operator's rule decides (culled and replanted by default)
+            # operator's rule decides (culled and replanted by default). On trays of the trained colours the
+            # leaf mask's "healthy" against the CNN's empty is more often moss, a label or a neighbour's leaf
+            # than a seedling at any p (docs/vision.md, "A healthy leaf against an empty call")
             return Verdict("healthy", min(evidence.measured_confidence, doubt_confidence), evidence.measured_probabilities,
                            doubt=f"{said}, but measured {evidence.why}", overruled=f"{overruled}, unsure")
         return Verdict(evidence.measured_cls, evidence.measured_confidence, evidence.measured_probabilities, overruled=overruled)

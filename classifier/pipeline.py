@@ -357,7 +357,8 @@ def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.nda
     return [
         combine(method, cls, confidence, probabilities,
                 read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction, faint=faint.get(index, "")),
-                config.evidence_doubt_confidence, config.evidence_large_weak_multiple, sure_empty_p, unsure_empty_p)
+                config.evidence_doubt_confidence, config.evidence_large_weak_multiple, sure_empty_p, unsure_empty_p,
+                trained and config.evidence_doubt_healthy_leaf)
         for index, ((cls, confidence, probabilities), features) in enumerate(zip(verdicts, measured.features, strict=True))
     ]
 

@@ -432,6 +432,12 @@ class ClassifierConfig:
         doc="evidence rule: on a tray whose leaves lie outside the trained colour range, an empty call of the CNN below this "
             "p is weak, unsure (culled and replanted as empty is; 0 = off)",
     )
+    evidence_doubt_healthy_leaf: bool = opt(
+        True,
+        doc="evidence rule: on a tray whose leaves lie in the trained colour range, a leaf measured as healthy against the "
+            "CNN's empty call is healthy but unsure at any p (the operator's rule for unsure cells decides), not kept on "
+            "the leaf mask alone; false: only from evidence_sure_empty_p",
+    )
     evidence_sure_empty_p: float = opt(
         0.85, min=0, max=1,
         doc="evidence rule: the CNN's p(empty) from which its empty call stands against unclear leaf evidence (empty, unsure, "

@@ -104,6 +104,17 @@ def test_a_healthy_leaf_measured_against_a_sure_empty_call_is_not_kept_on_trust(
     assert cotyledons.cls == "weak" and not cotyledons.doubt and cotyledons.overruled
 
 
+def test_on_leaves_of_the_trained_colours_a_healthy_leaf_against_any_empty_call_is_healthy_and_unsure():
+    seedling = read_evidence(measured(540, largest=200, components=4), STANDARD, SIDE_MM, 0.002)
+    doubted = combine("cnn", *CNN_EMPTY, seedling, 0.5, 3.0, 0.85, 0.0, True)  # p 0.62, below the sure level
+    assert doubted.cls == "healthy" and doubted.confidence == 0.5 and "cnn said empty (p 0.62)" in doubted.doubt
+    assert "healthy by leaf area, unsure" in doubted.overruled
+    assert combine("cnn", *CNN_EMPTY, seedling, 0.5, 3.0, 0.85, 0.0, False).confidence > 0.6  # untrained colours: the leaf's
+    cotyledons = read_evidence(measured(40), STANDARD, SIDE_MM, 0.002)  # weak by leaf area: culled either way, not doubted
+    weak = combine("cnn", *CNN_EMPTY, cotyledons, 0.5, 3.0, 0.85, 0.0, True)
+    assert weak.cls == "weak" and not weak.doubt and weak.overruled
+
+
 def test_an_unsure_empty_call_on_leaves_of_an_untrained_colour_is_weak_and_unsure():
     unsure = ("empty", 0.55, {"empty": 0.55, "weak": 0.3, "healthy": 0.15})
     bare = read_evidence(measured(0), STANDARD, SIDE_MM, 0.002)
@@ -170,12 +181,16 @@ def test_the_rule_on_a_whole_tray_and_its_switch():
     analysis = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind)
     assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
     assert all(analysis.cells[i].overruled and analysis.cells[i].cls == "healthy" for i in plants)
+    # green discs are leaves of the trained colours: there a leaf against the cnn's empty call is not kept on trust
+    assert all(analysis.cells[i].confidence <= 0.5 and "cnn said empty (p 0.60)" in analysis.cells[i].doubt for i in plants)
     assert analysis.review.needed and "disagrees" in analysis.review.reason
     data = analysis.to_dict()
     assert data["cells"][0]["overruled"] and data["review"]["needed"] is True
     assert data["review"]["disagreement_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
     off = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind, config=build(ClassifierConfig, {"evidence_rule": False}))
     assert off.classes() == ["empty"] * 21
+    kept = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind, config=build(ClassifierConfig, {"evidence_doubt_healthy_leaf": False}))
+    assert all(kept.cells[i].cls == "healthy" and kept.cells[i].confidence > 0.6 and not kept.cells[i].doubt for i in plants)
 
 
 def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust():
@@ -187,8 +202,11 @@ def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust
     assert [i for i, c in enumerate(analysis.cells) if c.cls != "empty"] == sorted(plants)
     assert all(analysis.cells[i].confidence <= 0.5 and "cnn said empty (p 0.90)" in analysis.cells[i].doubt for i in plants)
     assert analysis.review.needed and "disagrees" in analysis.review.reason
+    level_off = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure,
+                             config=build(ClassifierConfig, {"evidence_sure_empty_p": 0.0}))
+    assert all(level_off.cells[i].cls == "healthy" and level_off.cells[i].confidence <= 0.5 for i in plants)  # trained colours
     trusting = analyse_tray(image, spec, roi="full", method="cnn", cnn=sure,
-                            config=build(ClassifierConfig, {"evidence_sure_empty_p": 0.0}))
+                            config=build(ClassifierConfig, {"evidence_sure_empty_p": 0.0, "evidence_doubt_healthy_leaf": False}))
     assert all(trusting.cells[i].cls == "healthy" and trusting.cells[i].confidence > 0.6 for i in plants)
     # leaves paler than any rendered training tray's: the cnn's "sure" is not trusted there, the leaf is, as with the
     # level off
