@@ -51,7 +51,8 @@ def judged(features, verdict=CNN_EMPTY, method="cnn"):
 
 
 def test_a_seedling_the_cnn_calls_empty_is_kept_by_its_leaf():
-    # 540 px of a 3600 px cell (15 %): a pale 4-leaf seedling, in the cell's middle
+    # 540 px of a 3600 px cell (15 %): a pale 4-leaf seedling, in the cell's middle; combine's defaults are a tray of
+    # leaves outside the trained colours (on trained ones the keep is unsure: the test below)
     evidence, verdict = judged(measured(540, largest=200, components=4, hue=33.0))
     assert evidence.kind == PLANT
     assert verdict.cls == "healthy" and verdict.confidence > 0.6 and not verdict.doubt
