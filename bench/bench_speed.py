@@ -87,6 +87,7 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
     classes = config.cull.classes
     good = bad_total = jobs = first_ok = cycles = 0
     cycle_s = 0.0
+    step_s: dict[str, float] = {}
     job_id = 0
     for _ in range(trays):
         until(lambda r: r.state == State.AUTO_WAIT_JOB)
@@ -114,6 +115,7 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
                 world.replace_supply()
                 command(Command.SUPPLY_REPLACED)
             jobs += 1
+            _add_step_times(step_s, rt.last_job.timings)
             cycle_s += sum(rt.last_job.cycle_s.values())
             cycles += len(rt.last_job.cycle_s)
             now = world.truth(tray_id)["cells"]
@@ -133,7 +135,17 @@ def work_trays(config: MachineConfig, trays: int, seed: int = SEED) -> dict:
             "work_s": round(work_s, 2), "good_per_hour": round(3600 * good / work_s, 1) if work_s else None,
             "first_pass_q_pct": round(100 * first_ok / bad_total, 2) if bad_total else None,
             "verified_q_pct": round(100 * good / bad_total, 2) if bad_total else None,
-            "cycles": cycles, "cycle_s_mean": round(cycle_s / max(1, cycles), 3)}
+            "cycles": cycles, "cycle_s_mean": round(cycle_s / max(1, cycles), 3),
+            "step_s_per_cell": {step: round(t / max(1, cycles), 3) for step, t in step_s.items()}}
+
+
+def _add_step_times(totals: dict[str, float], timings) -> None:
+    """A job's (cell, step, start s, duration s) in PLC seconds: a step lasts until the next one starts, so time that
+    blended steps share counts once, and the steps of a job add up to its cycle seconds."""
+    ordered = sorted(timings, key=lambda t: t[2])
+    for (_, step, start_s, duration_s), after in zip(ordered, [*ordered[1:], None], strict=True):
+        end_s = start_s + duration_s if after is None else after[2]
+        totals[step] = totals.get(step, 0.0) + max(0.0, end_s - start_s)
 
 
 def predicted(config: MachineConfig, holes: str) -> dict:
@@ -194,4 +206,12 @@ if __name__ == "__main__":
     import json
     import sys
 
-    print(json.dumps(shares_over_seeds() if "--shares" in sys.argv else run("--quick" in sys.argv), indent=1))
+    args = sys.argv[1:]
+    if "--seeds" in args:  # e.g. --seeds 101-132: the paper's machine against the defaults over those seeds alone
+        first, _, last = args[args.index("--seeds") + 1].partition("-")
+        seeds = range(int(first), int(last or first) + 1)
+        if len(seeds) < 2:
+            sys.exit(f"--seeds {first}-{last}: give two or more seeds, FIRST-LAST (the spread needs them)")
+        print(json.dumps(over_seeds(seeds), indent=1))
+    else:
+        print(json.dumps(shares_over_seeds() if "--shares" in args else run("--quick" in args), indent=1))

@@ -98,18 +98,18 @@ class AxisConfig:
 class AxesConfig:
     """The X, Y and Z belt modules: one axis class configured three times.
 
-    Working speeds: `cullreplant plan-speeds --tray 50` (the most good replacements per hour with first-pass Q
-    within 2 points of the paper's optimum on this machine, in-job retries included; the paper's 230 / 230 / 130 mm/s
-    stay in examples/paper-2023.toml)."""
+    Working speeds: `cullreplant plan-speeds --tray 50` (the most good replacements per hour inside the paper's
+    measured range; its first-pass Q floor, the paper's machine's at its optimum less 2 points, does not bind there;
+    the paper's 230 / 230 / 130 mm/s stay in examples/paper-2023.toml)."""
 
     x: AxisConfig = section(
-        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=300.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+        AxisConfig, stroke_mm=1700.0, working_speed_mm_s=340.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
     y: AxisConfig = section(
-        AxisConfig, stroke_mm=500.0, working_speed_mm_s=300.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
+        AxisConfig, stroke_mm=500.0, working_speed_mm_s=340.0, travel_speed_mm_s=1500.0, accel_mm_s2=8000.0, home_speed_mm_s=100.0
     )
     z: AxisConfig = section(
-        AxisConfig, stroke_mm=450.0, working_speed_mm_s=180.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
+        AxisConfig, stroke_mm=450.0, working_speed_mm_s=210.0, travel_speed_mm_s=500.0, accel_mm_s2=5000.0, mm_per_rev=40.0,
         home_speed_mm_s=50.0,
     )
     park_x_mm: float = opt(655.0, min=0, max=5000, unit="mm", doc="X the head waits at while the belt runs (off the belt)")

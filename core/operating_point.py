@@ -23,8 +23,12 @@ This model puts the three pieces together for one tray size and moisture:
 Good replacements per hour = bad cells made good / (cycles + re-images) x 3600, for trays with
 `conveyor.bench.unqualified_pct` of their cells bad. The search stays inside the ranges the paper
 measured (eq. 1's factors; a moisture outside them is clamped and said so) and keeps first-pass
-Q at or above a floor: by default the paper optimum's Q less 2 points. A point on the edge of
-the measured range is named: the true optimum may lie beyond what was measured.
+Q at or above a floor: by default the paper optimum's Q less 2 points, where the paper optimum's Q is
+what the paper measured there (Tables 5-7): its machine at its point, one pick per plug and per
+seedling. A floor taken from this machine at the paper's speeds instead (its own retries within the
+job included) would forbid trading back for speed the Q that the PLC's retries add; `--q-floor` sets
+any other. A point on the edge of the measured range is named: the true optimum may lie beyond what
+was measured.
 """
 
 from __future__ import annotations
@@ -73,6 +77,7 @@ class Plan:
     paper: Evaluation
     best: Evaluation
     q_floor_pct: float
+    q_floor_basis: str  # where the floor comes from, in words
     at_range_edge: tuple[str, ...]  # factors of the best point on the edge of the measured range
     notes: tuple[str, ...] = field(default=())
 
@@ -82,7 +87,8 @@ class Plan:
 
     def as_dict(self) -> dict:
         return {"tray": self.spec, "paper": self.paper.as_dict(), "best": self.best.as_dict(),
-                "q_floor_pct": round(self.q_floor_pct, 2), "gain": round(self.gain, 3),
+                "q_floor_pct": round(self.q_floor_pct, 2),
+                "q_floor_basis": self.q_floor_basis, "gain": round(self.gain, 3),
                 "at_range_edge": list(self.at_range_edge), "notes": list(self.notes)}
 
 
@@ -158,6 +164,13 @@ class OperatingPointModel:
         """First-pass Q alone (no timing): what the search's Q floor needs to know of every point."""
         return 100 * self._in_job(*self._odds(x_speed_mm_s, z_speed_mm_s, depth_mm)).first_pass_q
 
+    def paper_machine_first_pass_q_pct(self) -> float:
+        """First-pass Q of the paper's machine at its optimum, as its Tables 5-7 measured it: one pick per plug and
+        per seedling (no re-grip, no second seedling within the job), on this tray and moisture."""
+        p = OPERATING_POINT
+        cull, replant = self._odds(p["x_speed_mm_s"], p["z_speed_mm_s"], min(p["depth_mm"], self.spec.depth_mm))
+        return 100 * cull * replant
+
     def _odds(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float) -> tuple[float, float]:
         args = (self.spec, x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct)
         return self.physics.cull_probability(*args), self.physics.replant_probability(*args)
@@ -222,7 +235,13 @@ class OperatingPointModel:
 
     def best(self, q_floor_pct: float | None = None) -> Plan:
         paper = self.paper()
-        floor = paper.first_pass_q_pct - Q_FLOOR_MARGIN_PCT if q_floor_pct is None else q_floor_pct
+        if q_floor_pct is None:
+            paper_q = self.paper_machine_first_pass_q_pct()
+            floor = paper_q - Q_FLOOR_MARGIN_PCT
+            basis = (f"the paper's machine at its optimum, {paper_q:.2f} % (one pick per plug and per seedling), "
+                     f"less {Q_FLOOR_MARGIN_PCT:g} points")
+        else:
+            floor, basis = q_floor_pct, "given"
         xs, zs, depths = self._grid()
         a0, b0 = OPERATING_POINT["x_speed_mm_s"], OPERATING_POINT["z_speed_mm_s"]
         candidates = []
@@ -240,11 +259,11 @@ class OperatingPointModel:
                 estimate = along_x[x] + along_z[z] + along_d[depth] - 2 * both
                 candidates.append(self.evaluate(x, z, depth, cycle_s=estimate))
         if not candidates:
-            return Plan(self.spec.name, paper, paper, floor, (), ("no point of the measured range reaches the Q floor",))
+            return Plan(self.spec.name, paper, paper, floor, basis, (), ("no point of the measured range reaches the Q floor",))
         candidates.sort(key=lambda e: -e.good_per_hour)
         exact = [self.evaluate(e.x_speed_mm_s, e.z_speed_mm_s, e.depth_mm) for e in candidates[:REFINE]]
         best = max([*exact, paper] if paper.first_pass_q_pct >= floor else exact, key=lambda e: e.good_per_hour)
-        return Plan(self.spec.name, paper, best, floor, self._edges(best, xs, zs, depths), self._notes(best))
+        return Plan(self.spec.name, paper, best, floor, basis, self._edges(best, xs, zs, depths), self._notes(best))
 
     def _grid(self) -> tuple[list[float], list[float], list[float]]:
         fx, fz, fd = FACTORS[0], FACTORS[1], FACTORS[2]

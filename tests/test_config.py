@@ -19,7 +19,7 @@ def test_defaults_are_the_papers_machine():
     cfg = load_config()
     assert (cfg.axes.x.stroke_mm, cfg.axes.y.stroke_mm, cfg.axes.z.stroke_mm) == (1700, 500, 450)
     # working speeds and depth: plan-speeds' best for the 50-hole tray; the paper's optimum is examples/paper-2023.toml
-    assert (cfg.axes.x.working_speed_mm_s, cfg.axes.z.working_speed_mm_s, cfg.pick.picking_depth_mm) == (300, 180, 41)
+    assert (cfg.axes.x.working_speed_mm_s, cfg.axes.z.working_speed_mm_s, cfg.pick.picking_depth_mm) == (340, 210, 41)
     assert (cfg.pick.cull_retries, cfg.pick.replant_retries) == (1, 1)  # in-job retries; the paper's single pass below
     paper = load_config(PAPER_PROFILE_TOML)
     assert (paper.axes.x.working_speed_mm_s, paper.axes.y.working_speed_mm_s, paper.axes.z.working_speed_mm_s) == (230, 230, 130)

@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tray", required=True, metavar="SPEC", help="tray spec: preset hole count or ROWSxCOLS")
     parser.add_argument("--moisture", type=float, metavar="PCT", help="substrate moisture, %% (default pick.substrate_moisture_pct)")
     parser.add_argument("--q-floor", type=float, metavar="PCT",
-                        help="least first-pass Q, %% (default: the paper optimum's Q less 2 points)")
+                        help="least first-pass Q, %% (default: the paper's machine's Q at its optimum, one pick per "
+                             "plug and per seedling, less 2 points)")
     parser.add_argument("--reimage-s", type=float, default=None, metavar="S", help="seconds of one re-image (default 1.5)")
     add_config_option(parser)
     parser.add_argument("--json", action="store_true", help="print JSON")
@@ -61,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"tray {plan.spec}, moisture {plan.best.moisture_pct:g} %, motion {config.plc.motion}, "
           f"supply {config.cull.supply_order}, {config.cull.verify_rounds} verify rounds, "
           f"first-pass Q floor {plan.q_floor_pct:.2f} %")
+    print(f"  the floor: {plan.q_floor_basis}")
     print(f"{'':26s}{'paper optimum':>15s}{'best':>12s}")
     for key, label, fmt in COLUMNS:
         print(f"{label:26s}{fmt.format(getattr(plan.paper, key)):>15s}{fmt.format(getattr(plan.best, key)):>12s}")
