@@ -21,9 +21,6 @@ def plan50():
 def test_the_best_point_pays_more_than_the_papers_within_the_floor_and_the_measured_range(plan50):
     best, paper = plan50.best, plan50.paper
     assert (paper.x_speed_mm_s, paper.z_speed_mm_s, paper.depth_mm) == (230, 130, 40)
-    model = OperatingPointModel(load_config(), load_config().tray.tray_spec("50"), 61.0)
-    assert plan50.q_floor_pct == pytest.approx(model.paper_machine_first_pass_q_pct() - 2)
-    assert "paper's machine" in plan50.q_floor_basis
     assert best.first_pass_q_pct >= plan50.q_floor_pct and best.good_per_hour > paper.good_per_hour
     assert best.cycle_s < paper.cycle_s  # faster cycles are what pays here, at a slightly lower success
     for factor, value in zip(FACTORS, (best.x_speed_mm_s, best.z_speed_mm_s, best.depth_mm), strict=False):
@@ -31,7 +28,7 @@ def test_the_best_point_pays_more_than_the_papers_within_the_floor_and_the_measu
     assert not best.clamped and not plan50.notes
 
 
-def test_the_default_floor_is_the_papers_machine_at_its_optimum_one_pick_each():
+def test_the_default_floor_is_the_papers_machine_at_its_optimum_one_pick_each(plan50):
     """The paper optimum's Q is the paper's machine's (Tables 5-7), not this machine's at the paper's speeds: the
     paper profile (no retries within the job) predicts the same first-pass Q, and this machine's retries add to it."""
     spec = load_config().tray.tray_spec("50")
@@ -41,7 +38,7 @@ def test_the_default_floor_is_the_papers_machine_at_its_optimum_one_pick_each():
     assert q == pytest.approx(papers.paper().first_pass_q_pct)
     assert q == pytest.approx(76.95, abs=1.0)  # Table 7's 50-hole trials
     assert ours.paper().first_pass_q_pct > q + 5  # the PLC's own re-grips and refetches
-    assert ours.best().q_floor_pct == pytest.approx(q - 2)
+    assert plan50.q_floor_pct == pytest.approx(q - 2) and "paper's machine" in plan50.q_floor_basis
 
 
 def test_the_product_defaults_are_plan_speeds_best_for_the_default_tray(plan50):
