@@ -167,9 +167,13 @@ class OperatingPointModel:
     def paper_machine_first_pass_q_pct(self) -> float:
         """First-pass Q of the paper's machine at its optimum, as its Tables 5-7 measured it: one pick per plug and
         per seedling (no re-grip, no second seedling within the job), on this tray and moisture."""
-        p = OPERATING_POINT
-        cull, replant = self._odds(p["x_speed_mm_s"], p["z_speed_mm_s"], min(p["depth_mm"], self.spec.depth_mm))
+        cull, replant = self._odds(*self._paper_point())
         return 100 * cull * replant
+
+    def _paper_point(self) -> tuple[float, float, float]:
+        """The paper's optimum on this tray: X and Z speeds, and its 40 mm depth no deeper than the cells."""
+        p = OPERATING_POINT
+        return p["x_speed_mm_s"], p["z_speed_mm_s"], min(p["depth_mm"], self.spec.depth_mm)
 
     def _odds(self, x_speed_mm_s: float, z_speed_mm_s: float, depth_mm: float) -> tuple[float, float]:
         args = (self.spec, x_speed_mm_s, z_speed_mm_s, depth_mm, self.moisture_pct)
@@ -230,8 +234,7 @@ class OperatingPointModel:
     # ---- the search ------------------------------------------------------------------------------
     def paper(self) -> Evaluation:
         """The paper's optimum on this tray (its 40 mm depth no deeper than the cells)."""
-        p = OPERATING_POINT
-        return self.evaluate(p["x_speed_mm_s"], p["z_speed_mm_s"], min(p["depth_mm"], self.spec.depth_mm))
+        return self.evaluate(*self._paper_point())
 
     def best(self, q_floor_pct: float | None = None) -> Plan:
         paper = self.paper()
@@ -243,9 +246,8 @@ class OperatingPointModel:
         else:
             floor, basis = q_floor_pct, "given"
         xs, zs, depths = self._grid()
-        a0, b0 = OPERATING_POINT["x_speed_mm_s"], OPERATING_POINT["z_speed_mm_s"]
+        a0, b0, d0 = self._paper_point()
         candidates = []
-        d0 = min(OPERATING_POINT["depth_mm"], self.spec.depth_mm)
         # feasible by success alone first (cheap); time only the speeds and depths that some feasible point uses,
         # each factor alone about the paper's point (separable: the best candidates are refined exactly below)
         feasible = {depth: [(x, z) for x in xs for z in zs if self.first_pass_q_pct(x, z, depth) >= floor - 1e-9]
