@@ -52,6 +52,23 @@ def test_only_unsure_cells_are_asked_again_and_weighted():
     assert cls_unsure == "empty" and sum(probs_unsure.values()) == pytest.approx(1.0)
 
 
+def test_stacked_cells_get_the_same_answer_and_a_member_of_another_size_its_own():
+    """`cullreplant eval` holds cells already stacked at the first member's size (it crashed on a manifest before)."""
+    first = Fixed({1: (0.9, 0.05, 0.05), 2: (0.3, 0.4, 0.3)})
+    smaller = Fixed({1: (0.0, 0.0, 1.0), 2: (0.9, 0.1, 0.0)})
+    smaller.input_size = 4
+    sizes = []
+    answer = smaller.probabilities
+    smaller.probabilities = lambda batch: (sizes.append(batch.shape[-1]), answer(batch))[1]
+    ensemble = CellEnsemble([Member(first, 0.7, "a.pt"), Member(smaller, 0.3, "b.pt")], second_opinion_below=0.6)
+    stacked = np.stack(_cells(1, 2)).transpose(0, 3, 1, 2)
+    from_stack = ensemble.probabilities(stacked)
+    from_cells = [[p[c] for c in ensemble.class_names] for _, p in ensemble.predict(_cells(1, 2))]
+    assert np.allclose(from_stack, from_cells)
+    assert from_stack[1, 0] == pytest.approx(0.7 * 0.3 + 0.3 * 0.9)
+    assert sizes == [4, 4]  # resized to its own input, from the stack and from the crops alike
+
+
 def test_the_shipped_manifest_loads_through_the_one_loader(tmp_path):
     from pathlib import Path
 

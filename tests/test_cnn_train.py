@@ -178,6 +178,14 @@ def test_train_and_eval_commands_end_to_end(cli, tmp_path):
     result = json.loads(evaluated.stdout)
     assert result["images"] == 45 and result["trained_on_sha256"] == metrics["dataset_sha256"]
     assert (tmp_path / "ev" / "confusion.png").is_file() and (tmp_path / "ev" / "metrics.json").is_file()
+    # an ensemble manifest (as the shipped classifier is) on the same cells: two copies of the model, asked on every
+    # cell, average to the model's own answers
+    manifest = tmp_path / "twice.json"
+    manifest.write_text(json.dumps({"members": [{"path": "m.pt", "weight": 1}, {"path": "m.pt", "weight": 2}],
+                                    "second_opinion_below": 1.0}))
+    twice = cli("eval", str(manifest), str(data), "--json")
+    assert twice.returncode == 0, twice.stderr
+    assert json.loads(twice.stdout)["confusion_matrix"] == result["confusion_matrix"]
 
 
 @pytest.mark.slow

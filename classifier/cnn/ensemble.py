@@ -72,17 +72,29 @@ class CellEnsemble:
 
         if len(cells_bgr) == 0:
             return []
-        stacked = stack_cells(list(cells_bgr), self.input_size)
+        return verdicts(self.probabilities(stack_cells(list(cells_bgr), self.input_size), cells_bgr), self.class_names)
+
+    def probabilities(self, stacked: np.ndarray, cells_bgr: list[np.ndarray] | None = None) -> np.ndarray:
+        """N x classes of cells already stacked at the first member's input size (what `cullreplant eval` holds); a
+        member of another input size is given `cells_bgr` stacked at its own, or without them the stacked cells
+        resized (one more interpolation)."""
+        from classifier.cnn.preprocess import stack_cells
+
         probabilities = self.first.probabilities(stacked).astype(np.float64)
         unsure = np.flatnonzero(probabilities.max(1) < self.second_opinion_below)
         if len(unsure) and len(self.members) > 1:
             mixed = self.members[0].weight * probabilities[unsure]
             for member in self.members[1:]:
                 size = member.classifier.input_size
-                batch = stacked[unsure] if size == self.input_size else stack_cells([cells_bgr[i] for i in unsure], size)
+                if size == self.input_size:
+                    batch = stacked[unsure]
+                else:
+                    crops = [cells_bgr[i] for i in unsure] if cells_bgr is not None else [
+                        np.ascontiguousarray(stacked[i].transpose(1, 2, 0)) for i in unsure]
+                    batch = stack_cells(crops, size)
                 mixed += member.weight * member.classifier.probabilities(batch).astype(np.float64)
             probabilities[unsure] = mixed / sum(m.weight for m in self.members)
-        return verdicts(probabilities, self.class_names)
+        return probabilities
 
     def unsure_count(self, cells_bgr: list[np.ndarray]) -> int:
         """How many of these cells the first member would ask the others about (the second opinion's cost)."""

@@ -79,11 +79,12 @@ def _centred(image, text, centre, font, scale, colour, thickness) -> None:
 
 
 def evaluate(classifier, images_u8: np.ndarray, labels: np.ndarray, batch_size: int = 200) -> dict:
-    """Metrics of a `CellClassifier` on prepared N x 3 x S x S uint8 images, plus its latency per batch and image."""
+    """Metrics of a `CellClassifier` (or a `CellEnsemble`) on prepared N x 3 x S x S uint8 images, plus its latency per
+    batch and image."""
     predicted = []
     started = time.perf_counter()
     for start in range(0, len(images_u8), batch_size):
-        predicted.append(classifier.logits(images_u8[start : start + batch_size]).argmax(1).numpy())
+        predicted.append(classifier.probabilities(images_u8[start : start + batch_size]).argmax(1))
     elapsed = time.perf_counter() - started
     predicted = np.concatenate(predicted) if predicted else np.zeros(0, np.int64)
     matrix = confusion_matrix(labels, predicted, len(classifier.class_names))
