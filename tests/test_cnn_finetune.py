@@ -96,9 +96,11 @@ def test_rendered_replay_keeps_held_out_looks_out_and_is_seeded():
     assert np.median(rim) < 170
 
 
-@pytest.fixture
-def standard_look_model(tmp_path):
-    """A tiny model that knows the synthetic standard look (dark substrate, green leaves), as a checkpoint."""
+@pytest.fixture(scope="module")
+def unseen_look(tmp_path_factory):
+    """A tiny model that knows the synthetic standard look (dark substrate, green leaves), as a checkpoint, and the
+    folders of a fine-tune on a look it never saw: light substrate, pale leaves (cnn_synth "pale"), which moves the
+    whole picture, not the leaves alone. The tests read them, never write them."""
     from cnn_synth import arrays
 
     from classifier.cnn.arch import variant
@@ -106,39 +108,78 @@ def standard_look_model(tmp_path):
     from classifier.cnn.checkpoint import save_checkpoint
     from classifier.cnn.train import TrainConfig, train
 
+    root = tmp_path_factory.mktemp("unseen-look")
     mild = AugmentConfig(brightness=0.25, contrast=0.2, saturation=0.3, channel_gain=0.08, hue_deg=0.0, gamma=(1.0, 1.0),
                          desaturate_probability=0.0)
     result = train(variant("s2", resolution=32, bn_momentum=0.1, cbam=("head",)), arrays(40, seed=1), arrays(10, seed=2),
                    TrainConfig(epochs=12, batch_size=16, patience=50, lr=1e-2, augment=mild),
                    class_names=("empty", "weak", "healthy"))
     assert result.history[result.best_epoch - 1]["val_acc"] >= 0.9
-    return save_checkpoint(tmp_path / "standard.pt", result.checkpoint)
+    return {
+        "model": save_checkpoint(root / "standard.pt", result.checkpoint),
+        "replay": write_folder(root / "replay", trays=4, cells_per_tray=30, seed=10, size=32),
+        "tray": write_folder(root / "pale-tray", trays=1, cells_per_tray=30, seed=11, size=32, look="pale"),
+        "pale": write_folder(root / "pale-others", trays=3, cells_per_tray=30, seed=12, size=32, look="pale"),
+        "standard": write_folder(root / "standard-others", trays=3, cells_per_tray=30, seed=13, size=32),
+    }
+
+
+def _tune(cli, look: dict, out, *extra: str) -> tuple[str, dict]:
+    """`train` on the unseen look's one tray from the standard-look model, with replay: (stdout, metrics)."""
+    run = cli("train", str(look["tray"]), "--init", str(look["model"]), "--out", str(out), "--replay", str(look["replay"]),
+              "--batch-size", "8", "--no-progress", *extra)
+    assert run.returncode == 0, run.stderr
+    return run.stdout, json.loads(out.with_suffix(".metrics.json").read_text())
+
+
+def _accuracy(cli, checkpoint, data) -> float:
+    done = cli("eval", str(checkpoint), str(data), "--json")
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)["accuracy"]
+
+
+FIT_WARNING = "warning: the tuned model gets only"
 
 
 @pytest.mark.slow
-def test_fine_tune_on_one_tray_of_an_unseen_look_learns_that_look_and_keeps_the_others(cli, tmp_path, standard_look_model):
-    """The recipe (the command's defaults: the checkpoint's own augmentation and batch-norm statistics, replay) on a
-    look the base model never saw: that look's other trays get better, the standard look's trays stay. (Updating the
-    batch-norm statistics from the mixed batches instead took the standard look from 0.94 to 0.78 here.)"""
-    model = standard_look_model
-    replay = write_folder(tmp_path / "replay", trays=4, cells_per_tray=30, seed=10, size=32)
-    tray = write_folder(tmp_path / "pale-tray", trays=1, cells_per_tray=30, seed=11, size=32, look="pale")
-    pale = write_folder(tmp_path / "pale-others", trays=3, cells_per_tray=30, seed=12, size=32, look="pale")
-    standard = write_folder(tmp_path / "standard-others", trays=3, cells_per_tray=30, seed=13, size=32)
+def test_fine_tune_keeps_the_look_it_knew_and_reports_its_fit_on_the_corrected_tray(cli, tmp_path, unseen_look):
+    """The command's defaults (the checkpoint's own augmentation and batch-norm statistics, replay): the standard
+    look's trays stay. The kept statistics may not reach a look that moves the whole picture (this one was learnt on
+    one machine and not on another, for every seed tried: MODEL_CARD.md, fine-tuning), so the command reports how many
+    of the tuned cells the base and the tuned model get right, the same figures `eval` gives, and warns when the tuned
+    one fits them poorly."""
     tuned = tmp_path / "tuned.pt"
-    run = cli("train", str(tray), "--init", str(model), "--out", str(tuned), "--replay", str(replay), "--batch-size", "8",
-              "--no-progress")
-    assert run.returncode == 0, run.stderr
-    metrics = json.loads(tuned.with_suffix(".metrics.json").read_text())
+    stdout, metrics = _tune(cli, unseen_look, tuned)
     assert metrics["augment"]["hue_deg"] == 0.0 and metrics["train_config"]["keep_bn_stats"]  # the checkpoint's own
-
-    def accuracy(checkpoint, data) -> float:
-        done = cli("eval", str(checkpoint), str(data), "--json")
-        assert done.returncode == 0, done.stderr
-        return json.loads(done.stdout)["accuracy"]
-
-    before, after = accuracy(model, pale), accuracy(tuned, pale)
-    kept_before, kept_after = accuracy(model, standard), accuracy(tuned, standard)
-    print(f"pale look {before:.3f} -> {after:.3f}; standard look {kept_before:.3f} -> {kept_after:.3f}")
-    assert after >= before + 0.25
+    fit = metrics["init"]
+    assert fit["corrected_right_before"] == _accuracy(cli, unseen_look["model"], unseen_look["tray"])
+    assert fit["corrected_right_after"] == _accuracy(cli, tuned, unseen_look["tray"])
+    assert f"base {fit['corrected_right_before']:.1%}, tuned {fit['corrected_right_after']:.1%}" in stdout
+    assert (FIT_WARNING in stdout) == (fit["corrected_right_after"] < 0.8)
+    kept_before = _accuracy(cli, unseen_look["model"], unseen_look["standard"])
+    kept_after = _accuracy(cli, tuned, unseen_look["standard"])
+    print(f"tuned cells {fit['corrected_right_before']:.3f} -> {fit['corrected_right_after']:.3f}; "
+          f"standard look {kept_before:.3f} -> {kept_after:.3f}")
     assert kept_after >= kept_before - 0.05
+
+
+@pytest.mark.slow
+def test_a_fine_tune_that_did_not_learn_its_tray_is_warned_about_with_the_remedy(cli, tmp_path, unseen_look):
+    stdout, metrics = _tune(cli, unseen_look, tmp_path / "still.pt", "--lr", "1e-7", "--epochs", "1")  # hardly moves
+    assert metrics["init"]["corrected_right_after"] < 0.8
+    assert FIT_WARNING in stdout and "try --bn-stats update" in stdout
+    stdout, _ = _tune(cli, unseen_look, tmp_path / "still2.pt", "--lr", "1e-7", "--epochs", "1", "--bn-stats", "update")
+    assert FIT_WARNING in stdout and "more --epochs" in stdout and "--bn-stats update" not in stdout
+
+
+@pytest.mark.slow
+def test_fine_tune_with_updated_batch_norm_learns_a_look_that_moves_the_whole_picture(cli, tmp_path, unseen_look):
+    """`--bn-stats update`, the remedy the warning names: that look's other trays get much better (0.18 -> 0.54-0.72
+    over five seeds here), and the standard look pays for it (0.93 -> 0.73-0.84), which is why it is not the default."""
+    tuned = tmp_path / "updated.pt"
+    _, metrics = _tune(cli, unseen_look, tuned, "--bn-stats", "update")
+    assert not metrics["train_config"]["keep_bn_stats"]
+    before, after = _accuracy(cli, unseen_look["model"], unseen_look["pale"]), _accuracy(cli, tuned, unseen_look["pale"])
+    print(f"pale look {before:.3f} -> {after:.3f}")
+    assert after >= before + 0.25
+    assert metrics["init"]["corrected_right_after"] > metrics["init"]["corrected_right_before"]

@@ -106,11 +106,11 @@ def run(args: argparse.Namespace) -> int:
     size = model_config.resolution
     print(f"data: {len(train_samples)} training and {len(val_samples)} validation images, input {size} px", flush=True)
     digest = dataset_hash(hashed, args.data)
-    train_data = load_images(train_samples, size)
+    corrected = train_data = load_images(train_samples, size)
     recipe = data_recipe(args.data)
     if init is not None:
         recipe = recipe or init.training.get("data_recipe", {})
-        train_data = _with_replay(args, init, train_data, size)
+        train_data = _with_replay(args, init, corrected, size)
     config = TrainConfig(augment=_augment(args.augment, init),
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         label_smoothing=args.label_smoothing, patience=args.patience, seed=args.seed, threads=args.threads,
@@ -139,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
     if init is not None:
         result.checkpoint.training["init"] = {"model": str(args.init), "dataset_sha256": init.dataset_sha256,
                                               "replay": args.replay or "rendered", "replay_ratio": args.replay_ratio,
-                                              "tuned_images": len(train_samples)}
+                                              "tuned_images": len(train_samples),
+                                              **_fit_on_corrected(init, result.checkpoint, corrected, args.bn_stats)}
     out = save_checkpoint(args.out, result.checkpoint)
     metrics_path = Path(args.metrics) if args.metrics else out.with_suffix(".metrics.json")
     metrics = {"model": str(out), "dataset": str(args.data), "dataset_sha256": digest,
@@ -150,6 +151,30 @@ def run(args: argparse.Namespace) -> int:
     print(f"kept epoch {result.best_epoch}: {verdict} ({result.stopped}); training accuracy {best['train_acc']:.4f}; "
           f"{result.train_s / 60:.1f} min; wrote {out} and {metrics_path}")
     return 0
+
+
+# A fine-tune that gets fewer of the very cells it was tuned on right than this has not learnt their look: said, not
+# refused (the model is written; `cullreplant eval` on other trays of the look decides)
+CORRECTED_FIT_WARNING = 0.8
+
+
+def _fit_on_corrected(init, tuned, corrected, bn_stats: str) -> dict:
+    """How many of the cells it was tuned on the base and the tuned model get right. Not a test of the model (they are
+    its training cells), but a fine-tune that does not fit them has learnt nothing of their look: with the checkpoint's
+    batch-norm statistics kept, a look that moves the whole picture (a light substrate under a model of dark ones)
+    stays out of reach, and the operator should hear so rather than switch to a model that calls it as before."""
+    from classifier.cnn.evaluate import evaluate
+    from classifier.cnn.inference import CellClassifier
+
+    before, after = (evaluate(CellClassifier.from_checkpoint(c), *corrected)["accuracy"] for c in (init, tuned))
+    print(f"cells it was tuned on right (a fit, not a test): base {before:.1%}, tuned {after:.1%}", flush=True)
+    if after < CORRECTED_FIT_WARNING:
+        remedy = ("its batch-norm statistics were kept (the default): try --bn-stats update, which reaches a look "
+                  "that moves the whole picture and may forget others more, then compare both with cullreplant eval"
+                  if bn_stats == "keep" else "try more --epochs or a higher --lr, and check the corrected classes")
+        print(f"warning: the tuned model gets only {after:.1%} of the cells it was tuned on right "
+              f"(under {CORRECTED_FIT_WARNING:.0%}): it has not learnt their look; {remedy}", flush=True)
+    return {"corrected_right_before": before, "corrected_right_after": after}
 
 
 def _one_checkpoint(path: str) -> str:
