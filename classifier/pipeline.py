@@ -37,6 +37,7 @@ from classifier.review import NO_REVIEW, OUTSIDE_SHARE_MAX, TrayReview, leaf_col
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
+from core.errors import UserError
 from core.tray import TraySpec
 
 METHODS = ("threshold", "cnn")
@@ -159,10 +160,8 @@ def analyse_tray(
     clock = _Clock()
     image = check_image(image_bgr, source)
     check_colour(image, source)
-    region = _find_region(image, spec, roi, config, source)
-    clock.lap("region")
+    region, placed = _region_and_cells(image, spec, roi, config, source, clock)
     view = rectify(image, region.corners, spec, region.px_per_mm, coverage=True)
-    placed = _place_cells(region, spec, config, source, clock)
     grid = placed.grid.scaled(region.px_per_mm / placed.work_px_per_mm)
     boxes = [tuple(box) for box in _integer_boxes(grid, view.image.shape).tolist()]
     clock.lap("split")
@@ -194,7 +193,7 @@ def analyse_tray(
         method=method,
         roi_mode=region.mode,
         roi_turned_deg=region.given.turned_deg if region.given is not None else 0.0,
-        roi_refined=region.given.words if region.given is not None else "",
+        roi_refined=region.given.words if region.given is not None else region.words,
         homography=view.homography,
         leaf_threshold=measured.leaf_threshold,
         grid_contrast=grid.contrast,
@@ -217,6 +216,7 @@ class _Region:
     source_px_per_mm: float  # the photograph's own scale over the region (for the cell size it shows)
     location: object = None  # classifier.tray_finder.TrayLocation when auto-found
     given: object = None  # classifier.given_region.GivenRegion for a region given by hand (its fitted grid is reused)
+    words: str = ""  # how the region was found where it was not as asked (auto fell back to the whole frame)
 
 
 @dataclass(frozen=True)
@@ -267,6 +267,49 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
     mode = request.mode if request.mode != "corners" else "manual"
     return _Region(photo, mode, request.text(), np.asarray(corners, dtype=np.float64), px_per_mm,
                    choose_px_per_mm(corners, spec, 0.0), location, given)
+
+
+# `auto` finds a tray by the background round it, and a photograph framed on the tray has none (a real 3x5 flat cut
+# to its outline: "no 3x5 tray grid in the region auto"). The whole frame is taken then, only where its walls fit
+# clearly and near the frame's even grid: a frame cut inside the tray fits walls a cell off (rendered 200-cell tray
+# cut 3 % on each side: wall contrast 6.1, cells moved up to 1.7 pitch, 30 % of them wrong; framed on its outline
+# 0.02 pitch, the real flat 0.13)
+FRAMED_MAX_SHIFT_PITCH = 0.5
+
+
+def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfig, source: str,
+                      clock: _Clock) -> tuple[_Region, _PlacedCells]:
+    """The tray's region and its cells; for `auto`, a tray that fills the picture if none is found inside it."""
+    try:
+        region = _find_region(image, spec, roi, config, source)
+        clock.lap("region")
+        return region, _place_cells(region, spec, config, source, clock)
+    except RoiError as refused:
+        if parse_roi(roi).mode != "auto":
+            raise
+        refusal = str(refused).removeprefix(f"{source}: ").removesuffix("; check the tray spec and the roi")
+        framed = _framed_tray(image, spec, config, source, clock, refusal)
+        if framed is None:
+            raise
+        return framed
+
+
+def _framed_tray(image: np.ndarray, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock,
+                 refusal: str) -> tuple[_Region, _PlacedCells] | None:
+    from classifier.tray_finder import GOOD_LOCK
+
+    try:
+        region = _find_region(image, spec, "full", config, source)
+        placed = _place_cells(region, spec, config, source, clock)
+    except UserError:
+        return None
+    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * placed.work_px_per_mm
+    moved = float((np.abs(placed.grid.shift_px) / pitch_px).max()) if len(placed.grid.shift_px) else 0.0
+    if placed.mode != "fitted" or placed.grid.contrast < GOOD_LOCK or moved > FRAMED_MAX_SHIFT_PITCH:
+        return None
+    words = (f"auto found no tray inside the picture ({refusal}); the tray fills it: the whole frame, its walls "
+             f"fitted (wall contrast {placed.grid.contrast:.2f}, cells moved up to {moved:.2f} pitch)")
+    return replace(region, words=words), placed
 
 
 def _place_cells(region: _Region, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock) -> _PlacedCells:

@@ -137,6 +137,8 @@ def _print_summary(analysis, culled: tuple[str, ...]) -> None:
     doubted = sum(1 for c in analysis.cells if c.doubt)
     if overruled or doubted:
         print(f"evidence rule: {overruled} overruled, {doubted} in doubt (see --json)")
+    if analysis.roi_refined:
+        print(f"roi: {analysis.roi_refined}")
     if analysis.grid_mode != "fitted":
         print(f"grid: {analysis.grid_mode} ({analysis.grid_reason})")
     if analysis.review.needed:
