@@ -33,7 +33,14 @@ from classifier.features import (
 )
 from classifier.grid import CellGrid, fit_grid, nominal_boxes, work_px_per_mm
 from classifier.images import check_colour, check_image
-from classifier.review import NO_REVIEW, OUTSIDE_SHARE_MAX, TrayReview, leaf_colour_trained, review_tray
+from classifier.review import (
+    GRID_MOVED_PITCH_MAX,
+    NO_REVIEW,
+    OUTSIDE_SHARE_MAX,
+    TrayReview,
+    leaf_colour_trained,
+    review_tray,
+)
 from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
@@ -181,7 +188,8 @@ def analyse_tray(
     review = review_tray(cells, method=method, grid_mode=placed.mode, grid_reason=placed.reason,
                          cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm,
                          region_doubt=region.given.doubt if region.given is not None else "",
-                         grid_pushed_share=placed.pushed_share)
+                         grid_pushed_share=placed.pushed_share,
+                         grid_moved_pitch=float(_moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)))
     clock.lap("review")
     return TrayAnalysis(
         spec=spec,
@@ -269,17 +277,12 @@ def _find_region(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfi
                    choose_px_per_mm(corners, spec, 0.0), location, given)
 
 
-# `auto` finds a tray by the background round it, and a photograph framed on the tray has none (a real 3x5 flat cut
-# to its outline: "no 3x5 tray grid in the region auto"). The whole frame is taken then, only where its walls fit
-# clearly and near the frame's even grid: a frame cut inside the tray fits walls a cell off (rendered 200-cell tray
-# cut 3 % on each side: wall contrast 6.1, cells moved up to 1.7 pitch, 30 % of them wrong; framed on its outline
-# 0.02 pitch, the real flat 0.13)
-FRAMED_MAX_SHIFT_PITCH = 0.5
-
-
 def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: ClassifierConfig, source: str,
                       clock: _Clock) -> tuple[_Region, _PlacedCells]:
-    """The tray's region and its cells; for `auto`, a tray that fills the picture if none is found inside it."""
+    """The tray's region and its cells. `auto` finds a tray by the background round it, and a photograph framed on the
+    tray has none (a real 3x5 flat cut to its box: "no 3x5 tray grid in the region auto"): the whole frame is taken
+    then, where its walls fit clearly and no cell moves so far that the review would hold the tray for its region (a
+    frame cut inside the tray fits walls a cell along: classifier.review.GRID_MOVED_PITCH_MAX)."""
     try:
         region = _find_region(image, spec, roi, config, source)
         clock.lap("region")
@@ -303,9 +306,8 @@ def _framed_tray(image: np.ndarray, spec: TraySpec, config: ClassifierConfig, so
         placed = _place_cells(region, spec, config, source, clock)
     except UserError:
         return None
-    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * placed.work_px_per_mm
-    moved = float((np.abs(placed.grid.shift_px) / pitch_px).max()) if len(placed.grid.shift_px) else 0.0
-    if placed.mode != "fitted" or placed.grid.contrast < GOOD_LOCK or moved > FRAMED_MAX_SHIFT_PITCH:
+    moved = _moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)
+    if placed.mode != "fitted" or placed.grid.contrast < GOOD_LOCK or moved > GRID_MOVED_PITCH_MAX:
         return None
     words = (f"auto found no tray inside the picture ({refusal}); the tray fills it: the whole frame, its walls "
              f"fitted (wall contrast {placed.grid.contrast:.2f}, cells moved up to {moved:.2f} pitch)")
@@ -355,8 +357,13 @@ def _pushed_share(grid: CellGrid, spec: TraySpec, px_per_mm: float, refine_pitch
 
     if refine_pitch <= 0 or len(grid.boxes_px) == 0 or grid.contrast >= GOOD_LOCK:
         return 0.0
+    return float(np.mean(_moved_pitch(grid, spec, px_per_mm) >= 0.9 * refine_pitch))
+
+
+def _moved_pitch(grid: CellGrid, spec: TraySpec, px_per_mm: float) -> np.ndarray:
+    """How far the fit moved each cell from the region's even grid, in pitches (the larger axis)."""
     pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * px_per_mm
-    return float(np.mean((np.abs(grid.shift_px) / pitch_px).max(axis=1) >= 0.9 * refine_pitch))
+    return (np.abs(grid.shift_px) / pitch_px).max(axis=1) if len(grid.boxes_px) else np.zeros(0)
 
 
 def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], placed: _PlacedCells, spec: TraySpec,

@@ -38,6 +38,12 @@ LARGE_WEAK_SHARE_MAX = 0.05  # rendered: 0..1.4 % a tray on every look; 14 % wit
 # moved 2-4 % 33-100 %, most of those cells wrong (wall contrast 2.2-2.9); the real trays of shared/data/real 0 % (checked
 # after); counted only where the walls do not fit clearly (classifier.pipeline._pushed_share)
 GRID_PUSHED_SHARE_MAX = 0.25
+# A clear fit may still have moved cells far from the region's even grid: a region a cell or more off the tray, or cut
+# inside it, whose walls are found one cell along (a rendered 200-cell tray with the picture cut 3 % inside it, `--roi
+# full`: wall contrast 6.1, cells moved up to 1.67 pitch, 30 % of them wrong and nothing said). Largest move (in pitches)
+# of right regions: rendered, the true outline of 8 presets x 4 trays turned up to 8 degrees and tilted 6, 0.11 (auto
+# 0.02); real, the labelled boxes of shared/data/real and the same 3 % tight, 3 % loose or 5 % to the side, 0.31.
+GRID_MOVED_PITCH_MAX = 0.5
 # A region may reach past the picture's edge (a tray cut by it, a box drawn beyond it): a cell with more than this share
 # of its opening outside the picture is classified on what shows, but unsure (an off-centre weak seedling may lie in the
 # part not seen; classifier.pipeline), and the tray is held: no machine should cull or keep a cell it has not seen.
@@ -58,7 +64,7 @@ CELL_PX_RANGE = (48.0, 840.0)
 
 
 def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float, region_doubt: str = "",
-                grid_pushed_share: float = 0.0) -> TrayReview:
+                grid_pushed_share: float = 0.0, grid_moved_pitch: float = 0.0) -> TrayReview:
     """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
     count = max(1, len(cells))
     cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
@@ -82,6 +88,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "cell_px": cell_px,
         # cells the grid fit moved to the edge of its reach: the region is off by more than the fit can mend
         "grid_pushed_share": grid_pushed_share,
+        # the farthest the grid fit moved a cell from the region's even grid, in pitches
+        "grid_moved_pitch": round(grid_moved_pitch, 3),
         # cells partly outside the picture (the region reaches past its edge): classified on what shows, unsure
         "cells_outside_picture": cells_outside,
     }
@@ -94,6 +102,9 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     if grid_pushed_share > GRID_PUSHED_SHARE_MAX:
         reasons.append(f"the grid fit moved {grid_pushed_share:.0%} of the cells as far as it may: the region is off by more "
                        "than the fit can mend and the cells may be on their neighbours' walls; check the region")
+    if grid_moved_pitch > GRID_MOVED_PITCH_MAX:
+        reasons.append(f"the grid fit moved cells up to {grid_moved_pitch:.1f} pitch from the region's even grid: the region "
+                       "may be a cell or more off the tray (or cut inside it) and a cell taken for its neighbour; check the region")
     if figures["disagreement_share"] > DISAGREEMENT_SHARE_MAX:
         reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells "
                        "(a seedling called empty, or a kept cell with no leaf)")

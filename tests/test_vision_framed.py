@@ -32,6 +32,7 @@ def test_a_tray_that_fills_the_picture_is_taken_whole_when_auto_finds_none_insid
     assert analysis.roi_mode == "full" and analysis.grid_mode == "fitted"
     assert analysis.roi_refined.startswith("auto found no tray inside the picture (no 6x12 tray found")
     assert [c.cls for c in analysis.cells] == [t.cls for t in scene.truth]  # every cell right (rendered)
+    assert not analysis.review.needed and analysis.review.figures["grid_moved_pitch"] < 0.5
     given = analyse_tray(photo, spec, roi="full", method="threshold")
     assert [c.cls for c in given.cells] == [c.cls for c in analysis.cells] and not given.roi_refined
 
@@ -42,6 +43,17 @@ def test_a_frame_cut_inside_the_tray_is_still_refused_where_its_walls_lie_a_cell
     spec, _, photo = _framed("200", "white_foam", 0.03)
     with pytest.raises(RoiError, match="no 10x20 tray found"):
         analyse_tray(photo, spec, roi="auto", method="threshold")
+
+
+def test_a_region_whose_walls_lie_a_cell_off_holds_the_tray_for_review_however_clear_the_fit():
+    """The same frame given by hand (`--roi full`): its walls fit clearly (contrast over 3) a cell along, so the
+    cells may be their neighbours; the review holds the tray and says why."""
+    spec, scene, photo = _framed("200", "white_foam", 0.03)
+    analysis = analyse_tray(photo, spec, roi="full", method="threshold")
+    assert analysis.grid_mode == "fitted" and analysis.grid_contrast > 3
+    assert np.mean([c.cls == t.cls for c, t in zip(analysis.cells, scene.truth, strict=True)]) < 0.9  # why it matters
+    assert analysis.review.needed and analysis.review.figures["grid_moved_pitch"] > 1.0
+    assert "pitch from the region's even grid" in analysis.review.reason
 
 
 @needs_photos
