@@ -189,7 +189,8 @@ def analyse_tray(
                          cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm,
                          region_doubt=region.given.doubt if region.given is not None else "",
                          grid_pushed_share=placed.pushed_share,
-                         grid_moved_pitch=float(_moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)))
+                         grid_moved_pitch=float(_moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)),
+                         found_outside_share=region.location.blob_outside_share if region.location is not None else 0.0)
     clock.lap("review")
     return TrayAnalysis(
         spec=spec,
@@ -286,7 +287,14 @@ def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: Classifier
     try:
         region = _find_region(image, spec, roi, config, source)
         clock.lap("region")
-        return region, _place_cells(region, spec, config, source, clock)
+        placed = _place_cells(region, spec, config, source, clock)
+        if region.mode == "auto" and _reaches_the_edge(region.corners, image.shape):
+            found = region.location.contrast if region.location is not None else placed.grid.contrast
+            framed = _framed_tray(image, spec, config, source, clock,
+                                  f"its tray reached the picture's edge, walls fit at contrast {found:.2f}")
+            if framed is not None and framed[1].grid.contrast > found:
+                return framed
+        return region, placed
     except RoiError as refused:
         if parse_roi(roi).mode != "auto":
             raise
@@ -295,6 +303,17 @@ def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: Classifier
         if framed is None:
             raise
         return framed
+
+
+# the auto-found tray's outline within this share of the picture's size of its edge, or past it
+EDGE_SHARE = 0.02
+
+
+def _reaches_the_edge(corners: np.ndarray, shape: tuple[int, ...]) -> bool:
+    height, width = shape[:2]
+    margin = EDGE_SHARE * np.array([width, height])
+    corners = np.asarray(corners, dtype=np.float64)
+    return bool(np.any(corners < margin) or np.any(corners > np.array([width, height]) - margin))
 
 
 def _framed_tray(image: np.ndarray, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock,

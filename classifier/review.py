@@ -44,6 +44,12 @@ GRID_PUSHED_SHARE_MAX = 0.25
 # of right regions: rendered, the true outline of 8 presets x 4 trays turned up to 8 degrees and tilted 6, 0.11 (auto
 # 0.02); real, the labelled boxes of shared/data/real and the same 3 % tight, 3 % loose or 5 % to the side, 0.31.
 GRID_MOVED_PITCH_MAX = 0.5
+# `auto` fits the tray inside the object that stands out from the background; where a share of that object lies outside
+# the tray fitted in it, the object is more than this tray (two flats side by side, or a tray spec that is not this
+# tray's) and the fit may have taken the wrong rows: the whole real photographs of shared/data/real (a 1x5 strip above
+# a 3x5 flat) 0.13-0.44 for the trays asked, where 4 trays had 1-5 clear cells wrong and nothing said; rendered trays
+# (5 presets x 8, turned, tilted, cut by the picture's edge up to 3 %) at most 0.056.
+FOUND_OUTSIDE_SHARE_MAX = 0.10
 # A region may reach past the picture's edge (a tray cut by it, a box drawn beyond it): a cell with more than this share
 # of its opening outside the picture is classified on what shows, but unsure (an off-centre weak seedling may lie in the
 # part not seen; classifier.pipeline), and the tray is held: no machine should cull or keep a cell it has not seen.
@@ -64,7 +70,8 @@ CELL_PX_RANGE = (48.0, 840.0)
 
 
 def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float, region_doubt: str = "",
-                grid_pushed_share: float = 0.0, grid_moved_pitch: float = 0.0) -> TrayReview:
+                grid_pushed_share: float = 0.0, grid_moved_pitch: float = 0.0,
+                found_outside_share: float = 0.0) -> TrayReview:
     """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
     count = max(1, len(cells))
     cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
@@ -90,6 +97,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "grid_pushed_share": grid_pushed_share,
         # the farthest the grid fit moved a cell from the region's even grid, in pitches
         "grid_moved_pitch": round(grid_moved_pitch, 3),
+        # auto: the share of the object found that lies outside the tray fitted in it
+        "found_outside_share": round(found_outside_share, 3),
         # cells partly outside the picture (the region reaches past its edge): classified on what shows, unsure
         "cells_outside_picture": cells_outside,
     }
@@ -105,6 +114,9 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     if grid_moved_pitch > GRID_MOVED_PITCH_MAX:
         reasons.append(f"the grid fit moved cells up to {grid_moved_pitch:.1f} pitch from the region's even grid: the region "
                        "may be a cell or more off the tray (or cut inside it) and a cell taken for its neighbour; check the region")
+    if found_outside_share > FOUND_OUTSIDE_SHARE_MAX:
+        reasons.append(f"{found_outside_share:.0%} of the object auto found lies outside the tray fitted in it (another tray "
+                       "beside it, or a tray spec that is not this tray's?): the cells may be a row or column off; check the region")
     if figures["disagreement_share"] > DISAGREEMENT_SHARE_MAX:
         reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells "
                        "(a seedling called empty, or a kept cell with no leaf)")

@@ -42,6 +42,9 @@ class TrayLocation:
     contrast: float  # wall evidence of the fit
     view: Rectified | None = field(default=None, repr=False)  # the small top view the grid was fitted in
     view_boxes_px: np.ndarray | None = field(default=None, repr=False)  # (cells, 4) the fitted cell openings in `view`
+    # the share of the object found (the first step's blob) that lies outside the tray fitted in it: more than a few per
+    # cent is another tray beside it, or a tray spec that is not this tray's (classifier.review)
+    blob_outside_share: float = 0.0
 
 
 def find_tray(image: np.ndarray | SourceImage, spec: TraySpec, *, source: str = "image") -> np.ndarray:
@@ -144,7 +147,16 @@ def grid_corners(
     problem = corner_problem(corners)
     if problem:
         raise RoiError(f"{source}: no {spec.rows}x{spec.cols} tray found (grid: {problem})")
-    return TrayLocation(corners, view.to_source(found), grid.contrast, view, grid.boxes_px)
+    return TrayLocation(corners, view.to_source(found), grid.contrast, view, grid.boxes_px,
+                        _outside_share(tray_mask, corners) if tray_mask is not None else 0.0)
+
+
+def _outside_share(tray_mask: tuple[np.ndarray, float], corners: np.ndarray) -> float:
+    blob, scale = tray_mask
+    inside = np.zeros_like(blob)
+    cv2.fillPoly(inside, [np.round(corners * scale).astype(np.int32)], 1)
+    area = int(np.count_nonzero(blob))
+    return float(np.count_nonzero(blob & (1 - inside)) / area) if area else 0.0
 
 
 def _lock(photo: SourceImage, spec: TraySpec, outline: np.ndarray, px_per_mm: float, margin: float, shift: float, stretch: float,

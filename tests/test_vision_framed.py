@@ -58,18 +58,21 @@ def test_a_region_whose_walls_lie_a_cell_off_holds_the_tray_for_review_however_c
 
 @needs_photos
 @pytest.mark.parametrize("path, tray", [p for p in photo_trays() if len(p.values[1].get("roi") or ()) == 4])
-def test_real_trays_cut_to_their_box_are_right_or_held_for_review_under_auto(path, tray):
-    """Real photographs cut to each labelled tray's box, classified with `auto`: a wrong clear cell is never acted on
-    unseen (auto inside a close crop can take a wrong object: then the review holds the tray), or auto refuses."""
+def test_real_trays_cut_to_their_box_have_every_clear_cell_right_under_auto(path, tray):
+    """Real photographs cut to each labelled tray's box, classified with `auto`. Inside such a close crop the tray
+    finder took a wrong object for the tray (the arabidopsis 3x5 tray one pitch to the right, past the picture's edge:
+    4 cells wrong, held for review); where the found tray reaches the edge the whole frame is tried too and taken
+    where its walls fit better. Only the 18 pots without shared walls are refused (auto may refuse)."""
     x0, y0, x1, y1 = tray["roi"]
     photo = read_image(path)[y0:y1, x0:x1]
     try:
         analysis = analyse_tray(photo, real_spec(tray), roi="auto", config=ROSETTE_STANDARD)
     except RoiError:
-        return  # refusing is allowed to auto (the 18 pots without shared walls)
+        assert path.parent.name == "plantcv-tutorial-roi-brassica-18pot"
+        return
     wrong = [(c["row"], c["col"]) for c in tray["cells"]
              if not c.get("borderline") and analysis.cell(c["row"], c["col"]).cls != labelled_class(c)]
-    assert not wrong or analysis.review.needed, wrong
+    assert not wrong, (wrong, analysis.roi_refined)
 
 
 @needs_photos
@@ -82,3 +85,18 @@ def test_the_real_flat_framed_on_its_outline_is_classified_whole_by_the_shipped_
     analysis = analyse_tray(photo, real_spec(tray), roi="auto", method="cnn")  # before: "no 3x5 tray grid"
     assert analysis.roi_mode == "full" and not analysis.review.needed
     assert all(analysis.cell(c["row"], c["col"]).cls == labelled_class(c) for c in tray["cells"] if not c.get("borderline"))
+
+
+@needs_photos
+@pytest.mark.parametrize("path, tray", list(photo_trays()))
+def test_auto_on_a_whole_real_photograph_of_two_flats_never_acts_on_a_wrong_cell_unseen(path, tray):
+    """Each whole photograph shows a 1x5 strip beside a 3x5 flat: `auto`, asked for one, finds the object both make and
+    may fit the wrong rows in it (1-5 clear cells wrong on 4 trays, and nothing said, before `found_outside_share`).
+    The tray is then held for review; `auto` may also refuse (the 18 pots)."""
+    try:
+        analysis = analyse_tray(read_image(path), parse_tray_spec(f"{tray['rows']}x{tray['cols']}"), roi="auto", method="cnn")
+    except RoiError:
+        return
+    wrong = [(c["row"], c["col"]) for c in tray["cells"]
+             if not c.get("borderline") and analysis.cell(c["row"], c["col"]).cls != labelled_class(c)]
+    assert not wrong or analysis.review.needed, (wrong, analysis.review.figures)
