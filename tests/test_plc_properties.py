@@ -179,11 +179,25 @@ def test_estop_at_any_step_stops_all_motion_within_one_scan(job, step, extra_sca
     assert rt.state == State.ESTOP and not rt.status().homed
 
 
+# found by this test in a fresh-clone run: a 1x1 supply tray (as the job's) whose one seedling the pick physics lost
+# ran out at `raise_discard`; the PLC was in its SUPPLY_EXHAUSTED alarm, where STOP and PAUSE are refused (the
+# contract: an alarm is active), so the operator's way on is a new supply tray first
+ONE_CELL = TraySpec(rows=1, cols=1, outer_x_mm=540.0, outer_y_mm=280.0, pitch_x_mm=520.0, pitch_y_mm=260.0,
+                    cell_top_x_mm=457.6, cell_top_y_mm=228.8, depth_mm=70.0, name="1x1")
+
+
 @SETTINGS
 @given(jobs(), st.sampled_from(STEP_NAMES), st.integers(0, 30), st.booleans())
+@example(job=(ONE_CELL, [0], 5.0, 1), step="raise_discard", extra_scans=0, stop=True)
+@example(job=(ONE_CELL, [0], 5.0, 1), step="raise_discard", extra_scans=0, stop=False)
 def test_pause_resume_and_stop_work_at_any_step(job, step, extra_scans, stop):
     rig, cells = job_at_step(job, step, extra_scans, [0, 1])
     rt = rig.rt
+    if rt.state == State.ALARM:
+        assert rt.status().alarm_name == "SUPPLY_EXHAUSTED"
+        assert rig.send(Command.STOP) == CommandResult.REFUSED_ALARM
+        rig.plant.load_supply(rig.spec)
+        assert rig.send(Command.SUPPLY_REPLACED) == CommandResult.ACCEPTED
     if rt.sequencer is None:
         return
     in_hand = rt.sequencer.cell_index
