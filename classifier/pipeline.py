@@ -291,7 +291,7 @@ def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: Classifier
         if region.mode == "auto" and _reaches_the_edge(region.corners, image.shape):
             found = region.location.contrast if region.location is not None else placed.grid.contrast
             framed = _framed_tray(image, spec, config, source, clock,
-                                  f"its tray reached the picture's edge, walls fit at contrast {found:.2f}")
+                                  f"the tray auto found reached the picture's edge (wall contrast {found:.2f})")
             if framed is not None and framed[1].grid.contrast > found:
                 return framed
         return region, placed
@@ -299,7 +299,7 @@ def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: Classifier
         if parse_roi(roi).mode != "auto":
             raise
         refusal = str(refused).removeprefix(f"{source}: ").removesuffix("; check the tray spec and the roi")
-        framed = _framed_tray(image, spec, config, source, clock, refusal)
+        framed = _framed_tray(image, spec, config, source, clock, f"auto found no tray inside the picture ({refusal})")
         if framed is None:
             raise
         return framed
@@ -317,7 +317,7 @@ def _reaches_the_edge(corners: np.ndarray, shape: tuple[int, ...]) -> bool:
 
 
 def _framed_tray(image: np.ndarray, spec: TraySpec, config: ClassifierConfig, source: str, clock: _Clock,
-                 refusal: str) -> tuple[_Region, _PlacedCells] | None:
+                 why: str) -> tuple[_Region, _PlacedCells] | None:
     from classifier.tray_finder import GOOD_LOCK
 
     try:
@@ -328,8 +328,8 @@ def _framed_tray(image: np.ndarray, spec: TraySpec, config: ClassifierConfig, so
     moved = _moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)
     if placed.mode != "fitted" or placed.grid.contrast < GOOD_LOCK or moved > GRID_MOVED_PITCH_MAX:
         return None
-    words = (f"auto found no tray inside the picture ({refusal}); the tray fills it: the whole frame, its walls "
-             f"fitted (wall contrast {placed.grid.contrast:.2f}, cells moved up to {moved:.2f} pitch)")
+    words = (f"{why}; the tray fills the picture: the whole frame, its walls fitted (wall contrast "
+             f"{placed.grid.contrast:.2f}, cells moved up to {moved:.2f} pitch)")
     return replace(region, words=words), placed
 
 
