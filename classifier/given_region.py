@@ -14,6 +14,10 @@ asked (rendered). So where the region's walls fit poorly (contrast < 3), in turn
 3. a clear lock further off is no proof (a grid a pitch over fits a tray's inner walls too): the region stands and
    the tray is held for review, or, where the region's own cells are no grid at all, the lock's cells are used and
    the tray is held all the same.
+
+A box whose walls fit clearly can still be fitted a pitch along (a 128-cell tray's box half a pitch tight, its turn
+fitted with the cells 1.2 pitch out, rendered): where the fit moved cells over the review's half a pitch, the tray
+found in the box replaces it if its cells lie nearer the box's own grid (`_nearer_home`).
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ import numpy as np
 
 from classifier.box_turn import BoxFit, fit_in_box
 from classifier.errors import RoiError
+from classifier.grid import CellGrid
+from classifier.review import GRID_MOVED_PITCH_MAX
 from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
 from classifier.tray_finder import GOOD_LOCK, TrayLocation, grid_corners, locate_tray
 from core.config import ClassifierConfig
@@ -36,6 +42,8 @@ _LOCK_BETTER_BY = 1.25
 _LOCK_MOVE_MAX_PITCH = 0.6
 # The box is the tray's bounding box: a tray found in it must fill it (intersection over union of the boxes)
 _FOUND_BOX_IOU_MIN = 0.85
+# ... where the box's own walls fit clearly but a pitch along, a box half a pitch off at each edge (a 6x12 tray's: 0.84)
+_FOUND_ROUGH_BOX_IOU_MIN = 0.7
 _FOUND_MARGIN = 0.1  # of the box's size, around it, for the tray finder's view of the background
 
 
@@ -65,6 +73,13 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
     as_fitted = GivenRegion(box_fit, None, f"the tray turned {box_fit.turned_deg:g} deg inside the box given"
                             if box_fit.turned_deg else "", turned_deg=box_fit.turned_deg)
     if box_fit.grid.contrast >= GOOD_LOCK or not config.region_lock:
+        if request.box and config.region_lock and _moved(box_fit, spec) > GRID_MOVED_PITCH_MAX:
+            # clear walls a pitch along (a 128-cell tray's box half a pitch tight, turned 2.5 deg to fit: cells
+            # moved 1.2 pitch, rendered): the tray found in the box, where it fits as clearly and its cells stay home
+            found = _found_in_box(photo, spec, request, config, source, iou_min=_FOUND_ROUGH_BOX_IOU_MIN)
+            if found is not None and _nearer_home(found, box_fit, spec):
+                return GivenRegion(found, None, f"the tray found inside the box given (its walls fitted there moved "
+                                                f"cells {_moved(box_fit, spec):.1f} pitch; wall contrast {found.grid.contrast:.2f})")
         return as_fitted
     start, turned_deg, turned = box_fit.corners, box_fit.turned_deg, as_fitted.words
     lock = _lock_from(photo, spec, start, source)
@@ -98,6 +113,31 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
     return GivenRegion(None, lock, f"{turned}; {words}" if turned else words, doubt, turned_deg)
 
 
+def _moved(fit: BoxFit, spec: TraySpec) -> float:
+    """How far the fit moved its cells from the box's even grid, in pitches (the most of any cell)."""
+    return float(fit.grid.moved_pitch(spec, fit.work.px_per_mm).max(initial=0.0))
+
+
+def _nearer_home(found: BoxFit, box: BoxFit, spec: TraySpec) -> bool:
+    """Whether the tray found in a box is likelier the tray than the box's own fit, which moved its cells over half a
+    pitch: its cells within half a pitch of the box's grid, or nearer it than the box fit's and on clearer walls (a
+    200-cell tray turned 1.5 deg, boxed half a pitch off: found 0.8 pitch from the box's grid at contrast 6.4, the box
+    fit 1.0 pitch along at 3.3, rendered)."""
+    moved = _moved_on(found, box, spec)
+    return moved <= GRID_MOVED_PITCH_MAX or (moved < _moved(box, spec) and found.grid.contrast > box.grid.contrast)
+
+
+def _moved_on(fit: BoxFit, box: BoxFit, spec: TraySpec) -> float:
+    """How far `fit`'s cells lie from the even grid of the box's fit, in pitches (the most of any cell): the tray found
+    in a box may itself be a pitch along (a white foam tray's rim taken for a column of cells, rendered), and it
+    stays clear of that only where its cells are near where the box puts them."""
+    centres = box.work.homography @ np.vstack((fit.work.to_source(fit.grid.centres_px).T, np.ones(len(fit.grid.centres_px))))
+    centres = (centres[:2] / centres[2]).T
+    home = CellGrid(box.grid.nominal_boxes_px, box.grid.nominal_boxes_px, 0.0).centres_px
+    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * box.work.px_per_mm
+    return float((np.abs(centres - home) / pitch_px).max(initial=0.0))
+
+
 def _lock_from(photo: SourceImage, spec: TraySpec, corners: np.ndarray, source: str) -> TrayLocation | None:
     """The grid lock from a region, again from its result while that fits better (each lock moves the grid by most of
     a pitch at most: a region further off takes a few); None where no grid is found."""
@@ -118,7 +158,8 @@ def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> floa
     return float(np.abs(corners - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm) / choose_px_per_mm(start, spec, 0.0))
 
 
-def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str) -> BoxFit | None:
+def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str,
+                  iou_min: float = _FOUND_BOX_IOU_MIN) -> BoxFit | None:
     """The tray finder on the photograph cut round the box, fitted again at full reach; taken only where the tray found
     fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing)."""
     (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
@@ -136,7 +177,7 @@ def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, confi
     (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)
     overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
     union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
-    if union <= 0 or overlap / union < _FOUND_BOX_IOU_MIN:
+    if union <= 0 or overlap / union < iou_min:
         return None
     found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
     return found if found.grid.contrast >= GOOD_LOCK else None

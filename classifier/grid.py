@@ -77,6 +77,14 @@ class CellGrid:
     def scaled(self, factor: float) -> CellGrid:
         return CellGrid(self.boxes_px * factor, self.nominal_boxes_px * factor, self.contrast)
 
+    def moved_pitch(self, spec: TraySpec, px_per_mm: float) -> np.ndarray:
+        """How far the fit moved each cell from the region's even grid, in pitches (the larger axis): a cell or more
+        says the walls fitted are a neighbour's (classifier.review.GRID_MOVED_PITCH_MAX)."""
+        if len(self.boxes_px) == 0:
+            return np.zeros(0)
+        pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * px_per_mm
+        return (np.abs(self.shift_px) / pitch_px).max(axis=1)
+
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
     return np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))

@@ -189,7 +189,7 @@ def analyse_tray(
                          cell_px=max(spec.pitch_x_mm, spec.pitch_y_mm) * region.source_px_per_mm,
                          region_doubt=region.given.doubt if region.given is not None else "",
                          grid_pushed_share=placed.pushed_share,
-                         grid_moved_pitch=float(_moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)),
+                         grid_moved_pitch=float(placed.grid.moved_pitch(spec, placed.work_px_per_mm).max(initial=0.0)),
                          found_outside_share=region.location.blob_outside_share if region.location is not None else 0.0)
     clock.lap("review")
     return TrayAnalysis(
@@ -325,7 +325,7 @@ def _framed_tray(image: np.ndarray, spec: TraySpec, config: ClassifierConfig, so
         placed = _place_cells(region, spec, config, source, clock)
     except UserError:
         return None
-    moved = _moved_pitch(placed.grid, spec, placed.work_px_per_mm).max(initial=0.0)
+    moved = placed.grid.moved_pitch(spec, placed.work_px_per_mm).max(initial=0.0)
     if placed.mode != "fitted" or placed.grid.contrast < GOOD_LOCK or moved > GRID_MOVED_PITCH_MAX:
         return None
     words = (f"{why}; the tray fills the picture: the whole frame, its walls fitted (wall contrast "
@@ -376,13 +376,7 @@ def _pushed_share(grid: CellGrid, spec: TraySpec, px_per_mm: float, refine_pitch
 
     if refine_pitch <= 0 or len(grid.boxes_px) == 0 or grid.contrast >= GOOD_LOCK:
         return 0.0
-    return float(np.mean(_moved_pitch(grid, spec, px_per_mm) >= 0.9 * refine_pitch))
-
-
-def _moved_pitch(grid: CellGrid, spec: TraySpec, px_per_mm: float) -> np.ndarray:
-    """How far the fit moved each cell from the region's even grid, in pitches (the larger axis)."""
-    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * px_per_mm
-    return (np.abs(grid.shift_px) / pitch_px).max(axis=1) if len(grid.boxes_px) else np.zeros(0)
+    return float(np.mean(grid.moved_pitch(spec, px_per_mm) >= 0.9 * refine_pitch))
 
 
 def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], placed: _PlacedCells, spec: TraySpec,
@@ -556,13 +550,21 @@ def _grid_from_centres(spec: TraySpec, px_per_mm: float, centres: np.ndarray, co
     return CellGrid(boxes, nominal_boxes(spec, px_per_mm), contrast)
 
 
+# the least of a cell kept inside the view, px: a CNN input needs two a side
+_MIN_CELL_PX = 2
+
+
 def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:
+    """The cells' boxes in whole pixels, each at least _MIN_CELL_PX inside the view: a fit that moved a cell past the
+    region's edge (a labelled box half a pitch tight, the grid a pitch out) left it no pixels, and the CNN refused the
+    whole set of photographs. Such a cell is scored on the sliver kept and marked outside the region (its doubt), and
+    the review holds its tray for the moved grid."""
     height, width = shape[:2]
     boxes = np.rint(grid.boxes_px).astype(int)
-    boxes[:, [0, 2]] = np.clip(boxes[:, [0, 2]], 0, width)
-    boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, height)
-    boxes[:, 2] = np.maximum(boxes[:, 2], boxes[:, 0] + 1)
-    boxes[:, 3] = np.maximum(boxes[:, 3], boxes[:, 1] + 1)
+    boxes[:, 0] = np.clip(boxes[:, 0], 0, width - _MIN_CELL_PX)
+    boxes[:, 1] = np.clip(boxes[:, 1], 0, height - _MIN_CELL_PX)
+    boxes[:, 2] = np.clip(boxes[:, 2], boxes[:, 0] + _MIN_CELL_PX, width)
+    boxes[:, 3] = np.clip(boxes[:, 3], boxes[:, 1] + _MIN_CELL_PX, height)
     return boxes
 
 

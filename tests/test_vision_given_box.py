@@ -1,0 +1,65 @@
+"""A labelled box round the cell grid drawn half a pitch off, as people draw them (`shared/data/real`'s labels are
+"approximate axis-aligned boxes around the cell grid"): the cells must land on the tray's own, or the tray is held.
+
+Rendered, near-upright trays (turned about 2 deg, tilted about 1 deg), classified on the box's rim-less spec as
+`cullreplant eval` reads a labels file (classifier.photo_spec.spec_for_box). The grid is checked against the
+renderer's cell centres, so the test does not depend on how well the classes come out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.bench_labelled_boxes import cells_off_pitch
+from classifier.grid import CellGrid
+from classifier.photo_spec import spec_for_box
+from classifier.pipeline import _integer_boxes, analyse_tray
+from core.tray import parse_tray_spec
+
+
+def _render(preset: str, params: dict, seed: int, truth_seed: int):
+    from scene import SceneParams, random_truth, render_tray
+
+    spec = parse_tray_spec(preset)
+    return spec, render_tray(spec, random_truth(spec, np.random.default_rng(truth_seed)), SceneParams(**params), seed=seed)
+
+
+# a 128-cell tray whose box is 0.45 pitch tight at the left: the box's turned fit put its cells 1.2 pitch along
+# (clear walls, contrast >= 3), and for one seedling layout the CNN got a cell of no pixels and refused the whole
+# set of photographs (CellImageError)
+TIGHT_128 = dict(material="grey_plastic", tray_px=953.0, margin_frac=0.058, rotation_deg=-2.21, tilt_x_deg=1.13,
+                 tilt_y_deg=1.10, background="bench_steel")
+TIGHT_128_BOX = (101, 73, 1002, 557)
+# a white foam 200-cell tray whose box is a quarter pitch off on each side: the tray finder inside the box finds a
+# grid one pitch along (the foam rim taken for a column of cells), which must not replace the box's own fit
+FOAM_200 = dict(material="white_foam", tray_px=1258.0, margin_frac=0.069, rotation_deg=-2.14, tilt_x_deg=-1.28,
+                tilt_y_deg=-1.46, background="belt_green")
+FOAM_200_BOX = (126, 128, 1325, 780)
+
+
+@pytest.mark.parametrize("truth_seed", [0, 1])
+def test_a_box_half_a_pitch_tight_takes_the_tray_found_in_it_where_the_box_fit_lies_a_pitch_along(truth_seed):
+    spec, scene = _render("128", TIGHT_128, seed=2, truth_seed=truth_seed)
+    analysis = analyse_tray(scene.image, spec_for_box(8, 16, TIGHT_128_BOX), roi=TIGHT_128_BOX, method="cnn")
+    assert cells_off_pitch(analysis, scene.cell_centres_px, spec) < 0.25
+    assert analysis.roi_refined.startswith("the tray found inside the box given")
+    assert not analysis.review.needed, analysis.review.reason
+
+
+def test_the_tray_found_in_a_box_a_pitch_along_does_not_replace_the_boxs_fit():
+    spec, scene = _render("200", FOAM_200, seed=15, truth_seed=1)
+    analysis = analyse_tray(scene.image, spec_for_box(10, 20, FOAM_200_BOX), roi=FOAM_200_BOX, method="threshold")
+    assert cells_off_pitch(analysis, scene.cell_centres_px, spec) < 0.25
+    assert "found inside the box" not in analysis.roi_refined
+    # the fit moved the cells just over half a pitch from the box's grid: right here, and held all the same
+    assert analysis.review.needed and analysis.review.figures["grid_moved_pitch"] > 0.5
+
+
+def test_a_cell_moved_past_the_views_edge_keeps_pixels_for_the_classifier():
+    boxes = np.array([[-30.0, 10.0, -4.0, 40.0], [96.0, 10.0, 130.0, 40.0], [10.0, 55.0, 40.0, 90.0]])
+    whole = _integer_boxes(CellGrid(boxes, boxes, 5.0), (60, 100, 3))
+    widths, heights = whole[:, 2] - whole[:, 0], whole[:, 3] - whole[:, 1]
+    assert (widths >= 2).all() and (heights >= 2).all()
+    assert (whole[:, [0, 2]] >= 0).all() and (whole[:, [0, 2]] <= 100).all()
+    assert (whole[:, [1, 3]] >= 0).all() and (whole[:, [1, 3]] <= 60).all()
+    assert whole[1].tolist() == [96, 10, 100, 40]  # a cell partly inside keeps what is inside
