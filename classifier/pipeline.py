@@ -190,7 +190,8 @@ def analyse_tray(
                          region_doubt=region.given.doubt if region.given is not None else "",
                          grid_pushed_share=placed.pushed_share,
                          grid_moved_pitch=float(placed.grid.moved_pitch(spec, placed.work_px_per_mm).max(initial=0.0)),
-                         found_outside_share=region.location.blob_outside_share if region.location is not None else 0.0)
+                         found_outside_share=region.location.blob_outside_share if region.location is not None else 0.0,
+                         region_proportion=_proportion(region.corners, spec))
     clock.lap("review")
     return TrayAnalysis(
         spec=spec,
@@ -303,6 +304,14 @@ def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: Classifier
         if framed is None:
             raise
         return framed
+
+
+def _proportion(corners: np.ndarray, spec: TraySpec) -> float:
+    """The region's proportions (its sides' mean lengths, across over along) over the spec's outer ones."""
+    tl, tr, br, bl = np.asarray(corners, dtype=np.float64)
+    across = (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl)) / 2
+    along = (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr)) / 2
+    return float(across / along / (spec.outer_x_mm / spec.outer_y_mm)) if along > 0 else 0.0
 
 
 # the auto-found tray's outline within this share of the picture's size of its edge, or past it

@@ -50,6 +50,11 @@ GRID_MOVED_PITCH_MAX = 0.5
 # a 3x5 flat) 0.13-0.44 for the trays asked, where 4 trays had 1-5 clear cells wrong and nothing said; rendered trays
 # (5 presets x 8, turned, tilted, cut by the picture's edge up to 3 %) at most 0.056.
 FOUND_OUTSIDE_SHARE_MAX = 0.10
+# The region's proportions against the tray spec's (its sides' mean lengths in the picture, across over along, over
+# outer_x_mm / outer_y_mm): a 200-cell tray's 10 x 20 grid fitted into half of another tray beside it (bench
+# side_by_side) is 0.5 of the spec's, half its cells wrong and nothing said; a tray seen from above keeps its proportions,
+# and a slant of 15 degrees changes them by 3.4 %. Outside 1 / 1.25 .. 1.25 the region is not this tray.
+REGION_PROPORTION_OFF_MAX = 1.25
 # A region may reach past the picture's edge (a tray cut by it, a box drawn beyond it): a cell with more than this share
 # of its opening outside the picture is classified on what shows, but unsure (an off-centre weak seedling may lie in the
 # part not seen; classifier.pipeline), and the tray is held: no machine should cull or keep a cell it has not seen.
@@ -71,7 +76,7 @@ CELL_PX_RANGE = (48.0, 840.0)
 
 def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float, region_doubt: str = "",
                 grid_pushed_share: float = 0.0, grid_moved_pitch: float = 0.0,
-                found_outside_share: float = 0.0) -> TrayReview:
+                found_outside_share: float = 0.0, region_proportion: float = 1.0) -> TrayReview:
     """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
     count = max(1, len(cells))
     cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
@@ -101,6 +106,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "found_outside_share": round(found_outside_share, 3),
         # cells partly outside the picture (the region reaches past its edge): classified on what shows, unsure
         "cells_outside_picture": cells_outside,
+        # the region's proportions over the tray spec's (1: as the spec says)
+        "region_proportion": round(region_proportion, 3),
     }
     reasons = [region_doubt] if region_doubt else []  # the cells may be a pitch out (classifier.given_region)
     if grid_mode != "fitted":
@@ -117,6 +124,10 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     if found_outside_share > FOUND_OUTSIDE_SHARE_MAX:
         reasons.append(f"{found_outside_share:.0%} of the object auto found lies outside the tray fitted in it (another tray "
                        "beside it, or a tray spec that is not this tray's?): the cells may be a row or column off; check the region")
+    if not 1 / REGION_PROPORTION_OFF_MAX <= region_proportion <= REGION_PROPORTION_OFF_MAX:
+        reasons.append(f"the region's proportions are {region_proportion:.2f} of the tray spec's (another tray, or part of one, "
+                       "taken for this one, or a tray spec that is not this tray's?): the cells may not be this tray's; "
+                       "check the region and the spec")
     if figures["disagreement_share"] > DISAGREEMENT_SHARE_MAX:
         reasons.append(f"the measured leaf disagrees with the {method} class on {figures['disagreement_share']:.0%} of the cells "
                        "(a seedling called empty, or a kept cell with no leaf)")

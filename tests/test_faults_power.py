@@ -58,6 +58,9 @@ def test_a_power_cycle_mid_job_loses_the_plcs_memory_keeps_what_is_retained_and_
         t0 = time.monotonic()
         emulator.faults.set("plc_power_cycle", 4.0)
         trays = _trays(world)
+        # the job runs on between that reading and the cut: under load a seedling more may be taken from the supply
+        supply_at_cut = rt.supply.remaining
+        assert supply_before - 1 <= supply_at_cut <= supply_before
         assert emulator.faults.values()["plc_power_cycle"] > 0  # it boots
         with pytest.raises(BusError):  # the connection from before the cut is gone
             client.read_status()
@@ -75,7 +78,7 @@ def test_a_power_cycle_mid_job_loses_the_plcs_memory_keeps_what_is_retained_and_
         assert client.read_parameters()["picking_depth_mm"] == default_depth  # back to the stored value
         # retained memory: the supply tray's count and the capture counter (docs/plc.md)
         # (the counter as read before the cut, or beyond it: a tray may pass the camera between that reading and the cut)
-        assert s.supply_remaining == supply_before and captures_before <= s.capture_seq <= captures_before + 1
+        assert s.supply_remaining == supply_at_cut and captures_before <= s.capture_seq <= captures_before + 1
         assert {t for t, _ in _trays(world)} >= {t for t, _ in trays[1:]}  # the trays are all still there (the front
         # one may have been run out by the conveyor's power-up run: trays found at power-up leave unworked)
         assert client.send_command(Command.START_JOB) == CommandResult.REFUSED_NOT_HOMED
