@@ -53,7 +53,8 @@ FOUND_OUTSIDE_SHARE_MAX = 0.10
 # The region's proportions against the tray spec's (its sides' mean lengths in the picture, across over along, over
 # outer_x_mm / outer_y_mm): a 200-cell tray's 10 x 20 grid fitted into half of another tray beside it (bench
 # side_by_side) is 0.5 of the spec's, half its cells wrong and nothing said; a tray seen from above keeps its proportions,
-# and a slant of 15 degrees changes them by 3.4 %. Outside 1 / 1.25 .. 1.25 the region is not this tray.
+# and a slant of 15 degrees changes them by 3.4 % (rendered auto: 0.978-1.011; real labelled regions 1.00; an upright
+# box round a real 1x5 strip turned 5 degrees is 0.7, held). Outside 1 / 1.25 .. 1.25 the region is not this tray.
 REGION_PROPORTION_OFF_MAX = 1.25
 # A region may reach past the picture's edge (a tray cut by it, a box drawn beyond it): a cell with more than this share
 # of its opening outside the picture is classified on what shows, but unsure (an off-centre weak seedling may lie in the
