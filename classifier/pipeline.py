@@ -566,8 +566,8 @@ _MIN_CELL_PX = 2
 def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:
     """The cells' boxes in whole pixels, each at least _MIN_CELL_PX inside the view: a fit that moved a cell past the
     region's edge (a labelled box half a pitch tight, the grid a pitch out) left it no pixels, and the CNN refused the
-    whole set of photographs. Such a cell is scored on the sliver kept and marked outside the region (its doubt), and
-    the review holds its tray for the moved grid."""
+    whole set of photographs. Such a cell is scored on the sliver kept; its grid moved it a pitch or more, so the review
+    holds its tray (GRID_MOVED_PITCH_MAX)."""
     height, width = shape[:2]
     boxes = np.rint(grid.boxes_px).astype(int)
     boxes[:, 0] = np.clip(boxes[:, 0], 0, width - _MIN_CELL_PX)
