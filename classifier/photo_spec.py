@@ -31,7 +31,8 @@ def spec_for_box(rows: int, cols: int, roi_box: tuple[float, ...] | None, pitch_
     else:
         x0, y0, x1, y1 = roi_box
         width_px, height_px = x1 - x0, y1 - y0
-    pitch_y_mm = pitch_mm * (height_px / rows) / (width_px / cols)
+    # a float whatever the box was given in (numpy's float32 is no Python float, and the spec checks its type)
+    pitch_y_mm = float(pitch_mm * (height_px / rows) / (width_px / cols))
     return TraySpec.grid(rows, cols, outer_x_mm=cols * pitch_mm, outer_y_mm=rows * pitch_y_mm, rim_mm=0.0, name=name)
 
 

@@ -64,3 +64,11 @@ def test_classify_rectifies_five_pots_in_a_row_as_they_are(cli, tmp_path):
     width_px, height_px = analysis["tray"]["rectified_px"]
     assert width_px / height_px == pytest.approx(5.0, rel=0.02)
     assert analysis["review"]["cell_px"] == pytest.approx(200.0, rel=0.05)
+
+
+def test_a_box_in_numpy_floats_gives_the_same_spec():
+    """A script's box straight from OpenCV (float32 corners' min and max) was refused: "outer_y_mm must be a positive
+    number of millimetres, got np.float32(271.5)"."""
+    box = np.float32([190.0, 15.0, 2425.0, 425.0])
+    spec = spec_for_box(1, 5, tuple(box))
+    assert type(spec.outer_y_mm) is float and aspect(spec) == pytest.approx(aspect(spec_for_box(1, 5, (190, 15, 2425, 425))))
