@@ -28,7 +28,6 @@ import numpy as np
 
 from classifier.box_turn import BoxFit, fit_in_box
 from classifier.errors import RoiError
-from classifier.grid import CellGrid
 from classifier.review import GRID_MOVED_PITCH_MAX
 from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
 from classifier.tray_finder import GOOD_LOCK, TrayLocation, grid_corners, locate_tray
@@ -131,9 +130,8 @@ def _moved_on(fit: BoxFit, box: BoxFit, spec: TraySpec) -> float:
     """How far `fit`'s cells lie from the even grid of the box's fit, in pitches (the most of any cell): the tray found
     in a box may itself be a pitch along (a white foam tray's rim taken for a column of cells, rendered), and it
     stays clear of that only where its cells are near where the box puts them."""
-    centres = box.work.homography @ np.vstack((fit.work.to_source(fit.grid.centres_px).T, np.ones(len(fit.grid.centres_px))))
-    centres = (centres[:2] / centres[2]).T
-    home = CellGrid(box.grid.nominal_boxes_px, box.grid.nominal_boxes_px, 0.0).centres_px
+    centres = box.work.from_source(fit.work.to_source(fit.grid.centres_px))
+    home = box.grid.nominal_centres_px
     pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * box.work.px_per_mm
     return float((np.abs(centres - home) / pitch_px).max(initial=0.0))
 

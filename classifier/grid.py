@@ -71,8 +71,12 @@ class CellGrid:
         return _centres(self.boxes_px)
 
     @property
+    def nominal_centres_px(self) -> np.ndarray:
+        return _centres(self.nominal_boxes_px)
+
+    @property
     def shift_px(self) -> np.ndarray:
-        return self.centres_px - _centres(self.nominal_boxes_px)
+        return self.centres_px - self.nominal_centres_px
 
     def scaled(self, factor: float) -> CellGrid:
         return CellGrid(self.boxes_px * factor, self.nominal_boxes_px * factor, self.contrast)

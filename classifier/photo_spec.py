@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
+from classifier.roi import mean_sides_px
 from core.tray import TraySpec, parse_tray_spec
 
 
@@ -25,9 +24,7 @@ def spec_for_box(rows: int, cols: int, roi_box: tuple[float, ...] | None, pitch_
     if roi_box is None:
         width_px, height_px = float(cols), float(rows)
     elif len(roi_box) == 8:
-        tl, tr, br, bl = np.asarray(roi_box, dtype=float).reshape(4, 2)
-        width_px = (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl)) / 2
-        height_px = (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr)) / 2
+        width_px, height_px = mean_sides_px(roi_box)
     else:
         x0, y0, x1, y1 = roi_box
         width_px, height_px = x1 - x0, y1 - y0

@@ -41,7 +41,7 @@ from classifier.review import (
     leaf_colour_trained,
     review_tray,
 )
-from classifier.roi import SourceImage, choose_px_per_mm, full_corners, parse_roi, rectify, view_homography
+from classifier.roi import SourceImage, choose_px_per_mm, full_corners, mean_sides_px, parse_roi, rectify, view_homography
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
 from core.errors import UserError
@@ -308,9 +308,7 @@ def _region_and_cells(image: np.ndarray, spec: TraySpec, roi, config: Classifier
 
 def _proportion(corners: np.ndarray, spec: TraySpec) -> float:
     """The region's proportions (its sides' mean lengths, across over along) over the spec's outer ones."""
-    tl, tr, br, bl = np.asarray(corners, dtype=np.float64)
-    across = (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl)) / 2
-    along = (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr)) / 2
+    across, along = mean_sides_px(corners)
     return float(across / along / (spec.outer_x_mm / spec.outer_y_mm)) if along > 0 else 0.0
 
 

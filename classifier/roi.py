@@ -71,6 +71,14 @@ def parse_roi(value) -> RoiRequest:
     raise RoiError(f"roi {value!r}: expected auto, full, 4 numbers (x0,y0,x1,y1) or 8 (TL TR BR BL corners), got {len(numbers)}")
 
 
+def mean_sides_px(corners) -> tuple[float, float]:
+    """(across, along): the mean lengths of the top and bottom sides and of the left and right ones of four corners
+    TL TR BR BL (a tray turned or seen at a slant)."""
+    tl, tr, br, bl = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    return (float(np.linalg.norm(tr - tl) + np.linalg.norm(br - bl)) / 2,
+            float(np.linalg.norm(bl - tl) + np.linalg.norm(br - tr)) / 2)
+
+
 def corner_problem(corners: np.ndarray) -> str | None:
     """Why four corners cannot be a tray seen from above (None if they can)."""
     # image y points down: TL -> TR -> BR -> BL turns clockwise on screen, i.e. every cross product > 0
@@ -138,6 +146,11 @@ class Rectified:
         """Rectified px -> source image px."""
         pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
         return cv2.perspectiveTransform(pts, np.linalg.inv(self.homography)).reshape(-1, 2)
+
+    def from_source(self, points_px: np.ndarray) -> np.ndarray:
+        """Source image px -> rectified px."""
+        pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
+        return cv2.perspectiveTransform(pts, self.homography).reshape(-1, 2)
 
 
 def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, *, coverage: bool = False) -> Rectified:
