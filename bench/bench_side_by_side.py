@@ -34,7 +34,7 @@ def run(quick: bool = False) -> dict:
         for across in (True, False):
             trays = []
             for number, material in enumerate(MATERIALS[:1] if quick else MATERIALS):
-                canvas, truth = _side_by_side(spec, material, number, gap_px, across)
+                canvas, truth = side_by_side_scene(spec, material, number, gap_px, across)
                 try:
                     analysis = analyse_tray(canvas, spec, roi="auto", method="cnn", cnn=cnn, config=config.classifier)
                 except RoiError as refused:
@@ -52,7 +52,7 @@ def run(quick: bool = False) -> dict:
     return {"rendered": True, "composed": True, **figures}
 
 
-def _side_by_side(spec, material: str, number: int, gap_px: int, across: bool) -> tuple[np.ndarray, list[str]]:
+def side_by_side_scene(spec, material: str, number: int, gap_px: int, across: bool) -> tuple[np.ndarray, list[str]]:
     """The canvas, and the true classes of the tray in its middle."""
     from scene import SceneParams, random_truth, render_tray
 

@@ -7,10 +7,11 @@ import json
 
 import numpy as np
 import pytest
-from test_vision import REAL, ROSETTE_STANDARD, needs_photos, read_image, real_spec, synthetic_tray
+from vision_rig import REAL, ROSETTE_STANDARD, needs_photos, real_spec, synthetic_tray
 
 from classifier.errors import RoiError
 from classifier.evidence import BARE, PLANT, UNCLEAR, combine, read_evidence
+from classifier.images import read_image
 from classifier.pipeline import analyse_tray
 from classifier.review import review_tray
 from classifier.threshold import ThresholdStandard

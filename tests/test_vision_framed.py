@@ -7,9 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from test_vision import PHOTOS, ROSETTE_STANDARD, labelled_class, needs_photos, photo_trays, read_image, real_spec
+from vision_rig import PHOTOS, ROSETTE_STANDARD, labelled_class, needs_photos, photo_trays, real_spec
 
 from classifier.errors import RoiError
+from classifier.images import read_image
 from classifier.pipeline import analyse_tray
 from core.tray import parse_tray_spec
 

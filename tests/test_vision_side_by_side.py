@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.bench_side_by_side import _side_by_side
+from bench.bench_side_by_side import side_by_side_scene
 from classifier.errors import RoiError
 from classifier.pipeline import analyse_tray
 from core.tray import parse_tray_spec
@@ -17,7 +17,7 @@ def test_half_a_neighbour_taken_for_the_tray_is_held_for_its_proportions(gap_px)
     """The 10 x 20 grid fitted into the ten columns of the half tray beside the one under the camera: half the cells
     wrong. The region is half as wide for its height as a 200-cell tray: held, and the reason says so."""
     spec = parse_tray_spec("200")
-    canvas, truth = _side_by_side(spec, "grey_plastic", 2, gap_px, across=True)
+    canvas, truth = side_by_side_scene(spec, "grey_plastic", 2, gap_px, across=True)
     try:
         analysis = analyse_tray(canvas, spec, roi="auto", method="threshold")
     except RoiError:
