@@ -33,6 +33,10 @@ from core.tray import TraySpec
 # Working scale of the fit: walls of 6-12 % of the pitch stay a few pixels wide.
 WORK_PITCH_PX = 40.0
 _GREEN_EXG = 25.0
+# ... above the view's own low green: a colour cast (a blue white balance turned towards green, green shade cloth)
+# lifts the excess green of walls and substrate alike, and at a fixed level every pixel would be plant and none
+# wall evidence. The 10th percentile is the substrate's or wall's level unless plants cover 90 % of the view.
+_CAST_PERCENTILE = 10.0
 # Least gain in wall-minus-opening wallness (substrate standard deviations) worth moving for.
 _MIN_GAIN = 0.3
 _CELL_GAIN = 0.8  # a single cell moves on its own walls only when they are this clear
@@ -211,11 +215,19 @@ def _features(view_bgr: np.ndarray, coverage: np.ndarray | None) -> tuple[np.nda
     mean = cv2.blur(lightness, (5, 5))
     texture = cv2.sqrt(cv2.max(cv2.blur(cv2.multiply(lightness, lightness), (5, 5)) - cv2.multiply(mean, mean), 0.0))
     features = cv2.merge((lab, texture))
-    _, plant = cv2.threshold(excess_green(small), _GREEN_EXG, 1, cv2.THRESH_BINARY)
+    exg = excess_green(small)
+    _, plant = cv2.threshold(exg, _GREEN_EXG + _low_green(exg), 1, cv2.THRESH_BINARY)
     valid = cv2.dilate(plant, np.ones((3, 3), np.uint8)) == 0
     if coverage is not None:
         valid &= coverage > 250
     return features, valid
+
+
+def _low_green(exg: np.ndarray) -> float:
+    """The view's `_CAST_PERCENTILE` excess green (0 on a photograph without a green cast: walls and substrate are
+    not green, and excess green is saturated at 0)."""
+    counts = np.cumsum(cv2.calcHist([exg], [0], None, [256], [0, 256]).ravel())
+    return float(np.searchsorted(counts, counts[-1] * _CAST_PERCENTILE / 100.0))
 
 
 def _substrate_samples(
