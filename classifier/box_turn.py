@@ -23,6 +23,12 @@ from classifier.tray_finder import GOOD_LOCK
 from core.tray import TraySpec
 
 _BETTER_BY = 1.5  # a turn is taken only if its walls fit this many times better than the box's
+# ... or, on a tray whose walls never fit clearly (soil-stained foam, grey plastic on a dark belt: wall contrast 2-3 on
+# the tray's true outline, a quarter of the recipe's rendered trays), fairly and far better than the box's (a 200-cell
+# stained tray turned 5.4 deg: 2.68 turned against 0.11 upright, refused before; the real 18-pot flat of separate pots:
+# 0.98 turned against 0.59, which stays on the box)
+_FAIR_CONTRAST = 2.0
+_FAR_BETTER_BY = 3.0
 _COARSE_STEP_DEG = 1.0
 _FINE_STEPS_DEG = (0.5, 0.25)
 
@@ -77,6 +83,14 @@ def fit_in_box(photo: SourceImage, spec: TraySpec, box_corners: np.ndarray, *, m
         around = [f for f in (fit(best.turned_deg - step), fit(best.turned_deg + step)) if f is not None]
         best = max([best, *around], key=lambda f: f.grid.contrast)
     # only a clear fit: separate pots with no shared walls fit one turned rectangle or another a little better by chance
-    if best.grid.contrast >= max(min_contrast, GOOD_LOCK, _BETTER_BY * upright.grid.contrast):
+    if fits_better(best.grid.contrast, upright.grid.contrast, min_contrast):
         return best
     return dataclasses.replace(upright, nearest_turn=best)
+
+
+def fits_better(contrast: float, than: float, min_contrast: float, fair: float = _FAIR_CONTRAST) -> bool:
+    """Whether walls fitted at `contrast` say the tray lies there rather than where they fitted at `than`: clearly, or
+    at least `fair` and far better. The best of many turns fits better than the box by chance, hence its fair floor;
+    one tray found by the tray finder that fills the box is no such maximum, and needs only what `auto` needs."""
+    return (contrast >= max(min_contrast, GOOD_LOCK, _BETTER_BY * than)
+            or contrast >= max(min_contrast, fair, _FAR_BETTER_BY * than))

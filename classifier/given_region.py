@@ -10,7 +10,8 @@ asked (rendered). So where the region's walls fit poorly (contrast < 3), in turn
    10 % wider; again from its result while that fits better), and from the box's best turn where a turn fitted only
    partly; a clear lock (contrast >= 3 and 1.25 x the region's own) within 0.6 pitch of it is the region;
 2. for a box, the tray finder on the photograph cut round it: the tray found is the region if it fills the box (the
-   box is its bounding box) and its walls fit clearly (a tray at a slant is a trapezoid no turn or lock fits);
+   box is its bounding box) and its walls fit clearly, or as well as `auto` asks and three times better than the
+   box's (a tray at a slant is a trapezoid no turn or lock fits; black plastic on a grey belt fits at 1-2 wherever);
 3. a clear lock further off is no proof (a grid a pitch over fits a tray's inner walls too): the region stands and
    the tray is held for review, or, where the region's own cells are no grid at all, the lock's cells are used and
    the tray is held all the same.
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from classifier.box_turn import BoxFit, fit_in_box
+from classifier.box_turn import BoxFit, fit_in_box, fits_better
 from classifier.errors import RoiError
 from classifier.review import GRID_MOVED_PITCH_MAX
 from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
@@ -92,7 +93,7 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
     clear = lock is not None and lock.contrast >= GOOD_LOCK
     moved = _moved_pitch(lock.corners_px, start, spec) if clear else 0.0
     if request.box and (not clear or moved > _LOCK_MOVE_MAX_PITCH):
-        found = _found_in_box(photo, spec, request, config, source)
+        found = _found_in_box(photo, spec, request, config, source, than=box_fit.grid.contrast)
         if found is not None:
             return GivenRegion(found, None, f"the tray found inside the box given, seen at a slant or turned (wall contrast "
                                             f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})")
@@ -157,9 +158,10 @@ def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> floa
 
 
 def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str,
-                  iou_min: float = _FOUND_BOX_IOU_MIN) -> BoxFit | None:
+                  iou_min: float = _FOUND_BOX_IOU_MIN, than: float | None = None) -> BoxFit | None:
     """The tray finder on the photograph cut round the box, fitted again at full reach; taken only where the tray found
-    fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing)."""
+    fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing), or, with
+    `than` (the box's own wall contrast), fairly and far better than the box's (classifier.box_turn.fits_better)."""
     (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
     height, width = photo.image.shape[:2]
     mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)
@@ -178,4 +180,7 @@ def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, confi
     if union <= 0 or overlap / union < iou_min:
         return None
     found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
-    return found if found.grid.contrast >= GOOD_LOCK else None
+    if found.grid.contrast >= GOOD_LOCK or (than is not None and fits_better(found.grid.contrast, than, config.min_grid_contrast,
+                                                                              fair=config.min_grid_contrast)):
+        return found
+    return None

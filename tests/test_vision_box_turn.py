@@ -163,3 +163,29 @@ def test_a_tray_seen_at_a_slant_in_its_box_is_found_inside_it(tilt):
                             config=config)
     assert analysis.roi_refined.startswith("the tray found inside the box given") and not analysis.review.needed
     assert sum(c == t.cls for c, t in zip(analysis.classes(), scene.truth, strict=True)) >= 190
+
+
+@pytest.fixture(scope="module")
+def stained_turned_200():
+    """A soil-stained white foam 200-cell tray turned -5.4 deg and tilted, tray 22 of the training recipe's seed 5400
+    (rendered): its walls fit only fairly even on its true outline."""
+    from classifier.cnn.datasets import SceneRecipe, draw_scene
+    from scene import render_tray
+
+    plan, truth, params, render_seed = draw_scene(SceneRecipe(), 22, 5400)
+    scene = render_tray(plan["spec"], truth, params, seed=render_seed)
+    corners = np.asarray(scene.tray_corners_px)
+    return scene, plan["spec"], ",".join(f"{v:.1f}" for v in (*corners.min(axis=0), *corners.max(axis=0)))
+
+
+def test_a_stained_tray_turned_in_its_box_is_cut_on_its_own_walls_though_they_fit_only_fairly(stained_turned_200):
+    """A turn whose walls fit fairly (2-3) and far better than the upright box's is the tray's region: before, every
+    turn needed a clear fit (3), which such a tray never gives, and the box was refused (wall contrast 0.1)."""
+    scene, spec, box = stained_turned_200
+    given = analyse_tray(scene.image, spec, roi=box, method="threshold")
+    outline = analyse_tray(scene.image, spec, roi=np.asarray(scene.tray_corners_px), method="threshold")
+    assert outline.grid_contrast < 3.0  # the walls fit only fairly wherever the region is
+    assert given.grid_mode == "fitted" and given.roi_turned_deg == pytest.approx(-5.4, abs=0.75)
+    assert given.grid_contrast > 2.0
+    same = sum(a == b for a, b in zip(given.classes(), outline.classes(), strict=True))
+    assert same >= 195, same  # cut as on the tray's true outline
