@@ -185,7 +185,7 @@ def run(quick: bool = False) -> dict:
     figures: dict = {"real_photographs_perturbed": True, "photographs": len(labels), "trays": len(trays)}
     for name in QUICK if quick else SHIFTS:
         def analyse(tray, shift=SHIFTS[name]):
-            return _analyse(*shift(images[id(tray)], tray.roi), tray, config, cnn)
+            return analyse_shifted(*shift(images[id(tray)], tray.roi), tray, config, cnn)
 
         score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError,))
         counts = {"clear": score.clear, "right": score.right, "cull_right": score.cull_right,
@@ -201,7 +201,7 @@ def run(quick: bool = False) -> dict:
     return figures
 
 
-def _analyse(image, roi, tray, config, cnn):
+def analyse_shifted(image, roi, tray, config, cnn):
     from classifier.pipeline import analyse_tray
 
     return analyse_tray(image, tray.spec, roi=roi, method="cnn", config=config.classifier, cnn=cnn, source=str(tray.image_path))
