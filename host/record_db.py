@@ -7,6 +7,7 @@ acts on it; rows are only ever added or completed, never deleted. The parts of t
 
 from __future__ import annotations
 
+import re
 import sqlite3
 import threading
 from collections.abc import Sequence
@@ -177,12 +178,16 @@ class RecordsDb:
             # FULL: a committed event survives a power cut too, not only a killed process.
             self._db.execute("PRAGMA synchronous=FULL")
             self._db.execute("PRAGMA foreign_keys=ON")
-            with self._transaction() as db:
-                _create(db, SCHEMA)
-                _add_columns(db, ADDED_COLUMNS)
-                db.execute(
-                    "INSERT OR IGNORE INTO host_state (key, value) VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
-                )
+            # a database already of this schema is opened by reads alone: a second process (the dashboard, an
+            # export) opening it while the host writes must not wait for the write lock, which a busy writer can
+            # hold past the busy timeout ("database is locked")
+            if not _schema_current(self._db):
+                with self._transaction() as db:
+                    _create(db, SCHEMA)
+                    _add_columns(db, ADDED_COLUMNS)
+                    db.execute(
+                        "INSERT OR IGNORE INTO host_state (key, value) VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
+                    )
         except sqlite3.DatabaseError as exc:
             raise RecordsError(f"records {self.path}: not a usable SQLite database ({exc})") from None
 
@@ -254,6 +259,20 @@ def _add_columns(db, columns: dict[str, dict[str, str]]) -> None:
         for name, kind in added.items():
             if name not in have:
                 db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
+
+
+_SCHEMA_OBJECTS = frozenset(re.findall(r"CREATE (?:UNIQUE )?(?:TABLE|INDEX) IF NOT EXISTS (\w+)", SCHEMA))
+
+
+def _schema_current(db) -> bool:
+    """Whether every table, index and added column of this schema is there, and the schema version recorded."""
+    have = {row[0] for row in db.execute("SELECT name FROM sqlite_master").fetchall()}
+    if not _SCHEMA_OBJECTS <= have:
+        return False
+    for table, added in ADDED_COLUMNS.items():
+        if not set(added) <= {row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()}:
+            return False
+    return db.execute("SELECT 1 FROM host_state WHERE key = 'schema_version'").fetchone() is not None
 
 
 def _create(db, schema: str) -> None:

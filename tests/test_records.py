@@ -257,3 +257,19 @@ def test_a_killed_writer_loses_no_committed_event(tmp_path):
     # each state write follows its operation in a later transaction: all those operations are there
     assert len(ops) >= min(50, written + 1)
     after.close()
+
+
+def test_records_of_this_schema_open_while_another_process_holds_the_write_lock(tmp_path):
+    """The dashboard or an export opens the records while the host writes: opening reads the schema and takes no write
+    lock (before, it waited for one, and a busy writer held it past the 10 s busy timeout: "database is locked")."""
+    path = tmp_path / "busy.db"
+    Records(path).close()
+    writer = sqlite3.connect(str(path), isolation_level=None)
+    writer.execute("BEGIN IMMEDIATE")  # the host in the middle of an event
+    try:
+        reader = Records(path)
+        assert reader.open_trays() == []
+        reader.close()
+    finally:
+        writer.execute("ROLLBACK")
+        writer.close()
