@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 
-from bench.bench_real_shifts import REAL, SHIFTS, analyse_shifted
+from bench.bench_real_shifts import NO_PHOTOGRAPHS, SHIFTS, analyse_shifted, real_trays
 
 # Pairs of one family are no new camera (two scalings compound to cells under the pipeline's floor; two regions or two
 # turns are one larger error, which bench_real_shifts already varies).
@@ -33,21 +33,13 @@ def pairs(quick: bool = False) -> list[tuple[str, str]]:
 
 
 def run(quick: bool = False) -> dict:
-    import cv2
-
-    from classifier.cnn.datasets import trays_from_labels
     from classifier.errors import ImageError, RoiError
     from classifier.photo_score import score_photographs
-    from classifier.pipeline import cnn_classifier
-    from core.config import load_config
 
-    labels = sorted(REAL.glob("*/labels.json"))
-    if not labels:
-        return {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
-    config = load_config()
-    cnn = cnn_classifier(None, config.classifier)
-    trays = [tray for path in labels for tray in trays_from_labels(path)]
-    images = {id(tray): cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR) for tray in trays}
+    real = real_trays()
+    if real is None:
+        return NO_PHOTOGRAPHS
+    trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
     totals = {"clear": 0, "right": 0, "cull_right": 0, "wrong_decision_acted_on": 0, "refused": 0, "trays_for_review": 0}
     per_pair, acted = [], []
     for first, second in pairs(quick):
@@ -65,7 +57,7 @@ def run(quick: bool = False) -> dict:
         acted += [f"{name}: {w['tray']} ({w['row']},{w['col']}) {w['true']}->{w['predicted']} p {w['confidence']:.2f}"
                   for w in score.wrong if w["acted_on"] and (w["true"] == "healthy") != (w["predicted"] == "healthy")]
     trials = max(totals["clear"], 1)
-    return {"real_photographs_perturbed": True, "photographs": len(labels), "trays": len(trays), "pairs": len(per_pair),
+    return {**real.figures(), "pairs": len(per_pair),
             **{"clear_cell_trials" if key == "clear" else key: value for key, value in totals.items()},
             "3class_pct": round(100.0 * totals["right"] / trials, 2),
             "cull_decision_pct": round(100.0 * totals["cull_right"] / trials, 2),

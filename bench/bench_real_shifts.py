@@ -20,6 +20,7 @@ of labelled photographs in the same format to run it on those.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -168,21 +169,47 @@ SHIFTS = {
 QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
 
 
-def run(quick: bool = False) -> dict:
+@dataclass(frozen=True)
+class RealTrays:
+    """The labelled real trays, their photographs read once, and what analyses them (the shipped configuration)."""
+
+    photographs: int
+    trays: list
+    images: dict  # id(tray) -> BGR photograph
+    config: object
+    cnn: object
+
+    def figures(self) -> dict:
+        return {"real_photographs_perturbed": True, "photographs": self.photographs, "trays": len(self.trays)}
+
+
+def real_trays() -> RealTrays | None:
+    """None where there are no labelled real photographs."""
     from classifier.cnn.datasets import trays_from_labels
-    from classifier.errors import RoiError
-    from classifier.photo_score import score_photographs
     from classifier.pipeline import cnn_classifier
     from core.config import load_config
 
     labels = sorted(REAL.glob("*/labels.json"))
     if not labels:
-        return {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
+        return None
     config = load_config()
-    cnn = cnn_classifier(None, config.classifier)
     trays = [tray for path in labels for tray in trays_from_labels(path)]
     images = {id(tray): cv2.imread(str(tray.image_path), cv2.IMREAD_COLOR) for tray in trays}
-    figures: dict = {"real_photographs_perturbed": True, "photographs": len(labels), "trays": len(trays)}
+    return RealTrays(len(labels), trays, images, config, cnn_classifier(None, config.classifier))
+
+
+NO_PHOTOGRAPHS = {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
+
+
+def run(quick: bool = False) -> dict:
+    from classifier.errors import RoiError
+    from classifier.photo_score import score_photographs
+
+    real = real_trays()
+    if real is None:
+        return NO_PHOTOGRAPHS
+    trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
+    figures = real.figures()
     for name in QUICK if quick else SHIFTS:
         def analyse(tray, shift=SHIFTS[name]):
             return analyse_shifted(*shift(images[id(tray)], tray.roi), tray, config, cnn)

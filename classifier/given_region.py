@@ -161,7 +161,8 @@ def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, confi
                   iou_min: float = _FOUND_BOX_IOU_MIN, than: float | None = None) -> BoxFit | None:
     """The tray finder on the photograph cut round the box, fitted again at full reach; taken only where the tray found
     fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing), or, with
-    `than` (the box's own wall contrast), fairly and far better than the box's (classifier.box_turn.fits_better)."""
+    `than` (the box's own wall contrast), as well as `auto` asks and far better than the box's
+    (classifier.box_turn.fits_better)."""
     (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
     height, width = photo.image.shape[:2]
     mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)

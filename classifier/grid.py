@@ -34,8 +34,8 @@ from core.tray import TraySpec
 WORK_PITCH_PX = 40.0
 _GREEN_EXG = 25.0
 # ... above the view's own low green: a colour cast (a blue white balance turned towards green, green shade cloth)
-# lifts the excess green of walls and substrate alike, and at a fixed level every pixel would be plant and none
-# wall evidence. The 10th percentile is the substrate's or wall's level unless plants cover 90 % of the view.
+# lifts the excess green of walls and substrate alike, and at a fixed level the substrate passed as plant and no
+# pixel was left as wall evidence. The 10th percentile is the substrate's or wall's level unless plants cover 90 % of the view.
 _CAST_PERCENTILE = 10.0
 # Least gain in wall-minus-opening wallness (substrate standard deviations) worth moving for.
 _MIN_GAIN = 0.3
