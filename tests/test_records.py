@@ -242,14 +242,19 @@ def test_a_killed_writer_loses_no_committed_event(tmp_path):
     path = tmp_path / "killed.db"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True,
                             cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    assert proc.stdout.readline().strip() == "ready"
-    reader = Records(path)
-    seen = -1
-    while seen < 30:
-        seen = int(reader.get_state("written", "-1"))
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    reader.close()
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        reader = Records(path)
+        seen = -1
+        while seen < 30:
+            seen = int(reader.get_state("written", "-1"))
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        reader.close()
+    finally:  # a failed step must not leave the writer running for ever
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     after = Records(path)
     written = int(after.get_state("written"))
     assert written >= seen
