@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 
-from bench.bench_real_shifts import NO_PHOTOGRAPHS, SHIFTS, analyse_shifted, real_trays
+from bench.bench_real_shifts import SHIFTS, analyse_shifted, no_photographs, real_trays
 
 # Pairs of one family are no new camera (two scalings compound to cells under the pipeline's floor; two regions or two
 # turns are one larger error, which bench_real_shifts already varies).
@@ -38,7 +38,7 @@ def run(quick: bool = False) -> dict:
 
     real = real_trays()
     if real is None:
-        return NO_PHOTOGRAPHS
+        return no_photographs()
     trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
     totals = {"clear": 0, "right": 0, "cull_right": 0, "wrong_decision_acted_on": 0, "refused": 0, "trays_for_review": 0}
     per_pair, acted = [], []

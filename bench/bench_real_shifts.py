@@ -198,7 +198,9 @@ def real_trays() -> RealTrays | None:
     return RealTrays(len(labels), trays, images, config, cnn_classifier(None, config.classifier))
 
 
-NO_PHOTOGRAPHS = {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
+def no_photographs() -> dict:
+    """The figures of a run with no photographs (a new dict: the runner adds its wall time to it)."""
+    return {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
 
 
 def run(quick: bool = False) -> dict:
@@ -207,7 +209,7 @@ def run(quick: bool = False) -> dict:
 
     real = real_trays()
     if real is None:
-        return NO_PHOTOGRAPHS
+        return no_photographs()
     trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
     figures = real.figures()
     for name in QUICK if quick else SHIFTS:
