@@ -255,7 +255,7 @@ class RecordsDb:
 
 def _add_columns(db, columns: dict[str, dict[str, str]]) -> None:
     for table, added in columns.items():
-        have = {row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()}
+        have = _columns(db, table)
         for name, kind in added.items():
             if name not in have:
                 db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
@@ -270,9 +270,13 @@ def _schema_current(db) -> bool:
     if not _SCHEMA_OBJECTS <= have:
         return False
     for table, added in ADDED_COLUMNS.items():
-        if not set(added) <= {row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()}:
+        if not set(added) <= _columns(db, table):
             return False
     return db.execute("SELECT 1 FROM host_state WHERE key = 'schema_version'").fetchone() is not None
+
+
+def _columns(db, table: str) -> set[str]:
+    return {row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()}
 
 
 def _create(db, schema: str) -> None:
