@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 
-from bench.bench_real_shifts import SHIFTS, analyse_shifted, no_photographs, real_trays
+from bench.bench_real_shifts import SHIFTS, analyse_shifted, no_photographs, real_trays, score_counts
 
 # Pairs of one family are no new camera (two scalings compound to cells under the pipeline's floor; two regions or two
 # turns are one larger error, which bench_real_shifts already varies).
@@ -40,7 +40,7 @@ def run(quick: bool = False) -> dict:
     if real is None:
         return no_photographs()
     trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
-    totals = {"clear": 0, "right": 0, "cull_right": 0, "wrong_decision_acted_on": 0, "refused": 0, "trays_for_review": 0}
+    totals = dict.fromkeys(("clear", "right", "cull_right", "wrong_decision_acted_on", "refused", "trays_for_review"), 0)
     per_pair, acted = [], []
     for first, second in pairs(quick):
         def analyse(tray, first=first, second=second):
@@ -48,9 +48,7 @@ def run(quick: bool = False) -> dict:
             return analyse_shifted(image, roi, tray, config, cnn)
 
         score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError, ImageError))
-        for key, value in (("clear", score.clear), ("right", score.right), ("cull_right", score.cull_right),
-                           ("wrong_decision_acted_on", score.wrong_decisions_acted_on), ("refused", len(score.refused)),
-                           ("trays_for_review", score.trays_for_review)):
+        for key, value in score_counts(score).items():
             totals[key] += value
         name = f"{first}+{second}"
         per_pair.append((round(100.0 * score.right / max(score.clear, 1), 1), name))

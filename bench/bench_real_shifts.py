@@ -198,6 +198,13 @@ def real_trays() -> RealTrays | None:
     return RealTrays(len(labels), trays, images, config, cnn_classifier(None, config.classifier))
 
 
+def score_counts(score) -> dict:
+    """The counts both real-photograph benches report of one scoring (classifier.photo_score.PhotoScore)."""
+    return {"clear": score.clear, "right": score.right, "cull_right": score.cull_right,
+            "wrong_decision_acted_on": score.wrong_decisions_acted_on, "refused": len(score.refused),
+            "trays_for_review": score.trays_for_review}
+
+
 def no_photographs() -> dict:
     """The figures of a run with no photographs (a new dict: the runner adds its wall time to it)."""
     return {"skipped": f"no labelled real photographs in {REAL} (set CULLREPLANT_REAL_PHOTOS)"}
@@ -217,9 +224,7 @@ def run(quick: bool = False) -> dict:
             return analyse_shifted(*shift(images[id(tray)], tray.roi), tray, config, cnn)
 
         score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError,))
-        counts = {"clear": score.clear, "right": score.right, "cull_right": score.cull_right,
-                  "wrong_decision_acted_on": score.wrong_decisions_acted_on, "refused": len(score.refused),
-                  "trays_for_review": score.trays_for_review}
+        counts = score_counts(score)
         for key, value in counts.items():
             figures[f"{name}_{key}"] = value
         figures[f"{name}_3class_pct"] = round(100.0 * counts["right"] / max(counts["clear"], 1), 1)

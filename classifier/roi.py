@@ -144,13 +144,16 @@ class Rectified:
 
     def to_source(self, points_px: np.ndarray) -> np.ndarray:
         """Rectified px -> source image px."""
-        pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
-        return cv2.perspectiveTransform(pts, np.linalg.inv(self.homography)).reshape(-1, 2)
+        return _transformed(points_px, np.linalg.inv(self.homography))
 
     def from_source(self, points_px: np.ndarray) -> np.ndarray:
         """Source image px -> rectified px."""
-        pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
-        return cv2.perspectiveTransform(pts, self.homography).reshape(-1, 2)
+        return _transformed(points_px, self.homography)
+
+
+def _transformed(points_px: np.ndarray, homography: np.ndarray) -> np.ndarray:
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
+    return cv2.perspectiveTransform(pts, homography).reshape(-1, 2)
 
 
 def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, *, coverage: bool = False) -> Rectified:
