@@ -19,17 +19,26 @@ asked (rendered). So where the region's walls fit poorly (contrast < 3), in turn
 A box whose walls fit clearly can still be fitted a pitch along (a 128-cell tray's box half a pitch tight, its turn
 fitted with the cells 1.2 pitch out, rendered): where the fit moved cells over the review's half a pitch, the tray
 found in the box replaces it if its cells lie nearer the box's own grid (`_nearer_home`).
+
+A clear fit that moved cells less than that can still be a pitch along: a box moved 4 % of its width is 0.8 pitch off
+a 200-cell tray, and the grid one pitch along lies only 0.2 pitch from the box. Its walls fit as well as the tray's
+own (contrast 3-6), and nothing was said (rendered, the training recipe's seeds 5400 and 5500, 40 trays each, boxed
+moved 4 %, the picture turned 2.4 deg or not: of the 160 boxes, 11 a pitch along and not held, 33-47 % of their cells
+right). The inner walls cannot tell those grids apart; the tray's outline against the belt can. So every box is held
+against the tray the tray finder finds in it: where the two lie half a pitch or more apart, the tray found is the
+region if its walls fit at least as well, and otherwise the box's cells stand and the tray is held for review.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from classifier.box_turn import BoxFit, fit_in_box, fits_better
 from classifier.errors import RoiError
-from classifier.review import GRID_MOVED_PITCH_MAX
+from classifier.review import FOUND_OUTSIDE_SHARE_MAX, GRID_MOVED_PITCH_MAX
 from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
 from classifier.tray_finder import GOOD_LOCK, TrayLocation, grid_corners, locate_tray
 from core.config import ClassifierConfig
@@ -44,6 +53,7 @@ _LOCK_MOVE_MAX_PITCH = 0.6
 _FOUND_BOX_IOU_MIN = 0.85
 # ... where the box's own walls fit clearly but a pitch along, a box half a pitch off at each edge (a 6x12 tray's: 0.84)
 _FOUND_ROUGH_BOX_IOU_MIN = 0.7
+_FOUND_WORDS = "the tray found inside the box given"
 _FOUND_MARGIN = 0.1  # of the box's size, around it, for the tray finder's view of the background
 
 
@@ -65,6 +75,14 @@ class GivenRegion:
 def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig,
                          source: str) -> GivenRegion:
     """The region given by hand, or what its walls say it is (the module docstring)."""
+    given = _corrected(photo, spec, request, config, source)
+    if not request.box or not config.region_lock or given.words.startswith(_FOUND_WORDS) or given.doubt:
+        return given
+    return _checked_by_the_tray_found(photo, spec, request, config, source, given)
+
+
+def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig,
+               source: str) -> GivenRegion:
     box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
                          # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
                          # tight: "turned 8.75 deg" at contrast 4.6 against 2.5, real): only a grid is searched
@@ -78,7 +96,7 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
             # moved 1.2 pitch, rendered): the tray found in the box, where it fits as clearly and its cells stay home
             found = _found_in_box(photo, spec, request, config, source, iou_min=_FOUND_ROUGH_BOX_IOU_MIN)
             if found is not None and _nearer_home(found, box_fit, spec):
-                return GivenRegion(found, None, f"the tray found inside the box given (its walls fitted there moved "
+                return GivenRegion(found, None, f"{_FOUND_WORDS} (its walls fitted there moved "
                                                 f"cells {_moved(box_fit, spec):.1f} pitch; wall contrast {found.grid.contrast:.2f})")
         return as_fitted
     start, turned_deg, turned = box_fit.corners, box_fit.turned_deg, as_fitted.words
@@ -95,7 +113,7 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
     if request.box and (not clear or moved > _LOCK_MOVE_MAX_PITCH):
         found = _found_in_box(photo, spec, request, config, source, than=box_fit.grid.contrast)
         if found is not None:
-            return GivenRegion(found, None, f"the tray found inside the box given, seen at a slant or turned (wall contrast "
+            return GivenRegion(found, None, f"{_FOUND_WORDS}, seen at a slant or turned (wall contrast "
                                             f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})")
     if not clear:
         return as_fitted
@@ -111,6 +129,39 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
         return GivenRegion(box_fit, None, as_fitted.words, doubt, box_fit.turned_deg)
     words = f"the cells taken from the walls found {moved:.1f} pitch off the region given"
     return GivenRegion(None, lock, f"{turned}; {words}" if turned else words, doubt, turned_deg)
+
+
+def _checked_by_the_tray_found(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str,
+                               given: GivenRegion) -> GivenRegion:
+    """The cells fitted to a box, held against the tray the tray finder finds in it (the module docstring, last
+    paragraph): the walls inside a tray fit as well a pitch along, and only the tray's outline against what lies round
+    it says which grid is the tray's. A tray found that is more than this tray (much of the object found outside it)
+    says nothing."""
+    found = _found_in_box(photo, spec, request, config, source, iou_min=_FOUND_ROUGH_BOX_IOU_MIN,
+                          outside_share_max=FOUND_OUTSIDE_SHARE_MAX)
+    if found is None:
+        return given
+    apart = _apart(_source_centres(given), found.work.to_source(found.grid.centres_px), spec, request.corners)
+    if apart < GRID_MOVED_PITCH_MAX:
+        return given
+    contrast = given.lock.contrast if given.lock is not None else given.fit.grid.contrast
+    if found.grid.contrast >= contrast:
+        return GivenRegion(found, None, f"{_FOUND_WORDS} (the walls fitted to the box put its cells {apart:.1f} pitch from it; "
+                                        f"wall contrast {contrast:.2f} -> {found.grid.contrast:.2f})")
+    doubt = (f"the tray found inside the box given lies {apart:.1f} pitch from the cells fitted to it (wall contrast "
+             f"{found.grid.contrast:.2f} against {contrast:.2f}): the cells may be a pitch out; check the region")
+    return dataclasses.replace(given, doubt=doubt)
+
+
+def _source_centres(given: GivenRegion) -> np.ndarray:
+    """The cell centres the pipeline will cut, in the photograph's px."""
+    return given.lock.centres_px if given.lock is not None else given.fit.work.to_source(given.fit.grid.centres_px)
+
+
+def _apart(centres: np.ndarray, others: np.ndarray, spec: TraySpec, box: np.ndarray) -> float:
+    """How far two sets of cell centres lie apart, in pitches at the box's scale (the most of any cell)."""
+    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * choose_px_per_mm(box, spec, 0.0)
+    return float((np.abs(centres - others) / pitch_px).max(initial=0.0))
 
 
 def _moved(fit: BoxFit, spec: TraySpec) -> float:
@@ -158,7 +209,7 @@ def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> floa
 
 
 def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str,
-                  iou_min: float = _FOUND_BOX_IOU_MIN, than: float | None = None) -> BoxFit | None:
+                  iou_min: float = _FOUND_BOX_IOU_MIN, than: float | None = None, outside_share_max: float = 1.0) -> BoxFit | None:
     """The tray finder on the photograph cut round the box, fitted again at full reach; taken only where the tray found
     fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing), or, with
     `than` (the box's own wall contrast), as well as `auto` asks and far better than the box's
@@ -173,6 +224,8 @@ def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, confi
     try:
         inside = locate_tray(photo.image[top:bottom, left:right], spec, source=source)
     except RoiError:
+        return None
+    if inside.blob_outside_share > outside_share_max:
         return None
     corners = inside.corners_px + np.array([left, top], dtype=np.float64)
     (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)

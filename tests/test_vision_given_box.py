@@ -55,6 +55,40 @@ def test_the_tray_found_in_a_box_a_pitch_along_does_not_replace_the_boxs_fit():
     assert analysis.review.needed and analysis.review.figures["grid_moved_pitch"] > 0.5
 
 
+def _recipe_tray_boxed_moved(index: int, seed: int, move: float):
+    """The training recipe's rendered tray `index` of `seed`, and the upright box round its outline moved by `move` of
+    its width and height (a box drawn a little to the side, as people draw them)."""
+    from classifier.cnn.datasets import SceneRecipe, draw_scene
+    from scene import render_tray
+
+    plan, truth, params, render_seed = draw_scene(SceneRecipe(), index, seed)
+    scene = render_tray(plan["spec"], truth, params, seed=render_seed)
+    corners = np.asarray(scene.tray_corners_px)
+    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
+    dx, dy = move * (x1 - x0), move * (y1 - y0)
+    return plan["spec"], scene, (x0 + dx, y0 + dy, x1 + dx, y1 + dy)
+
+
+def test_a_box_moved_most_of_a_pitch_takes_the_tray_found_in_it_where_the_box_fit_lies_a_pitch_along():
+    """A stained white foam 200-cell tray turned 2 deg, its box moved 4 % (0.8 pitch along the rows): the turn in the
+    box fits clearly (3.1) with every cell one pitch along, and under half a pitch from the box's grid, so nothing was
+    said and 59 % of the cells were classified wrong. The tray found in the box fits as well, on the tray's cells."""
+    spec, scene, box = _recipe_tray_boxed_moved(14, 5400, 0.04)
+    analysis = analyse_tray(scene.image, spec, roi=box, method="threshold")
+    assert cells_off_pitch(analysis, scene.cell_centres_px, spec) < 0.25
+    assert analysis.roi_refined.startswith("the tray found inside the box given (the walls fitted to the box put its cells")
+    assert not analysis.review.needed, analysis.review.reason
+
+
+def test_a_box_fit_a_pitch_from_the_tray_found_in_it_is_held_where_the_tray_found_fits_less_well():
+    """A grey plastic 105-cell tray turned about 7 deg, its box moved 4 %: the box's turn fits at 5.9 a pitch along,
+    the tray found in the box at 5.8 on the tray's cells. Neither is proof; the tray is held and says why."""
+    spec, scene, box = _recipe_tray_boxed_moved(20, 5400, 0.04)
+    analysis = analyse_tray(scene.image, spec, roi=box, method="threshold")
+    assert analysis.review.needed
+    assert "the tray found inside the box given lies" in analysis.review.reason and "check the region" in analysis.review.reason
+
+
 def test_a_cell_moved_past_the_views_edge_keeps_pixels_for_the_classifier():
     boxes = np.array([[-30.0, 10.0, -4.0, 40.0], [96.0, 10.0, 130.0, 40.0], [10.0, 55.0, 40.0, 90.0]])
     whole = _integer_boxes(CellGrid(boxes, boxes, 5.0), (60, 100, 3))
