@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -75,14 +76,15 @@ class GivenRegion:
 def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig,
                          source: str) -> GivenRegion:
     """The region given by hand, or what its walls say it is (the module docstring)."""
-    given = _corrected(photo, spec, request, config, source)
+    in_box = _TrayInBox(photo, spec, request, config, source)
+    given = _corrected(photo, spec, request, config, source, in_box)
     if not request.box or not config.region_lock or given.words.startswith(_FOUND_WORDS) or given.doubt:
         return given
-    return _checked_by_the_tray_found(photo, spec, request, config, source, given)
+    return _checked_by_the_tray_found(spec, request, given, in_box)
 
 
 def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig,
-               source: str) -> GivenRegion:
+               source: str, in_box: _TrayInBox) -> GivenRegion:
     box_fit = fit_in_box(photo, spec, np.asarray(request.corners, dtype=np.float64),
                          # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
                          # tight: "turned 8.75 deg" at contrast 4.6 against 2.5, real): only a grid is searched
@@ -94,7 +96,7 @@ def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: 
         if request.box and config.region_lock and _moved(box_fit, spec) > GRID_MOVED_PITCH_MAX:
             # clear walls a pitch along (a 128-cell tray's box half a pitch tight, turned 2.5 deg to fit: cells
             # moved 1.2 pitch, rendered): the tray found in the box, where it fits as clearly and its cells stay home
-            found = _found_in_box(photo, spec, request, config, source, iou_min=_FOUND_ROUGH_BOX_IOU_MIN)
+            found = in_box.accepted(iou_min=_FOUND_ROUGH_BOX_IOU_MIN)
             if found is not None and _nearer_home(found, box_fit, spec):
                 return GivenRegion(found, None, f"{_FOUND_WORDS} (its walls fitted there moved "
                                                 f"cells {_moved(box_fit, spec):.1f} pitch; wall contrast {found.grid.contrast:.2f})")
@@ -111,7 +113,7 @@ def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: 
     clear = lock is not None and lock.contrast >= GOOD_LOCK
     moved = _moved_pitch(lock.corners_px, start, spec) if clear else 0.0
     if request.box and (not clear or moved > _LOCK_MOVE_MAX_PITCH):
-        found = _found_in_box(photo, spec, request, config, source, than=box_fit.grid.contrast)
+        found = in_box.accepted(than=box_fit.grid.contrast)
         if found is not None:
             return GivenRegion(found, None, f"{_FOUND_WORDS}, seen at a slant or turned (wall contrast "
                                             f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})")
@@ -131,14 +133,12 @@ def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: 
     return GivenRegion(None, lock, f"{turned}; {words}" if turned else words, doubt, turned_deg)
 
 
-def _checked_by_the_tray_found(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str,
-                               given: GivenRegion) -> GivenRegion:
+def _checked_by_the_tray_found(spec: TraySpec, request: RoiRequest, given: GivenRegion, in_box: _TrayInBox) -> GivenRegion:
     """The cells fitted to a box, held against the tray the tray finder finds in it (the module docstring, last
     paragraph): the walls inside a tray fit as well a pitch along, and only the tray's outline against what lies round
     it says which grid is the tray's. A tray found that is more than this tray (much of the object found outside it)
     says nothing."""
-    found = _found_in_box(photo, spec, request, config, source, iou_min=_FOUND_ROUGH_BOX_IOU_MIN,
-                          outside_share_max=FOUND_OUTSIDE_SHARE_MAX)
+    found = in_box.accepted(iou_min=_FOUND_ROUGH_BOX_IOU_MIN, outside_share_max=FOUND_OUTSIDE_SHARE_MAX)
     if found is None:
         return given
     apart = _apart(_source_centres(given), found.work.to_source(found.grid.centres_px), spec, request.corners)
@@ -208,33 +208,51 @@ def _moved_pitch(corners: np.ndarray, start: np.ndarray, spec: TraySpec) -> floa
     return float(np.abs(corners - start).max() / min(spec.pitch_x_mm, spec.pitch_y_mm) / choose_px_per_mm(start, spec, 0.0))
 
 
-def _found_in_box(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str,
-                  iou_min: float = _FOUND_BOX_IOU_MIN, than: float | None = None, outside_share_max: float = 1.0) -> BoxFit | None:
-    """The tray finder on the photograph cut round the box, fitted again at full reach; taken only where the tray found
-    fills the box and its walls fit clearly (a box round a strip of a larger flat finds the flat, or nothing), or, with
-    `than` (the box's own wall contrast), as well as `auto` asks and far better than the box's
-    (classifier.box_turn.fits_better)."""
-    (x0, y0), (x1, y1) = request.corners.min(axis=0), request.corners.max(axis=0)
-    height, width = photo.image.shape[:2]
-    mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)
-    left, top = int(max(0, x0 - mx)), int(max(0, y0 - my))
-    right, bottom = int(min(width, x1 + mx)), int(min(height, y1 + my))
-    if right - left < 16 or bottom - top < 16:
+class _TrayInBox:
+    """The tray finder on the photograph cut round the box, fitted again at full reach: looked for once, however many
+    of the corrections above ask for it (each takes it on its own terms, `accepted`)."""
+
+    def __init__(self, photo: SourceImage, spec: TraySpec, request: RoiRequest, config: ClassifierConfig, source: str):
+        self.photo, self.spec, self.request, self.config, self.source = photo, spec, request, config, source
+
+    @cached_property
+    def located(self) -> tuple[np.ndarray, float, float] | None:
+        """(the tray's corners in the photograph, their bounding box's intersection over union with the box, the share
+        of the object found outside the tray), or None where no tray is found."""
+        (x0, y0), (x1, y1) = self.request.corners.min(axis=0), self.request.corners.max(axis=0)
+        height, width = self.photo.image.shape[:2]
+        mx, my = _FOUND_MARGIN * (x1 - x0), _FOUND_MARGIN * (y1 - y0)
+        left, top = int(max(0, x0 - mx)), int(max(0, y0 - my))
+        right, bottom = int(min(width, x1 + mx)), int(min(height, y1 + my))
+        if right - left < 16 or bottom - top < 16:
+            return None
+        try:
+            inside = locate_tray(self.photo.image[top:bottom, left:right], self.spec, source=self.source)
+        except RoiError:
+            return None
+        corners = inside.corners_px + np.array([left, top], dtype=np.float64)
+        (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)
+        overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
+        union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
+        return corners, (overlap / union if union > 0 else 0.0), inside.blob_outside_share
+
+    @cached_property
+    def fit(self) -> BoxFit:
+        return fit_in_box(self.photo, self.spec, self.located[0], max_deg=0.0, refine_pitch=self.config.grid_refine_pitch,
+                          min_contrast=self.config.min_grid_contrast)
+
+    def accepted(self, iou_min: float = _FOUND_BOX_IOU_MIN, than: float | None = None,
+                 outside_share_max: float = 1.0) -> BoxFit | None:
+        """The tray found, taken only where it fills the box and its walls fit clearly (a box round a strip of a larger
+        flat finds the flat, or nothing), or, with `than` (the box's own wall contrast), as well as `auto` asks and far
+        better than the box's (classifier.box_turn.fits_better); and, with `outside_share_max`, only where no more of
+        the object found lies outside it."""
+        if self.located is None:
+            return None
+        _, iou, outside_share = self.located
+        if iou < iou_min or outside_share > outside_share_max:
+            return None
+        contrast, floor = self.fit.grid.contrast, self.config.min_grid_contrast
+        if contrast >= GOOD_LOCK or (than is not None and fits_better(contrast, than, floor, fair=floor)):
+            return self.fit
         return None
-    try:
-        inside = locate_tray(photo.image[top:bottom, left:right], spec, source=source)
-    except RoiError:
-        return None
-    if inside.blob_outside_share > outside_share_max:
-        return None
-    corners = inside.corners_px + np.array([left, top], dtype=np.float64)
-    (fx0, fy0), (fx1, fy1) = corners.min(axis=0), corners.max(axis=0)
-    overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
-    union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
-    if union <= 0 or overlap / union < iou_min:
-        return None
-    found = fit_in_box(photo, spec, corners, max_deg=0.0, refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
-    if found.grid.contrast >= GOOD_LOCK or (than is not None and fits_better(found.grid.contrast, than, config.min_grid_contrast,
-                                                                              fair=config.min_grid_contrast)):
-        return found
-    return None
