@@ -16,8 +16,10 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-import cv2
 import numpy as np
+
+from bench.bench_labelled_boxes import cells_off_pitch
+from bench.bench_real_shifts import turned_picture
 
 SEED = 5400
 TRAYS, QUICK_TRAYS = 40, 6
@@ -49,10 +51,9 @@ def run(quick: bool = False) -> dict:
             "right_held": sum(1 for r in analysed if r["off_pitch"] < 0.5 and r["held"]),
             "mean_ms": round(float(np.mean([r["ms"] for r in analysed])), 1) if analysed else None,
         }
-    boxes = [r for r in results if r["shift"] != "auto" and not r["refused"]]
-    figures["boxes_off_not_held"] = sum(1 for r in boxes if r["off_pitch"] >= 0.5 and not r["held"])
-    figures["boxes_off_not_held_which"] = [f"tray {r['tray']} {r['shift']} ({r['off_pitch']:.2f} pitch)" for r in boxes
-                                           if r["off_pitch"] >= 0.5 and not r["held"]]
+    unheld = [r for r in results if r["shift"] != "auto" and not r["refused"] and r["off_pitch"] >= 0.5 and not r["held"]]
+    figures["boxes_off_not_held"] = len(unheld)
+    figures["boxes_off_not_held_which"] = [f"tray {r['tray']} {r['shift']} ({r['off_pitch']:.2f} pitch)" for r in unheld]
     return figures
 
 
@@ -70,7 +71,7 @@ def _tray(index: int) -> list[dict]:
     for name, (grow, move, turn_deg) in SHIFTS.items():
         image, outline, centres = _turned(scene.image, np.asarray(scene.tray_corners_px, dtype=np.float64),
                                           np.asarray(scene.cell_centres_px, dtype=np.float64), turn_deg)
-        roi = "auto" if name == "auto" else _box(outline, grow, move)
+        roi = "auto" if name == "auto" else ",".join(f"{v:.1f}" for v in box_round(outline, grow, move))
         started = time.perf_counter()
         try:
             analysis = analyse_tray(image, spec, roi=roi, method="threshold")
@@ -78,7 +79,8 @@ def _tray(index: int) -> list[dict]:
             rows.append({"tray": index, "shift": name, "refused": True})
             continue
         rows.append({"tray": index, "shift": name, "refused": False, "held": analysis.review.needed,
-                     "off_pitch": _off_pitch(analysis, centres, spec), "ms": 1000 * (time.perf_counter() - started)})
+                     "off_pitch": round(cells_off_pitch(analysis, centres, spec), 3),
+                     "ms": 1000 * (time.perf_counter() - started)})
     return rows
 
 
@@ -86,22 +88,16 @@ def _turned(image: np.ndarray, outline: np.ndarray, centres: np.ndarray, turn_de
     """The picture turned about its centre (the tray's outline and cell centres with it)."""
     if not turn_deg:
         return image, outline, centres
-    height, width = image.shape[:2]
-    matrix = cv2.getRotationMatrix2D((width / 2, height / 2), turn_deg, 1.0)
-    turned = cv2.warpAffine(image, matrix, (width, height), borderMode=cv2.BORDER_REPLICATE)
+    turned, matrix = turned_picture(image, turn_deg)
     return turned, outline @ matrix[:, :2].T + matrix[:, 2], centres @ matrix[:, :2].T + matrix[:, 2]
 
 
-def _box(outline: np.ndarray, grow: float, move: float) -> str:
-    """The upright box round the outline, `grow` of its size larger in all (negative: smaller), moved by `move` of it."""
+def box_round(outline: np.ndarray, grow: float = 0.0, move: float = 0.0) -> tuple[float, float, float, float]:
+    """The upright box x0, y0, x1, y1 round the outline, `grow` of its size larger in all (negative: smaller), moved by
+    `move` of its width and height."""
+    outline = np.asarray(outline, dtype=np.float64)
     (x0, y0), (x1, y1) = outline.min(axis=0), outline.max(axis=0)
     width, height = x1 - x0, y1 - y0
     dx, dy = grow * width / 2, grow * height / 2
-    return ",".join(f"{v:.1f}" for v in (x0 - dx + move * width, y0 - dy + move * height, x1 + dx + move * width,
-                                         y1 + dy + move * height))
-
-
-def _off_pitch(analysis, centres: np.ndarray, spec) -> float:
-    from bench.bench_labelled_boxes import cells_off_pitch
-
-    return round(cells_off_pitch(analysis, centres, spec), 3)
+    return (float(x0 - dx + move * width), float(y0 - dy + move * height), float(x1 + dx + move * width),
+            float(y1 + dy + move * height))

@@ -113,13 +113,18 @@ def _glare(spots: int, radius_share: float):
     return shift
 
 
+def turned_picture(image: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray]:
+    """The picture turned about its centre (its edges replicated), and the 2x3 matrix that takes its points along."""
+    height, width = image.shape[:2]
+    matrix = cv2.getRotationMatrix2D((width / 2, height / 2), degrees, 1.0)
+    return cv2.warpAffine(image, matrix, (width, height), borderMode=cv2.BORDER_REPLICATE), matrix
+
+
 def _turned(degrees: float):
     """The camera turned on the tray; the person draws the upright box around the turned region."""
 
     def shift(image, roi):
-        height, width = image.shape[:2]
-        matrix = cv2.getRotationMatrix2D((width / 2, height / 2), degrees, 1.0)
-        turned = cv2.warpAffine(image, matrix, (width, height), borderMode=cv2.BORDER_REPLICATE)
+        turned, matrix = turned_picture(image, degrees)
         x0, y0, x1, y1 = roi
         corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64) @ matrix[:, :2].T + matrix[:, 2]
         return turned, (*corners.min(axis=0), *corners.max(axis=0))

@@ -67,6 +67,7 @@ class GivenRegion:
     words: str = ""  # how the region was corrected ("" as given)
     doubt: str = ""  # why its cells may be a pitch out ("" none): the tray is held for review
     turned_deg: float = 0.0  # the tray found turned by this much inside the upright box given
+    found: bool = False  # the tray the tray finder found inside the box given
 
     @property
     def corners(self) -> np.ndarray:
@@ -78,7 +79,7 @@ def correct_given_region(photo: SourceImage, spec: TraySpec, request: RoiRequest
     """The region given by hand, or what its walls say it is (the module docstring)."""
     in_box = _TrayInBox(photo, spec, request, config, source)
     given = _corrected(photo, spec, request, config, source, in_box)
-    if not request.box or not config.region_lock or given.words.startswith(_FOUND_WORDS) or given.doubt:
+    if not request.box or not config.region_lock or given.found or given.doubt:
         return given
     return _checked_by_the_tray_found(spec, request, given, in_box)
 
@@ -99,7 +100,8 @@ def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: 
             found = in_box.accepted(iou_min=_FOUND_ROUGH_BOX_IOU_MIN)
             if found is not None and _nearer_home(found, box_fit, spec):
                 return GivenRegion(found, None, f"{_FOUND_WORDS} (its walls fitted there moved "
-                                                f"cells {_moved(box_fit, spec):.1f} pitch; wall contrast {found.grid.contrast:.2f})")
+                                                f"cells {_moved(box_fit, spec):.1f} pitch; wall contrast {found.grid.contrast:.2f})",
+                                   found=True)
         return as_fitted
     start, turned_deg, turned = box_fit.corners, box_fit.turned_deg, as_fitted.words
     lock = _lock_from(photo, spec, start, source)
@@ -116,7 +118,7 @@ def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: 
         found = in_box.accepted(than=box_fit.grid.contrast)
         if found is not None:
             return GivenRegion(found, None, f"{_FOUND_WORDS}, seen at a slant or turned (wall contrast "
-                                            f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})")
+                                            f"{box_fit.grid.contrast:.2f} -> {found.grid.contrast:.2f})", found=True)
     if not clear:
         return as_fitted
     if moved <= _LOCK_MOVE_MAX_PITCH:
@@ -141,13 +143,14 @@ def _checked_by_the_tray_found(spec: TraySpec, request: RoiRequest, given: Given
     found = in_box.accepted(iou_min=_FOUND_ROUGH_BOX_IOU_MIN, outside_share_max=FOUND_OUTSIDE_SHARE_MAX)
     if found is None:
         return given
-    apart = _apart(_source_centres(given), found.work.to_source(found.grid.centres_px), spec, request.corners)
+    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * choose_px_per_mm(request.corners, spec, 0.0)
+    apart = _apart(_source_centres(given), found.work.to_source(found.grid.centres_px), pitch_px)
     if apart < GRID_MOVED_PITCH_MAX:
         return given
     contrast = given.lock.contrast if given.lock is not None else given.fit.grid.contrast
     if found.grid.contrast >= contrast:
         return GivenRegion(found, None, f"{_FOUND_WORDS} (the walls fitted to the box put its cells {apart:.1f} pitch from it; "
-                                        f"wall contrast {contrast:.2f} -> {found.grid.contrast:.2f})")
+                                        f"wall contrast {contrast:.2f} -> {found.grid.contrast:.2f})", found=True)
     doubt = (f"the tray found inside the box given lies {apart:.1f} pitch from the cells fitted to it (wall contrast "
              f"{found.grid.contrast:.2f} against {contrast:.2f}): the cells may be a pitch out; check the region")
     return dataclasses.replace(given, doubt=doubt)
@@ -158,9 +161,8 @@ def _source_centres(given: GivenRegion) -> np.ndarray:
     return given.lock.centres_px if given.lock is not None else given.fit.work.to_source(given.fit.grid.centres_px)
 
 
-def _apart(centres: np.ndarray, others: np.ndarray, spec: TraySpec, box: np.ndarray) -> float:
-    """How far two sets of cell centres lie apart, in pitches at the box's scale (the most of any cell)."""
-    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * choose_px_per_mm(box, spec, 0.0)
+def _apart(centres: np.ndarray, others: np.ndarray, pitch_px: np.ndarray) -> float:
+    """How far two sets of cell centres lie apart, in pitches (`pitch_px`: x, y; the most of any cell on either axis)."""
     return float((np.abs(centres - others) / pitch_px).max(initial=0.0))
 
 
@@ -183,9 +185,7 @@ def _moved_on(fit: BoxFit, box: BoxFit, spec: TraySpec) -> float:
     in a box may itself be a pitch along (a white foam tray's rim taken for a column of cells, rendered), and it
     stays clear of that only where its cells are near where the box puts them."""
     centres = box.work.from_source(fit.work.to_source(fit.grid.centres_px))
-    home = box.grid.nominal_centres_px
-    pitch_px = np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * box.work.px_per_mm
-    return float((np.abs(centres - home) / pitch_px).max(initial=0.0))
+    return _apart(centres, box.grid.nominal_centres_px, np.array([spec.pitch_x_mm, spec.pitch_y_mm]) * box.work.px_per_mm)
 
 
 def _lock_from(photo: SourceImage, spec: TraySpec, corners: np.ndarray, source: str) -> TrayLocation | None:

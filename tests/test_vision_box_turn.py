@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from bench.bench_boxed_recipe import box_round
 from classifier.box_turn import inscribed
 from classifier.errors import RoiError
 from classifier.pipeline import analyse_tray, cnn_classifier
@@ -66,11 +67,7 @@ def test_a_tray_square_in_its_box_or_given_by_corners_is_not_turned(turned_200):
 
 
 def _loose_box(scene, grow: float, move: float) -> str:
-    corners = np.asarray(scene.tray_corners_px)
-    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
-    w, h = x1 - x0, y1 - y0
-    box = (x0 - grow * w / 2 + move * w, y0 - grow * h / 2 + move * h, x1 + grow * w / 2 + move * w, y1 + grow * h / 2 + move * h)
-    return ",".join(f"{v:.1f}" for v in box)
+    return ",".join(f"{v:.1f}" for v in box_round(scene.tray_corners_px, grow, move))
 
 
 @pytest.mark.slow
@@ -174,8 +171,7 @@ def stained_turned_200():
 
     plan, truth, params, render_seed = draw_scene(SceneRecipe(), 22, 5400)
     scene = render_tray(plan["spec"], truth, params, seed=render_seed)
-    corners = np.asarray(scene.tray_corners_px)
-    return scene, plan["spec"], ",".join(f"{v:.1f}" for v in (*corners.min(axis=0), *corners.max(axis=0)))
+    return scene, plan["spec"], _loose_box(scene, 0.0, 0.0)
 
 
 def test_a_stained_tray_turned_in_its_box_is_cut_on_its_own_walls_though_they_fit_only_fairly(stained_turned_200):

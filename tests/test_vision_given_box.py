@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.bench_boxed_recipe import box_round
 from bench.bench_labelled_boxes import cells_off_pitch
 from classifier.grid import CellGrid
 from classifier.photo_spec import spec_for_box
@@ -63,10 +64,7 @@ def _recipe_tray_boxed_moved(index: int, seed: int, move: float):
 
     plan, truth, params, render_seed = draw_scene(SceneRecipe(), index, seed)
     scene = render_tray(plan["spec"], truth, params, seed=render_seed)
-    corners = np.asarray(scene.tray_corners_px)
-    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
-    dx, dy = move * (x1 - x0), move * (y1 - y0)
-    return plan["spec"], scene, (x0 + dx, y0 + dy, x1 + dx, y1 + dy)
+    return plan["spec"], scene, box_round(scene.tray_corners_px, move=move)
 
 
 def test_a_box_moved_most_of_a_pitch_takes_the_tray_found_in_it_where_the_box_fit_lies_a_pitch_along():
