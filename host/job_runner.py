@@ -39,6 +39,7 @@ class JobRunner:
         self.handled: collections.deque[int] = collections.deque(maxlen=64)  # captures whose tray was worked
         self.fresh_epoch = 0
         self.trays_done = 0
+        self.last_done_tray_id: int | None = None  # the records' number of the tray finished last
         self._release_retry_t = 0.0
 
     def station(self, view: PlcView) -> None:
@@ -268,6 +269,7 @@ class JobRunner:
         else:
             records.close_tray(work.pending.tray_id, work.summary())
         self.trays_done += 1
+        self.last_done_tray_id = work.pending.tray_id
         self._put_down(work)
 
     def close_work(self, work: Work, reason: str) -> None:

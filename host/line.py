@@ -113,6 +113,10 @@ class Line:
         return self.jobs.trays_done
 
     @property
+    def last_done_tray_id(self) -> int | None:
+        return self.jobs.last_done_tray_id
+
+    @property
     def latest(self) -> dict | None:
         """The latest analysis (capture or verify) for the dashboard."""
         return self.intake.latest

@@ -43,6 +43,22 @@ def test_headless_demo_prints_the_documented_summary(cli, tmp_path):
     assert (tmp_path / "records.db").exists() and (tmp_path / "emulator.log").exists()
 
 
+def test_a_second_demo_in_the_same_records_names_its_trays_by_their_record_numbers(cli, tmp_path):
+    """The records go on from the first run (the dashboard's statistics keep every tray): the second run's progress
+    line and its summary table name the same tray, number 2, and the count of this run apart."""
+    args = ("demo", "--headless", "--trays", "1", "--tray", "21", "--speed-factor", "0", "--seed", "3",
+            "--workdir", str(tmp_path))
+    first = cli(*args, timeout=300)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert "demo: tray 1 done (1/1 this run)" in first.stdout and "earlier runs" not in first.stdout
+    second = cli(*args, timeout=300)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert "they hold 1 tray of earlier runs: this run's are numbered from 2" in second.stdout
+    assert "demo: tray 2 done (1/1 this run)" in second.stdout
+    table = second.stdout.split(" tray cells", 1)[1].splitlines()
+    assert table[1].split()[0] == "2" and "total: 1 trays" in second.stdout
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

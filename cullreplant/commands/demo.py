@@ -199,8 +199,11 @@ class Demo:
             on_round=self._on_round,
         ).start()
         self.first_tray_id = self._next_tray_id()
+        older = self.first_tray_id - 1
+        earlier = (f" (they hold {older} tray{'s' if older != 1 else ''} of earlier runs: this run's are numbered from "
+                   f"{self.first_tray_id})" if self.first_tray_id > 1 else "")
         self.say(f"emulator on modbus-tcp://127.0.0.1:{modbus_port} and {self.lab.url} (speed factor {self.speed:g}); "
-                 f"host records in {self.workdir}; classifier: {self.service.analyser.note}")
+                 f"host records in {self.workdir}{earlier}; classifier: {self.service.analyser.note}")
         if not self.headless:
             from web.server import DashboardServer
 
@@ -303,7 +306,7 @@ class Demo:
             done = service.line.trays_done
             if done > reported:
                 reported = done
-                self.say(f"tray {done}{'/' + str(self.trays) if self.trays else ''} done")
+                self.say(progress_line(done, self.trays, service.line.last_done_tray_id))
             if self.trays and self._finished():
                 self._wait_records_closed()
                 break
@@ -400,6 +403,13 @@ def modelled_reimage_s(config) -> float:
     from core.operating_point import DEFAULT_REIMAGE_S
 
     return DEFAULT_REIMAGE_S if config.cull.verify_rounds > 0 else 0.0
+
+
+def progress_line(done: int, trays: int, tray_id: int | None) -> str:
+    """A finished tray named by its number in the records (the summary table's and the dashboard's), which goes on
+    from an earlier demo's trays, with the count of this run beside it."""
+    count = f"{done}{'/' + str(trays) if trays else ''} this run"
+    return f"tray {tray_id} done ({count})" if tray_id is not None else f"{count} done"
 
 
 def build_summary(records, lab, first_truths: dict[int, dict], cull_classes, *, first_tray_id: int = 1,
