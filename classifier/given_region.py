@@ -37,7 +37,7 @@ from functools import cached_property
 
 import numpy as np
 
-from classifier.box_turn import BoxFit, fit_in_box, fits_better
+from classifier.box_turn import BoxFit, fit_in_box, fits_better, outline_turn_deg
 from classifier.errors import RoiError
 from classifier.review import FOUND_OUTSIDE_SHARE_MAX, GRID_MOVED_PITCH_MAX
 from classifier.roi import RoiRequest, SourceImage, choose_px_per_mm
@@ -90,7 +90,8 @@ def _corrected(photo: SourceImage, spec: TraySpec, request: RoiRequest, config: 
                          # one row (or column) of cells fits a turned rectangle by chance (a 1x5 strip's box drawn 3 %
                          # tight: "turned 8.75 deg" at contrast 4.6 against 2.5, real): only a grid is searched
                          max_deg=config.box_turn_max_deg if request.box and spec.rows > 1 and spec.cols > 1 else 0.0,
-                         refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast)
+                         refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast,
+                         turn_hint=lambda: in_box.turn_deg)
     as_fitted = GivenRegion(box_fit, None, f"the tray turned {box_fit.turned_deg:g} deg inside the box given"
                             if box_fit.turned_deg else "", turned_deg=box_fit.turned_deg)
     if box_fit.grid.contrast >= GOOD_LOCK or not config.region_lock:
@@ -235,6 +236,11 @@ class _TrayInBox:
         overlap = max(0.0, min(x1, fx1) - max(x0, fx0)) * max(0.0, min(y1, fy1) - max(y0, fy0))
         union = (x1 - x0) * (y1 - y0) + (fx1 - fx0) * (fy1 - fy0) - overlap
         return corners, (overlap / union if union > 0 else 0.0), inside.blob_outside_share
+
+    @property
+    def turn_deg(self) -> float | None:
+        """The turn of the tray found (None where none is found): where the box's search for a turned tray starts."""
+        return outline_turn_deg(self.located[0]) if self.located is not None else None
 
     @cached_property
     def fit(self) -> BoxFit:

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from bench.bench_boxed_recipe import box_round
-from classifier.box_turn import inscribed
+from classifier.box_turn import fit_in_box, inscribed, outline_turn_deg
 from classifier.errors import RoiError
 from classifier.pipeline import analyse_tray, cnn_classifier
+from classifier.roi import SourceImage
 from core.config import ClassifierConfig, TrayConfig
 
 
@@ -51,6 +52,45 @@ def test_a_200_cell_tray_turned_4_degrees_in_its_upright_box_is_cut_on_its_own_w
     with pytest.raises(RoiError, match="no 10x20 tray grid in the region"):
         analyse_tray(scene.image, spec, roi=box, method="threshold",
                      config=dataclasses.replace(config, box_turn_max_deg=0.0, region_lock=False))
+
+
+@pytest.mark.parametrize("turned_deg", [-6.5, 0.0, 3.25])
+def test_an_outlines_turn_is_read_in_the_sense_the_box_search_turns_rectangles(turned_deg):
+    box = np.array([[0.0, 0.0], [900.0, 0.0], [900.0, 500.0], [0.0, 500.0]])
+    assert outline_turn_deg(inscribed(box, turned_deg)) == pytest.approx(turned_deg)
+    # a tray seen at a slant: its top and bottom sides converge by 2 deg either way, the mean stays the turn
+    slanted = inscribed(box, turned_deg) + np.array([[8.0, 0.0], [-8.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    assert outline_turn_deg(slanted) == pytest.approx(turned_deg, abs=0.1)
+
+
+def _box_fits(scene, spec, box, turn_hint, monkeypatch):
+    """The box search's result and how many grid fits it took."""
+    import classifier.box_turn as box_turn
+
+    calls = []
+    real_fit = box_turn.fit_grid
+    monkeypatch.setattr(box_turn, "fit_grid", lambda *a, **k: calls.append(1) or real_fit(*a, **k))
+    corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[2], box[3]], [box[0], box[3]]])
+    config = ClassifierConfig()
+    found = fit_in_box(SourceImage(scene.image), spec, corners, max_deg=config.box_turn_max_deg,
+                       refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast, turn_hint=turn_hint)
+    return found, len(calls)
+
+
+def test_the_turn_of_the_tray_found_in_a_box_starts_the_search_and_a_wrong_one_costs_only_time(turned_200, monkeypatch):
+    scene, spec, box = turned_200
+    box = [float(v) for v in box.split(",")]
+    outline_deg = outline_turn_deg(np.asarray(scene.tray_corners_px))
+    searched, searched_fits = _box_fits(scene, spec, box, None, monkeypatch)
+    hinted, hinted_fits = _box_fits(scene, spec, box, lambda: outline_deg, monkeypatch)
+    assert searched.turned_deg == pytest.approx(4.0, abs=0.75) and searched_fits >= 20  # every coarse turn, both ways
+    assert hinted.turned_deg == pytest.approx(4.0, abs=0.75) and hinted.grid.contrast >= 3.0
+    assert hinted_fits <= 9  # the box, three coarse turns (one more uphill at most), four fine ones
+    # a hint far off (the tray finder fooled by something else in the box) fits nothing clearly there: the whole search
+    wrong, wrong_fits = _box_fits(scene, spec, box, lambda: -8.0, monkeypatch)
+    assert wrong.turned_deg == pytest.approx(searched.turned_deg, abs=0.25) and wrong_fits > searched_fits
+    nowhere, _ = _box_fits(scene, spec, box, lambda: None, monkeypatch)
+    assert nowhere.turned_deg == searched.turned_deg
 
 
 def test_a_tray_square_in_its_box_or_given_by_corners_is_not_turned(turned_200):
