@@ -41,7 +41,6 @@ whose leaves lie in the trained colour range (classifier.review.leaf_colour_trai
 | empty, below `evidence_untrained_empty_p`, on leaves outside the trained colours | anything else | weak | doubted | `doubt`, `overruled` |
 | weak | plant of `evidence_large_weak_multiple` x the healthy standard or more | weak | doubted | `doubt` |
 | healthy | bare | healthy | doubted | `doubt` |
-| healthy, on leaves of the trained colours | a leaf under `evidence_small_healthy_multiple` x the healthy standard | healthy | doubted | `doubt` |
 | anything else | | kept | kept | |
 
 A CNN that is as sure of "empty" as it gets (its p tops out near 0.93) is not overruled on unclear
@@ -151,13 +150,12 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
 
 def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
             doubt_confidence: float, large_weak_multiple: float = 0.0, sure_empty_p: float = 0.0,
-            unsure_empty_p: float = 0.0, doubt_healthy_leaf: bool = False, small_healthy_multiple: float = 0.0) -> Verdict:
+            unsure_empty_p: float = 0.0, doubt_healthy_leaf: bool = False) -> Verdict:
     """The final class of one cell (the table in the module docstring; `large_weak_multiple` 0: a weak call is never
     doubted; `sure_empty_p` 0: no empty call is sure enough to stand; `unsure_empty_p`: an empty call below it, with no
     plant measured, is weak, unsure: the pipeline sets it on trays of leaf colours the CNN was not trained on;
     `doubt_healthy_leaf`: a healthy leaf measured against any empty call is healthy, unsure: the pipeline sets it on
-    trays of the trained colours; `small_healthy_multiple`: a healthy call on a leaf under that multiple of the healthy
-    standard is doubted: the pipeline sets it on trays of the trained colours, 0 never)."""
+    trays of the trained colours)."""
     doubted = min(confidence, doubt_confidence)
     if method != "cnn":
         if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
@@ -195,12 +193,6 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
     if cls == "healthy" and evidence.kind == BARE:
         # a kept cell with nothing in it would stay a hole; a weak one is culled as an empty one is
         return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")
-    if cls == "healthy" and evidence.healthy_multiple < small_healthy_multiple:
-        # a weak seedling beside a bright spot (glare) called healthy would stay a bad cell in the finished tray; on
-        # leaves the mask sees (the trained colours) a healthy one is seldom measured this small (docs/vision.md,
-        # "A small leaf against a healthy call")
-        return Verdict(cls, doubted, probabilities, doubt=f"{said}, but measured {evidence.why}, "
-                                                          f"{evidence.healthy_multiple:.2f} x the healthy standard")
     return Verdict(cls, confidence, probabilities)
 
 

@@ -424,11 +424,6 @@ class ClassifierConfig:
         doc="evidence rule: a cell the CNN calls weak that holds a compact centred plant of at least this multiple of the "
             "healthy leaf-area standard stays weak but unsure (0 = never doubted)",
     )
-    evidence_small_healthy_multiple: float = opt(
-        0.25, min=0, max=1,
-        doc="evidence rule: on a tray whose leaves lie in the trained colour range, a cell the CNN calls healthy whose "
-            "measured leaf is under this multiple of the healthy leaf-area standard is healthy but unsure (0 = never doubted)",
-    )
     evidence_doubt_confidence: float = opt(
         0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
     )

@@ -140,18 +140,6 @@ def test_a_healthy_class_on_bare_substrate_is_doubted_and_weak_agrees():
     assert weak.cls == "weak" and weak.confidence == 0.8 and not weak.doubt
 
 
-def test_a_healthy_call_on_a_leaf_far_below_the_healthy_standard_is_doubted():
-    def verdict_for(leaf_px, multiple=0.25):
-        return combine("cnn", *CNN_HEALTHY, read_evidence(measured(leaf_px), STANDARD, SIDE_MM, 0.002), 0.5,
-                       small_healthy_multiple=multiple)
-
-    small = verdict_for(20)  # 5 mm^2 against the 30 mm^2 standard: a weak seedling's size
-    assert small.cls == "healthy" and small.confidence == 0.5 and "0.17 x the healthy standard" in small.doubt
-    assert not verdict_for(20, multiple=0.0).doubt  # the switch
-    assert not verdict_for(36).doubt and verdict_for(36).confidence == 0.9  # 9 mm^2, 0.3 x: a healthy call stands
-    assert not verdict_for(300).doubt  # 75 mm^2
-
-
 def test_a_weak_call_on_a_plant_several_times_the_healthy_standard_is_doubted_not_overruled():
     cnn_weak = ("weak", 0.8, {"empty": 0.1, "weak": 0.8, "healthy": 0.1})
 
@@ -205,27 +193,6 @@ def test_the_rule_on_a_whole_tray_and_its_switch():
     assert off.classes() == ["empty"] * 21
     kept = analyse_tray(image, spec, roi="full", method="cnn", cnn=blind, config=build(ClassifierConfig, {"evidence_doubt_healthy_leaf": False}))
     assert all(kept.cells[i].cls == "healthy" and kept.cells[i].confidence > 0.6 and not kept.cells[i].doubt for i in plants)
-
-
-def test_healthy_calls_on_small_leaves_are_doubted_on_trained_colours_only():
-    """A cnn that calls every cell healthy (a weak seedling by a bright spot of glare, read as healthy): the small
-    discs (0.5 % of the opening, a seventh of the healthy standard) are healthy but unsure where the leaves are of
-    the trained colours, the larger ones stand; on leaves paler than any trained the mask measures too little of a
-    healthy seedling to say so, and the calls stand."""
-    sizes = {0: 0.005, 2: 0.005, 4: 0.005, 6: 0.02, 8: 0.02, 10: 0.2, 12: 0.2, 14: 0.2, 16: 0.2, 18: 0.2, 20: 0.2}
-    image = synthetic_tray(DISC_SPEC, 2.0, sizes)
-    healthy = OneAnswerCnn("healthy", {"empty": 0.05, "weak": 0.05, "healthy": 0.9})
-    analysis = analyse_tray(image, DISC_SPEC, roi="full", method="cnn", cnn=healthy)
-    small = [i for i, c in enumerate(analysis.cells) if "x the healthy standard" in c.doubt]
-    assert small == [0, 2, 4] and all(analysis.cells[i].cls == "healthy" and analysis.cells[i].confidence == 0.5 for i in small)
-    assert all(analysis.cells[i].confidence == 0.9 and not analysis.cells[i].doubt for i in (6, 8, 10, 12))
-    off = analyse_tray(image, DISC_SPEC, roi="full", method="cnn", cnn=healthy,
-                       config=build(ClassifierConfig, {"evidence_small_healthy_multiple": 0.0}))
-    assert not any("x the healthy standard" in c.doubt for c in off.cells)
-    pale = image.copy()
-    pale[(pale[..., 1] > 150) & (pale[..., 0] < 110)] = (160, 200, 165)
-    on_pale = analyse_tray(pale, DISC_SPEC, roi="full", method="cnn", cnn=healthy)
-    assert "paler" in on_pale.review.reason and not any("x the healthy standard" in c.doubt for c in on_pale.cells)
 
 
 def test_a_sure_cnn_calling_a_whole_tray_empty_is_doubted_not_overruled_on_trust():
@@ -379,25 +346,3 @@ def test_classify_command_says_when_the_grid_is_nominal_and_review_is_needed(cli
     data = json.loads(cli("classify", str(image), "--tray", "21", "--roi", "full", "--config", str(config), "--json").stdout)
     assert data["grid"]["mode"] == "nominal" and data["review"]["needed"] is True
     assert all("doubt" in c and "overruled" in c for c in data["cells"])
-
-
-@needs_photos
-def test_a_weak_rosette_by_a_spot_of_glare_is_not_kept_as_healthy_on_trust():
-    """The real arabidopsis tray (PlantCV tutorial, CC BY 4.0, Donald Danforth Plant Science Center) under three spots
-    of glare, as `bench real_shifts` makes them: the CNN calls the weak rosette in cell (1,1) healthy at p 0.79 while the
-    leaf mask measures 0.3 % of the cell. It was the one wrong cull decision the machine acted on blindly there; it is
-    now healthy, unsure (culled and replanted by default)."""
-    from bench.bench_real_shifts import SHIFTS
-    from classifier.cnn.datasets import trays_from_labels
-    from classifier.pipeline import cnn_classifier
-
-    strip = next(t for t in trays_from_labels(REAL / "plantcv-arabidopsis-tray" / "labels.json") if t.spec.rows == 1)
-    assert strip.truth[(1, 1)]["class"] == "weak"
-    image, roi = SHIFTS["glare_3_spots"](read_image(strip.image_path), strip.roi)
-    config = ClassifierConfig()
-    analysis = analyse_tray(image, strip.spec, roi=roi, method="cnn", cnn=cnn_classifier(None, config), config=config)
-    cell = next(c for c in analysis.cells if (c.row, c.col) == (1, 1))
-    assert cell.cls == "healthy" and cell.confidence <= 0.5 and "x the healthy standard" in cell.doubt
-    kept = analyse_tray(image, strip.spec, roi=roi, method="cnn", cnn=cnn_classifier(None, config),
-                        config=dataclasses.replace(config, evidence_small_healthy_multiple=0.0))
-    assert next(c for c in kept.cells if (c.row, c.col) == (1, 1)).confidence > 0.6  # acted on as healthy before
