@@ -115,7 +115,7 @@ def _climbed(fit: Callable[[float], BoxFit | None], start: int, steps: int) -> l
     best = max(tried, key=contrast)
     while best in (min(tried), max(tried)):
         beyond = best + (1 if best == max(tried) else -1)
-        if not beyond or abs(beyond) > steps or beyond in tried:
+        if not beyond or abs(beyond) > steps:
             break
         tried.append(beyond)
         if contrast(beyond) <= contrast(best):

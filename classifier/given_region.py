@@ -152,7 +152,7 @@ def _checked_by_the_tray_found(spec: TraySpec, request: RoiRequest, given: Given
     if found.grid.contrast >= contrast:
         return GivenRegion(found, None, f"{_FOUND_WORDS} (the walls fitted to the box put its cells {apart:.1f} pitch from it; "
                                         f"wall contrast {contrast:.2f} -> {found.grid.contrast:.2f})", found=True)
-    doubt = (f"the tray found inside the box given lies {apart:.1f} pitch from the cells fitted to it (wall contrast "
+    doubt = (f"{_FOUND_WORDS} lies {apart:.1f} pitch from the cells fitted to it (wall contrast "
              f"{found.grid.contrast:.2f} against {contrast:.2f}): the cells may be a pitch out; check the region")
     return dataclasses.replace(given, doubt=doubt)
 

@@ -12,7 +12,7 @@ from bench.bench_boxed_recipe import box_round
 from classifier.box_turn import fit_in_box, inscribed, outline_turn_deg
 from classifier.errors import RoiError
 from classifier.pipeline import analyse_tray, cnn_classifier
-from classifier.roi import SourceImage
+from classifier.roi import SourceImage, parse_roi
 from core.config import ClassifierConfig, TrayConfig
 
 
@@ -70,16 +70,14 @@ def _box_fits(scene, spec, box, turn_hint, monkeypatch):
     calls = []
     real_fit = box_turn.fit_grid
     monkeypatch.setattr(box_turn, "fit_grid", lambda *a, **k: calls.append(1) or real_fit(*a, **k))
-    corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[2], box[3]], [box[0], box[3]]])
     config = ClassifierConfig()
-    found = fit_in_box(SourceImage(scene.image), spec, corners, max_deg=config.box_turn_max_deg,
+    found = fit_in_box(SourceImage(scene.image), spec, parse_roi(box).corners, max_deg=config.box_turn_max_deg,
                        refine_pitch=config.grid_refine_pitch, min_contrast=config.min_grid_contrast, turn_hint=turn_hint)
     return found, len(calls)
 
 
 def test_the_turn_of_the_tray_found_in_a_box_starts_the_search_and_a_wrong_one_costs_only_time(turned_200, monkeypatch):
     scene, spec, box = turned_200
-    box = [float(v) for v in box.split(",")]
     outline_deg = outline_turn_deg(np.asarray(scene.tray_corners_px))
     searched, searched_fits = _box_fits(scene, spec, box, None, monkeypatch)
     hinted, hinted_fits = _box_fits(scene, spec, box, lambda: outline_deg, monkeypatch)
