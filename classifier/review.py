@@ -63,10 +63,11 @@ REGION_PROPORTION_OFF_MAX = 1.25
 # whole cells up to 20 % outside (100 % of 208 cells), 98.9 % at 20-30 %, 93.5 % at 30-40 %, 59 % at 50-70 %.
 OUTSIDE_SHARE_MAX = 0.2
 EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst is 0.6 unqualified, half of them weak
-# Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour) inside the
-# rendered range: OpenCV hue and saturation as the pipeline measures them on rendered trays of every
-# leaf-colour look (scene/looks.py, pale yellow-green to glaucous blue-green, under casts, haze and
-# the lens: hue 29..95, saturation down to 62 over 36 trays), with a small margin.
+# Leaf colour of the tray (median over its leafy cells of each cell's mean leaf colour, weighted by the cell's leaf area)
+# inside the rendered range: OpenCV hue and saturation as the pipeline measures them on rendered trays of every
+# leaf-colour look (scene/looks.py, pale yellow-green to glaucous blue-green, under casts, haze and the lens: hue 29..95,
+# saturation down to 62 over 36 trays, unweighted; weighted, 72 trays of every look: hue 23..96, 5 under 26, saturation
+# 44 on one glaucous tray, else 63 and up), with a small margin.
 LEAF_HUE_RANGE = (26.0, 98.0)
 LEAF_SATURATION_MIN = 60.0
 # The cell pitch in the photograph: the renderer draws 48..420 px; a smaller cell has lost detail the
@@ -154,10 +155,14 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
 
 
 def tray_leaf_colour(features) -> tuple[float, float, int]:
-    """The tray's leaf colour: the median over its leafy cells of each cell's mean leaf hue and saturation, and how
-    many leafy cells there are (`features`: the cells' feature dicts)."""
+    """The tray's leaf colour: the medians of its leafy cells' mean leaf hue and saturation, each cell weighted by its
+    leaf area, and how many leafy cells there are (`features`: the cells' feature dicts). Weighted, the colour is that
+    of most of the tray's leaf: the green specks of moss, algae or a neighbour's leaf tip in many empty cells do not
+    outvote the seedlings (rendered teal trays read as green by the cells' plain median, docs/vision.md)."""
     leafy = [f for f in features if f.get("leaf_area_px", 0) > 0 and f.get("leaf_value", 0) > 0]
-    return _median([f["leaf_hue"] for f in leafy]), _median([f["leaf_saturation"] for f in leafy]), len(leafy)
+    weights = [f["leaf_area_px"] for f in leafy]
+    return (_weighted_median([f["leaf_hue"] for f in leafy], weights),
+            _weighted_median([f["leaf_saturation"] for f in leafy], weights), len(leafy))
 
 
 def hue_in_range(hue: float) -> bool:
@@ -170,9 +175,14 @@ def leaf_colour_trained(features) -> bool:
     return not leafy or (hue_in_range(hue) and saturation >= LEAF_SATURATION_MIN)
 
 
-def _median(values: list[float]) -> float:
+def _weighted_median(values: list[float], weights: list[float]) -> float:
+    """The value at which half the weight lies below (0 for none)."""
     if not values:
         return 0.0
-    ordered = sorted(values)
-    middle = len(ordered) // 2
-    return ordered[middle] if len(ordered) % 2 else (ordered[middle - 1] + ordered[middle]) / 2
+    pairs = sorted(zip(values, weights, strict=True))
+    half, total = sum(weights) / 2.0, 0.0
+    for value, weight in pairs:
+        total += weight
+        if total >= half:
+            return value
+    return pairs[-1][0]

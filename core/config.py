@@ -439,10 +439,11 @@ class ClassifierConfig:
             "the leaf mask alone; false: only from evidence_sure_empty_p",
     )
     evidence_sure_empty_p: float = opt(
-        0.85, min=0, max=1,
+        0.7, min=0, max=1,
         doc="evidence rule: the CNN's p(empty) from which its empty call stands against unclear leaf evidence (empty, unsure, "
             "not weak) and a leaf measured as healthy against it is healthy but unsure, not kept on trust; only on trays whose "
-            "leaves lie in the trained colour range (0 = off; the shipped models' p tops out near 0.93, label smoothing 0.1)",
+            "leaves lie in the trained colour range (0 = off; the shipped models' p tops out near 0.93, label smoothing 0.1; "
+            "below 0.7 an empty call stays weak, unsure against such evidence: the real failure of issue 13 was p 0.6)",
     )
 
     def validate(self) -> str | None:

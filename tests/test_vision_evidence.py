@@ -13,7 +13,7 @@ from classifier.errors import RoiError
 from classifier.evidence import BARE, PLANT, UNCLEAR, combine, read_evidence
 from classifier.images import read_image
 from classifier.pipeline import analyse_tray
-from classifier.review import review_tray
+from classifier.review import leaf_colour_trained, review_tray, tray_leaf_colour
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
 from core.tray import parse_tray_spec
@@ -92,6 +92,17 @@ def test_a_sure_empty_call_stands_against_specks_but_unsure():
     assert sure_judged(specks, sure_empty_p=0.0).cls == "weak"
     # a neighbour's leaf on the border is no doubt at all
     assert not sure_judged(measured(400, border_share=0.8)).doubt
+
+
+def test_the_default_sure_level_keeps_a_fairly_sure_empty_call_but_not_the_issues_p_of_0_6():
+    """At the default level an empty call at p 0.75 against specks stays empty, unsure (on rendered trays of the trained
+    colours such cells were mostly empty); one at p 0.62, as the issue's real failure called seedlings empty, is weak."""
+    level = ClassifierConfig().evidence_sure_empty_p
+    specks = measured(300, offset_mm=14.0)
+    fairly_sure = ("empty", 0.75, {"empty": 0.75, "weak": 0.15, "healthy": 0.1})
+    kept = sure_judged(specks, sure_empty_p=level, verdict=fairly_sure)
+    assert kept.cls == "empty" and kept.confidence == 0.5 and "off the cell centre" in kept.doubt
+    assert sure_judged(specks, sure_empty_p=level, verdict=CNN_EMPTY).cls == "weak"
 
 
 def test_a_healthy_leaf_measured_against_a_sure_empty_call_is_not_kept_on_trust():
@@ -270,6 +281,19 @@ def test_review_signals_each_flag_the_tray():
     assert "nominal" in review_tray(cells, cell_px=120, method="threshold", grid_mode="nominal", grid_reason="").reason
     empty = analyse_tray(synthetic_tray(spec, 2.0, {0: 0.2}), spec, roi="full").cells
     assert "unusual" in review_tray(empty, cell_px=120, **base).reason
+
+
+def test_the_trays_leaf_colour_is_that_of_most_of_its_leaf_not_of_most_leafy_cells():
+    """Teal seedlings beside many empty cells with green specks of moss (rendered teal trays read so): the cells' plain
+    median is the specks' green, in the trained range; weighted by leaf area the tray's leaves are teal, outside it."""
+    specks = [{**measured(20, hue=50.0), "leaf_saturation": 120.0, "leaf_value": 90.0} for _ in range(30)]
+    seedlings = [{**measured(900, hue=105.0), "leaf_saturation": 80.0, "leaf_value": 150.0} for _ in range(20)]
+    bare = [measured(0) for _ in range(10)]
+    hue, saturation, leafy = tray_leaf_colour(specks + seedlings + bare)
+    assert (hue, saturation, leafy) == (105.0, 80.0, 50)
+    assert not leaf_colour_trained(specks + seedlings + bare)
+    assert leaf_colour_trained(specks * 2 + seedlings[:1] + bare)  # more green leaf (60 x 20 px) than teal (900 px)
+    assert tray_leaf_colour(bare) == (0.0, 0.0, 0) and leaf_colour_trained(bare)
 
 
 def test_a_picture_without_colour_is_refused_saying_so(cli, tmp_path):
