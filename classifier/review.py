@@ -8,8 +8,10 @@ low confidence, unusual class shares, out-of-distribution features, a grid taken
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from itertools import accumulate
 
 
 @dataclass(frozen=True)
@@ -179,10 +181,6 @@ def _weighted_median(values: list[float], weights: list[float]) -> float:
     """The value at which half the weight lies below (0 for none)."""
     if not values:
         return 0.0
-    pairs = sorted(zip(values, weights, strict=True))
-    half, total = sum(weights) / 2.0, 0.0
-    for value, weight in pairs:
-        total += weight
-        if total >= half:
-            return value
-    return pairs[-1][0]
+    ordered = sorted(zip(values, weights, strict=True))
+    cumulative = list(accumulate(weight for _, weight in ordered))
+    return ordered[bisect_left(cumulative, cumulative[-1] / 2.0)][0]
