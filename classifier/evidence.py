@@ -49,8 +49,8 @@ most such cells are empty (algal specks, perlite clumps, a leaf off the centre, 
 the leaf level when the tray's leaves are hardly green), so the class stays empty, or the leaf-area class
 is doubted, and the operator's rule for unsure cells decides either way. Below it, where the issue's real
 failure lay (seedlings called empty at p 0.6), unclear evidence makes the cell weak, unsure. On leaves of
-a colour it was never trained on the reverse holds: an empty call it is unsure of is more often a seedling it cannot see, so it is weak,
-unsure (the levels: docs/vision.md, "A sure empty", "An unsure empty" and "The untrained-colour level raised").
+a colour it was never trained on the reverse holds: an empty call it is unsure of is more often a seedling
+it cannot see, so it is weak, unsure (the levels: docs/vision.md, "A sure empty", "An unsure empty" and "The untrained-colour level raised").
 Where the leaves are of the trained colours the CNN is in its own domain: a healthy-sized leaf the mask finds
 against its empty call, at any p, is more often moss, a label, a substrate that passes the leaf level or a
 neighbour's leaf than a seedling, so it is healthy, unsure, never kept on the mask alone (a wrong keep is a hole
