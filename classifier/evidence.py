@@ -11,7 +11,8 @@ overrules the other blindly. Each cell's measurements are read as one of three k
   (the leaves of a cross parted by thin petioles; not scattered specks), centred (its centroid
   within `_OFFSET_MAX` of the cell side from the centre, where a seedling's stem is), mostly
   inside the cell (not a neighbour's leaf on the border ring), leaf-coloured (mean hue yellow
-  through blue-green, 22..118) and not moss-like (a green film with the leaf as its brighter specks);
+  through blue-green, 22..118, or the magenta to red of red and purple leaves, 125..179) and not
+  moss-like (a green film with the leaf as its brighter specks);
 - `bare`: next to no leaf (below the weak standard, i.e. nothing a camera resolves as a plant);
 - `unclear`: anything else (a neighbour's leaf, moss or algae, specks, an off-colour stain).
 
@@ -22,7 +23,7 @@ where it reads as `plant` here, else the cell's first measurements stand:
 
 1. faint: a lower excess green (`evidence_faint_exg`);
 2. chroma: what differs from the cell's own substrate in Lab chroma, in leaf hues
-   (classifier.features.add_colour_leaves; teal, glaucous and blue-green leaves);
+   (classifier.features.add_colour_leaves; teal, glaucous and blue-green leaves, red and purple ones);
 3. pale: what is lighter than the substrate and faintly leaf-coloured (near-white chlorotic
    leaves; white perlite grains of a seedling's size look alike, hence weak at most).
 
@@ -69,6 +70,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from classifier.features import RED_LEAF_HUES
 from classifier.threshold import ThresholdStandard
 
 PLANT, BARE, UNCLEAR = "plant", "bare", "unclear"
@@ -83,8 +85,9 @@ _OFFSET_MAX = 0.4
 # ... and most of its leaf lies off the cell's border ring, where a neighbour's leaves come in.
 _BORDER_SHARE_MAX = 0.5
 # Leaf hues (OpenCV 0..180): from the yellow of a chlorotic cotyledon (22, as the pale second look)
-# through green to glaucous and teal blue-green, and a bluer teal under a cool cast (118); peat, coir,
-# perlite and foam stains lie outside.
+# through green to glaucous and teal blue-green, and a bluer teal under a cool cast (118); and the
+# magenta to red of red and purple leaves (RED_LEAF_HUES, which only the chroma look finds: excess
+# green is negative there); the orange-brown of peat and coir, perlite and foam stains lie outside.
 _LEAF_HUE = (22.0, 118.0)
 # Moss and algae: a green film over much of the cell, the "leaf" its scattered brighter specks.
 _MOSS_SHARE_MIN = 0.25
@@ -137,7 +140,7 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
              f"scattered in {features['leaf_components']:.0f} pieces"),
             (offset_share > _OFFSET_MAX, "off the cell centre"),
             (on_border, "mostly on the cell border (a neighbour's leaf)"),
-            (not _LEAF_HUE[0] <= hue <= _LEAF_HUE[1], f"not leaf-coloured (hue {hue:.0f})"),
+            (not (_LEAF_HUE[0] <= hue <= _LEAF_HUE[1] or RED_LEAF_HUES[0] <= hue), f"not leaf-coloured (hue {hue:.0f})"),
             (moss_like, f"in a green film over {features['moss_fraction']:.0%} of the cell (moss or algae)"),
             (bool(faint), faint),
         )

@@ -261,6 +261,14 @@ def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, 
 #   the tray's substrate texture (coir fibres and perlite vary more than peat does; at most
 #   `_CHROMA_MAX`), and its hue is a leaf's other than yellow (`_CHROMA_HUES`: the orange to yellow of
 #   vermiculite, perlite and coir grains stays out): teal, glaucous, blue- and yellow-green leaves; or
+#   its hue is magenta through red (`RED_LEAF_HUES`; the orange-brown of peat and coir, 0-27, stays
+#   out): red and purple leaves (anthocyanin: red lettuce, red cabbage, beet, amaranth), whose excess
+#   green is negative. Such a pixel is darker than `_RED_VALUE_MAX` or at least `_RED_SATURATION_MIN`
+#   saturated: pale perlite and foam under a warm-magenta white balance (or grow lights) turn a bright,
+#   weakly saturated pink (rendered: the recipe's tray 15 of seed 5300, blobs of value 170-234 and
+#   saturation 81-98; red leaves of the tests' red look, seed 9100, 79-179 and 81-200, those above
+#   value 170 saturated 133-181: both bounds were read off these two, then checked on seeds 9200 and
+#   9400 and the real photographs); or
 # - it is lighter than the substrate by `_LIGHT_MIN` and `_LIGHT_SPREAD_K` times the texture (at most
 #   `_LIGHT_MAX`: a mottled substrate's grains are no reason to miss a white leaf), with a
 #   leaf hue (`_PALE_HUES`, from yellow) and at least `_PALE_SATURATION_MIN` of saturation: near-white
@@ -275,6 +283,9 @@ _CHROMA_MIN = 8.0
 _CHROMA_SPREAD_K = 3.0
 _CHROMA_MAX = 24.0
 _CHROMA_HUES = (28, 118)
+RED_LEAF_HUES = (125, 179)  # the evidence rule reads a leaf of these hues as leaf-coloured too
+_RED_VALUE_MAX = 170
+_RED_SATURATION_MIN = 120
 _CHROMA_BLOB_MIN = 0.004
 _LIGHT_MIN = 30.0
 _LIGHT_SPREAD_K = 3.0
@@ -332,6 +343,7 @@ class CellColour:
     b: np.ndarray
     hue: np.ndarray
     saturation: np.ndarray
+    value: np.ndarray
     substrate: tuple[int, int, int]  # L, a, b
     spread: tuple[float, float]  # chroma, lightness
     ring: int
@@ -345,16 +357,16 @@ def cell_colour(image_bgr: np.ndarray, box: tuple[int, int, int, int], tray: Sub
     ring = max(2, round(_COLOUR_RING * min(height, width)))
     if height <= 2 * ring or width <= 2 * ring:
         return None
-    hue, saturation, _ = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2HSV))
+    hue, saturation, value = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2HSV))
     light, a, b = cv2.split(cv2.cvtColor(cell, cv2.COLOR_BGR2LAB))
     light0, a0, b0 = (int(round(float(v))) for v in tray.medians[index])
-    return CellColour(light, a, b, hue, saturation, (light0, a0, b0), (tray.chroma_spread, tray.light_spread), ring)
+    return CellColour(light, a, b, hue, saturation, value, (light0, a0, b0), (tray.chroma_spread, tray.light_spread), ring)
 
 
 def add_colour_leaves(colour: CellColour, leaf: LeafMask, box: tuple[int, int, int, int], *, opening_px: int,
                       look: str) -> int:
-    """A look at one cell for leaves of any colour (chlorotic near-white, glaucous or teal blue-green
-    leaves have little or no excess green): the pixels that differ from the cell's own substrate
+    """A look at one cell for leaves of any colour (chlorotic near-white, glaucous or teal blue-green,
+    red and purple leaves have little or no excess green): the pixels that differ from the cell's own substrate
     (`colour`: cell_colour of the cell; `look` "chroma" or "pale": the module constants above),
     opened as the leaf mask is, in seedling-sized blobs in
     the middle of the cell, replace the cell's leaf mask. Whether what is left is a seedling is the
@@ -372,8 +384,11 @@ def add_colour_leaves(colour: CellColour, leaf: LeafMask, box: tuple[int, int, i
         level = min(_CHROMA_MAX, max(_CHROMA_MIN, _CHROMA_SPREAD_K * spread[0]))
         da, db = cv2.absdiff(colour.a, a0), cv2.absdiff(colour.b, b0)
         squared = cv2.add(cv2.multiply(da, da, dtype=cv2.CV_16U), cv2.multiply(db, db, dtype=cv2.CV_16U))  # saturates at 65535
-        found = cv2.bitwise_and(cv2.compare(squared, math.ceil(level * level), cv2.CMP_GE),
-                                cv2.inRange(colour.hue, _CHROMA_HUES[0], _CHROMA_HUES[1]))
+        red = cv2.bitwise_and(cv2.inRange(colour.hue, RED_LEAF_HUES[0], RED_LEAF_HUES[1]),
+                              cv2.bitwise_or(cv2.compare(colour.value, _RED_VALUE_MAX, cv2.CMP_LE),
+                                             cv2.compare(colour.saturation, _RED_SATURATION_MIN, cv2.CMP_GE)))
+        hues = cv2.bitwise_or(cv2.inRange(colour.hue, _CHROMA_HUES[0], _CHROMA_HUES[1]), red)
+        found = cv2.bitwise_and(cv2.compare(squared, math.ceil(level * level), cv2.CMP_GE), hues)
         least, edge = _CHROMA_BLOB_MIN, False
     else:
         level = min(_LIGHT_MAX, max(_LIGHT_MIN, _LIGHT_SPREAD_K * spread[1]))

@@ -13,6 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from itertools import accumulate
 
+from classifier.features import RED_LEAF_HUES
+
 
 @dataclass(frozen=True)
 class TrayReview:
@@ -72,6 +74,11 @@ EMPTY_SHARE_MAX = 0.5  # a sown tray is mostly planted; the recipe's own worst i
 # 44 on one glaucous tray, else 63 and up), with a small margin.
 LEAF_HUE_RANGE = (26.0, 98.0)
 LEAF_SATURATION_MIN = 60.0
+# Red and purple leaf (the evidence rule's chroma look, RED_LEAF_HUES) is no colour the CNN was trained on. A tray
+# half red seedlings, half grey-green ones reads as a median colour no leaf has (rendered: red trays of seed 9400,
+# hue 76 and saturation 68, inside the box), so more than this share of the tray's leaf area in red or purple cells
+# says so on its own. On rendered trays of the trained colours the chroma look finds red in 0-2 cells of 12 sets.
+RED_LEAF_SHARE_MAX = 0.1
 # The cell pitch in the photograph: the renderer draws 48..420 px; a smaller cell has lost detail the
 # CNN relies on, a larger one is only shrunk further to the CNN's input, so the bound above is twice
 # the rendered one (the real photographs' 440-470 px cells are classified right).
@@ -101,6 +108,7 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,
         "leaf_saturation": saturation,
+        "red_leaf_share": round(red_leaf_share([c.features for c in cells]), 3),
         "cell_px": cell_px,
         # cells the grid fit moved to the edge of its reach: the region is off by more than the fit can mend
         "grid_pushed_share": grid_pushed_share,
@@ -146,6 +154,9 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         reasons.append(f"{figures['empty_share']:.0%} of the cells are empty, unusual for a sown tray")
     if leafy and not hue_in_range(hue):
         reasons.append(f"the leaves' hue {hue:.0f} is outside the rendered training range {LEAF_HUE_RANGE[0]:g}..{LEAF_HUE_RANGE[1]:g}")
+    if figures["red_leaf_share"] > RED_LEAF_SHARE_MAX:
+        reasons.append(f"{figures['red_leaf_share']:.0%} of the leaf area is red or purple, a leaf colour the CNN was not "
+                       "trained on")
     if leafy and saturation < LEAF_SATURATION_MIN:
         reasons.append(f"the leaves are paler (saturation {saturation:.0f}) than any rendered training tray's ({LEAF_SATURATION_MIN:g})")
     if not CELL_PX_RANGE[0] <= cell_px <= CELL_PX_RANGE[1]:
@@ -160,21 +171,39 @@ def tray_leaf_colour(features) -> tuple[float, float, int]:
     """The tray's leaf colour: the medians of its leafy cells' mean leaf hue and saturation, each cell weighted by its
     leaf area, and how many leafy cells there are (`features`: the cells' feature dicts). Weighted, the colour is that
     of most of the tray's leaf: the green specks of moss, algae or a neighbour's leaf tip in many empty cells do not
-    outvote the seedlings (rendered teal trays read as green by the cells' plain median, docs/vision.md)."""
-    leafy = [f for f in features if f.get("leaf_area_px", 0) > 0 and f.get("leaf_value", 0) > 0]
+    outvote the seedlings (rendered teal trays read as green by the cells' plain median, docs/vision.md).
+
+    Hue is a circle: the magenta to red of red and purple leaves (RED_LEAF_HUES, 125..179) lies next to the red and
+    yellow end (0..30), not beyond teal. So the median is taken with those hues below 0 (hue - 180): a tray of red
+    leaves among green moss reads as red or green, never as the blue-green between them (rendered, a red tray of seed
+    9400 read hue 97, inside the trained range). The hue returned is back on 0..180."""
+    leafy = _leafy(features)
     weights = [f["leaf_area_px"] for f in leafy]
-    return (_weighted_median([f["leaf_hue"] for f in leafy], weights),
+    hues = [hue - 180.0 if hue >= RED_LEAF_HUES[0] else hue for hue in (f["leaf_hue"] for f in leafy)]
+    return (_weighted_median(hues, weights) % 180.0,
             _weighted_median([f["leaf_saturation"] for f in leafy], weights), len(leafy))
+
+
+def _leafy(features) -> list:
+    return [f for f in features if f.get("leaf_area_px", 0) > 0 and f.get("leaf_value", 0) > 0]
 
 
 def hue_in_range(hue: float) -> bool:
     return LEAF_HUE_RANGE[0] <= hue <= LEAF_HUE_RANGE[1]
 
 
+def red_leaf_share(features) -> float:
+    """The share of the tray's leaf area in cells whose leaf is red or purple (0 with no leaf)."""
+    leafy = _leafy(features)
+    total = sum(f["leaf_area_px"] for f in leafy)
+    return sum(f["leaf_area_px"] for f in leafy if f["leaf_hue"] >= RED_LEAF_HUES[0]) / total if total else 0.0
+
+
 def leaf_colour_trained(features) -> bool:
     """Whether the tray's leaves lie in the rendered training range of colours (no leafy cell: nothing says they do not)."""
     hue, saturation, leafy = tray_leaf_colour(features)
-    return not leafy or (hue_in_range(hue) and saturation >= LEAF_SATURATION_MIN)
+    return not leafy or (hue_in_range(hue) and saturation >= LEAF_SATURATION_MIN
+                         and red_leaf_share(features) <= RED_LEAF_SHARE_MAX)
 
 
 def _weighted_median(values: list[float], weights: list[float]) -> float:

@@ -1,8 +1,9 @@
 """The colour looks of the evidence rule (classifier.features.add_colour_leaves) on drawn cells.
 
-A brown, grainy substrate; a leaf that excess green does not see (teal, or near-white yellowish);
-the distractors the looks must leave alone: a cream wall the grid cut into the cell's edge, white
-perlite grains, a teal leaf reaching in from a neighbour at the edge.
+A brown, grainy substrate; a leaf that excess green does not see (teal, near-white yellowish, or
+red); the distractors the looks must leave alone: a cream wall the grid cut into the cell's edge,
+white perlite grains, a teal leaf reaching in from a neighbour at the edge, a pale grain turned pink
+by a warm-magenta white balance.
 """
 
 import cv2
@@ -17,6 +18,8 @@ TEAL_BGR = (200, 140, 90)  # hue ~106 (OpenCV), excess green < 0
 CHLOROTIC_BGR = (205, 250, 250)  # near-white, a little yellow: saturation ~45, hue 30
 PERLITE_BGR = (235, 238, 240)  # white grains: no saturation to speak of
 CREAM_BGR = (200, 235, 245)  # cream foam: as pale and yellow as a chlorotic leaf
+RED_BGR = (60, 40, 150)  # a red lettuce leaf: hue ~174 (OpenCV), value 150, saturation ~187, excess green < 0
+PINK_GRAIN_BGR = (175, 160, 215)  # a perlite grain under a magenta cast: hue ~172, value 215, saturation ~65
 
 
 def tray_of(cells: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -73,3 +76,15 @@ def test_a_wall_or_a_neighbours_leaf_at_the_cell_edge_is_no_seedling():
     assert look(image, boxes, 5, "pale")[0] == 0
     assert look(image, boxes, 5, "chroma")[0] == 0
     assert look(image, boxes, 6, "chroma")[0] == 0
+
+
+def test_a_red_leaf_is_found_by_the_chroma_look_and_a_pale_grain_turned_pink_by_a_cast_is_not():
+    red = with_blob(peat(1), RED_BGR, (30, 30), 7)
+    assert excess_green(red)[30, 30] == 0
+    pink = with_blob(peat(2), PINK_GRAIN_BGR, (30, 30), 7)  # as large as the leaf, as far from the peat in chroma
+    image, boxes = tray_of([peat(s) for s in range(3, 8)] + [red, pink])
+    found, mask = look(image, boxes, 5, "chroma")
+    assert found == pytest.approx(np.pi * 7 * 7, rel=0.3)
+    assert mask[30, 30] == 255
+    assert look(image, boxes, 6, "chroma")[0] == 0
+    assert look(image, boxes, 0, "chroma")[0] == 0  # bare peat: nothing

@@ -296,6 +296,22 @@ def test_the_trays_leaf_colour_is_that_of_most_of_its_leaf_not_of_most_leafy_cel
     assert tray_leaf_colour(bare) == (0.0, 0.0, 0) and leaf_colour_trained(bare)
 
 
+def test_a_tray_of_red_leaves_among_grey_green_ones_is_not_read_as_a_trained_colour():
+    """Hue is a circle, and a red leaf is no trained colour however the medians fall: half the leaf area red (hue 172,
+    saturation 126), half grey-green (hue 88, saturation 45) once read as hue 97 and saturation 68, inside the box."""
+    red = [{**measured(400, hue=172.0), "leaf_saturation": 126.0, "leaf_value": 110.0} for _ in range(10)]
+    grey_green = [{**measured(380, hue=88.0), "leaf_saturation": 45.0, "leaf_value": 150.0} for _ in range(10)]
+    green = [{**measured(400, hue=50.0), "leaf_saturation": 110.0, "leaf_value": 120.0} for _ in range(40)]
+    # as much red leaf as green, a little grey-green: on a line 0..180 the median is the grey-green between them
+    assert tray_leaf_colour(red + green[:10] + grey_green[:5])[0] == 50.0
+    assert tray_leaf_colour(red * 3 + green[:10])[0] == 172.0  # back on 0..180
+    assert not leaf_colour_trained(red + grey_green + green)  # the medians are green, but 17 % of the leaf is red
+    assert leaf_colour_trained(red[:1] + green)  # one red cell among 40 green ones: 2 % of the leaf
+    review = analyse_tray(synthetic_tray(parse_tray_spec("21"), 2.0, {i: 0.2 for i in range(21)}), parse_tray_spec("21"),
+                          roi="full").review
+    assert review.figures["red_leaf_share"] == 0.0 and not review.needed
+
+
 def test_a_picture_without_colour_is_refused_saying_so(cli, tmp_path):
     """A monochrome camera: the walls and leaves are found by colour, so the error names the colour, not the tray."""
     import cv2

@@ -2,8 +2,10 @@
 
 Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam trays (cells 55-70 px, cotyledons
 to the 4-leaf cross), their seedlings recoloured beyond every leaf colour the shipped model was trained on (chlorotic
-near-white and teal; the renderer itself now draws pale yellow-green to glaucous blue-green). The assertions are the
-acceptance criteria of issue 13, not one model's numbers. On these trays (seed 9100) the 1 % criterion holds for teal
+near-white, teal, red and purple; the renderer itself now draws pale yellow-green to glaucous blue-green). The
+assertions are the acceptance criteria of issue 13, not one model's numbers, except for red and purple leaves, where
+the criterion is not met for red (7 of 534, 1.31 %, seed 9100) and the test holds what the chroma look's red band
+gives against what the tree gave without it (docs/vision.md, "Red and purple leaves"). On these trays (seed 9100) the 1 % criterion holds for teal
 leaves (the evidence rule's chroma look finds them) and for chlorotic near-white ones: 3 of 534 (0.56 %), since an
 empty call the CNN is unsure of on leaves outside its trained colours is weak, unsure (`evidence_untrained_empty_p`).
 It does not hold on every seed: chlorotic 12 of 1,068 on seed 9200's 6 trays, 12 of 537 on 9400, 19 of 528 on 9600
@@ -57,6 +59,35 @@ def test_at_most_one_percent_of_seedlings_of_an_unseen_colour_are_called_empty(s
     assert called_empty <= 0.01 * seedlings, f"{called_empty} of {seedlings} seedlings called empty"
     assert empty_distractors >= 10
     assert turned_plant < empty_distractors and turned_healthy <= 0.2 * empty_distractors
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["red", "purple"])
+def test_red_and_purple_seedlings_are_found_though_excess_green_is_negative_there(shipped, looks, name, monkeypatch):
+    """Without the chroma look's magenta-to-red band the shipped classifier and the leaf mask miss over half of them
+    (red 298, purple 302 of 534 called empty); with it a few (red 7, purple 0), and every such tray is held."""
+    import classifier.evidence
+    import classifier.features
+
+    def called_empty() -> tuple[int, int, int]:
+        seedlings = missed = held = 0
+        for index in TRAYS:
+            tray = looks[(name, index)]
+            seedling = truth_classes(tray) != "empty"
+            analysis = analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped)
+            seedlings += int(seedling.sum())
+            missed += int(np.sum(np.array(analysis.classes())[seedling] == "empty"))
+            held += analysis.review.needed
+        return seedlings, missed, held
+
+    seedlings, missed, held = called_empty()
+    assert seedlings > 400 and held == len(TRAYS)
+    assert missed <= 0.02 * seedlings, f"{missed} of {seedlings} seedlings called empty"
+    no_band = (181, 181)  # no hue of OpenCV's 0..179
+    monkeypatch.setattr(classifier.features, "RED_LEAF_HUES", no_band)
+    monkeypatch.setattr(classifier.evidence, "RED_LEAF_HUES", no_band)
+    _, missed_without, _ = called_empty()
+    assert missed_without > 0.3 * seedlings
 
 
 @pytest.mark.slow

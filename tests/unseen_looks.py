@@ -32,10 +32,13 @@ class Look:
 
 STANDARD = None
 # Beyond the renderer's leaf colours (scene/looks.py: pale yellow-green .. glaucous blue-green),
-# which the shipped model was trained on: chlorotic near-white leaves and teal ones.
+# which the shipped model was trained on: chlorotic near-white leaves and teal ones; and the red and
+# purple leaves of anthocyanin-rich crops (red lettuce, red cabbage, beet, amaranth), darker than green.
 LOOKS = {
     "chlorotic": Look("chlorotic", 30.0, 0.4, 1.25),
     "teal": Look("teal", 104.0, 0.6, 1.0),
+    "red": Look("red", 172.0, 1.0, 0.7),
+    "purple": Look("purple", 150.0, 0.8, 0.6),
 }
 
 
