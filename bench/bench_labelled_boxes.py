@@ -40,30 +40,37 @@ def run(quick: bool = False) -> dict:
         rng = np.random.default_rng([SEED, round(error * 100)])
         photos, trays, off = {}, [], {}
         for index in range(QUICK_TRAYS if quick else TRAYS):
-            image, box, truth, centres, (rows, cols) = _photograph(index, error, rng)
-            tray = _tray(PhotoTray, index, rows, cols, box, truth)
+            image, box, truth, centres, (rows, cols) = photograph(index, error, rng)
+            tray = labelled_tray(PhotoTray, index, rows, cols, box, truth)
             photos[tray.image_path], off[tray.image_path] = image, centres
             trays.append(tray)
         grid_off = []
 
         def analyse(tray, photos=photos, off=off, grid_off=grid_off):
-            analysis = _analyse(photos[tray.image_path], tray, config, cnn)
+            analysis = analyse_labelled(photos[tray.image_path], tray, config, cnn)
             if cells_off_pitch(analysis, off[tray.image_path], tray.spec) >= 0.5:
                 grid_off.append(analysis.review.needed)
             return analysis
 
         score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError,)).to_dict()
         figures[f"error_{error:g}_pitch"] = {
-            "trays": score["trays"], "clear_cells": score["clear_cells"], "accuracy": score["accuracy"],
-            "cull_decision_accuracy": score["cull_decision_accuracy"],
-            "wrong_decisions_acted_on_blindly": score["wrong_decisions_acted_on_blindly"],
-            "trays_for_review": score["trays_for_review"], "refused": len(score["refused"]),
+            **score_figures(score),
             "grid_off_trays": len(grid_off), "grid_off_not_held": sum(1 for held in grid_off if not held),
         }
     return {"rendered": True, "seed": SEED, **figures}
 
 
-def _photograph(index: int, error: float, rng: np.random.Generator):
+def score_figures(score: dict) -> dict:
+    """The figures of one scoring (classifier.photo_score.PhotoScore.to_dict) that the boxed benches report."""
+    return {
+        "trays": score["trays"], "clear_cells": score["clear_cells"], "accuracy": score["accuracy"],
+        "cull_decision_accuracy": score["cull_decision_accuracy"],
+        "wrong_decisions_acted_on_blindly": score["wrong_decisions_acted_on_blindly"],
+        "trays_for_review": score["trays_for_review"], "refused": len(score["refused"]),
+    }
+
+
+def photograph(index: int, error: float, rng: np.random.Generator):
     """A rendered tray as a JPEG photograph, its box round the cell grid with each edge off by up to `error` pitch."""
     from core.tray import parse_tray_spec
     from scene import SceneParams, random_truth, render_tray
@@ -95,13 +102,13 @@ def _cell_grid_corners(spec, tray_corners_px: np.ndarray) -> np.ndarray:
     return cv2.perspectiveTransform(grid, to_photo).reshape(-1, 2)
 
 
-def _tray(photo_tray, index: int, rows: int, cols: int, box: tuple, truth: dict):
+def labelled_tray(photo_tray, index: int, rows: int, cols: int, box: tuple, truth: dict):
     from classifier.photo_spec import spec_for_box
 
     return photo_tray(Path(f"rendered/tray{index:02d}.jpg"), spec_for_box(rows, cols, box), box, truth)
 
 
-def _analyse(image, tray, config, cnn):
+def analyse_labelled(image, tray, config, cnn):
     from classifier.pipeline import analyse_tray
 
     return analyse_tray(image, tray.spec, roi=tray.roi, method="cnn", config=config.classifier, cnn=cnn,

@@ -85,6 +85,10 @@ class CellGrid:
     def scaled(self, factor: float) -> CellGrid:
         return CellGrid(self.boxes_px * factor, self.nominal_boxes_px * factor, self.contrast)
 
+    def shifted(self, by_px: float) -> CellGrid:
+        """The same grid in a view that reaches `by_px` further left and up (classifier.roi.rectify's pad)."""
+        return CellGrid(self.boxes_px + by_px, self.nominal_boxes_px + by_px, self.contrast)
+
     def moved_pitch(self, spec: TraySpec, px_per_mm: float) -> np.ndarray:
         """How far the fit moved each cell from the region's even grid, in pitches (the larger axis): a cell or more
         says the walls fitted are a neighbour's (classifier.review.GRID_MOVED_PITCH_MAX)."""

@@ -168,8 +168,10 @@ def analyse_tray(
     image = check_image(image_bgr, source)
     check_colour(image, source)
     region, placed = _region_and_cells(image, spec, roi, config, source, clock)
-    view = rectify(image, region.corners, spec, region.px_per_mm, coverage=True)
     grid = placed.grid.scaled(region.px_per_mm / placed.work_px_per_mm)
+    pad_px = _reach_past_region_px(grid, spec, region.px_per_mm)
+    view = rectify(image, region.corners, spec, region.px_per_mm, coverage=True, pad_px=pad_px)
+    grid = grid.shifted(pad_px)
     boxes = [tuple(box) for box in _integer_boxes(grid, view.image.shape).tolist()]
     clock.lap("split")
     measured = _measure(view.image, boxes, placed, spec, region.px_per_mm, config)
@@ -559,6 +561,20 @@ def _grid_from_centres(spec: TraySpec, px_per_mm: float, centres: np.ndarray, co
 
 # the least of a cell kept inside the view, px: a CNN input needs two a side
 _MIN_CELL_PX = 2
+
+
+def _reach_past_region_px(grid: CellGrid, spec: TraySpec, px_per_mm: float) -> int:
+    """How far (whole view px, 0 if not at all) the fitted cells reach past the region: the top view is widened by that
+    much, so a cell the fit found half outside a box drawn tight round the tray is seen whole, not cut at the box's
+    edge (where the CNN saw half a seedling and called it weak, sure of it: rendered, bench labelled_boxes at 0.5
+    pitch, 4 healthy edge cells called weak at p 0.61-0.90 on trays not held). Beyond the picture, the view's coverage
+    marks it, and such a cell is unsure (OUTSIDE_SHARE_MAX)."""
+    width, height = round(spec.outer_x_mm * px_per_mm), round(spec.outer_y_mm * px_per_mm)
+    boxes = grid.boxes_px
+    if len(boxes) == 0:
+        return 0
+    reach = max(0.0, -boxes[:, 0].min(), -boxes[:, 1].min(), boxes[:, 2].max() - width, boxes[:, 3].max() - height)
+    return int(np.ceil(reach))
 
 
 def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:

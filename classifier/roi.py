@@ -156,16 +156,21 @@ def _transformed(points_px: np.ndarray, homography: np.ndarray) -> np.ndarray:
     return cv2.perspectiveTransform(pts, homography).reshape(-1, 2)
 
 
-def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, *, coverage: bool = False) -> Rectified:
+def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, *, coverage: bool = False,
+            pad_px: int = 0) -> Rectified:
     """Warp the tray to a top view. Given a SourceImage and a scale well below the photograph's,
     the warp starts from a shrunk copy. Parts of the tray beyond the image border come out
-    black; with `coverage` they are marked, so they are not read as walls or empty substrate."""
-    image, small_corners, homography, factor, size = _plan(source, corners, spec, px_per_mm)
+    black; with `coverage` they are marked, so they are not read as walls or empty substrate.
+    `pad_px`: the view reaches that far past the region on every side (the region's own pixels
+    land `pad_px` further right and down)."""
+    image, _, homography, factor, size = _plan(source, corners, spec, px_per_mm, pad_px)
     top_view = cv2.warpPerspective(image, homography, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     covered = None
     img_h, img_w = image.shape[:2]
-    inside = (small_corners[:, 0] >= -0.5) & (small_corners[:, 0] <= img_w + 0.5)
-    inside &= (small_corners[:, 1] >= -0.5) & (small_corners[:, 1] <= img_h + 0.5)
+    width, height = size
+    seen = _transformed(np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float64), np.linalg.inv(homography))
+    inside = (seen[:, 0] >= -0.5) & (seen[:, 0] <= img_w + 0.5)
+    inside &= (seen[:, 1] >= -0.5) & (seen[:, 1] <= img_h + 0.5)
     if coverage and not inside.all():
         ones = np.full((img_h, img_w), 255, dtype=np.uint8)
         covered = cv2.warpPerspective(ones, homography, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
@@ -178,17 +183,18 @@ def view_homography(source: np.ndarray | SourceImage, corners: np.ndarray, spec:
     return _to_view(homography, factor)
 
 
-def _plan(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float):
+def _plan(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, pad_px: int = 0):
     """(image to warp, the corners in it, its homography to the view, its scale, view size)."""
     image = source.image if isinstance(source, SourceImage) else source
     width = max(1, round(spec.outer_x_mm * px_per_mm))
     height = max(1, round(spec.outer_y_mm * px_per_mm))
-    target = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float32)
+    target = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float32) + np.float32(pad_px)
     factor = 1.0
     if isinstance(source, SourceImage):
         image, factor = source.shrunk(2.0 * px_per_mm / choose_px_per_mm(corners, spec))
     small_corners = (corners * factor).astype(np.float32)
-    return image, small_corners, cv2.getPerspectiveTransform(small_corners, target), factor, (width, height)
+    size = (width + 2 * pad_px, height + 2 * pad_px)
+    return image, small_corners, cv2.getPerspectiveTransform(small_corners, target), factor, size
 
 
 def _to_view(homography: np.ndarray, factor: float) -> np.ndarray:

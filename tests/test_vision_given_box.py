@@ -95,3 +95,25 @@ def test_a_cell_moved_past_the_views_edge_keeps_pixels_for_the_classifier():
     assert (whole[:, [0, 2]] >= 0).all() and (whole[:, [0, 2]] <= 100).all()
     assert (whole[:, [1, 3]] >= 0).all() and (whole[:, [1, 3]] <= 60).all()
     assert whole[1].tolist() == [96, 10, 100, 40]  # a cell partly inside keeps what is inside
+
+
+# a white foam 72-cell tray turned 2.4 deg, its box half a pitch tight along the top: the fit finds the top row's
+# cells half outside the box, and cut at the box's edge the CNN saw half of each seedling (healthy ones called weak,
+# sure of it, on a tray not held: rendered, bench labelled_boxes at 0.5 pitch)
+TIGHT_TOP_72 = dict(material="white_foam", tray_px=1256.0, margin_frac=0.096, rotation_deg=2.45, tilt_x_deg=0.10,
+                    tilt_y_deg=-1.48, background="belt_black")
+TIGHT_TOP_72_BOX = (193, 190, 1403, 809)
+
+
+@pytest.mark.parametrize("truth_seed", [0, 1])
+def test_cells_the_fit_finds_past_a_tight_box_are_seen_whole(truth_seed):
+    spec, scene = _render("72", TIGHT_TOP_72, seed=9, truth_seed=truth_seed)
+    box_spec = spec_for_box(6, 12, TIGHT_TOP_72_BOX)
+    analysis = analyse_tray(scene.image, box_spec, roi=TIGHT_TOP_72_BOX, method="cnn")
+    assert cells_off_pitch(analysis, scene.cell_centres_px, spec) < 0.25
+    region_px = (round(box_spec.outer_y_mm / analysis.mm_per_px), round(box_spec.outer_x_mm / analysis.mm_per_px))
+    assert analysis.rectified.shape[0] > region_px[0]  # the view reaches past the box
+    sizes = np.array([cell.image.shape[:2] for cell in analysis.cells])
+    assert (sizes >= np.median(sizes, axis=0) - 2).all(), sizes.min(axis=0)  # no cell cut at the region's edge
+    top_row = [c for c in analysis.cells if c.row == 1]
+    assert all(c.outside_share == 0.0 for c in top_row)  # inside the picture: nothing to doubt

@@ -139,6 +139,22 @@ def test_view_homography_is_the_warps():
         assert np.array_equal(view_homography(photo, corners, spec, scale), rectify(photo, corners, spec, scale).homography)
 
 
+def test_a_padded_view_holds_the_regions_own_pixels_and_marks_what_lies_past_the_picture():
+    spec = parse_tray_spec("50")
+    rng = np.random.default_rng(3)
+    photo = rng.integers(0, 256, size=(700, 1200, 3), dtype=np.uint8)
+    inside = np.array([[100.0, 80.0], [1100.0, 90.0], [1090.0, 620.0], [110.0, 610.0]])
+    plain, padded = rectify(photo, inside, spec, 2.0, coverage=True), rectify(photo, inside, spec, 2.0, coverage=True, pad_px=30)
+    height, width = plain.image.shape[:2]
+    assert padded.image.shape[:2] == (height + 60, width + 60)
+    assert np.array_equal(padded.image[30 : 30 + height, 30 : 30 + width], plain.image)
+    assert plain.coverage is None and padded.coverage is None  # the padded view still lies inside the picture
+    assert np.allclose(padded.to_source(np.array([[30.0, 30.0]])), plain.to_source(np.array([[0.0, 0.0]])))
+    edge = np.array([[5.0, 5.0], [1195.0, 5.0], [1195.0, 695.0], [5.0, 695.0]])
+    past = rectify(photo, edge, spec, 2.0, coverage=True, pad_px=30)
+    assert past.coverage is not None and past.coverage[0, 0] == 0 and past.coverage[40, 40] == 255
+
+
 @pytest.mark.parametrize("leaf_exg, green_min", [(25.0, 10.0), (31.7, 4.5), (0.0, 0.0)])
 def test_moss_fractions_are_the_plain_share(leaf_exg, green_min):
     rng = np.random.default_rng(9)
