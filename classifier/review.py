@@ -77,7 +77,7 @@ LEAF_SATURATION_MIN = 60.0
 # Red and purple leaf (the evidence rule's chroma look, RED_LEAF_HUES) is no colour the CNN was trained on. A tray
 # half red seedlings, half grey-green ones reads as a median colour no leaf has (rendered: red trays of seed 9400,
 # hue 76 and saturation 68, inside the box), so more than this share of the tray's leaf area in red or purple cells
-# says so on its own. On rendered trays of the trained colours the chroma look finds red in 0-2 cells of 12 sets.
+# says so on its own. On 12 rendered sets of the trained colours no tray passed it (none held more than before).
 RED_LEAF_SHARE_MAX = 0.1
 # The cell pitch in the photograph: the renderer draws 48..420 px; a smaller cell has lost detail the
 # CNN relies on, a larger one is only shrunk further to the CNN's input, so the bound above is twice
