@@ -41,7 +41,16 @@ from classifier.review import (
     leaf_colour_trained,
     review_tray,
 )
-from classifier.roi import SourceImage, choose_px_per_mm, full_corners, mean_sides_px, parse_roi, rectify, view_homography
+from classifier.roi import (
+    SourceImage,
+    choose_px_per_mm,
+    full_corners,
+    mean_sides_px,
+    parse_roi,
+    rectify,
+    view_homography,
+    view_size_px,
+)
 from classifier.threshold import ThresholdStandard
 from core.config import ClassifierConfig
 from core.errors import UserError
@@ -569,7 +578,7 @@ def _reach_past_region_px(grid: CellGrid, spec: TraySpec, px_per_mm: float) -> i
     edge (where the CNN saw half a seedling and called it weak, sure of it: rendered, bench labelled_boxes at 0.5
     pitch, 4 healthy edge cells called weak at p 0.61-0.90 on trays not held). Beyond the picture, the view's coverage
     marks it, and such a cell is unsure (OUTSIDE_SHARE_MAX)."""
-    width, height = round(spec.outer_x_mm * px_per_mm), round(spec.outer_y_mm * px_per_mm)
+    width, height = view_size_px(spec, px_per_mm)
     boxes = grid.boxes_px
     if len(boxes) == 0:
         return 0
@@ -578,10 +587,10 @@ def _reach_past_region_px(grid: CellGrid, spec: TraySpec, px_per_mm: float) -> i
 
 
 def _integer_boxes(grid: CellGrid, shape: tuple[int, ...]) -> np.ndarray:
-    """The cells' boxes in whole pixels, each at least _MIN_CELL_PX inside the view: a fit that moved a cell past the
-    region's edge (a labelled box half a pitch tight, the grid a pitch out) left it no pixels, and the CNN refused the
-    whole set of photographs. Such a cell is scored on the sliver kept; its grid moved it a pitch or more, so the review
-    holds its tray (GRID_MOVED_PITCH_MAX)."""
+    """The cells' boxes in whole pixels, each at least _MIN_CELL_PX inside the view. The view reaches every fitted cell
+    (_reach_past_region_px), so this only mends rounding; before it did, a fit that moved a cell past the region's edge
+    (a labelled box half a pitch tight, the grid a pitch out) left it no pixels, and the CNN refused the whole set of
+    photographs."""
     height, width = shape[:2]
     boxes = np.rint(grid.boxes_px).astype(int)
     boxes[:, 0] = np.clip(boxes[:, 0], 0, width - _MIN_CELL_PX)

@@ -92,7 +92,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     count = max(1, len(cells))
     cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
     cells = [c for c in cells if c.outside_share <= OUTSIDE_SHARE_MAX]  # the signals below are of what the picture shows
-    hue, saturation, leafy = tray_leaf_colour([c.features for c in cells])
+    features = [c.features for c in cells]
+    hue, saturation, leafy = tray_leaf_colour(features)
     figures = {
         # cells where the classifier and the measured leaf would act differently: a seedling the
         # classifier called empty kept by its leaf, or a kept (healthy) cell with no leaf in it
@@ -108,7 +109,7 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,
         "leaf_saturation": saturation,
-        "red_leaf_share": round(red_leaf_share([c.features for c in cells]), 3),
+        "red_leaf_share": round(red_leaf_share(features), 3),
         "cell_px": cell_px,
         # cells the grid fit moved to the edge of its reach: the region is off by more than the fit can mend
         "grid_pushed_share": grid_pushed_share,

@@ -163,7 +163,7 @@ def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpe
     black; with `coverage` they are marked, so they are not read as walls or empty substrate.
     `pad_px`: the view reaches that far past the region on every side (the region's own pixels
     land `pad_px` further right and down)."""
-    image, _, homography, factor, size = _plan(source, corners, spec, px_per_mm, pad_px)
+    image, homography, factor, size = _plan(source, corners, spec, px_per_mm, pad_px)
     top_view = cv2.warpPerspective(image, homography, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     covered = None
     img_h, img_w = image.shape[:2]
@@ -179,22 +179,26 @@ def rectify(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpe
 
 def view_homography(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float) -> np.ndarray:
     """The 3x3 source px -> view px map of `rectify` with these arguments, without the warp."""
-    _, _, homography, factor, _ = _plan(source, corners, spec, px_per_mm)
+    _, homography, factor, _ = _plan(source, corners, spec, px_per_mm)
     return _to_view(homography, factor)
 
 
+def view_size_px(spec: TraySpec, px_per_mm: float) -> tuple[int, int]:
+    """Width and height of the top view of the tray's region at `px_per_mm` (without a pad)."""
+    return max(1, round(spec.outer_x_mm * px_per_mm)), max(1, round(spec.outer_y_mm * px_per_mm))
+
+
 def _plan(source: np.ndarray | SourceImage, corners: np.ndarray, spec: TraySpec, px_per_mm: float, pad_px: int = 0):
-    """(image to warp, the corners in it, its homography to the view, its scale, view size)."""
+    """(image to warp, its homography to the view, its scale, view size)."""
     image = source.image if isinstance(source, SourceImage) else source
-    width = max(1, round(spec.outer_x_mm * px_per_mm))
-    height = max(1, round(spec.outer_y_mm * px_per_mm))
+    width, height = view_size_px(spec, px_per_mm)
     target = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float32) + np.float32(pad_px)
     factor = 1.0
     if isinstance(source, SourceImage):
         image, factor = source.shrunk(2.0 * px_per_mm / choose_px_per_mm(corners, spec))
     small_corners = (corners * factor).astype(np.float32)
     size = (width + 2 * pad_px, height + 2 * pad_px)
-    return image, small_corners, cv2.getPerspectiveTransform(small_corners, target), factor, size
+    return image, cv2.getPerspectiveTransform(small_corners, target), factor, size
 
 
 def _to_view(homography: np.ndarray, factor: float) -> np.ndarray:
