@@ -268,7 +268,13 @@ def moss_fractions(view_bgr: np.ndarray, boxes_px: np.ndarray, leaf_exg: float, 
 #   weakly saturated pink (rendered: the recipe's tray 15 of seed 5300, blobs of value 170-234 and
 #   saturation 81-98; red leaves of the tests' red look, seed 9100, 79-179 and 81-200, those above
 #   value 170 saturated 133-181: both bounds were read off these two, then checked on seeds 9200 and
-#   9400 and the real photographs); or
+#   9400 and the real photographs). A red pixel at least `_RED_RELAXED_SATURATION_MIN` saturated needs
+#   only `_CHROMA_MIN` of chroma, whatever the tray's texture: the texture is perlite, vermiculite,
+#   coir fibres and peat, orange to grey, never saturated magenta-red, while a red leaf darkened on
+#   dark peat or in a shaded corner lies only 9-14 from the peat in Lab chroma (Lab compresses chroma
+#   as it darkens), under the 15-21 that three times the texture asks (rendered: red looks of seeds
+#   9322 and 9500; greyish-pink grains of a pale 200-cell tray of seed 5400, blobs saturated 11-26,
+#   stay out; bound read off those, checked on the other seeds and the real photographs); or
 # - it is lighter than the substrate by `_LIGHT_MIN` and `_LIGHT_SPREAD_K` times the texture (at most
 #   `_LIGHT_MAX`: a mottled substrate's grains are no reason to miss a white leaf), with a
 #   leaf hue (`_PALE_HUES`, from yellow) and at least `_PALE_SATURATION_MIN` of saturation: near-white
@@ -286,6 +292,7 @@ _CHROMA_HUES = (28, 118)
 RED_LEAF_HUES = (125, 179)  # the evidence rule reads a leaf of these hues as leaf-coloured too
 _RED_VALUE_MAX = 170
 _RED_SATURATION_MIN = 120
+_RED_RELAXED_SATURATION_MIN = 40
 _CHROMA_BLOB_MIN = 0.004
 _LIGHT_MIN = 30.0
 _LIGHT_SPREAD_K = 3.0
@@ -389,6 +396,9 @@ def add_colour_leaves(colour: CellColour, leaf: LeafMask, box: tuple[int, int, i
                                              cv2.compare(colour.saturation, _RED_SATURATION_MIN, cv2.CMP_GE)))
         hues = cv2.bitwise_or(cv2.inRange(colour.hue, _CHROMA_HUES[0], _CHROMA_HUES[1]), red)
         found = cv2.bitwise_and(cv2.compare(squared, math.ceil(level * level), cv2.CMP_GE), hues)
+        saturated_red = cv2.bitwise_and(red, cv2.compare(colour.saturation, _RED_RELAXED_SATURATION_MIN, cv2.CMP_GE))
+        found = cv2.bitwise_or(found, cv2.bitwise_and(cv2.compare(squared, math.ceil(_CHROMA_MIN * _CHROMA_MIN), cv2.CMP_GE),
+                                                      saturated_red))
         least, edge = _CHROMA_BLOB_MIN, False
     else:
         level = min(_LIGHT_MAX, max(_LIGHT_MIN, _LIGHT_SPREAD_K * spread[1]))

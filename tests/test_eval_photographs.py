@@ -61,6 +61,10 @@ def test_eval_scores_labelled_photographs_through_the_whole_pipeline(cli, tmp_pa
     (broken / "labels.json").write_text(json.dumps({"image": "tray.jpg", "trays": [
         {"rows": 1, "cols": 2, "roi": [0, 0, 10, 10], "cells": [{"row": 1, "col": 1, "class": "empty"},
                                                                 {"row": 1, "col": 2, "class": "weak", "borderline": True}]}]}))
+    mistaken = photos / "d"  # a person's mistake in one labels file: named, and the other files still scored
+    mistaken.mkdir()
+    (mistaken / "labels.json").write_text(json.dumps({"image": "tray.png", "trays": [
+        {"rows": 1, "cols": 2, "roi": [0, 0, 10, 10], "cells": [{"row": 1, "col": 1, "class": "dead"}]}]}))
     out = tmp_path / "shipped-eval"  # where the dashboard's model list looks for a checkpoint's evaluation
     result = cli("eval", str(SHIPPED), str(photos), "--json", "--out", str(out))
     assert result.returncode == 0, result.stderr
@@ -93,6 +97,10 @@ def test_eval_scores_labelled_photographs_through_the_whole_pipeline(cli, tmp_pa
     # the unreadable picture is named, its clear cell not scored, and the other trays still are
     assert figures["trays"] == 2 and len(figures["refused"]) == 1 and figures["refused_clear_cells"] == 1
     assert "c/tray.jpg" in figures["refused"][0] and "not a readable image" in figures["refused"][0]
+    (unusable,) = figures["unusable_labels_files"]
+    assert "d/labels.json" in unusable and "class 'dead'" in unusable
+    alone = cli("eval", str(SHIPPED), str(mistaken / "labels.json"))  # given alone, it is the error
+    assert alone.returncode == 2 and "class 'dead'" in alone.stderr and "Traceback" not in alone.stderr
 
     # what the dashboard's model card shows for it: on which pictures, and the cull decision beside the 3-class figure
     shown = figures_of(tmp_path / "shipped.pt")["eval"]

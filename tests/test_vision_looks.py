@@ -3,11 +3,11 @@
 Figures here are on RENDERED pictures: the training recipe's 200-cell white-foam trays (cells 55-70 px, cotyledons
 to the 4-leaf cross), their seedlings recoloured beyond every leaf colour the shipped model was trained on (chlorotic
 near-white, teal, red and purple; the renderer itself now draws pale yellow-green to glaucous blue-green). The
-assertions are the acceptance criteria of issue 13, not one model's numbers, except for red and purple leaves, where
-the criterion is not met for red (7 of 534, 1.31 %, seed 9100) and the test holds what the chroma look's red band
-gives against what the tree gave without it (docs/vision.md, "Red and purple leaves"). On these trays (seed 9100) the 1 % criterion holds for teal
-leaves (the evidence rule's chroma look finds them) and for chlorotic near-white ones: 3 of 534 (0.56 %), since an
-empty call the CNN is unsure of on leaves outside its trained colours is weak, unsure (`evidence_untrained_empty_p`).
+assertions are the acceptance criteria of issue 13, not one model's numbers. On these trays (seed 9100) the 1 % criterion
+holds for teal leaves (the evidence rule's chroma look finds them), for red and purple ones (its magenta-to-red band:
+red 2, purple 0 of 534; docs/vision.md, "Red and purple leaves"), and for chlorotic near-white ones: 3 of 534
+(0.56 %), since an empty call the CNN is unsure of on leaves outside its trained colours is weak, unsure
+(`evidence_untrained_empty_p`).
 It does not hold on every seed: chlorotic 12 of 1,068 on seed 9200's 6 trays, 12 of 537 on 9400, 19 of 528 on 9600
 (docs/vision.md, "The untrained-colour level raised").
 """
@@ -65,7 +65,7 @@ def test_at_most_one_percent_of_seedlings_of_an_unseen_colour_are_called_empty(s
 @pytest.mark.parametrize("name", ["red", "purple"])
 def test_red_and_purple_seedlings_are_found_though_excess_green_is_negative_there(shipped, looks, name, monkeypatch):
     """Without the chroma look's magenta-to-red band the shipped classifier and the leaf mask miss over half of them
-    (red 298, purple 302 of 534 called empty); with it a few (red 7, purple 0), and every such tray is held."""
+    (red 298, purple 302 of 534 called empty); with it at most 1 % (red 2, purple 0), and every such tray is held."""
     import classifier.evidence
     import classifier.features
 
@@ -82,12 +82,34 @@ def test_red_and_purple_seedlings_are_found_though_excess_green_is_negative_ther
 
     seedlings, missed, held = called_empty()
     assert seedlings > 400 and held == len(TRAYS)
-    assert missed <= 0.02 * seedlings, f"{missed} of {seedlings} seedlings called empty"
+    assert missed <= 0.01 * seedlings, f"{missed} of {seedlings} seedlings called empty"
     no_band = (181, 181)  # no hue of OpenCV's 0..179
     monkeypatch.setattr(classifier.features, "RED_LEAF_HUES", no_band)
     monkeypatch.setattr(classifier.evidence, "RED_LEAF_HUES", no_band)
     _, missed_without, _ = called_empty()
     assert missed_without > 0.3 * seedlings
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["red", "purple"])
+def test_red_and_purple_seedlings_on_dark_peat_are_found_though_close_to_it_in_chroma(shipped, name, monkeypatch):
+    """A tray of dark peat under a dim light (seed 9322, tray 0): the darkened leaves lie 9-14 from the peat in Lab
+    chroma, under the 21 that three times its grainy texture asks. A saturated red pixel needs only the noise floor
+    (classifier.features, `_RED_RELAXED_SATURATION_MIN`): red 25 -> 1, purple 30 -> 1 of 185 seedlings called empty."""
+    import classifier.features
+
+    tray = render_look(0, 9322, LOOKS[name], NURSERY_200)
+    seedling = truth_classes(tray) != "empty"
+
+    def called_empty() -> int:
+        analysis = analyse_tray(tray.image, tray.spec, roi=tray.corners_px, method="cnn", cnn=shipped)
+        assert analysis.review.needed
+        return int(np.sum(np.array(analysis.classes())[seedling] == "empty"))
+
+    assert seedling.sum() > 150
+    assert called_empty() <= 0.01 * seedling.sum()
+    monkeypatch.setattr(classifier.features, "_RED_RELAXED_SATURATION_MIN", 256)  # the texture level alone
+    assert called_empty() > 0.05 * seedling.sum()
 
 
 @pytest.mark.slow

@@ -81,23 +81,42 @@ def labelled_photographs(data: Path) -> list[Path]:
     return []
 
 
+def _usable_trays(labels: list[Path]) -> tuple[list, list[str]]:
+    """The trays of every labels file that can be read, and why each other one cannot. One file given alone that
+    cannot be read is an error; in a folder of them, one person's mistake in one file does not stop the others'
+    trays being scored: it is named in the report instead."""
+    from classifier.cnn.data import DatasetError
+    from classifier.cnn.datasets import trays_from_labels
+
+    trays, unusable = [], []
+    for path in labels:
+        try:
+            trays.extend(trays_from_labels(path))
+        except DatasetError as exc:
+            if len(labels) == 1:
+                raise
+            unusable.append(str(exc))
+    return trays, unusable
+
+
 def _photographs(args: argparse.Namespace, classifier, labels: list[Path]) -> int:
     from classifier.cnn.data import DatasetError
-    from classifier.cnn.datasets import analyse_photo_tray, trays_from_labels
+    from classifier.cnn.datasets import analyse_photo_tray
     from classifier.errors import ImageError, RoiError
     from classifier.photo_score import score_photographs
     from core.config import load_config
 
     config = load_config(args.config)
-    trays = [tray for path in labels for tray in trays_from_labels(path)]
+    trays, unusable = _usable_trays(labels)
     unlabelled = [t for t in trays if not t.truth]
     if len(unlabelled) == len(trays):
-        raise DatasetError(f"{args.data}: no tray in its labels.json files names its cells' classes; nothing to score")
+        why = "".join(f"; {reason}" for reason in unusable)
+        raise DatasetError(f"{args.data}: no tray in its usable labels.json files names its cells' classes; nothing to score{why}")
     score = score_photographs([t for t in trays if t.truth],
                               lambda tray: analyse_photo_tray(tray, method="cnn", config=config.classifier, cnn=classifier),
                               config.cull.confidence_min, (RoiError, ImageError, DatasetError))
     result = {"kind": "labelled photographs, whole pipeline (region, grid, evidence rule, review)", "model": str(args.model),
-              "data": str(args.data), "labels_files": len(labels), **score.to_dict()}
+              "data": str(args.data), "labels_files": len(labels), "unusable_labels_files": unusable, **score.to_dict()}
     if args.out:
         import numpy as np
 
@@ -129,6 +148,8 @@ def _photographs(args: argparse.Namespace, classifier, labels: list[Path]) -> in
         print(f"    {tray['tray']}: {tray['right']} of {tray['clear_cells']} clear cells right, grid {tray['grid']}{why}")
     for refusal in score.refused:
         print(f"  refused ({score.refused_clear_cells} clear cells not scored): {refusal}")
+    for reason in unusable:
+        print(f"  not scored: {reason}")
     print(f"  confusion (rows true, columns predicted {', '.join(result['confusion_matrix']['classes'])}): "
           f"{result['confusion_matrix']['counts']}")
     for wrong in score.wrong:
