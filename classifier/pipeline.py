@@ -52,6 +52,7 @@ from classifier.roi import (
     view_size_px,
 )
 from classifier.threshold import ThresholdStandard
+from classifier.white_balance import NO_CORRECTION, CastCorrection, remove_strong_cast
 from core.config import ClassifierConfig
 from core.errors import UserError
 from core.tray import TraySpec
@@ -116,6 +117,7 @@ class TrayAnalysis:
     grid_mode: str = "fitted"  # "fitted" (walls found) or "nominal" (the region's even grid taken on trust)
     grid_reason: str = ""  # why the grid is nominal
     review: TrayReview = NO_REVIEW
+    colour_cast: CastCorrection = NO_CORRECTION  # a strong magenta cast taken out before analysis (classifier.white_balance)
 
     def cell(self, row: int, col: int) -> CellAnalysis:
         return self.cells[self.spec.index(row, col)]
@@ -140,6 +142,7 @@ class TrayAnalysis:
                 "leaf_exg_threshold": round(self.leaf_threshold, 1),
                 "grid_contrast": round(self.grid_contrast, 2),
                 "standard_mm2": {"weak": round(self.standard_mm2[0], 1), "healthy": round(self.standard_mm2[1], 1)},
+                "colour_cast": self.colour_cast.to_dict(),
             },
             "grid": {"mode": self.grid_mode, "reason": self.grid_reason},
             "review": self.review.to_dict(),
@@ -176,6 +179,7 @@ def analyse_tray(
     clock = _Clock()
     image = check_image(image_bgr, source)
     check_colour(image, source)
+    image, cast = remove_strong_cast(image)
     region, placed = _region_and_cells(image, spec, roi, config, source, clock)
     grid = placed.grid.scaled(region.px_per_mm / placed.work_px_per_mm)
     pad_px = _reach_past_region_px(grid, spec, region.px_per_mm)
@@ -202,7 +206,7 @@ def analyse_tray(
                          grid_pushed_share=placed.pushed_share,
                          grid_moved_pitch=float(placed.grid.moved_pitch(spec, placed.work_px_per_mm).max(initial=0.0)),
                          found_outside_share=region.location.blob_outside_share if region.location is not None else 0.0,
-                         region_proportion=_proportion(region.corners, spec))
+                         region_proportion=_proportion(region.corners, spec), cast=cast)
     clock.lap("review")
     return TrayAnalysis(
         spec=spec,
@@ -222,6 +226,7 @@ def analyse_tray(
         grid_mode=placed.mode,
         grid_reason=placed.reason,
         review=review,
+        colour_cast=cast,
     )
 
 

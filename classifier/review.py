@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from itertools import accumulate
 
 from classifier.features import RED_LEAF_HUES
+from classifier.white_balance import NO_CORRECTION, CastCorrection
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,8 @@ CELL_PX_RANGE = (48.0, 840.0)
 
 def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px: float, region_doubt: str = "",
                 grid_pushed_share: float = 0.0, grid_moved_pitch: float = 0.0,
-                found_outside_share: float = 0.0, region_proportion: float = 1.0) -> TrayReview:
+                found_outside_share: float = 0.0, region_proportion: float = 1.0,
+                cast: CastCorrection = NO_CORRECTION) -> TrayReview:
     """The verdict for one analysed tray (`cells`: its CellAnalysis list), from signals that need no truth."""
     count = max(1, len(cells))
     cells_outside = sum(1 for c in cells if c.outside_share > OUTSIDE_SHARE_MAX)
@@ -121,8 +123,12 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "cells_outside_picture": cells_outside,
         # the region's proportions over the tray spec's (1: as the spec says)
         "region_proportion": round(region_proportion, 3),
+        # the picture's light, green over the channels' mean (classifier.white_balance: below 0.8 it was corrected)
+        "light_green": round(cast.light_bgr[1], 3),
     }
     reasons = [region_doubt] if region_doubt else []  # the cells may be a pitch out (classifier.given_region)
+    if cast.applied:
+        reasons.append(cast.words())
     if grid_mode != "fitted":
         reasons.append(grid_reason or "the cells are a nominal grid, not found on the tray")
     if cells_outside:
