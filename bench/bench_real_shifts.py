@@ -1,7 +1,7 @@
 """The real photographs under camera shifts (issue 13): how the shipped classifier holds when the same real trays
 are taken smaller, with a colour cast, darker or brighter, blurred, noisier, harder JPEG, more or less saturated, with
 every hue turned a little, in uneven light, vignetted or with glare, turned on the image, or with the region drawn by
-hand less exactly than the labels' one.
+hand less exactly than the labels' one, or under grow lights.
 
 A nursery's camera differs from the ones that took `shared/data/real` (PlantCV / Donald Danforth Plant Science Center:
 CC BY 4.0, MIT and MPL-2.0; each folder's SOURCE.md gives the attribution). Each labelled tray goes through the whole
@@ -171,6 +171,13 @@ SHIFTS = {
     "region_3pct_tight": _region(grow=-0.03),
     "region_moved_4pct": _region(move=0.04),
 }
+# Grow lights (red and blue LEDs): green falls far below the other channels, beyond every rendered training picture,
+# and classifier.white_balance takes the cast out. Run here, not in bench_real_shift_pairs (whose pairs stay as they were).
+GROW_LIGHT_SHIFTS = {
+    "magenta_cast": _per_channel(1.15, 0.75, 1.2),
+    "strong_magenta_cast": _per_channel(1.3, 0.6, 1.3),
+    "grow_light_cast": _per_channel(1.4, 0.55, 1.1),
+}
 QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
 
 
@@ -224,8 +231,9 @@ def run(quick: bool = False) -> dict:
         return no_photographs()
     trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
     figures = real.figures()
-    for name in QUICK if quick else SHIFTS:
-        def analyse(tray, shift=SHIFTS[name]):
+    shifts = {**SHIFTS, **GROW_LIGHT_SHIFTS}
+    for name in QUICK if quick else shifts:
+        def analyse(tray, shift=shifts[name]):
             return analyse_shifted(*shift(images[id(tray)], tray.roi), tray, config, cnn)
 
         score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError,))
