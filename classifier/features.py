@@ -73,10 +73,12 @@ def leaf_mask(
     leaf_exg_min: float,
     opening_mm: float,
     region: tuple[int, int, int, int] | None = None,
+    openings: list[tuple[int, int, int, int]] | None = None,
 ) -> LeafMask:
     """Leaf pixels of the rectified tray; Otsu's level is taken over `region` (x0, y0, x1, y1:
-    the cell grid), so the background beyond the tray does not shift it. Only `region` and a
-    margin wider than the blur and the opening reach are computed (nothing outside is asked for)."""
+    the cell grid), so the background beyond the tray does not shift it, or over the cell `openings`
+    alone (boxes inside `region`), so green walls do not. Only `region` and a margin wider than the blur
+    and the opening reach are computed (nothing outside is asked for)."""
     blur = _blur_kernel_px(px_per_mm)
     size = opening_kernel_px(px_per_mm, opening_mm)
     height, width = image_bgr.shape[:2]
@@ -89,6 +91,8 @@ def leaf_mask(
     tray = image_bgr[wy0:wy1, wx0:wx1]
     exg = in_bands(wy1 - wy0, blur // 2, lambda lo, hi: cv2.GaussianBlur(excess_green(tray[lo:hi]), (blur, blur), 0))
     sample = exg if region is None else exg[region[1] - wy0 : region[3] - wy0, region[0] - wx0 : region[2] - wx0]
+    if openings:
+        sample = np.concatenate([exg[y0 - wy0 : y1 - wy0, x0 - wx0 : x1 - wx0].ravel() for x0, y0, x1, y1 in openings])[None, :]
     otsu, _ = cv2.threshold(sample if sample.size else exg, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     threshold = max(float(otsu), float(leaf_exg_min))
     if size > 1:

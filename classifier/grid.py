@@ -40,6 +40,9 @@ _CAST_PERCENTILE = 10.0
 # Least gain in wall-minus-opening wallness (substrate standard deviations) worth moving for.
 _MIN_GAIN = 0.3
 _CELL_GAIN = 0.8  # a single cell moves on its own walls only when they are this clear
+# Walls hardly found (contrast) while more than this share of the view reads as plant: the walls may be green plastic.
+_PLANT_WALLS_BELOW = 1.0
+_PLANT_SHARE_MIN = 0.3
 _MAX_SAMPLES = 6000
 _MAX_WALLNESS = 12.0
 _FLOATS_PER_BAND = 65536  # pixel-wise float work in bands of this many values: 256 kB, in the cache
@@ -148,22 +151,33 @@ def fit_grid(
     #      cell top says). The substrate is first sampled at the nominal cell centres; where that
     #      finds no grid (centres under leaves, region far off) the darkest or the lightest third
     #      of the tray is taken for substrate instead, whichever shows the grid better.
-    best = None
     off = off_tray if off_tray is not None else np.zeros_like(valid)
-    for strategy in _STRATEGIES:
-        wall = _distance(features, _substrate_samples(features, valid & ~off, spec, px_per_mm, strategy, origin_px))
-        if off_tray is not None:
-            wall[off_tray] = _MAX_WALLNESS
-        weighted = wall * valid
-        profile_x, profile_y = _profiles(weighted, valid, 0), _profiles(weighted, valid, 1)
-        lat_x, hw_x = _centre_on_openings(profile_x, _fit_lattice(profile_x, nominal_x, half_wall_x, max_shift_pitch, max_stretch), half_wall_x)
-        lat_y, hw_y = _centre_on_openings(profile_y, _fit_lattice(profile_y, nominal_y, half_wall_y, max_shift_pitch, max_stretch), half_wall_y)
-        contrast = _grid_contrast(wall, valid, lat_x, lat_y, hw_x, hw_y)
-        if best is None or contrast > best[0]:
-            best = (contrast, weighted, lat_x, lat_y, hw_x, hw_y)
-        if contrast >= _GOOD_CONTRAST:
-            break
-    contrast, weighted, lat_x, lat_y, half_wall_x, half_wall_y = best
+
+    def best_fit(counted: np.ndarray) -> tuple:
+        best = None
+        for strategy in _STRATEGIES:
+            wall = _distance(features, _substrate_samples(features, counted & ~off, spec, px_per_mm, strategy, origin_px))
+            if off_tray is not None:
+                wall[off_tray] = _MAX_WALLNESS
+            weighted = wall * counted
+            profile_x, profile_y = _profiles(weighted, counted, 0), _profiles(weighted, counted, 1)
+            lat_x, hw_x = _centre_on_openings(profile_x, _fit_lattice(profile_x, nominal_x, half_wall_x, max_shift_pitch, max_stretch), half_wall_x)
+            lat_y, hw_y = _centre_on_openings(profile_y, _fit_lattice(profile_y, nominal_y, half_wall_y, max_shift_pitch, max_stretch), half_wall_y)
+            contrast = _grid_contrast(wall, counted, lat_x, lat_y, hw_x, hw_y)
+            if best is None or contrast > best[0]:
+                best = (contrast, weighted, counted, lat_x, lat_y, hw_x, hw_y)
+            if contrast >= _GOOD_CONTRAST:
+                break
+        return best
+
+    best = best_fit(valid)
+    # a green tray's walls read as plant and carry no evidence: where the walls are hardly found and much of the view
+    # reads as plant, every pixel in the photograph is taken as evidence too (leaves lie in the openings, so they do
+    # not make walls of their own)
+    covered = coverage > 250 if coverage is not None else np.ones_like(valid)
+    if best[0] < _PLANT_WALLS_BELOW and np.mean(~valid[covered]) > _PLANT_SHARE_MIN:
+        best = max(best, best_fit(covered), key=lambda fit: fit[0])
+    contrast, weighted, valid, lat_x, lat_y, half_wall_x, half_wall_y = best
     # 3. per row band (column walls) and per column band (row walls), smoothed across the
     #    bands, 4. per cell
     row_walls_x = _band_walls(weighted, valid, 0, lat_x, lat_y, half_wall_x)

@@ -12,6 +12,7 @@ import pytest
 
 from bench.bench_boxed_recipe import box_round
 from bench.bench_labelled_boxes import cells_off_pitch
+from classifier.errors import RoiError
 from classifier.grid import CellGrid
 from classifier.photo_spec import spec_for_box
 from classifier.pipeline import _integer_boxes, analyse_tray
@@ -117,3 +118,55 @@ def test_cells_the_fit_finds_past_a_tight_box_are_seen_whole(truth_seed):
     assert (sizes >= np.median(sizes, axis=0) - 2).all(), sizes.min(axis=0)  # no cell cut at the region's edge
     top_row = [c for c in analysis.cells if c.row == 1]
     assert all(c.outside_share == 0.0 for c in top_row)  # inside the picture: nothing to doubt
+
+
+@pytest.mark.parametrize("preset, seed, refused_without", [("128", 2, True), ("200", 3, False)])
+def test_a_green_plastic_trays_walls_read_as_plant_yet_hold_the_grid(monkeypatch, preset, seed, refused_without):
+    """Green plug trays are sold too: their walls pass the leaf level, and plant pixels carry no wall evidence, so the
+    box round a turned green tray was refused (128 cells: contrast 0.15) or fitted a whole pitch off its cells and not
+    held (200 cells: 0.87 pitch). Where the walls are hardly found and much of the view reads as plant, every pixel
+    counts as evidence (classifier.grid)."""
+    import dataclasses
+
+    import classifier.grid
+    import scene.materials
+
+    green = dataclasses.replace(scene.materials.MATERIAL_TABLE["grey_plastic"], top_bgr=(60.0, 130.0, 50.0))
+    monkeypatch.setitem(scene.materials.MATERIAL_TABLE, "grey_plastic", green)
+    spec, scene_ = _render(preset, dict(material="grey_plastic", tray_px=1000.0, rotation_deg=2.0), seed=seed, truth_seed=seed)
+    corners = np.asarray(scene_.tray_corners_px)
+    box = (*corners.min(axis=0), *corners.max(axis=0))
+    analysis = analyse_tray(scene_.image, spec_for_box(spec.rows, spec.cols, box), roi=box, method="threshold")
+    assert analysis.grid_mode == "fitted" and cells_off_pitch(analysis, scene_.cell_centres_px, spec) < 0.25
+    monkeypatch.setattr(classifier.grid, "_PLANT_SHARE_MIN", 1.1)  # plant pixels never count
+    if refused_without:
+        with pytest.raises(RoiError, match="no 8x16 tray grid"):
+            analyse_tray(scene_.image, spec_for_box(spec.rows, spec.cols, box), roi=box, method="threshold")
+        return
+    without = analyse_tray(scene_.image, spec_for_box(spec.rows, spec.cols, box), roi=box, method="threshold")
+    assert cells_off_pitch(without, scene_.cell_centres_px, spec) > 0.5 and not without.review.needed
+
+
+def test_green_walls_do_not_set_the_trays_leaf_level(monkeypatch):
+    """Otsu over the grid falls between the substrate and green walls, above pale seedlings' green: where most wall
+    pixels pass the level, it is taken over the cell openings alone. A grey tray's walls never pass it."""
+    import dataclasses
+
+    import classifier.pipeline
+    import scene.materials
+
+    def levels(material: str) -> tuple[float, float]:
+        spec, scene_ = _render("128", dict(material=material, tray_px=1000.0, rotation_deg=2.0), seed=2, truth_seed=2)
+        corners = np.asarray(scene_.tray_corners_px)
+        with_openings = analyse_tray(scene_.image, spec, roi=corners, method="threshold").leaf_threshold
+        with monkeypatch.context() as patched:
+            patched.setattr(classifier.pipeline, "_walls_read_as_leaf", lambda *args: False)
+            over_the_grid = analyse_tray(scene_.image, spec, roi=corners, method="threshold").leaf_threshold
+        return with_openings, over_the_grid
+
+    grey_openings, grey_grid = levels("grey_plastic")
+    assert grey_openings == grey_grid
+    green = dataclasses.replace(scene.materials.MATERIAL_TABLE["grey_plastic"], top_bgr=(60.0, 130.0, 50.0))
+    monkeypatch.setitem(scene.materials.MATERIAL_TABLE, "grey_plastic", green)
+    green_openings, green_grid = levels("grey_plastic")
+    assert green_openings < green_grid - 5
