@@ -43,6 +43,10 @@ _CELL_GAIN = 0.8  # a single cell moves on its own walls only when they are this
 # Walls hardly found (contrast) while more than this share of the view reads as plant: the walls may be green plastic.
 _PLANT_WALLS_BELOW = 1.0
 _PLANT_SHARE_MIN = 0.3
+# ... and such a fit is kept only where its wall lines are that plant: rendered green trays' fits 0.83-1.0. A real
+# 18-pot flat of large brassicas with its region moved 4 % (bench real_shifts) gave a fit half a pitch off with its
+# "walls" on the plants at 0.51, which 0.5 let through: the real check decided this bound, 0.8 sits between the two.
+_PLANT_WALLS_SHARE_MIN = 0.8
 _MAX_SAMPLES = 6000
 _MAX_WALLNESS = 12.0
 _FLOATS_PER_BAND = 65536  # pixel-wise float work in bands of this many values: 256 kB, in the cache
@@ -176,7 +180,9 @@ def fit_grid(
     # not make walls of their own)
     covered = coverage > 250 if coverage is not None else np.ones_like(valid)
     if best[0] < _PLANT_WALLS_BELOW and np.mean(~valid[covered]) > _PLANT_SHARE_MIN:
-        best = max(best, best_fit(covered), key=lambda fit: fit[0])
+        retried = best_fit(covered)
+        if retried[0] > best[0] and _walls_are_the_plant(covered & ~valid, retried):
+            best = retried
     contrast, weighted, valid, lat_x, lat_y, half_wall_x, half_wall_y = best
     # 3. per row band (column walls) and per column band (row walls), smoothed across the
     #    bands, 4. per cell
@@ -667,12 +673,10 @@ def _cell_shifts(profiles: np.ndarray, offsets: np.ndarray, pitches: np.ndarray,
     return out
 
 
-def _grid_contrast(wall: np.ndarray, valid: np.ndarray, lat_x: Lattice, lat_y: Lattice, half_x: float, half_y: float) -> float:
-    """(median wallness on the wall lines - median in the middle of the openings) / spread in the middles.
-
-    Only the middle half of each opening counts: trays with thick walls (foam) have openings
-    smaller than the spec's cell top, and their rims must not count as substrate."""
-    height, width = wall.shape
+def _wall_and_middle_masks(shape: tuple[int, int], lat_x: Lattice, lat_y: Lattice, half_x: float,
+                           half_y: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels on the lattice's wall lines inside the grid, and those in the middle half of its openings."""
+    height, width = shape
 
     def bands(lattice: Lattice, half: float, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position = np.arange(size) + 0.5
@@ -685,11 +689,32 @@ def _grid_contrast(wall: np.ndarray, valid: np.ndarray, lat_x: Lattice, lat_y: L
 
     wall_x, middle_x, inside_x = bands(lat_x, half_x, width)
     wall_y, middle_y, inside_y = bands(lat_y, half_y, height)
+    on_walls = (wall_y[:, None] | wall_x[None, :]) & (inside_y[:, None] & inside_x[None, :])
+    middles = (middle_y[:, None] & middle_x[None, :]) & ~(wall_y[:, None] | wall_x[None, :])
+    return on_walls, middles
+
+
+def _grid_contrast(wall: np.ndarray, valid: np.ndarray, lat_x: Lattice, lat_y: Lattice, half_x: float, half_y: float) -> float:
+    """(median wallness on the wall lines - median in the middle of the openings) / spread in the middles.
+
+    Only the middle half of each opening counts: trays with thick walls (foam) have openings
+    smaller than the spec's cell top, and their rims must not count as substrate."""
+    on_walls, middles = _wall_and_middle_masks(wall.shape, lat_x, lat_y, half_x, half_y)
     good = valid > 0
-    on_walls = (wall_y[:, None] | wall_x[None, :]) & (inside_y[:, None] & inside_x[None, :]) & good
-    middles = (middle_y[:, None] & middle_x[None, :]) & ~(wall_y[:, None] | wall_x[None, :]) & good
-    walls = wall[on_walls]
-    openings = wall[middles]
+    walls = wall[on_walls & good]
+    openings = wall[middles & good]
     if len(walls) < 20 or len(openings) < 20:
         return 0.0
     return float((np.median(walls) - np.median(openings)) / (np.std(openings) + 0.1))
+
+
+def _walls_are_the_plant(plant: np.ndarray, fit: tuple) -> bool:
+    """Whether a fit made with plant pixels as evidence put its walls on them: most of its wall lines read as plant, and
+    more of them than of its openings' middles (a green tray). Large plants in pots with no shared walls leave soil
+    and rims between them, where such a fit lays its "walls": not the plant."""
+    _, _, _, lat_x, lat_y, half_x, half_y = fit
+    on_walls, middles = _wall_and_middle_masks(plant.shape, lat_x, lat_y, half_x, half_y)
+    if not on_walls.any() or not middles.any():
+        return False
+    on_plant = float(plant[on_walls].mean())
+    return on_plant >= _PLANT_WALLS_SHARE_MIN and on_plant > float(plant[middles].mean())
