@@ -8,7 +8,8 @@ material that is not substrate, in straight bands between the cells. So:
 
 1. wallness: per pixel, how unlike the substrate it is (Mahalanobis distance in Lab colour
    plus local texture, from substrate statistics sampled at the nominal cell centres);
-   plant pixels carry no evidence either way and are left out of every mean;
+   plant pixels carry no evidence either way and are left out of every mean, unless the walls
+   themselves read as plant (a green tray: fit_grid tries every pixel where no walls are found);
 2. a lattice per axis (offset and pitch) that puts wall bands where the wallness is high
    and cell openings where it is low, over the whole tray;
 3. the same fit per row band (column walls) and per column band (row walls), which takes
