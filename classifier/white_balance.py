@@ -21,7 +21,7 @@ import numpy as np
 
 GREEN_MIN = 0.8
 _NORM_P = 6
-_SAMPLE_PX = 250_000  # the estimate reads about this many pixels, evenly spread: the light's colour needs no more
+_SAMPLE_PX = 40_000  # the estimate reads about this many pixels, evenly spread: the light's colour needs no more
 
 
 @dataclass(frozen=True)
@@ -54,9 +54,9 @@ NO_CORRECTION = CastCorrection()
 
 def light_bgr(image_bgr: np.ndarray) -> np.ndarray:
     """The colour of the light on the picture (shades of grey), each channel over the three channels' mean."""
-    step = max(1, int(np.sqrt(image_bgr.shape[0] * image_bgr.shape[1] / _SAMPLE_PX)))
+    step = max(1, round(np.sqrt(image_bgr.shape[0] * image_bgr.shape[1] / _SAMPLE_PX)))
     sample = image_bgr[::step, ::step].reshape(-1, 3).astype(np.float32) / 255.0
-    norm = np.power(np.mean(np.power(sample, _NORM_P), axis=0), 1.0 / _NORM_P)
+    norm = np.power(np.mean(sample**_NORM_P, axis=0), 1.0 / _NORM_P)
     mean = float(norm.mean())
     return norm / mean if mean > 0 else np.ones(3, np.float32)
 
