@@ -76,9 +76,11 @@ def leaf_mask(
     openings: list[tuple[int, int, int, int]] | None = None,
 ) -> LeafMask:
     """Leaf pixels of the rectified tray; Otsu's level is taken over `region` (x0, y0, x1, y1:
-    the cell grid), so the background beyond the tray does not shift it, or over the cell `openings`
-    alone (boxes inside `region`), so green walls do not. Only `region` and a margin wider than the blur
-    and the opening reach are computed (nothing outside is asked for)."""
+    the cell grid), so the background beyond the tray does not shift it. Where most of the grid's
+    wall pixels (outside the cell `openings`, boxes inside `region`) pass that level, the walls are
+    green plastic and set it, between the substrate and themselves, above pale and weak seedlings'
+    green: it is taken over the openings alone. Only `region` and a margin wider than the blur and
+    the opening reach are computed (nothing outside is asked for)."""
     blur = _blur_kernel_px(px_per_mm)
     size = opening_kernel_px(px_per_mm, opening_mm)
     height, width = image_bgr.shape[:2]
@@ -91,17 +93,36 @@ def leaf_mask(
     tray = image_bgr[wy0:wy1, wx0:wx1]
     exg = in_bands(wy1 - wy0, blur // 2, lambda lo, hi: cv2.GaussianBlur(excess_green(tray[lo:hi]), (blur, blur), 0))
     sample = exg if region is None else exg[region[1] - wy0 : region[3] - wy0, region[0] - wx0 : region[2] - wx0]
-    if openings:
-        sample = np.concatenate([exg[y0 - wy0 : y1 - wy0, x0 - wx0 : x1 - wx0].ravel() for x0, y0, x1, y1 in openings])[None, :]
-    otsu, _ = cv2.threshold(sample if sample.size else exg, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    threshold = max(float(otsu), float(leaf_exg_min))
+    otsu = _otsu(sample if sample.size else exg)
+    threshold = max(otsu, float(leaf_exg_min))
+    if region is not None and openings and _walls_read_as_leaf(exg, (wx0, wy0), region, openings, threshold):
+        otsu = _otsu(np.concatenate([exg[y0 - wy0 : y1 - wy0, x0 - wx0 : x1 - wx0].ravel() for x0, y0, x1, y1 in openings])[None, :])
+        threshold = max(otsu, float(leaf_exg_min))
     if size > 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (size, size))
         mask = in_bands(len(exg), 2 * size, lambda lo, hi: cv2.morphologyEx(
             cv2.threshold(exg[lo:hi], threshold, 255, cv2.THRESH_BINARY)[1], cv2.MORPH_OPEN, kernel))
     else:
         _, mask = cv2.threshold(exg, threshold, 255, cv2.THRESH_BINARY)
-    return LeafMask(mask, exg, threshold, float(otsu), (wx0, wy0))
+    return LeafMask(mask, exg, threshold, otsu, (wx0, wy0))
+
+
+def _otsu(values: np.ndarray) -> float:
+    level, _ = cv2.threshold(values, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    return float(level)
+
+
+def _walls_read_as_leaf(exg: np.ndarray, origin: tuple[int, int], region: tuple[int, int, int, int],
+                        openings: list[tuple[int, int, int, int]], threshold: float) -> bool:
+    """Whether most of the grid's wall pixels (in `region`, outside the `openings`) pass `threshold`, in `exg` (a window
+    of the view whose top-left corner lies at `origin`)."""
+    x0, y0 = origin
+    walls = np.full((region[3] - region[1], region[2] - region[0]), 255, dtype=np.uint8)
+    for bx0, by0, bx1, by1 in openings:
+        walls[by0 - region[1] : by1 - region[1], bx0 - region[0] : bx1 - region[0]] = 0
+    inside = exg[region[1] - y0 : region[3] - y0, region[0] - x0 : region[2] - x0]
+    above = cv2.bitwise_and(cv2.compare(inside, threshold, cv2.CMP_GE), walls)
+    return 2 * cv2.countNonZero(above) > cv2.countNonZero(walls) > 0
 
 
 def in_bands(height: int, reach: int, rows_of, band_rows: int = 128):

@@ -408,10 +408,8 @@ def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], place
     seedlings), leaf colour and the moss share."""
     mm_per_px = 1.0 / px_per_mm
     region = (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
-    leaf = leaf_mask(view_bgr, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm, region=region)
-    if _walls_read_as_leaf(leaf, boxes, region):
-        leaf = leaf_mask(view_bgr, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm,
-                         region=region, openings=boxes)
+    leaf = leaf_mask(view_bgr, px_per_mm=px_per_mm, leaf_exg_min=config.leaf_exg_min, opening_mm=config.opening_mm,
+                     region=region, openings=boxes)
     standard = ThresholdStandard.from_config(config, spec.cell_top_x_mm * spec.cell_top_y_mm)
     features = [cell_features(leaf, box, mm_per_px) for box in boxes]
     if config.pale_leaf_level < 1:
@@ -428,18 +426,6 @@ def _measure(view_bgr: np.ndarray, boxes: list[tuple[int, int, int, int]], place
         values["moss_fraction"] = fraction
         values.update(leaf_colour(view_bgr, leaf, box))
     return _Measured(features, standard, leaf.threshold, leaf, px_per_mm)
-
-
-def _walls_read_as_leaf(leaf: LeafMask, boxes, region: tuple[int, int, int, int]) -> bool:
-    """Whether most of the grid's wall pixels pass the tray's leaf level: a green plastic tray, whose walls put the
-    level (Otsu over the grid) between the substrate and the walls, above the pale and weak seedlings' green."""
-    x0, y0 = leaf.origin
-    walls = np.full((region[3] - region[1], region[2] - region[0]), 255, dtype=np.uint8)
-    for bx0, by0, bx1, by1 in boxes:
-        walls[by0 - region[1] : by1 - region[1], bx0 - region[0] : bx1 - region[0]] = 0
-    exg = leaf.exg[region[1] - y0 : region[3] - y0, region[0] - x0 : region[2] - x0]
-    above = cv2.bitwise_and(cv2.compare(exg, leaf.threshold, cv2.CMP_GE), walls)
-    return 2 * cv2.countNonZero(above) > cv2.countNonZero(walls) > 0
 
 
 def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.ndarray, boxes, spec: TraySpec,

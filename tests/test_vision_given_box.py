@@ -152,7 +152,7 @@ def test_green_walls_do_not_set_the_trays_leaf_level(monkeypatch):
     pixels pass the level, it is taken over the cell openings alone. A grey tray's walls never pass it."""
     import dataclasses
 
-    import classifier.pipeline
+    import classifier.features
     import scene.materials
 
     def levels(material: str) -> tuple[float, float]:
@@ -160,7 +160,7 @@ def test_green_walls_do_not_set_the_trays_leaf_level(monkeypatch):
         corners = np.asarray(scene_.tray_corners_px)
         with_openings = analyse_tray(scene_.image, spec, roi=corners, method="threshold").leaf_threshold
         with monkeypatch.context() as patched:
-            patched.setattr(classifier.pipeline, "_walls_read_as_leaf", lambda *args: False)
+            patched.setattr(classifier.features, "_walls_read_as_leaf", lambda *args: False)
             over_the_grid = analyse_tray(scene_.image, spec, roi=corners, method="threshold").leaf_threshold
         return with_openings, over_the_grid
 
