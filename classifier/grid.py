@@ -139,8 +139,9 @@ def fit_grid(
     `off_tray` (bool, same size) marks pixels known not to be tray, which count as wall."""
     nominal = nominal_boxes(spec, px_per_mm) + np.array([origin_px[0], origin_px[1], origin_px[0], origin_px[1]])
     features, valid = _features(view_bgr, coverage)
+    covered = coverage > 250 if coverage is not None else np.ones_like(valid)
     if off_tray is not None:
-        valid = valid | (off_tray & (coverage > 250 if coverage is not None else True))
+        valid = valid | (off_tray & covered)
     origin_x, origin_y = (v * px_per_mm + o for v, o in zip(spec.grid_origin_mm, origin_px, strict=True))
     half_wall_x = max(1.0, (spec.pitch_x_mm - spec.cell_top_x_mm) * px_per_mm / 2)
     half_wall_y = max(1.0, (spec.pitch_y_mm - spec.cell_top_y_mm) * px_per_mm / 2)
@@ -179,7 +180,6 @@ def fit_grid(
     # a green tray's walls read as plant and carry no evidence: where the walls are hardly found and much of the view
     # reads as plant, every pixel in the photograph is taken as evidence too (leaves lie in the openings, so they do
     # not make walls of their own)
-    covered = coverage > 250 if coverage is not None else np.ones_like(valid)
     if best[0] < _PLANT_WALLS_BELOW and np.mean(~valid[covered]) > _PLANT_SHARE_MIN:
         retried = best_fit(covered)
         if retried[0] > best[0] and _walls_are_the_plant(covered & ~valid, retried):
