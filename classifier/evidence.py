@@ -40,7 +40,8 @@ whose leaves lie in the trained colour range (classifier.review.leaf_colour_trai
 | empty, not sure | no plant, but the faint or the pale look finds one | weak | doubted | as above |
 | empty, sure | unclear (or a faint or pale look's find), not on the border | empty | doubted | `doubt` |
 | empty, below `evidence_untrained_empty_p`, on leaves outside the trained colours | anything else | weak | doubted | `doubt`, `overruled` |
-| weak | plant of `evidence_large_weak_multiple` x the healthy standard or more | weak | doubted | `doubt` |
+| weak, on leaves of the trained colours | plant of at least `evidence_large_weak_multiple` x the healthy standard | weak | doubted | `doubt` |
+| weak, on leaves outside them | plant of at least `evidence_large_weak_multiple` x the healthy standard | healthy | doubted | `doubt`, `overruled` |
 | healthy | bare | healthy | doubted | `doubt` |
 | anything else | | kept | kept | |
 
@@ -56,7 +57,10 @@ Where the leaves are of the trained colours the CNN is in its own domain: a heal
 against its empty call, at any p, is more often moss, a label, a substrate that passes the leaf level or a
 neighbour's leaf than a seedling, so it is healthy, unsure, never kept on the mask alone (a wrong keep is a hole
 in the finished tray; a wrong cull costs one replant). Only on leaves the CNN was never trained on does the
-leaf's class stand with its own confidence (the tray is held for review there anyway).
+leaf's class stand with its own confidence (the tray is held for review there anyway). There, too, a weak call against a
+plant several times the healthy standard is more often a healthy seedling whose colour the CNN reads as weak than
+moss or a stain (it learnt weak seedlings as small and often pale): healthy, unsure, so the operator's rule for unsure
+cells decides it as it would have decided the weak, unsure one (docs/vision.md, "A large plant called weak").
 
 With the threshold method the class is the leaf area itself; a weak or healthy class whose
 leaf is `unclear` and moss-like or on the border keeps its class with a doubt. A doubted cell's
@@ -74,6 +78,8 @@ from classifier.features import RED_LEAF_HUES
 from classifier.threshold import ThresholdStandard
 
 PLANT, BARE, UNCLEAR = "plant", "bare", "unclear"
+# in the doubt of a cell the CNN called weak that holds a plant several times the healthy standard (classifier.review)
+LARGE_PLANT_WORDS = "x the healthy standard"
 
 # A seedling is one blob, or a few (the leaves of a cross parted by thin petioles); an algal film's
 # green specks are many, none holding most of the green.
@@ -154,12 +160,14 @@ def read_evidence(features: dict[str, float], standard: ThresholdStandard, cell_
 
 def combine(method: str, cls: str, confidence: float, probabilities: dict[str, float], evidence: CellEvidence,
             doubt_confidence: float, large_weak_multiple: float = 0.0, sure_empty_p: float = 0.0,
-            unsure_empty_p: float = 0.0, doubt_healthy_leaf: bool = False) -> Verdict:
+            unsure_empty_p: float = 0.0, doubt_healthy_leaf: bool = False, large_weak_healthy: bool = False) -> Verdict:
     """The final class of one cell (the table in the module docstring; `large_weak_multiple` 0: a weak call is never
     doubted; `sure_empty_p` 0: no empty call is sure enough to stand; `unsure_empty_p`: an empty call below it, with no
     plant measured, is weak, unsure: the pipeline sets it on trays of leaf colours the CNN was not trained on;
     `doubt_healthy_leaf`: a healthy leaf measured against any empty call is healthy, unsure: the pipeline sets it on
-    trays of the trained colours)."""
+    trays of the trained colours; `large_weak_healthy`: a weak call against a plant of `large_weak_multiple` x the
+    healthy standard is healthy, unsure, not weak, unsure: the pipeline sets it on trays of leaf colours the CNN was not
+    trained on)."""
     doubted = min(confidence, doubt_confidence)
     if method != "cnn":
         if cls != "empty" and evidence.kind == UNCLEAR and (evidence.moss_like or evidence.on_border):
@@ -191,9 +199,15 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
             and evidence.healthy_multiple >= large_weak_multiple):
         # weak is culled: a plant several times the healthy standard called weak may be a healthy
         # seedling of a colour the CNN reads as weak (it learnt weak seedlings as small and often
-        # pale); overruling it would keep moss and stains measured as plants, so it stays weak, unsure
-        return Verdict(cls, doubted, probabilities,
-                       doubt=f"{said}, but measured {evidence.why}, {evidence.healthy_multiple:.1f} x the healthy standard")
+        # pale); on the trained colours it is more often moss, a stain or a neighbour's leaf, so it
+        # stays weak, unsure; beyond them more often a seedling, so it is healthy, unsure. Unsure either
+        # way: the operator's rule for unsure cells decides it, not the class
+        doubt = f"{said}, but measured {evidence.why}, {evidence.healthy_multiple:.1f} {LARGE_PLANT_WORDS}"
+        if large_weak_healthy:
+            return Verdict("healthy", doubted, evidence.measured_probabilities, doubt=doubt,
+                           overruled=f"{said}; healthy, unsure: measured {evidence.why}, {evidence.healthy_multiple:.1f} "
+                                     f"{LARGE_PLANT_WORDS}, on leaves of a colour it was not trained on")
+        return Verdict(cls, doubted, probabilities, doubt=doubt)
     if cls == "healthy" and evidence.kind == BARE:
         # a kept cell with nothing in it would stay a hole; a weak one is culled as an empty one is
         return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")

@@ -445,7 +445,7 @@ def _weigh_evidence(method: str, verdicts, measured: _Measured, view_bgr: np.nda
         combine(method, cls, confidence, probabilities,
                 read_evidence(features, measured.standard, side_mm, config.evidence_seedling_fraction, faint=faint.get(index, "")),
                 config.evidence_doubt_confidence, config.evidence_large_weak_multiple, sure_empty_p, unsure_empty_p,
-                trained and config.evidence_doubt_healthy_leaf)
+                trained and config.evidence_doubt_healthy_leaf, not trained and config.evidence_untrained_large_weak_healthy)
         for index, ((cls, confidence, probabilities), features) in enumerate(zip(verdicts, measured.features, strict=True))
     ]
 

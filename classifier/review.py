@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from itertools import accumulate
 
+from classifier.evidence import LARGE_PLANT_WORDS
 from classifier.features import RED_LEAF_HUES
 from classifier.white_balance import NO_CORRECTION, CastCorrection
 
@@ -104,10 +105,9 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
         "evidence_doubt_share": sum(1 for c in cells if c.doubt or c.overruled) / count,
         # the classifier unsure of itself (cells the evidence doubts are counted above)
         "low_confidence_share": sum(1 for c in cells if c.confidence < LOW_CONFIDENCE and not c.doubt) / count,
-        # culled as weak, yet the measured plant is several times the healthy standard (classifier.evidence: the cnn
-        # method's only doubted weak call that it did not change; the threshold method doubts weak moss, not this)
-        "large_weak_share": (sum(1 for c in cells if c.cls == "weak" and c.doubt and not c.overruled) / count
-                             if method == "cnn" else 0.0),
+        # called weak by the cnn, yet the measured plant is several times the healthy standard (classifier.evidence:
+        # weak, unsure on the trained leaf colours, healthy, unsure beyond them; the threshold method doubts weak moss)
+        "large_weak_share": (sum(1 for c in cells if LARGE_PLANT_WORDS in c.doubt) / count if method == "cnn" else 0.0),
         "empty_share": sum(1 for c in cells if c.cls == "empty") / count,
         "leaf_hue": hue,
         "leaf_saturation": saturation,
@@ -155,8 +155,8 @@ def review_tray(cells, *, method: str, grid_mode: str, grid_reason: str, cell_px
     if figures["low_confidence_share"] > LOW_CONFIDENCE_SHARE_MAX:
         reasons.append(f"{figures['low_confidence_share']:.0%} of the cells are classified below {LOW_CONFIDENCE:g} confidence")
     if figures["large_weak_share"] > LARGE_WEAK_SHARE_MAX:
-        reasons.append(f"{figures['large_weak_share']:.0%} of the cells are called weak though each holds a plant several times "
-                       "the healthy leaf area (a leaf colour the classifier reads as weak?)")
+        reasons.append(f"{figures['large_weak_share']:.0%} of the cells are called weak by the CNN though each holds a plant "
+                       "several times the healthy leaf area (a leaf colour the classifier reads as weak?)")
     if figures["empty_share"] > EMPTY_SHARE_MAX:
         reasons.append(f"{figures['empty_share']:.0%} of the cells are empty, unusual for a sown tray")
     if leafy and not hue_in_range(hue):

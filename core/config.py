@@ -424,6 +424,12 @@ class ClassifierConfig:
         doc="evidence rule: a cell the CNN calls weak that holds a compact centred plant of at least this multiple of the "
             "healthy leaf-area standard stays weak but unsure (0 = never doubted)",
     )
+    evidence_untrained_large_weak_healthy: bool = opt(
+        True,
+        doc="evidence rule: on a tray whose leaves lie outside the trained colour range, a cell the CNN calls weak that "
+            "holds a compact centred plant of at least evidence_large_weak_multiple x the healthy standard is healthy, "
+            "unsure (the operator's rule for unsure cells decides, as for a weak one); false: weak, unsure there too",
+    )
     evidence_doubt_confidence: float = opt(
         0.5, min=0, max=1, doc="evidence rule: confidence of a doubted cell (below cull.confidence_min it is unsure)"
     )

@@ -10,7 +10,7 @@ import pytest
 from vision_rig import REAL, ROSETTE_STANDARD, needs_photos, real_spec, synthetic_tray
 
 from classifier.errors import RoiError
-from classifier.evidence import BARE, PLANT, UNCLEAR, combine, read_evidence
+from classifier.evidence import BARE, LARGE_PLANT_WORDS, PLANT, UNCLEAR, combine, read_evidence
 from classifier.images import read_image
 from classifier.pipeline import analyse_tray
 from classifier.review import leaf_colour_trained, review_tray, tray_leaf_colour
@@ -165,6 +165,39 @@ def test_a_weak_call_on_a_plant_several_times_the_healthy_standard_is_doubted_no
     assert not verdict_for(measured(540, largest=60, components=9)).doubt  # scattered: not a plant's shape
 
 
+def test_on_leaves_outside_the_trained_colours_a_large_plant_called_weak_is_healthy_unsure():
+    """Beyond the trained colours the CNN reads a healthy seedling's colour as weak (rendered red, purple and teal
+    trays: 120 of 168 such cells healthy); unsure either way, so the operator's rule for unsure cells decides it."""
+    cnn_weak = ("weak", 0.8, {"empty": 0.1, "weak": 0.8, "healthy": 0.1})
+
+    def verdict_for(features, untrained=True):
+        return combine("cnn", *cnn_weak, read_evidence(features, STANDARD, SIDE_MM, 0.002), 0.5, 3.0,
+                       large_weak_healthy=untrained)
+
+    big = verdict_for(measured(540, largest=400, components=2, hue=24.0))
+    assert big.cls == "healthy" and big.confidence == 0.5 and big.probabilities["healthy"] > 0.9
+    assert "4.5 x the healthy standard" in big.doubt and "not trained on" in big.overruled
+    assert verdict_for(measured(540, largest=400, components=2, hue=24.0), untrained=False).cls == "weak"
+    assert verdict_for(measured(180)) == verdict_for(measured(180), untrained=False)  # 1.5 x: the weak call stands
+    moss = verdict_for(measured(540, largest=200, components=9, moss=0.6))  # a green film's specks: no plant
+    assert moss.cls == "weak" and moss.confidence == 0.8
+
+
+def test_a_tray_of_pale_large_plants_the_cnn_calls_weak_is_healthy_unsure_and_flagged():
+    colour_blind = OneAnswerCnn("weak", {"empty": 0.1, "weak": 0.8, "healthy": 0.1})
+    spec, plants, pale = DISC_SPEC, DISC_PLANTS, disc_tray(pale=True)
+    analysis = analyse_tray(pale, spec, roi="full", method="cnn", cnn=colour_blind)
+    assert [i for i, c in enumerate(analysis.cells) if c.cls == "healthy"] == sorted(plants)
+    assert all(analysis.cells[i].confidence <= 0.5 and "healthy standard" in analysis.cells[i].doubt for i in plants)
+    assert analysis.review.figures["large_weak_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
+    assert analysis.review.needed and "called weak by the CNN" in analysis.review.reason
+    off = analyse_tray(pale, spec, roi="full", method="cnn", cnn=colour_blind,
+                       config=build(ClassifierConfig, {"evidence_untrained_large_weak_healthy": False}))
+    assert off.classes() == ["weak"] * 21 and off.review.figures["large_weak_share"] == pytest.approx(len(plants) / 21, abs=1e-4)
+    green = analyse_tray(disc_tray(), spec, roi="full", method="cnn", cnn=colour_blind)  # trained colours: weak stands
+    assert green.classes() == ["weak"] * 21
+
+
 def test_the_threshold_method_doubts_leaf_area_that_is_moss_or_a_neighbours():
     features = measured(300, largest=60, components=8, moss=0.5)
     cls, confidence, probabilities = STANDARD.classify(features["leaf_area_mm2"])
@@ -260,9 +293,12 @@ def test_a_tray_whose_large_plants_the_cnn_calls_weak_is_flagged_for_review():
     assert off.review.figures["large_weak_share"] == 0.0
     # the threshold method's doubted weak cells are moss or a neighbour's leaf, not large plants called weak
     mossy = [dataclasses.replace(c, cls="weak", doubt="weak by leaf area, but the leaf is moss") for c in analysis.cells]
+    large = [dataclasses.replace(c, cls="weak", doubt=f"the cnn said weak, but measured a leaf, 4.0 {LARGE_PLANT_WORDS}")
+             for c in analysis.cells]
     base = {"grid_mode": "fitted", "grid_reason": "", "cell_px": 120}
-    assert review_tray(mossy, method="threshold", **base).figures["large_weak_share"] == 0.0
-    assert review_tray(mossy, method="cnn", **base).figures["large_weak_share"] == 1.0
+    assert review_tray(large, method="threshold", **base).figures["large_weak_share"] == 0.0
+    assert review_tray(large, method="cnn", **base).figures["large_weak_share"] == 1.0
+    assert review_tray(mossy, method="cnn", **base).figures["large_weak_share"] == 0.0  # other doubts are not counted
 
 
 def test_review_is_not_needed_on_a_plain_tray_read_alike_by_both():
@@ -360,6 +396,33 @@ def test_the_pot_flat_is_classified_on_its_nominal_grid_and_flagged():
     assert analysis.review.needed and analysis.review.figures["cell_px"] < 70
     clear = [(c["row"], c["col"], c["class"]) for c in tray["cells"] if not c.get("borderline")]
     assert [analysis.cell(r, c).cls for r, c, _ in clear] == [cls for _, _, cls in clear]
+
+
+@needs_photos
+def test_the_real_pot_flat_with_its_leaves_turned_yellower_keeps_its_large_plants_healthy_unsure():
+    """The pot flat (real, CC BY 4.0, Donald Danforth Plant Science Center) with every hue turned 8 towards yellow, as
+    `bench real_shifts` does: its leaves (hue 21) lie outside the trained range, and the shipped CNN calls several of
+    its large brassicas weak. Those are healthy, unsure now (weak, unsure with the switch off); the tray is held."""
+    from bench.bench_real_shifts import SHIFTS
+    from classifier.cnn.datasets import trays_from_labels
+    from classifier.pipeline import cnn_classifier
+
+    (tray,) = trays_from_labels(REAL / "plantcv-tutorial-roi-brassica-18pot" / "labels.json")
+    image, roi = SHIFTS["hue_-8"](read_image(tray.image_path), tray.roi)
+    cnn = cnn_classifier(None, ClassifierConfig())
+    analyses = {switch: analyse_tray(image, tray.spec, roi=roi, method="cnn", cnn=cnn,
+                                     config=build(ClassifierConfig, {"evidence_untrained_large_weak_healthy": switch}))
+                for switch in (True, False)}
+    large = [i for i, c in enumerate(analyses[True].cells) if LARGE_PLANT_WORDS in c.doubt]
+    assert len(large) >= 3 and [analyses[False].cells[i].doubt != "" for i in large] == [True] * len(large)
+    assert {analyses[True].cells[i].cls for i in large} == {"healthy"} and {analyses[False].cells[i].cls for i in large} == {"weak"}
+    assert all(analyses[True].cells[i].confidence <= 0.5 for i in large)
+    assert not leaf_colour_trained([c.features for c in analyses[True].cells]) and analyses[True].review.needed
+
+    def right(analysis):
+        return sum(analysis.cell(r, c).cls == label["class"] for (r, c), label in tray.truth.items() if not label.get("borderline"))
+
+    assert right(analyses[True]) >= right(analyses[False]) + 3  # the flat's clear cells are all healthy
 
 
 def test_cells_of_the_nominal_grid_match_the_spec_centres():
