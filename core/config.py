@@ -422,7 +422,8 @@ class ClassifierConfig:
     evidence_large_weak_multiple: float = opt(
         3.0, min=0, max=100,
         doc="evidence rule: a cell the CNN calls weak that holds a compact centred plant of at least this multiple of the "
-            "healthy leaf-area standard stays weak but unsure (0 = never doubted)",
+            "healthy leaf-area standard is doubted: weak, unsure (healthy, unsure on untrained leaf colours: "
+            "evidence_untrained_large_weak_healthy; 0 = never doubted)",
     )
     evidence_untrained_large_weak_healthy: bool = opt(
         True,
