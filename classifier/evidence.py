@@ -202,12 +202,11 @@ def combine(method: str, cls: str, confidence: float, probabilities: dict[str, f
         # pale); on the trained colours it is more often moss, a stain or a neighbour's leaf, so it
         # stays weak, unsure; beyond them more often a seedling, so it is healthy, unsure. Unsure either
         # way: the operator's rule for unsure cells decides it, not the class
-        doubt = f"{said}, but measured {evidence.why}, {evidence.healthy_multiple:.1f} {LARGE_PLANT_WORDS}"
+        measured = f"measured {evidence.why}, {evidence.healthy_multiple:.1f} {LARGE_PLANT_WORDS}"
         if large_weak_healthy:
-            return Verdict("healthy", doubted, evidence.measured_probabilities, doubt=doubt,
-                           overruled=f"{said}; healthy, unsure: measured {evidence.why}, {evidence.healthy_multiple:.1f} "
-                                     f"{LARGE_PLANT_WORDS}, on leaves of a colour it was not trained on")
-        return Verdict(cls, doubted, probabilities, doubt=doubt)
+            return Verdict("healthy", doubted, evidence.measured_probabilities, doubt=f"{said}, but {measured}",
+                           overruled=f"{said}; healthy, unsure: {measured}, on leaves of a colour it was not trained on")
+        return Verdict(cls, doubted, probabilities, doubt=f"{said}, but {measured}")
     if cls == "healthy" and evidence.kind == BARE:
         # a kept cell with nothing in it would stay a hole; a weak one is culled as an empty one is
         return Verdict(cls, doubted, probabilities, doubt=f"{said}, but no leaf was measured in the cell")

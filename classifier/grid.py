@@ -71,6 +71,19 @@ class Lattice:
 
 
 @dataclass(frozen=True)
+class _WallFit:
+    """One fit of the wall lattices, and the evidence it was made on (`counted`: the pixels that carried it)."""
+
+    contrast: float
+    weighted: np.ndarray
+    counted: np.ndarray
+    lat_x: Lattice
+    lat_y: Lattice
+    half_wall_x: float
+    half_wall_y: float
+
+
+@dataclass(frozen=True)
 class CellGrid:
     """Where each cell's top opening lies (row-major), at the scale asked for."""
 
@@ -159,7 +172,7 @@ def fit_grid(
     #      of the tray is taken for substrate instead, whichever shows the grid better.
     off = off_tray if off_tray is not None else np.zeros_like(valid)
 
-    def best_fit(counted: np.ndarray) -> tuple:
+    def best_fit(counted: np.ndarray) -> _WallFit:
         best = None
         for strategy in _STRATEGIES:
             wall = _distance(features, _substrate_samples(features, counted & ~off, spec, px_per_mm, strategy, origin_px))
@@ -170,8 +183,8 @@ def fit_grid(
             lat_x, hw_x = _centre_on_openings(profile_x, _fit_lattice(profile_x, nominal_x, half_wall_x, max_shift_pitch, max_stretch), half_wall_x)
             lat_y, hw_y = _centre_on_openings(profile_y, _fit_lattice(profile_y, nominal_y, half_wall_y, max_shift_pitch, max_stretch), half_wall_y)
             contrast = _grid_contrast(wall, counted, lat_x, lat_y, hw_x, hw_y)
-            if best is None or contrast > best[0]:
-                best = (contrast, weighted, counted, lat_x, lat_y, hw_x, hw_y)
+            if best is None or contrast > best.contrast:
+                best = _WallFit(contrast, weighted, counted, lat_x, lat_y, hw_x, hw_y)
             if contrast >= _GOOD_CONTRAST:
                 break
         return best
@@ -180,11 +193,12 @@ def fit_grid(
     # a green tray's walls read as plant and carry no evidence: where the walls are hardly found and much of the view
     # reads as plant, every pixel in the photograph is taken as evidence too (leaves lie in the openings, so they do
     # not make walls of their own)
-    if best[0] < _PLANT_WALLS_BELOW and np.mean(~valid[covered]) > _PLANT_SHARE_MIN:
+    if best.contrast < _PLANT_WALLS_BELOW and np.mean(~valid[covered]) > _PLANT_SHARE_MIN:
         retried = best_fit(covered)
-        if retried[0] > best[0] and _walls_are_the_plant(covered & ~valid, retried):
+        if retried.contrast > best.contrast and _walls_are_the_plant(covered & ~valid, retried):
             best = retried
-    contrast, weighted, valid, lat_x, lat_y, half_wall_x, half_wall_y = best
+    contrast, weighted, valid = best.contrast, best.weighted, best.counted
+    lat_x, lat_y, half_wall_x, half_wall_y = best.lat_x, best.lat_y, best.half_wall_x, best.half_wall_y
     # 3. per row band (column walls) and per column band (row walls), smoothed across the
     #    bands, 4. per cell
     row_walls_x = _band_walls(weighted, valid, 0, lat_x, lat_y, half_wall_x)
@@ -709,12 +723,11 @@ def _grid_contrast(wall: np.ndarray, valid: np.ndarray, lat_x: Lattice, lat_y: L
     return float((np.median(walls) - np.median(openings)) / (np.std(openings) + 0.1))
 
 
-def _walls_are_the_plant(plant: np.ndarray, fit: tuple) -> bool:
+def _walls_are_the_plant(plant: np.ndarray, fit: _WallFit) -> bool:
     """Whether a fit made with plant pixels as evidence put its walls on them: most of its wall lines read as plant, and
     more of them than of its openings' middles (a green tray). Large plants in pots with no shared walls leave soil
     and rims between them, where such a fit lays its "walls": not the plant."""
-    _, _, _, lat_x, lat_y, half_x, half_y = fit
-    on_walls, middles = _wall_and_middle_masks(plant.shape, lat_x, lat_y, half_x, half_y)
+    on_walls, middles = _wall_and_middle_masks(plant.shape, fit.lat_x, fit.lat_y, fit.half_wall_x, fit.half_wall_y)
     if not on_walls.any() or not middles.any():
         return False
     on_plant = float(plant[on_walls].mean())

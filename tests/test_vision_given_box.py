@@ -120,19 +120,25 @@ def test_cells_the_fit_finds_past_a_tight_box_are_seen_whole(truth_seed):
     assert all(c.outside_share == 0.0 for c in top_row)  # inside the picture: nothing to doubt
 
 
+def _paint_grey_plastic_green(monkeypatch) -> None:
+    """The renderer's grey plastic trays drawn in green plastic (BGR 60 / 130 / 50) for the rest of the test."""
+    import dataclasses
+
+    import scene.materials
+
+    green = dataclasses.replace(scene.materials.MATERIAL_TABLE["grey_plastic"], top_bgr=(60.0, 130.0, 50.0))
+    monkeypatch.setitem(scene.materials.MATERIAL_TABLE, "grey_plastic", green)
+
+
 @pytest.mark.parametrize("preset, seed, refused_without", [("128", 2, True), ("200", 3, False)])
 def test_a_green_plastic_trays_walls_read_as_plant_yet_hold_the_grid(monkeypatch, preset, seed, refused_without):
     """Green plug trays are sold too: their walls pass the leaf level, and plant pixels carry no wall evidence, so the
     box round a turned green tray was refused (128 cells: contrast 0.15) or fitted a whole pitch off its cells and not
     held (200 cells: 0.87 pitch). Where the walls are hardly found and much of the view reads as plant, every pixel
     counts as evidence (classifier.grid)."""
-    import dataclasses
-
     import classifier.grid
-    import scene.materials
 
-    green = dataclasses.replace(scene.materials.MATERIAL_TABLE["grey_plastic"], top_bgr=(60.0, 130.0, 50.0))
-    monkeypatch.setitem(scene.materials.MATERIAL_TABLE, "grey_plastic", green)
+    _paint_grey_plastic_green(monkeypatch)
     spec, scene_ = _render(preset, dict(material="grey_plastic", tray_px=1000.0, rotation_deg=2.0), seed=seed, truth_seed=seed)
     corners = np.asarray(scene_.tray_corners_px)
     box = (*corners.min(axis=0), *corners.max(axis=0))
@@ -150,10 +156,7 @@ def test_a_green_plastic_trays_walls_read_as_plant_yet_hold_the_grid(monkeypatch
 def test_green_walls_do_not_set_the_trays_leaf_level(monkeypatch):
     """Otsu over the grid falls between the substrate and green walls, above pale seedlings' green: where most wall
     pixels pass the level, it is taken over the cell openings alone. A grey tray's walls never pass it."""
-    import dataclasses
-
     import classifier.features
-    import scene.materials
 
     def levels(material: str) -> tuple[float, float]:
         spec, scene_ = _render("128", dict(material=material, tray_px=1000.0, rotation_deg=2.0), seed=2, truth_seed=2)
@@ -166,7 +169,6 @@ def test_green_walls_do_not_set_the_trays_leaf_level(monkeypatch):
 
     grey_openings, grey_grid = levels("grey_plastic")
     assert grey_openings == grey_grid
-    green = dataclasses.replace(scene.materials.MATERIAL_TABLE["grey_plastic"], top_bgr=(60.0, 130.0, 50.0))
-    monkeypatch.setitem(scene.materials.MATERIAL_TABLE, "grey_plastic", green)
+    _paint_grey_plastic_green(monkeypatch)
     green_openings, green_grid = levels("grey_plastic")
     assert green_openings < green_grid - 5
