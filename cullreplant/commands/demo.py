@@ -246,9 +246,11 @@ class Demo:
         self.say(f"{when}: the emulator process stopped (exit {code}): the machine's controller is gone. Starting it "
                  "again (a PLC power cycle); the bench world (trays on the belt, supply, their truth) was lost with "
                  f"the process, so the summary covers the trays of the new one; see {self.workdir / 'emulator.log'}")
-        self._start_emulator()
+        # recorded before the new process starts: the host reconnects to it at once, and whoever sees the link back
+        # (the dashboard, a test) must find the cycle already counted
         self.power_cycles.append({"at": when, "exit": code, "trays_before": self._next_tray_id() - self.first_tray_id})
         self.first_tray_id = self._next_tray_id()
+        self._start_emulator()
         if self.headless and self.operator is None:
             self._home_and_start()  # nobody else would: the headless demo is its own operator
         else:
