@@ -4,6 +4,11 @@
 picture whose lower part is grey, and such a picture would be classified as a tray full of
 empty cells. So truncation is checked from the container itself (JPEG end-of-image marker,
 PNG IEND chunk) before decoding.
+
+Phones write more after the picture's end: a motion photo (Google, Samsung) carries a whole MP4 behind the JPEG, some
+cameras a maker's trailer. So when the end marker is not at the file's end, the container is walked, segment by
+segment (chunk by chunk for PNG), to find where the picture itself ends: a photograph is refused as truncated only
+when its own data stops short, and what follows its end is left out of the decoding.
 """
 
 from __future__ import annotations
@@ -24,13 +29,14 @@ _JPEG_SOI = b"\xff\xd8"
 _JPEG_EOI = b"\xff\xd9"
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_IEND = b"IEND\xaeB`\x82"
+_HEIF_BRANDS = {b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"mif1", b"msf1", b"avif", b"avis"}
 
 
 def decode_image(data: bytes, name: str) -> np.ndarray:
     """BGR uint8 image from encoded bytes; `name` (path or URL) is used in every error."""
     if len(data) == 0:
         raise ImageError(f"{name}: empty file (0 bytes)")
-    problem = _container_problem(data)
+    data, problem = _picture_data(data)
     if problem:
         raise ImageError(f"{name}: {problem}")
     buffer = np.frombuffer(data, dtype=np.uint8)
@@ -40,6 +46,9 @@ def decode_image(data: bytes, name: str) -> np.ndarray:
     except cv2.error:
         image = None
     if image is None or image.size == 0:
+        if data[4:8] == b"ftyp" and data[8:12] in _HEIF_BRANDS:
+            raise ImageError(f"{name}: a HEIF/AVIF picture (brand {data[8:12].decode('ascii')}, as iPhones save by "
+                             "default), which OpenCV cannot read: save or export it as JPEG or PNG")
         raise ImageError(f"{name}: not a readable image ({len(data)} bytes; expected JPEG, PNG, BMP, TIFF or WebP)")
     return check_image(image, name)
 
@@ -110,12 +119,79 @@ def read_image(path: str | Path) -> np.ndarray:
     return decode_image(data, str(path))
 
 
-def _container_problem(data: bytes) -> str | None:
+def _picture_data(data: bytes) -> tuple[bytes, str | None]:
+    """The bytes of the picture itself (without what a phone wrote after it), or why it is cut short."""
     if data.startswith(_JPEG_SOI):
-        # EOI appears only at the end of a JPEG (0xFF in entropy-coded data is stuffed as FF 00)
-        if _JPEG_EOI not in data[-1024:]:
-            return f"truncated JPEG ({len(data)} bytes, no end-of-image marker)"
-    elif data.startswith(_PNG_SIGNATURE):
-        if _PNG_IEND not in data[-64:]:
-            return f"truncated PNG ({len(data)} bytes, no IEND chunk)"
+        # EOI appears only at the end of a JPEG's scan data (0xFF in entropy-coded data is stuffed as FF 00)
+        if _JPEG_EOI in data[-1024:]:
+            return data, None
+        end = _jpeg_end(data)
+        if end is None:
+            return data, f"truncated JPEG ({len(data)} bytes, no end-of-image marker)"
+        return data[:end], None
+    if data.startswith(_PNG_SIGNATURE):
+        if _PNG_IEND in data[-64:]:
+            return data, None
+        end = _png_end(data)
+        if end is None:
+            return data, f"truncated PNG ({len(data)} bytes, no IEND chunk)"
+        return data[:end], None
+    return data, None
+
+
+_JPEG_STANDALONE = {0x01, *range(0xD0, 0xD8)}  # TEM and the restart markers: no length field
+_JPEG_SOS, _JPEG_EOI_CODE = 0xDA, 0xD9
+
+
+def _jpeg_end(data: bytes) -> int | None:
+    """Offset just past the primary picture's end-of-image marker, walking its segments (an Exif thumbnail's own
+    marker lies inside a segment and is skipped with it); None if the data stops before it."""
+    at, size = 2, len(data)
+    while at + 1 < size:
+        if data[at] != 0xFF:
+            return None  # not a marker where one must be: the structure is broken
+        code = data[at + 1]
+        if code == 0xFF:  # fill byte before a marker
+            at += 1
+        elif code == _JPEG_EOI_CODE:
+            return at + 2
+        elif code in _JPEG_STANDALONE:
+            at += 2
+        elif at + 4 > size:
+            return None
+        else:
+            at += 2 + int.from_bytes(data[at + 2:at + 4], "big")
+            if code == _JPEG_SOS:
+                at = _jpeg_scan_end(data, at)
+                if at is None:
+                    return None
+    return None
+
+
+def _jpeg_scan_end(data: bytes, at: int) -> int | None:
+    """Offset of the first marker after entropy-coded scan data (stuffed FF 00 and restart markers belong to it)."""
+    while True:
+        at = data.find(b"\xff", at)
+        if at < 0 or at + 1 >= len(data):
+            return None
+        following = data[at + 1]
+        if following == 0x00 or 0xD0 <= following <= 0xD7:
+            at += 2
+        elif following == 0xFF:
+            at += 1
+        else:
+            return at
+
+
+def _png_end(data: bytes) -> int | None:
+    """Offset just past the IEND chunk, walking the chunks (length, type, data, CRC); None if it is not reached."""
+    at, size = len(_PNG_SIGNATURE), len(data)
+    while at + 8 <= size:
+        length = int.from_bytes(data[at:at + 4], "big")
+        kind = data[at + 4:at + 8]
+        at += 12 + length
+        if at > size:
+            return None
+        if kind == b"IEND":
+            return at
     return None

@@ -193,6 +193,7 @@ def test_bad_images_are_refused_by_name(tmp_path):
         "cut.jpg": (good[: len(good) // 2], "truncated JPEG"),
         "cut.png": (cv2.imencode(".png", np.zeros((50, 50, 3), np.uint8))[1].tobytes()[:-30], "truncated PNG"),
         "garbage.jpg": (bytes(range(256)) * 40, "not a readable image"),
+        "IMG_0001.HEIC": (b"\x00\x00\x00\x18ftypheic\x00\x00\x00\x00mif1heic" + bytes(2000), "a HEIF/AVIF picture"),
         "tiny.png": (cv2.imencode(".png", np.zeros((10, 12, 3), np.uint8))[1].tobytes(), "12x10 px, too small"),
     }
     for name, (data, message) in cases.items():
@@ -206,6 +207,34 @@ def test_bad_images_are_refused_by_name(tmp_path):
     with pytest.raises(ImageError, match="is a folder"):
         read_image(tmp_path)
     assert decode_image(good, "good.jpg").shape[2] == 3
+
+
+def with_exif_thumbnail(encoded: bytes, thumbnail: bytes) -> bytes:
+    """The JPEG with an APP1 segment right after its SOI that holds a whole small JPEG (as a camera's Exif thumbnail)."""
+    payload = b"Exif\x00\x00" + thumbnail
+    return encoded[:2] + b"\xff\xe1" + struct.pack(">H", len(payload) + 2) + payload + encoded[2:]
+
+
+@pytest.mark.parametrize("progressive", [False, True])
+def test_a_phone_photo_with_data_after_its_end_is_read_and_a_cut_one_still_refused(progressive):
+    """A motion photo carries an MP4 after the JPEG's end, so the end-of-image marker is not at the file's end. The
+    picture is read as it is, and a photograph cut short is still refused, though an Exif thumbnail inside it holds an
+    end-of-image marker of its own."""
+    image = synthetic_tray(parse_tray_spec("21"), 1.0, {})
+    flags = [cv2.IMWRITE_JPEG_PROGRESSIVE, int(progressive), cv2.IMWRITE_JPEG_RST_INTERVAL, 2 * int(progressive)]
+    encoded = cv2.imencode(".jpg", image, flags)[1].tobytes()
+    expected = cv2.imdecode(np.frombuffer(encoded, np.uint8), cv2.IMREAD_COLOR)
+    video = b"\x00\x00\x00\x18ftypmp42" + bytes(np.random.default_rng(1).integers(0, 255, 50_000, dtype=np.uint8))
+    assert np.array_equal(decode_image(encoded + video, "motion.jpg"), expected)
+    framed = with_exif_thumbnail(encoded, jpeg_bytes(cv2.resize(image, (32, 24))))
+    assert np.array_equal(decode_image(framed + video, "motion.jpg"), expected)
+    for cut in (len(framed) // 2, len(framed) - 1):
+        with pytest.raises(ImageError, match="cut.jpg: truncated JPEG"):
+            decode_image(framed[:cut], "cut.jpg")
+    png = cv2.imencode(".png", image)[1].tobytes()
+    assert np.array_equal(decode_image(png + video, "trailer.png"), image)
+    with pytest.raises(ImageError, match="truncated PNG"):
+        decode_image(png[: len(png) // 2] + video[:100], "cut.png")
 
 
 def jpeg_with_orientation(image: np.ndarray, orientation: int) -> bytes:
