@@ -14,7 +14,8 @@ when its own data stops short, and what follows its end is left out of the decod
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import dataclasses
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
@@ -121,21 +122,14 @@ def read_image(path: str | Path) -> np.ndarray:
 
 def _picture_data(data: bytes) -> tuple[bytes, str | None]:
     """The bytes of the picture itself (without what a phone wrote after it), or why it is cut short."""
-    if data.startswith(_JPEG_SOI):
-        # EOI appears only at the end of a JPEG's scan data (0xFF in entropy-coded data is stuffed as FF 00)
-        if _JPEG_EOI in data[-1024:]:
-            return data, None
-        end = _jpeg_end(data)
-        if end is None:
-            return data, f"truncated JPEG ({len(data)} bytes, no end-of-image marker)"
-        return data[:end], None
-    if data.startswith(_PNG_SIGNATURE):
-        if _PNG_IEND in data[-64:]:
-            return data, None
-        end = _png_end(data)
-        if end is None:
-            return data, f"truncated PNG ({len(data)} bytes, no IEND chunk)"
-        return data[:end], None
+    for container in _CONTAINERS:
+        if data.startswith(container.signature):
+            if container.end_mark in data[-container.tail_bytes:]:
+                return data, None
+            end = container.walk(data)
+            if end is None:
+                return data, f"truncated {container.name} ({len(data)} bytes, no {container.end_name})"
+            return data[:end], None
     return data, None
 
 
@@ -195,3 +189,18 @@ def _png_end(data: bytes) -> int | None:
         if kind == b"IEND":
             return at
     return None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Container:
+    name: str
+    signature: bytes
+    end_mark: bytes
+    end_name: str
+    tail_bytes: int  # where the end mark lies in a file with nothing after the picture
+    walk: Callable[[bytes], int | None]
+
+
+# EOI appears only at the end of a JPEG's scan data (0xFF in entropy-coded data is stuffed as FF 00)
+_CONTAINERS = (_Container("JPEG", _JPEG_SOI, _JPEG_EOI, "end-of-image marker", 1024, _jpeg_end),
+               _Container("PNG", _PNG_SIGNATURE, _PNG_IEND, "IEND chunk", 64, _png_end))
