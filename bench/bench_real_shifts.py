@@ -1,7 +1,7 @@
 """The real photographs under camera shifts (issue 13): how the shipped classifier holds when the same real trays
 are taken smaller, with a colour cast, darker or brighter, blurred, noisier, harder JPEG, more or less saturated, with
 every hue turned a little, in uneven light, vignetted or with glare, turned on the image, or with the region drawn by
-hand less exactly than the labels' one, or under grow lights.
+hand less exactly than the labels' one, under grow lights, or by a camera tilted away from square-on.
 
 A nursery's camera differs from the ones that took `shared/data/real` (PlantCV / Donald Danforth Plant Science Center:
 CC BY 4.0, MIT and MPL-2.0; each folder's SOURCE.md gives the attribution). Each labelled tray goes through the whole
@@ -132,6 +132,34 @@ def _turned(degrees: float):
     return shift
 
 
+def tilted_picture(image: np.ndarray, share: float, edge: str) -> tuple[np.ndarray, np.ndarray]:
+    """The picture as a camera tilted away from square-on takes it: the far edge (`top`, or `left` for a tilt to the
+    side) `share` of its length shorter at each end (a keystone; edges replicated), and the 3x3 matrix that takes its
+    points along."""
+    height, width = image.shape[:2]
+    square = np.float32([[0, 0], [width, 0], [width, height], [0, height]])
+    if edge == "top":
+        keystone = np.float32([[width * share, 0], [width * (1 - share), 0], [width, height], [0, height]])
+    elif edge == "left":
+        keystone = np.float32([[0, height * share], [width, 0], [width, height], [0, height * (1 - share)]])
+    else:
+        raise ValueError(f"tilt edge {edge!r}: expected 'top' or 'left'")
+    matrix = cv2.getPerspectiveTransform(square, keystone)
+    return cv2.warpPerspective(image, matrix, (width, height), borderMode=cv2.BORDER_REPLICATE), matrix
+
+
+def _tilted(share: float, edge: str):
+    """The camera tilted; the person draws the upright box around the tray as it now shows."""
+
+    def shift(image, roi):
+        tilted, matrix = tilted_picture(image, share, edge)
+        x0, y0, x1, y1 = roi
+        corners = cv2.perspectiveTransform(np.float32([[[x0, y0], [x1, y0], [x1, y1], [x0, y1]]]), matrix)[0]
+        return tilted, (*corners.min(axis=0), *corners.max(axis=0))
+
+    return shift
+
+
 def _region(grow: float = 0.0, move: float = 0.0):
     """The region drawn by hand: `grow` of its size larger on every side (negative: smaller), moved by `move` of its width."""
 
@@ -177,6 +205,14 @@ GROW_LIGHT_SHIFTS = {
     "magenta_cast": _per_channel(1.15, 0.75, 1.2),
     "strong_magenta_cast": _per_channel(1.3, 0.6, 1.3),
     "grow_light_cast": _per_channel(1.4, 0.55, 1.1),
+}
+# A hand-held or badly mounted camera, not square-on to the tray: its far edge 6 % or 10 % shorter at each end. Run
+# here, not in bench_real_shift_pairs, like the grow lights.
+TILT_SHIFTS = {
+    "tilted_6pct_top": _tilted(0.06, "top"),
+    "tilted_10pct_top": _tilted(0.10, "top"),
+    "tilted_6pct_side": _tilted(0.06, "left"),
+    "tilted_10pct_side": _tilted(0.10, "left"),
 }
 QUICK = ("as_taken", "half_size", "warm_cast", "jpeg_30")
 
@@ -231,7 +267,7 @@ def run(quick: bool = False) -> dict:
         return no_photographs()
     trays, images, config, cnn = real.trays, real.images, real.config, real.cnn
     figures = real.figures()
-    shifts = {**SHIFTS, **GROW_LIGHT_SHIFTS}
+    shifts = {**SHIFTS, **GROW_LIGHT_SHIFTS, **TILT_SHIFTS}
     for name in QUICK if quick else shifts:
         def analyse(tray, shift=shifts[name]):
             return analyse_shifted(*shift(images[id(tray)], tray.roi), tray, config, cnn)
