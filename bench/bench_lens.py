@@ -10,9 +10,16 @@ picture shows the scene 1 + k half-diagonals out from the centre, so a scene poi
 and 13 % of the half-diagonal at k 0.05, 0.1 and 0.2 (a mild webcam to a near fisheye). Per
 strength: the cells right, the cull decisions right, the wrong decisions acted on blindly, the trays held, and the
 farthest any analysed cell lies from its true centre, in pitches. No real photograph is used.
+
+Then the same trays corrected as a user would (`camera.lens`): the lens calibrated by classifier.lens (`cullreplant
+camera calibrate`) from rendered chessboard photographs taken through the same lens at the tray photograph's size,
+every picture undistorted by it, the box drawn round the cell grid as it then shows (`k_K_calibrated`, with the
+calibration's reprojection error).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -49,7 +56,83 @@ def run(quick: bool = False) -> dict:
 
         score = score_photographs(trays, analyse, config.cull.confidence_min, (RoiError,)).to_dict()
         figures[f"k_{k:g}"] = {**score_figures(score), "cells_off_pitch_max": round(max(off, default=0.0), 2)}
+        if k > 0:
+            figures[f"k_{k:g}_calibrated"] = _calibrated(k, photos, centres, trays, config, cnn)
     return figures
+
+
+def _calibrated(k: float, photos: dict, centres: dict, trays: list, config, cnn) -> dict:
+    """The trays of one strength through the lens correction, each calibrated on chessboards at its own size."""
+    from bench.bench_labelled_boxes import analyse_labelled, cells_off_pitch, score_figures
+    from classifier.errors import RoiError
+    from classifier.lens import Undistorter, calibrate
+    from classifier.photo_score import score_photographs
+    from classifier.photo_spec import spec_for_box
+
+    corrected, moved, off, rms = {}, {}, [], []
+    boxed = []
+    for tray in trays:
+        image = photos[tray.image_path]
+        height, width = image.shape[:2]
+        views = {f"board{i}": distorted(view, k) for i, view in enumerate(chessboard_views(width, height))}
+        calibration = calibrate(views, BOARD_CORNERS, 25.0)
+        rms.append(calibration.rms_px)
+        undistort = Undistorter(calibration.model)
+        corrected[tray.image_path] = undistort(image)
+        moved[tray.image_path] = undistort.points(centres[tray.image_path], width, height)
+        x0, y0, x1, y1 = tray.roi
+        edge = undistort.points([(x0, y0), (x1, y0), (x1, y1), (x0, y1), ((x0 + x1) / 2, y0), ((x0 + x1) / 2, y1),
+                                 (x0, (y0 + y1) / 2), (x1, (y0 + y1) / 2)], width, height)
+        box = (max(0.0, float(edge[:, 0].min())), max(0.0, float(edge[:, 1].min())),
+               min(width - 1.0, float(edge[:, 0].max())), min(height - 1.0, float(edge[:, 1].max())))
+        boxed.append(dataclasses.replace(tray, roi=box, spec=spec_for_box(tray.spec.rows, tray.spec.cols, box)))
+
+    def analyse(tray):
+        analysis = analyse_labelled(corrected[tray.image_path], tray, config, cnn)
+        off.append(cells_off_pitch(analysis, moved[tray.image_path], tray.spec))
+        return analysis
+
+    score = score_photographs(boxed, analyse, config.cull.confidence_min, (RoiError,)).to_dict()
+    return {**score_figures(score), "cells_off_pitch_max": round(max(off, default=0.0), 2),
+            "calibration_rms_px_max": round(max(rms), 3)}
+
+
+BOARD_SQUARES = (10, 7)
+BOARD_CORNERS = (BOARD_SQUARES[0] - 1, BOARD_SQUARES[1] - 1)
+
+
+def chessboard_views(width: int, height: int, count: int = 10, seed: int = 0) -> list[np.ndarray]:
+    """A printed chessboard of BOARD_SQUARES (and a white margin) as a pinhole camera of this frame size sees it in
+    `count` poses: tilted up to 26 degrees either way, turned, anywhere in the picture and wholly in it (a calibration's
+    photographs, before any lens: boards in the middle and in the corners)."""
+    rng = np.random.default_rng(seed)
+    square_px = 40
+    columns, rows = BOARD_SQUARES
+    board = np.full(((rows + 2) * square_px, (columns + 2) * square_px), 255, np.uint8)
+    for row in range(rows):
+        for column in range(columns):
+            if (row + column) % 2 == 0:
+                board[(row + 1) * square_px:(row + 2) * square_px, (column + 1) * square_px:(column + 2) * square_px] = 0
+    board_h, board_w = board.shape
+    focal_px = 1.1 * max(width, height)
+    matrix = np.array([[focal_px, 0, width / 2], [0, focal_px, height / 2], [0, 0, 1.0]])
+    outline = np.float64([[0, 0, 0], [board_w, 0, 0], [board_w, board_h, 0], [0, board_h, 0]]) - [board_w / 2, board_h / 2, 0]
+    flat = np.float32([[0, 0], [board_w, 0], [board_w, board_h], [0, board_h]])
+    views = []
+    while len(views) < count:
+        turn = np.array([rng.uniform(-0.45, 0.45), rng.uniform(-0.45, 0.45), rng.uniform(-0.3, 0.3)])
+        distance = rng.uniform(1.2, 2.0) * focal_px * board_w / min(width, height)
+        # the board into every part of the picture, its corners too, as a calibration wants (else the correction is
+        # extrapolated there)
+        reach = np.array([width, height]) / 2 / focal_px * distance
+        place = np.array([*(rng.uniform(-0.75, 0.75, 2) * reach), distance])
+        corners = cv2.projectPoints(outline, turn, place, matrix, None)[0].reshape(-1, 2)
+        if corners.min() < 10 or (corners[:, 0].max() > width - 10) or (corners[:, 1].max() > height - 10):
+            continue
+        view = cv2.warpPerspective(board, cv2.getPerspectiveTransform(flat, np.float32(corners)), (width, height),
+                                   flags=cv2.INTER_AREA, borderValue=140)
+        views.append(cv2.cvtColor(view, cv2.COLOR_GRAY2BGR))
+    return views
 
 
 def _centre_and_scale(shape) -> tuple[float, float, float]:

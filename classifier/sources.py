@@ -18,11 +18,13 @@ that stops answering raises `SourceTimeout` after `timeout_s` instead of blockin
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 import urllib.error
 import urllib.parse
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -177,8 +179,35 @@ class CameraSource:
         return result[0]
 
 
-def open_source(text: str, *, timeout_s: float = DEFAULT_TIMEOUT_S, loop: bool = False) -> ImageSource:
-    """The source that `text` names (see the module table); `loop` restarts a folder at its end."""
+class CorrectedSource:
+    """Another source's frames, each passed through `correct` (the lens correction, classifier.lens) as it is read."""
+
+    def __init__(self, source: ImageSource, correct: Callable[[np.ndarray], np.ndarray]):
+        self.source = source
+        self.text = source.text
+        self._correct = correct
+
+    def read(self) -> Frame:
+        frame = self.source.read()
+        try:
+            image = self._correct(frame.image_bgr)
+        except ImageError as exc:
+            raise ImageError(f"{self.text}: {exc}") from None
+        return dataclasses.replace(frame, image_bgr=image)
+
+    def close(self) -> None:
+        self.source.close()
+
+
+def open_source(text: str, *, timeout_s: float = DEFAULT_TIMEOUT_S, loop: bool = False,
+                correct: Callable[[np.ndarray], np.ndarray] | None = None) -> ImageSource:
+    """The source that `text` names (see the module table); `loop` restarts a folder at its end; `correct` (the lens
+    correction) is applied to every frame it gives."""
+    source = _open(text, timeout_s, loop)
+    return CorrectedSource(source, correct) if correct is not None else source
+
+
+def _open(text: str, timeout_s: float, loop: bool) -> ImageSource:
     raw = str(text).strip()
     if not raw:
         raise SourceError("empty image source: give a file, folder, camera index or URL")

@@ -358,12 +358,49 @@ class PlcConfig:
 
 
 @dataclass(frozen=True)
+class LensConfig:
+    """The camera's lens calibration (OpenCV's pinhole model with radial and tangential distortion), as `cullreplant
+    camera calibrate` prints it: every frame is undistorted where it enters, so the region, the cells, the records and
+    the dashboard all see straight walls. width_px 0: no correction."""
+
+    width_px: int = opt(0, min=0, max=20000, unit="px", doc="width of the pictures the calibration was made on (0 = no lens correction)")
+    height_px: int = opt(0, min=0, max=20000, unit="px", doc="their height")
+    fx_px: float = opt(0.0, min=0, max=1e6, unit="px", doc="focal length along x, in pixels of those pictures")
+    fy_px: float = opt(0.0, min=0, max=1e6, unit="px", doc="focal length along y")
+    cx_px: float = opt(0.0, min=0, max=20000, unit="px", doc="principal point x")
+    cy_px: float = opt(0.0, min=0, max=20000, unit="px", doc="principal point y")
+    k1: float = opt(0.0, min=-100, max=100, doc="radial distortion, r^2 term (negative: barrel)")
+    k2: float = opt(0.0, min=-1000, max=1000, doc="radial distortion, r^4 term")
+    k3: float = opt(0.0, min=-10000, max=10000, doc="radial distortion, r^6 term")
+    p1: float = opt(0.0, min=-1, max=1, doc="tangential distortion p1")
+    p2: float = opt(0.0, min=-1, max=1, doc="tangential distortion p2")
+
+    @property
+    def active(self) -> bool:
+        return self.width_px > 0
+
+    def validate(self) -> str | None:
+        if not self.active:
+            given = [name for name in ("height_px", "fx_px", "fy_px", "cx_px", "cy_px", "k1", "k2", "k3", "p1", "p2")
+                     if getattr(self, name)]
+            return f"{', '.join(given)} given but width_px is 0 (no lens correction): give width_px and height_px too" if given else None
+        for name in ("height_px", "fx_px", "fy_px"):
+            if getattr(self, name) <= 0:
+                return f"{name} must be above 0 when width_px is given (a calibration has both sizes and both focal lengths)"
+        if not (0 < self.cx_px < self.width_px and 0 < self.cy_px < self.height_px):
+            return (f"the principal point ({self.cx_px:g}, {self.cy_px:g}) lies outside the {self.width_px}x{self.height_px} "
+                    "picture: cx_px and cy_px are pixels of the calibration pictures")
+        return None
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     """Where the host gets its frames."""
 
     source: str = opt("http://127.0.0.1:8081/snapshot.jpg", doc="image file, folder, camera index, RTSP/MJPEG URL or snapshot URL")
     timeout_s: float = opt(5.0, min=0.1, max=120, unit="s")
     roi: str = opt("auto", doc="auto, full, x0,y0,x1,y1 or four corners x,y,x,y,x,y,x,y (TL TR BR BL)")
+    lens: LensConfig = section(LensConfig)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("host", "run the host: camera, classifier, job over the bus, records", "cullreplant.commands.host"),
     Command("web", "run the host with the operator's dashboard (browser)", "cullreplant.commands.web"),
     Command("classify", "classify the cells of a tray image", "cullreplant.commands.classify"),
+    Command("camera", "calibrate the camera's lens from chessboard photographs ([camera.lens])", "cullreplant.commands.camera"),
     Command("dataset", "build a cell-image data set from rendered scenes or photographs", "cullreplant.commands.dataset"),
     Command("train", "train the EfficientNet-CBAM cell classifier", "cullreplant.commands.train"),
     Command("eval", "evaluate a classifier checkpoint on a data set", "cullreplant.commands.eval"),

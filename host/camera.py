@@ -11,7 +11,9 @@ from __future__ import annotations
 import threading
 import time
 
+from classifier.lens import undistorter
 from classifier.sources import Frame, ImageSource, open_source
+from core.config import LensConfig
 from core.errors import UserError
 from host.links import Backoff, LinkHealth
 
@@ -21,9 +23,12 @@ class CameraUnavailable(UserError):
 
 
 class CameraLink:
-    def __init__(self, source: str, *, name: str = "camera", timeout_s: float = 5.0, reconnect_max_s: float = 10.0):
+    def __init__(self, source: str, *, name: str = "camera", timeout_s: float = 5.0, reconnect_max_s: float = 10.0,
+                 lens: LensConfig | None = None):
         self.text = source
         self.timeout_s = timeout_s
+        self.lens = lens if lens is not None else LensConfig()  # camera.lens: its frames are undistorted where they enter
+        self._correct = undistorter(self.lens)
         self.health = LinkHealth(name, source)
         self._backoff = Backoff(first_s=0.2, max_s=reconnect_max_s)
         self._lock = threading.Lock()
@@ -31,13 +36,17 @@ class CameraLink:
         self._source_text = ""
         self._retry_at = 0.0
 
-    def retarget(self, source: str) -> None:
-        """Use another source from the next grab on (the operator changed camera.source)."""
+    def retarget(self, source: str, lens: LensConfig | None = None) -> None:
+        """Use another source (or lens correction) from the next grab on (the operator changed camera.source or
+        camera.lens)."""
         with self._lock:
             if source != self.text:
                 self._close()
                 self.text = source
                 self.health = LinkHealth(self.health.name, source)
+            if lens is not None and lens != self.lens:
+                self._close()
+                self.lens, self._correct = lens, undistorter(lens)
                 self._retry_at = 0.0
                 self._backoff.reset()
 
@@ -58,7 +67,7 @@ class CameraLink:
             try:
                 if self._source is None or self._source_text != text:
                     self._close()
-                    self._source = open_source(text, timeout_s=self.timeout_s)
+                    self._source = open_source(text, timeout_s=self.timeout_s, correct=self._correct)
                     self._source_text = text
                 frame = self._source.read()
             except UserError as exc:

@@ -82,7 +82,7 @@ class Intake:
         line = self.line
         config = line.params.config
         spec = config.tray.tray_spec()
-        line.camera.retarget(config.camera.source)
+        line.camera.retarget(config.camera.source, config.camera.lens)
         line.models.apply_pending()  # review (issue 13): a model switch takes effect between trays
         try:
             frame = grab(line.camera, capture_seq, line.stopping)

@@ -71,7 +71,7 @@ class HostService:
         self.analyser = Analyser(config.classifier, model_path=self.model_path, roi=config.camera.roi)
         self.images = ImageStore(self.image_dir)
         self.camera = CameraLink(self.camera_source, timeout_s=config.camera.timeout_s,
-                                 reconnect_max_s=config.host.reconnect_max_s)
+                                 reconnect_max_s=config.host.reconnect_max_s, lens=config.camera.lens)
         self.verify_camera = (
             CameraLink(self.verify_camera_source, name="verify_camera", timeout_s=config.camera.timeout_s,
                        reconnect_max_s=config.host.reconnect_max_s)

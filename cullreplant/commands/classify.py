@@ -62,11 +62,13 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
+    from classifier.lens import undistorter
     from classifier.overlay import bubble_chart, draw_overlay
     from classifier.pipeline import analyse_tray
     from classifier.sources import open_source
 
-    source = open_source(args.image, timeout_s=args.timeout or config.camera.timeout_s)
+    source = open_source(args.image, timeout_s=args.timeout or config.camera.timeout_s,
+                         correct=undistorter(config.camera.lens))
     try:
         frame = source.read()
     finally:

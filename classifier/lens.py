@@ -1,0 +1,159 @@
+"""Lens correction: undistort every frame by the camera's calibration, and make that calibration from chessboard photos.
+
+The grid fit follows straight walls (classifier.grid: each band's walls on a straight-line trend), so a lens that bends
+them more than a little puts corner cells off their openings (`cullreplant bench lens`: rendered 200-cell trays a pitch
+off at barrel strength 0.15). A camera fixed over the conveyor is calibrated once, OpenCV's way (a printed chessboard
+photographed in a few poses, `calibrateCamera`), and its frames are undistorted where they enter (classifier.sources),
+so that everything downstream, the region the operator draws included, sees straight walls.
+
+The calibration holds for the picture size it was made at; a camera giving a smaller or larger frame of the same
+proportions is the same lens, so the pinhole matrix is scaled to it. Another proportion is another crop of the sensor,
+which the calibration cannot speak for: refused, with both sizes named.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from classifier.errors import ImageError
+from core.errors import UserError
+
+# two sizes of "the same proportions": a frame scaled by the camera's driver rounds each side to whole pixels
+_ASPECT_TOLERANCE = 0.01
+MIN_BOARD_VIEWS = 3  # OpenCV needs 3 or more views of a planar target to solve focal length and distortion together
+
+
+class CalibrationError(UserError):
+    """No calibration can be made from these pictures; the message says which pictures and why."""
+
+
+@dataclass(frozen=True)
+class LensModel:
+    """The calibration's numbers, in pixels of its own pictures (core.config.LensConfig holds the same, validated)."""
+
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    k1: float = 0.0
+    k2: float = 0.0
+    k3: float = 0.0
+    p1: float = 0.0
+    p2: float = 0.0
+
+    @classmethod
+    def of(cls, lens) -> LensModel | None:
+        """From a LensConfig (or anything with its fields); None where it asks for no correction."""
+        if not getattr(lens, "width_px", 0):
+            return None
+        return cls(**{name: getattr(lens, name) for name in cls.__dataclass_fields__})
+
+    def matrices(self, width_px: int, height_px: int) -> tuple[np.ndarray, np.ndarray]:
+        """The pinhole matrix for a frame of this size, and the distortion coefficients (k1, k2, p1, p2, k3)."""
+        if abs(width_px * self.height_px - height_px * self.width_px) > _ASPECT_TOLERANCE * self.width_px * height_px:
+            raise ImageError(f"the frame is {width_px}x{height_px} px, but the lens calibration (camera.lens) is for "
+                             f"{self.width_px}x{self.height_px}, another proportion (another crop of the sensor): "
+                             "calibrate at this frame size")
+        sx, sy = width_px / self.width_px, height_px / self.height_px
+        matrix = np.array([[self.fx_px * sx, 0.0, self.cx_px * sx], [0.0, self.fy_px * sy, self.cy_px * sy], [0.0, 0.0, 1.0]])
+        return matrix, np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
+
+    def to_toml(self, comment: str = "") -> str:
+        lines = [f"# {line}" for line in comment.splitlines()] + ["[camera.lens]"]
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            lines.append(f"{name} = {value}" if isinstance(value, int) else f"{name} = {value:.10g}")
+        return "\n".join(lines) + "\n"
+
+
+class Undistorter:
+    """Undistorts frames by one lens model; the pixel maps are built once per frame size (a remap is then ~10 ms)."""
+
+    def __init__(self, model: LensModel):
+        self.model = model
+        self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, image_bgr: np.ndarray) -> np.ndarray:
+        height, width = image_bgr.shape[:2]
+        with self._lock:
+            maps = self._maps.get((width, height))
+            if maps is None:
+                matrix, coefficients = self.model.matrices(width, height)
+                # the same matrix out as in: the scale at the picture's centre is kept, so mm per pixel there too
+                maps = cv2.initUndistortRectifyMap(matrix, coefficients, None, matrix, (width, height), cv2.CV_16SC2)
+                self._maps[(width, height)] = maps
+        return cv2.remap(image_bgr, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+    def points(self, points_px, width_px: int, height_px: int) -> np.ndarray:
+        """Where points of a distorted frame lie in its undistorted one."""
+        matrix, coefficients = self.model.matrices(width_px, height_px)
+        source = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
+        return cv2.undistortPoints(source, matrix, coefficients, P=matrix).reshape(-1, 2)
+
+
+def undistorter(lens) -> Undistorter | None:
+    """The frames' correction for a LensConfig; None where it asks for none."""
+    model = LensModel.of(lens)
+    return Undistorter(model) if model is not None else None
+
+
+@dataclass(frozen=True)
+class Calibration:
+    model: LensModel
+    rms_px: float  # reprojection error over every corner found
+    used: tuple[str, ...]  # the pictures the board was found in
+    missed: tuple[str, ...]  # and those it was not
+
+    def summary(self) -> str:
+        missed = f"; board not found in {len(self.missed)}: {', '.join(self.missed)}" if self.missed else ""
+        return (f"lens calibrated on {len(self.used)} pictures of {self.model.width_px}x{self.model.height_px} px: "
+                f"reprojection error {self.rms_px:.2f} px (RMS), k1 {self.model.k1:+.4f}{missed}")
+
+
+def board_points(inner_corners: tuple[int, int], square_mm: float) -> np.ndarray:
+    """The chessboard's inner corners on its own plane, in mm, in OpenCV's corner order."""
+    columns, rows = inner_corners
+    grid = np.zeros((rows * columns, 3), np.float32)
+    grid[:, :2] = np.mgrid[0:columns, 0:rows].T.reshape(-1, 2) * square_mm
+    return grid
+
+
+def calibrate(pictures: dict[str, np.ndarray], inner_corners: tuple[int, int], square_mm: float) -> Calibration:
+    """The lens of the camera that took `pictures` (name -> BGR) of a chessboard with `inner_corners` (columns, rows of
+    corners where four squares meet) of `square_mm` squares."""
+    if not pictures:
+        raise CalibrationError("no pictures to calibrate on")
+    sizes = {image.shape[1::-1] for image in pictures.values()}
+    if len(sizes) > 1:
+        raise CalibrationError(f"the pictures differ in size ({', '.join(f'{w}x{h}' for w, h in sorted(sizes))}): take "
+                               "them all at the size the camera will give the host")
+    (width, height), = sizes
+    target = board_points(inner_corners, square_mm)
+    found, used, missed = [], [], []
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-3)
+    for name, image in pictures.items():
+        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        ok, corners = cv2.findChessboardCorners(grey, inner_corners, cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not ok:
+            missed.append(name)
+            continue
+        found.append(cv2.cornerSubPix(grey, corners, (5, 5), (-1, -1), criteria))
+        used.append(name)
+    if len(found) < MIN_BOARD_VIEWS:
+        columns, rows = inner_corners
+        raise CalibrationError(
+            f"the {columns}x{rows}-corner chessboard was found in {len(found)} of {len(pictures)} pictures "
+            f"({', '.join(used) or 'none'}); at least {MIN_BOARD_VIEWS} are needed, in different poses. Not found in: "
+            f"{', '.join(missed)}. Check --board: it counts inner corners (a board of 10 x 7 squares has 9 x 6)")
+    rms, matrix, coefficients, _, _ = cv2.calibrateCamera([target] * len(found), found, (width, height), None, None)
+    k1, k2, p1, p2, k3 = (float(v) for v in coefficients.ravel()[:5])
+    model = LensModel(width, height, float(matrix[0, 0]), float(matrix[1, 1]), float(matrix[0, 2]), float(matrix[1, 2]),
+                      k1=k1, k2=k2, k3=k3, p1=p1, p2=p2)
+    return Calibration(model, float(rms), tuple(used), tuple(missed))
