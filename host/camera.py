@@ -37,18 +37,18 @@ class CameraLink:
         self._retry_at = 0.0
 
     def retarget(self, source: str, lens: LensConfig | None = None) -> None:
-        """Use another source (or lens correction) from the next grab on (the operator changed camera.source or
-        camera.lens)."""
+        """Use another source from the next grab on (the operator changed camera.source), or another lens correction
+        (`lens`: the configuration's camera.lens, where it differs)."""
         with self._lock:
             if source != self.text:
                 self._close()
                 self.text = source
                 self.health = LinkHealth(self.health.name, source)
+                self._retry_at = 0.0
+                self._backoff.reset()
             if lens is not None and lens != self.lens:
                 self._close()
                 self.lens, self._correct = lens, undistorter(lens)
-                self._retry_at = 0.0
-                self._backoff.reset()
 
     @property
     def per_capture(self) -> bool:

@@ -42,3 +42,15 @@ def test_a_live_camera_is_not_asked_again_and_the_failure_is_kept(tmp_path):
     camera.retarget(str(tmp_path / "live.jpg"))  # same source: health kept
     assert camera.grab().image_bgr.shape == (64, 96, 3)
     assert camera.health.ok
+
+
+def test_a_new_source_is_tried_at_once_not_after_the_old_ones_backoff(tmp_path):
+    camera = CameraLink(str(tmp_path / "gone.jpg"), reconnect_max_s=30.0)
+    for _ in range(4):  # each failure lengthens the wait before the next try
+        with pytest.raises(CameraUnavailable):
+            camera.grab(wait=False)
+    with pytest.raises(CameraUnavailable, match="retrying"):
+        camera.grab(wait=False)  # backing off
+    cv2.imwrite(str(tmp_path / "new.jpg"), np.full((64, 96, 3), 120, np.uint8))
+    camera.retarget(str(tmp_path / "new.jpg"))  # the operator gave another camera.source
+    assert camera.grab(wait=False).image_bgr.shape == (64, 96, 3)
