@@ -63,6 +63,15 @@ def _home_and_start(page) -> None:
     _words_are(page, "running", 15_000)
 
 
+def _running(page) -> None:
+    """The line in auto, as the test before leaves it: where that test stopped short of its Home and Start (it
+    failed), they are done here, so one failure is reported once and not again by every test after it."""
+    page.wait_for_selector('#link-plc[data-ok="true"]', timeout=60_000)
+    if not page.inner_text("#state-words").startswith("running"):
+        _words_are(page, "not homed yet", 20_000)
+        _home_and_start(page)
+
+
 def test_estop_mid_job_then_reset_home_start_finishes_the_tray(page, line):
     service = line.service
     page.goto(line.server.url)
@@ -115,6 +124,7 @@ def test_a_plc_power_cycle_mid_job_the_page_says_so_and_the_host_resumes(page, l
     while it boots; the bench world and the records kept. The page stays up and logged in, says the controller is
     lost while it boots, then shows it back unhomed; after Home and Start the line works again, no record lost."""
     service = line.service
+    _running(page)
     before = {t["tray_id"] for t in service.records.tray_rows()}
     view = service.plc.wait_for(lambda v: v.status.state.name == "AUTO_WORKING" and v.status.cells_done >= 1, 180)
     assert view is not None, "no job under way"
