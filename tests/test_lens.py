@@ -132,3 +132,14 @@ def test_calibrate_from_photographs_then_classify_a_tray_through_the_same_lens_a
     assert answers["uncorrected"]["review"]["needed"] and right["uncorrected"] < 190, right
     assert answers["corrected"]["grid"]["mode"] == "fitted" and not answers["corrected"]["review"]["needed"]
     assert right["corrected"] >= 196, right
+
+
+def test_camera_calibrate_refuses_in_one_line(cli, tmp_path):
+    (tmp_path / "empty").mkdir()
+    cases = [(("camera", "calibrate", str(tmp_path / "empty")), "no pictures in this folder"),
+             (("camera", "calibrate", str(tmp_path / "absent.png")), "absent.png: no such file"),
+             (("camera", "calibrate", str(tmp_path / "empty"), "--board", "9"), "--board '9': give the inner corners"),
+             (("camera", "calibrate", str(tmp_path / "empty"), "--square-mm", "0"), "--square-mm 0: must be above 0")]
+    for args, message in cases:
+        run = cli(*args)
+        assert run.returncode == 2 and message in run.stderr and "Traceback" not in run.stderr, (args, run.stderr)
