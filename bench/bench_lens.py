@@ -77,7 +77,7 @@ def _calibrated(k: float, photos: dict, centres: dict, trays: list, config, cnn)
         views = {f"board{i}": distorted(view, k) for i, view in enumerate(chessboard_views(width, height))}
         calibration = calibrate(views, BOARD_CORNERS, 25.0)
         rms.append(calibration.rms_px)
-        undistort = Undistorter(calibration.model)
+        undistort = Undistorter(calibration.lens)
         corrected[tray.image_path] = undistort(image)
         moved[tray.image_path] = undistort.points(centres[tray.image_path], width, height)
         x0, y0, x1, y1 = tray.roi

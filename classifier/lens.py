@@ -18,9 +18,12 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import tomli_w
 
 from classifier.errors import ImageError
+from core.config import LensConfig
 from core.errors import UserError
+from core.typedconfig import ConfigError, build, to_dict
 
 # two sizes of "the same proportions": a frame scaled by the camera's driver rounds each side to whole pixels
 _ASPECT_TOLERANCE = 0.01
@@ -31,52 +34,28 @@ class CalibrationError(UserError):
     """No calibration can be made from these pictures; the message says which pictures and why."""
 
 
-@dataclass(frozen=True)
-class LensModel:
-    """The calibration's numbers, in pixels of its own pictures (core.config.LensConfig holds the same, validated)."""
+def lens_matrices(lens: LensConfig, width_px: int, height_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pinhole matrix of `lens` (camera.lens) for a frame of this size, and its distortion coefficients (k1, k2,
+    p1, p2, k3), OpenCV's order."""
+    if abs(width_px * lens.height_px - height_px * lens.width_px) > _ASPECT_TOLERANCE * lens.width_px * height_px:
+        raise ImageError(f"the frame is {width_px}x{height_px} px, but the lens calibration (camera.lens) is for "
+                         f"{lens.width_px}x{lens.height_px}, another proportion (another crop of the sensor): "
+                         "calibrate at this frame size")
+    sx, sy = width_px / lens.width_px, height_px / lens.height_px
+    matrix = np.array([[lens.fx_px * sx, 0.0, lens.cx_px * sx], [0.0, lens.fy_px * sy, lens.cy_px * sy], [0.0, 0.0, 1.0]])
+    return matrix, np.array([lens.k1, lens.k2, lens.p1, lens.p2, lens.k3])
 
-    width_px: int
-    height_px: int
-    fx_px: float
-    fy_px: float
-    cx_px: float
-    cy_px: float
-    k1: float = 0.0
-    k2: float = 0.0
-    k3: float = 0.0
-    p1: float = 0.0
-    p2: float = 0.0
 
-    @classmethod
-    def of(cls, lens) -> LensModel | None:
-        """From a LensConfig (or anything with its fields); None where it asks for no correction."""
-        if not getattr(lens, "width_px", 0):
-            return None
-        return cls(**{name: getattr(lens, name) for name in cls.__dataclass_fields__})
-
-    def matrices(self, width_px: int, height_px: int) -> tuple[np.ndarray, np.ndarray]:
-        """The pinhole matrix for a frame of this size, and the distortion coefficients (k1, k2, p1, p2, k3)."""
-        if abs(width_px * self.height_px - height_px * self.width_px) > _ASPECT_TOLERANCE * self.width_px * height_px:
-            raise ImageError(f"the frame is {width_px}x{height_px} px, but the lens calibration (camera.lens) is for "
-                             f"{self.width_px}x{self.height_px}, another proportion (another crop of the sensor): "
-                             "calibrate at this frame size")
-        sx, sy = width_px / self.width_px, height_px / self.height_px
-        matrix = np.array([[self.fx_px * sx, 0.0, self.cx_px * sx], [0.0, self.fy_px * sy, self.cy_px * sy], [0.0, 0.0, 1.0]])
-        return matrix, np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
-
-    def to_toml(self, comment: str = "") -> str:
-        lines = [f"# {line}" for line in comment.splitlines()] + ["[camera.lens]"]
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            lines.append(f"{name} = {value}" if isinstance(value, int) else f"{name} = {value:.10g}")
-        return "\n".join(lines) + "\n"
+def lens_table(lens: LensConfig, comment: str = "") -> str:
+    """The `[camera.lens]` table of a machine's TOML, after `comment` lines."""
+    return "".join(f"# {line}\n" for line in comment.splitlines()) + tomli_w.dumps({"camera": {"lens": to_dict(lens)}})
 
 
 class Undistorter:
     """Undistorts frames by one lens model; the pixel maps are built once per frame size (a remap is then ~10 ms)."""
 
-    def __init__(self, model: LensModel):
-        self.model = model
+    def __init__(self, lens: LensConfig):
+        self.lens = lens
         self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._lock = threading.Lock()
 
@@ -85,7 +64,7 @@ class Undistorter:
         with self._lock:
             maps = self._maps.get((width, height))
             if maps is None:
-                matrix, coefficients = self.model.matrices(width, height)
+                matrix, coefficients = lens_matrices(self.lens, width, height)
                 # the same matrix out as in: the scale at the picture's centre is kept, so mm per pixel there too
                 maps = cv2.initUndistortRectifyMap(matrix, coefficients, None, matrix, (width, height), cv2.CV_16SC2)
                 self._maps[(width, height)] = maps
@@ -93,28 +72,27 @@ class Undistorter:
 
     def points(self, points_px, width_px: int, height_px: int) -> np.ndarray:
         """Where points of a distorted frame lie in its undistorted one."""
-        matrix, coefficients = self.model.matrices(width_px, height_px)
+        matrix, coefficients = lens_matrices(self.lens, width_px, height_px)
         source = np.asarray(points_px, dtype=np.float64).reshape(-1, 1, 2)
         return cv2.undistortPoints(source, matrix, coefficients, P=matrix).reshape(-1, 2)
 
 
-def undistorter(lens) -> Undistorter | None:
-    """The frames' correction for a LensConfig; None where it asks for none."""
-    model = LensModel.of(lens)
-    return Undistorter(model) if model is not None else None
+def undistorter(lens: LensConfig) -> Undistorter | None:
+    """The frames' correction for camera.lens; None where it asks for none."""
+    return Undistorter(lens) if lens.active else None
 
 
 @dataclass(frozen=True)
 class Calibration:
-    model: LensModel
+    lens: LensConfig  # as camera.lens takes it, checked as a configuration file's would be
     rms_px: float  # reprojection error over every corner found
     used: tuple[str, ...]  # the pictures the board was found in
     missed: tuple[str, ...]  # and those it was not
 
     def summary(self) -> str:
         missed = f"; board not found in {len(self.missed)}: {', '.join(self.missed)}" if self.missed else ""
-        return (f"lens calibrated on {len(self.used)} pictures of {self.model.width_px}x{self.model.height_px} px: "
-                f"reprojection error {self.rms_px:.2f} px (RMS), k1 {self.model.k1:+.4f}{missed}")
+        return (f"lens calibrated on {len(self.used)} pictures of {self.lens.width_px}x{self.lens.height_px} px: "
+                f"reprojection error {self.rms_px:.2f} px (RMS), k1 {self.lens.k1:+.4f}{missed}")
 
 
 def board_points(inner_corners: tuple[int, int], square_mm: float) -> np.ndarray:
@@ -154,6 +132,11 @@ def calibrate(pictures: dict[str, np.ndarray], inner_corners: tuple[int, int], s
             f"{', '.join(missed)}. Check --board: it counts inner corners (a board of 10 x 7 squares has 9 x 6)")
     rms, matrix, coefficients, _, _ = cv2.calibrateCamera([target] * len(found), found, (width, height), None, None)
     k1, k2, p1, p2, k3 = (float(v) for v in coefficients.ravel()[:5])
-    model = LensModel(width, height, float(matrix[0, 0]), float(matrix[1, 1]), float(matrix[0, 2]), float(matrix[1, 2]),
-                      k1=k1, k2=k2, k3=k3, p1=p1, p2=p2)
-    return Calibration(model, float(rms), tuple(used), tuple(missed))
+    fitted = {"width_px": width, "height_px": height, "fx_px": float(matrix[0, 0]), "fy_px": float(matrix[1, 1]),
+              "cx_px": float(matrix[0, 2]), "cy_px": float(matrix[1, 2]), "k1": k1, "k2": k2, "k3": k3, "p1": p1, "p2": p2}
+    try:
+        lens = build(LensConfig, fitted, prefix="camera.lens.")
+    except ConfigError as exc:  # a fit outside what the configuration takes: say so, not a table the host refuses
+        raise CalibrationError(f"the calibration came out unusable ({exc}): take more pictures, the board flat and sharp, "
+                               "in the corners of the picture too") from None
+    return Calibration(lens, float(rms), tuple(used), tuple(missed))

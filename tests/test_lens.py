@@ -11,7 +11,7 @@ import pytest
 
 from bench.bench_lens import BOARD_CORNERS, chessboard_views, distorted, distorted_box, distorted_points
 from classifier.errors import ImageError
-from classifier.lens import CalibrationError, LensModel, Undistorter, calibrate, undistorter
+from classifier.lens import CalibrationError, Undistorter, calibrate, undistorter
 from classifier.sources import open_source
 from core.config import LensConfig, MachineConfig
 from core.typedconfig import ConfigError, build
@@ -34,18 +34,18 @@ def barrel_calibration():
 
 
 def test_chessboards_through_a_barrel_lens_calibrate_it_and_the_correction_straightens_the_scene(barrel_calibration):
-    model = barrel_calibration.model
-    assert (model.width_px, model.height_px) == (WIDTH, HEIGHT) and len(barrel_calibration.used) == 10
-    assert barrel_calibration.rms_px < 0.3 and model.k1 < -0.2  # barrel
+    lens = barrel_calibration.lens
+    assert (lens.width_px, lens.height_px) == (WIDTH, HEIGHT) and len(barrel_calibration.used) == 10
+    assert barrel_calibration.rms_px < 0.3 and lens.k1 < -0.2  # barrel
     xs, ys = np.meshgrid(np.linspace(60, WIDTH - 60, 12), np.linspace(50, HEIGHT - 50, 9))
     scene = np.column_stack([xs.ravel(), ys.ravel()])
     seen = distorted_points(scene, (HEIGHT, WIDTH), 0.2)
-    corrected = Undistorter(model).points(seen, WIDTH, HEIGHT)
+    corrected = Undistorter(lens).points(seen, WIDTH, HEIGHT)
     assert bend_from_straight_px(seen, scene) > 10 and bend_from_straight_px(corrected, scene) < 2.0
 
 
 def test_the_correction_scales_to_a_frame_of_the_same_proportions_and_refuses_another(barrel_calibration):
-    correct = Undistorter(barrel_calibration.model)
+    correct = Undistorter(barrel_calibration.lens)
     picture = distorted(chessboard_views(WIDTH, HEIGHT, count=1, seed=5)[0], 0.2)
     full = correct(picture)
     half = correct(cv2.resize(picture, (WIDTH // 2, HEIGHT // 2), interpolation=cv2.INTER_AREA))
@@ -81,16 +81,16 @@ def test_the_hosts_camera_gives_corrected_frames_and_takes_a_new_lens_between_gr
     picture = distorted(chessboard_views(WIDTH, HEIGHT, count=1, seed=7)[0], 0.2)
     path = tmp_path / "frame.png"
     cv2.imwrite(str(path), picture)
-    lens = build(LensConfig, {name: getattr(barrel_calibration.model, name) for name in LensModel.__dataclass_fields__})
-    camera = CameraLink(str(path), lens=lens)
+    camera = CameraLink(str(path), lens=barrel_calibration.lens)
     try:
         corrected = camera.grab().image_bgr
-        assert np.array_equal(corrected, Undistorter(barrel_calibration.model)(picture))
+        assert np.array_equal(corrected, Undistorter(barrel_calibration.lens)(picture))
         camera.retarget(str(path), LensConfig())  # the operator took the correction out
         assert np.array_equal(camera.grab().image_bgr, picture)
     finally:
         camera.close()
-    source = open_source(str(path), correct=Undistorter(LensModel(640, 360, 500, 500, 320, 180)))  # 16:9, the frame 4:3
+    wide = build(LensConfig, {"width_px": 640, "height_px": 360, "fx_px": 500, "fy_px": 500, "cx_px": 320, "cy_px": 180})
+    source = open_source(str(path), correct=Undistorter(wide))  # 16:9, the frame 4:3
     try:
         with pytest.raises(ImageError, match=f"{path}: the frame is {WIDTH}x{HEIGHT} px, but the lens calibration"):
             source.read()

@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from classifier.images import IMAGE_SUFFIXES, read_image
-    from classifier.lens import calibrate
+    from classifier.lens import calibrate, lens_table
 
     corners = _board(args.board)
     if not args.square_mm > 0:
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             paths.append(path)
     pictures = {str(path): read_image(path) for path in paths}
     result = calibrate(pictures, corners, args.square_mm)
-    table = result.model.to_toml(f"cullreplant camera calibrate: {result.summary()}")
+    table = lens_table(result.lens, f"cullreplant camera calibrate: {result.summary()}")
     print(table, end="")
     if args.out:
         try:
