@@ -80,11 +80,7 @@ def _calibrated(k: float, photos: dict, centres: dict, trays: list, config, cnn)
         undistort = Undistorter(calibration.lens)
         corrected[tray.image_path] = undistort(image)
         moved[tray.image_path] = undistort.points(centres[tray.image_path], width, height)
-        x0, y0, x1, y1 = tray.roi
-        edge = undistort.points([(x0, y0), (x1, y0), (x1, y1), (x0, y1), ((x0 + x1) / 2, y0), ((x0 + x1) / 2, y1),
-                                 (x0, (y0 + y1) / 2), (x1, (y0 + y1) / 2)], width, height)
-        box = (max(0.0, float(edge[:, 0].min())), max(0.0, float(edge[:, 1].min())),
-               min(width - 1.0, float(edge[:, 0].max())), min(height - 1.0, float(edge[:, 1].max())))
+        box = _box_round(undistort.points(_edge_points(tray.roi), width, height), image.shape)
         boxed.append(dataclasses.replace(tray, roi=box, spec=spec_for_box(tray.spec.rows, tray.spec.cols, box)))
 
     def analyse(tray):
@@ -166,9 +162,18 @@ def distorted_points(points_px, shape, k: float) -> np.ndarray:
 def distorted_box(box, shape, k: float) -> tuple[float, float, float, float]:
     """The upright box a person draws round the distorted cell grid: round the distorted corners and edge middles of
     the undistorted box, kept inside the picture."""
+    return _box_round(distorted_points(_edge_points(box), shape, k), shape)
+
+
+def _edge_points(box) -> list[tuple[float, float]]:
+    """A box's corners and edge middles: where a bend shows most."""
     x0, y0, x1, y1 = box
     xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
-    points = distorted_points([(x0, y0), (x1, y0), (x1, y1), (x0, y1), (xm, y0), (xm, y1), (x0, ym), (x1, ym)], shape, k)
+    return [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (xm, y0), (xm, y1), (x0, ym), (x1, ym)]
+
+
+def _box_round(points: np.ndarray, shape) -> tuple[float, float, float, float]:
+    """The upright box round `points`, kept inside the picture."""
     height, width = shape[:2]
     return (max(0.0, float(points[:, 0].min())), max(0.0, float(points[:, 1].min())),
             min(width - 1.0, float(points[:, 0].max())), min(height - 1.0, float(points[:, 1].max())))
