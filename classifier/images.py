@@ -43,7 +43,11 @@ def decode_image(data: bytes, name: str) -> np.ndarray:
     buffer = np.frombuffer(data, dtype=np.uint8)
     try:
         with quiet_opencv():
-            image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
+            image = cv2.imdecode(buffer, cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH)
+            if image is not None and image.dtype == np.uint16:
+                image = to_8_bit(image)
+            elif image is not None and image.dtype != np.uint8:  # floating-point TIFF: OpenCV's own 8-bit reading
+                image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
     except cv2.error:
         image = None
     if image is None or image.size == 0:
@@ -52,6 +56,21 @@ def decode_image(data: bytes, name: str) -> np.ndarray:
                              "default), which OpenCV cannot read: save or export it as JPEG or PNG")
         raise ImageError(f"{name}: not a readable image ({len(data)} bytes; expected JPEG, PNG, BMP, TIFF or WebP)")
     return check_image(image, name)
+
+
+# Machine-vision cameras write 10-, 12- or 14-bit data into 16-bit PNG and TIFF files. Read as 16 bits (what OpenCV's
+# 8-bit decoding does, dividing by 256) a 12-bit picture comes out with values 0..15: nearly black, and still "in
+# colour", so every cell would be classified on it. A 16-bit picture is scaled by the smallest of these depths that
+# holds its values instead (a 16-bit picture whose brightest pixel is under 4096 reads as 12-bit: brightened, never
+# clipped).
+_CAMERA_BIT_DEPTHS = (10, 12, 14, 16)
+
+
+def to_8_bit(image: np.ndarray) -> np.ndarray:
+    """A 16-bit picture as 8 bits, scaled by the bit depth its values use."""
+    brightest = int(image.max())
+    bits = next(depth for depth in _CAMERA_BIT_DEPTHS if brightest < 1 << depth)
+    return cv2.convertScaleAbs(image, alpha=255.0 / ((1 << bits) - 1))
 
 
 @contextlib.contextmanager

@@ -237,6 +237,15 @@ def test_a_phone_photo_with_data_after_its_end_is_read_and_a_cut_one_still_refus
         decode_image(png[: len(png) // 2] + video[:100], "cut.png")
 
 
+@pytest.mark.parametrize(("bits", "suffix"), [(10, ".png"), (12, ".png"), (12, ".tiff"), (14, ".tiff"), (16, ".png")])
+def test_a_machine_vision_cameras_16_bit_file_reads_at_the_depth_its_values_use(bits, suffix):
+    """12-bit data in a 16-bit file, read as 16 bits, is a nearly black picture (values 0..15) that still has colour."""
+    image = synthetic_tray(parse_tray_spec("21"), 1.0, {})
+    wide = (image.astype(np.uint16) << (bits - 8)) | (image.astype(np.uint16) >> (16 - bits))  # the camera's full range
+    decoded = decode_image(cv2.imencode(suffix, wide)[1].tobytes(), f"camera{suffix}")
+    assert decoded.dtype == np.uint8 and np.abs(decoded.astype(int) - image).max() <= 1
+
+
 def jpeg_with_orientation(image: np.ndarray, orientation: int) -> bytes:
     """A JPEG whose Exif block holds only the Orientation tag (as a phone writes one held sideways)."""
     encoded = jpeg_bytes(image)
