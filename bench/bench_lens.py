@@ -97,10 +97,11 @@ BOARD_SQUARES = (10, 7)
 BOARD_CORNERS = (BOARD_SQUARES[0] - 1, BOARD_SQUARES[1] - 1)
 
 
-def chessboard_views(width: int, height: int, count: int = 10, seed: int = 0) -> list[np.ndarray]:
+def chessboard_views(width: int, height: int, count: int = 10, seed: int = 0, reach: float = 0.75) -> list[np.ndarray]:
     """A printed chessboard of BOARD_SQUARES (and a white margin) as a pinhole camera of this frame size sees it in
     `count` poses: tilted up to 26 degrees either way, turned, anywhere in the picture and wholly in it (a calibration's
-    photographs, before any lens: boards in the middle and in the corners)."""
+    photographs, before any lens: boards in the middle and in the corners; `reach` below 0.75 keeps them nearer the
+    middle)."""
     rng = np.random.default_rng(seed)
     square_px = 40
     columns, rows = BOARD_SQUARES
@@ -120,8 +121,8 @@ def chessboard_views(width: int, height: int, count: int = 10, seed: int = 0) ->
         distance = rng.uniform(1.2, 2.0) * focal_px * board_w / min(width, height)
         # the board into every part of the picture, its corners too, as a calibration wants (else the correction is
         # extrapolated there)
-        reach = np.array([width, height]) / 2 / focal_px * distance
-        place = np.array([*(rng.uniform(-0.75, 0.75, 2) * reach), distance])
+        half_view = np.array([width, height]) / 2 / focal_px * distance
+        place = np.array([*(rng.uniform(-reach, reach, 2) * half_view), distance])
         corners = cv2.projectPoints(outline, turn, place, matrix, None)[0].reshape(-1, 2)
         if corners.min() < 10 or (corners[:, 0].max() > width - 10) or (corners[:, 1].max() > height - 10):
             continue

@@ -82,17 +82,40 @@ def undistorter(lens: LensConfig) -> Undistorter | None:
     return Undistorter(lens) if lens.active else None
 
 
+# Where the board's corners were seen: the picture in 3 x 3 zones. The distortion is fitted where corners were seen and
+# only extrapolated elsewhere, and it grows towards the picture's corners, so a zone no board reached is named.
+_ZONES = (("top left", "top", "top right"), ("left", "middle", "right"), ("bottom left", "bottom", "bottom right"))
+# A picture whose own reprojection error is this many times the median's is likely blurred, or the board was not flat.
+_OUTLIER_FACTOR = 3.0
+
+
 @dataclass(frozen=True)
 class Calibration:
     lens: LensConfig  # as camera.lens takes it, checked as a configuration file's would be
     rms_px: float  # reprojection error over every corner found
     used: tuple[str, ...]  # the pictures the board was found in
     missed: tuple[str, ...]  # and those it was not
+    picture_rms_px: tuple[float, ...] = ()  # each used picture's own reprojection error
+    unseen_zones: tuple[str, ...] = ()  # parts of the picture (of 3 x 3) where no board corner was seen
 
     def summary(self) -> str:
         missed = f"; board not found in {len(self.missed)}: {', '.join(self.missed)}" if self.missed else ""
         return (f"lens calibrated on {len(self.used)} pictures of {self.lens.width_px}x{self.lens.height_px} px: "
                 f"reprojection error {self.rms_px:.2f} px (RMS), k1 {self.lens.k1:+.4f}{missed}")
+
+    def warnings(self) -> list[str]:
+        """What the user should take again, in words (empty when nothing)."""
+        out = []
+        if self.unseen_zones:
+            out.append(f"no board corner was seen in the picture's {', '.join(self.unseen_zones)}: the correction there is "
+                       "extrapolated; add pictures with the board there")
+        if len(self.picture_rms_px) >= 3:
+            typical = float(np.median(self.picture_rms_px))
+            for name, error in zip(self.used, self.picture_rms_px, strict=True):
+                if error > _OUTLIER_FACTOR * typical and error > 0.5:
+                    out.append(f"{name}: reprojection error {error:.2f} px, {error / typical:.0f} x the others' "
+                               f"{typical:.2f}: blurred, or the board not flat? leave it out and calibrate again")
+        return out
 
 
 def board_points(inner_corners: tuple[int, int], square_mm: float) -> np.ndarray:
@@ -130,7 +153,16 @@ def calibrate(pictures: dict[str, np.ndarray], inner_corners: tuple[int, int], s
             f"the {columns}x{rows}-corner chessboard was found in {len(found)} of {len(pictures)} pictures "
             f"({', '.join(used) or 'none'}); at least {MIN_BOARD_VIEWS} are needed, in different poses. Not found in: "
             f"{', '.join(missed)}. Check --board: it counts inner corners (a board of 10 x 7 squares has 9 x 6)")
-    rms, matrix, coefficients, _, _ = cv2.calibrateCamera([target] * len(found), found, (width, height), None, None)
+    rms, matrix, coefficients, turns, places = cv2.calibrateCamera([target] * len(found), found, (width, height), None, None)
+    picture_rms = tuple(
+        float(np.sqrt(np.mean(np.sum((cv2.projectPoints(target, turn, place, matrix, coefficients)[0].reshape(-1, 2)
+                                      - seen.reshape(-1, 2)) ** 2, axis=1))))
+        for turn, place, seen in zip(turns, places, found, strict=True))
+    seen = np.concatenate([corners.reshape(-1, 2) for corners in found])
+    zone_x = np.clip((seen[:, 0] * 3 / width).astype(int), 0, 2)
+    zone_y = np.clip((seen[:, 1] * 3 / height).astype(int), 0, 2)
+    covered = set(zip(zone_y.tolist(), zone_x.tolist(), strict=True))
+    unseen = tuple(_ZONES[row][column] for row in range(3) for column in range(3) if (row, column) not in covered)
     k1, k2, p1, p2, k3 = (float(v) for v in coefficients.ravel()[:5])
     fitted = {"width_px": width, "height_px": height, "fx_px": float(matrix[0, 0]), "fy_px": float(matrix[1, 1]),
               "cx_px": float(matrix[0, 2]), "cy_px": float(matrix[1, 2]), "k1": k1, "k2": k2, "k3": k3, "p1": p1, "p2": p2}
@@ -139,4 +171,4 @@ def calibrate(pictures: dict[str, np.ndarray], inner_corners: tuple[int, int], s
     except ConfigError as exc:  # a fit outside what the configuration takes: say so, not a table the host refuses
         raise CalibrationError(f"the calibration came out unusable ({exc}): take more pictures, the board flat and sharp, "
                                "in the corners of the picture too") from None
-    return Calibration(lens, float(rms), tuple(used), tuple(missed))
+    return Calibration(lens, float(rms), tuple(used), tuple(missed), picture_rms, unseen)

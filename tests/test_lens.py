@@ -117,6 +117,7 @@ def test_calibrate_from_photographs_then_classify_a_tray_through_the_same_lens_a
     made = cli("camera", "calibrate", str(boards), "--board", "9x6", "--out", str(tmp_path / "lens.toml"))
     assert made.returncode == 0, made.stderr
     assert "[camera.lens]" in made.stdout and "board not found in 1" in made.stderr
+    assert "warning: no board corner was seen in the picture's top left" in made.stderr  # these 10 poses never went there
     assert (tmp_path / "lens.toml").read_text() == made.stdout
     photo = tmp_path / "tray.png"
     cv2.imwrite(str(photo), distorted(scene.image, 0.3))
@@ -143,3 +144,17 @@ def test_camera_calibrate_refuses_in_one_line(cli, tmp_path):
     for args, message in cases:
         run = cli(*args)
         assert run.returncode == 2 and message in run.stderr and "Traceback" not in run.stderr, (args, run.stderr)
+
+
+def test_a_calibration_names_the_parts_of_the_picture_no_board_reached_and_a_picture_that_does_not_fit():
+    everywhere = calibrate({f"board{i}.png": view for i, view in enumerate(chessboard_views(1280, 960))}, BOARD_CORNERS, 25.0)
+    assert everywhere.unseen_zones == () and everywhere.warnings() == []
+    assert len(everywhere.picture_rms_px) == 10 and max(everywhere.picture_rms_px) < 0.3
+    middle = {f"board{i}.png": distorted(view, 0.2) for i, view in enumerate(chessboard_views(WIDTH, HEIGHT, reach=0.1))}
+    near_middle = calibrate(middle, BOARD_CORNERS, 25.0)
+    assert {"top left", "bottom right"} <= set(near_middle.unseen_zones) and "middle" not in near_middle.unseen_zones
+    assert any("correction there is extrapolated" in w and "bottom right" in w for w in near_middle.warnings())
+    rows, columns = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
+    middle["board3.png"] = cv2.remap(middle["board3.png"], columns + 4 * np.sin(rows / 40), rows, cv2.INTER_LINEAR)
+    rippled = calibrate(middle, BOARD_CORNERS, 25.0)  # that board was not flat
+    assert [w.split(":")[0] for w in rippled.warnings() if "reprojection error" in w] == ["board3.png"]

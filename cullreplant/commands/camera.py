@@ -58,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise UserError(f"--out {args.out}: cannot write: {exc.strerror or exc}") from None
     print(result.summary(), file=sys.stderr)
+    for warning in result.warnings():
+        print(f"warning: {warning}", file=sys.stderr)
     return 0
 
 
