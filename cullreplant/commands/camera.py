@@ -2,8 +2,9 @@
 
 A wide-angle lens over the conveyor bends the tray's walls more than the grid fit follows (docs/vision.md, "Lens
 distortion"). Print a chessboard, lay it where the trays pass, photograph it with the machine's camera at the size the
-host will get, in 10-20 poses (tilted, turned, in the middle and in the corners of the picture), and give the photographs here. The
-table it prints goes into the machine's TOML: the host and `cullreplant classify` then undistort every frame.
+host will get, in 10-20 poses (tilted, turned, in the middle and in the corners of the picture), and give the
+photographs here. The table it prints goes into the machine's TOML: the host and `cullreplant classify` then undistort
+every frame.
 """
 
 from __future__ import annotations
