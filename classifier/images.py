@@ -125,6 +125,11 @@ def check_colour(image_bgr: np.ndarray, name: str) -> None:
                          "cannot be told from the substrate; use a colour camera")
 
 
+def folder_images(folder: Path) -> list[Path]:
+    """The image files of a folder (not its sub-folders), in sorted name order."""
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """BGR image from a file, with an error naming the file for every way it can be unusable."""
     path = Path(path)

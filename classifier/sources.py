@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from classifier.errors import EndOfSource, ImageError, SourceError, SourceTimeout
-from classifier.images import IMAGE_SUFFIXES, check_image, decode_image, quiet_opencv, read_image
+from classifier.images import IMAGE_SUFFIXES, check_image, decode_image, folder_images, quiet_opencv, read_image
 
 DEFAULT_TIMEOUT_S = 5.0
 _MAX_SNAPSHOT_BYTES = 64 * 1024 * 1024
@@ -76,7 +76,7 @@ class FolderSource:
     def __init__(self, path: Path, text: str, *, loop: bool = False):
         self.text = text
         self.loop = loop
-        self.paths = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        self.paths = folder_images(path)
         if not self.paths:
             raise SourceError(f"{text}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
         self.position = 0

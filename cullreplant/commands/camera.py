@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from classifier.images import IMAGE_SUFFIXES, read_image
+    from classifier.images import IMAGE_SUFFIXES, folder_images, read_image
     from classifier.lens import calibrate, lens_table
 
     corners = _board(args.board)
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     for given in args.pictures:
         path = Path(given)
         if path.is_dir():
-            inside = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            inside = folder_images(path)
             if not inside:
                 raise UserError(f"{path}: no pictures in this folder ({', '.join(IMAGE_SUFFIXES)})")
             paths.extend(inside)
