@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -381,8 +381,7 @@ class LensConfig:
 
     def validate(self) -> str | None:
         if not self.active:
-            given = [name for name in ("height_px", "fx_px", "fy_px", "cx_px", "cy_px", "k1", "k2", "k3", "p1", "p2")
-                     if getattr(self, name)]
+            given = [f.name for f in fields(self) if f.name != "width_px" and getattr(self, f.name)]
             return f"{', '.join(given)} given but width_px is 0 (no lens correction): give width_px and height_px too" if given else None
         for name in ("height_px", "fx_px", "fy_px"):
             if getattr(self, name) <= 0:
